@@ -1,0 +1,1 @@
+"""A robot of the swarm: its pure planning core (logic, planning) and its process."""

@@ -1,0 +1,1 @@
+"""Transition systems, product automata, shortest satisfying paths, frontiers (pure, no I/O)."""

@@ -1,0 +1,1 @@
+"""The command line, run launch and supervision, the embedded Zenoh router."""

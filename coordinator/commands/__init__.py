@@ -1,0 +1,1 @@
+"""One module per `tlswarm` subcommand, each exposing `register(subparsers)`; found by the CLI."""

@@ -1,0 +1,1 @@
+"""MCAP recorder, reader, replay and export."""

@@ -1,0 +1,1 @@
+"""The pymunk world, maps, doors, noisy sensors and the lockstep clock."""

@@ -1,0 +1,1 @@
+"""The wire: message types, their codec, key expressions and the Zenoh session factory."""
