@@ -8,9 +8,8 @@ import pkgutil
 import sys
 from collections.abc import Sequence
 
-from agents.errors import TlswarmError
-
 import coordinator.commands as _commands
+from agents.errors import TlswarmError
 
 
 def build_parser() -> argparse.ArgumentParser:

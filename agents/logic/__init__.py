@@ -1,1 +1,1 @@
-"""scLTL: syntax, parser, DFA of good prefixes, LTL3 monitor, distributed alphabets (pure, no I/O)."""
+"""scLTL: syntax, parser, DFA of good prefixes, LTL3 monitor, distributed alphabets (pure)."""
