@@ -1,0 +1,515 @@
+"""Wire message types: frozen dataclasses whose annotations give their JSON Schemas."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import types
+import typing
+from collections.abc import Callable, Mapping
+from typing import Any, ClassVar, Literal, Union
+
+from agents.errors import TlswarmError
+
+Cell = tuple[int, int]
+"""A grid cell ``(row, col)``; a ``[row, col]`` list on the wire."""
+
+Pose = tuple[float, float, float]
+"""A body pose ``(x, y, theta)`` in metres and radians."""
+
+JSONObject = dict[str, Any]
+"""A free-form JSON object (rendezvous proposals): validated as JSON, not by shape."""
+
+SCHEMA_PREFIX = "tlswarm."
+JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
+
+Action = Literal["stay", "N", "S", "E", "W", "serve"]
+Verdict = Literal["good", "bad", "inconclusive"]
+Outcome = Literal["running", "satisfied", "unsatisfiable", "failed"]
+Mode = Literal["plan", "frontier", "idle"]
+ControlAction = Literal["stop"]
+
+
+class WireError(TlswarmError):
+    """A message that does not have the shape of its type (names the type and the field)."""
+
+
+_FROZEN = {"frozen": True, "kw_only": True, "slots": True}
+
+
+class _Validated:
+    """Mixin: every constructor call normalises and checks the fields against the annotations.
+
+    Normalising (lists to tuples, ints to floats where a float is declared) means a message
+    built in Python and the same message decoded from the wire are equal and encode to the
+    same bytes.
+    """
+
+    __slots__ = ()
+    schema_name: ClassVar[str]
+
+    def __post_init__(self) -> None:
+        _check_fields(self)
+
+
+@dataclasses.dataclass(**_FROZEN)
+class Reading(_Validated):
+    """One sensed cell: free or wall, and the labels the sensor reported there."""
+
+    cell: Cell
+    free: bool
+    labels: tuple[str, ...] = ()
+
+
+@dataclasses.dataclass(**_FROZEN)
+class Door(_Validated):
+    """A door seen this tick and whether it is open."""
+
+    cell: Cell
+    open: bool
+
+
+@dataclasses.dataclass(**_FROZEN)
+class Meta(_Validated):
+    """Coordinator -> all: what this run is (also written as the MCAP metadata record)."""
+
+    tick: int = 0
+    run_id: str
+    name: str
+    seed: int
+    scenario: str
+    robots: tuple[int, ...]
+    versions: dict[str, str]
+    wall_started: float
+    # Added to ARCHITECTURE.md's list: simulated seconds per tick, so that a log's
+    # log_time (simulated ns) is tick * control_period without parsing the scenario.
+    control_period: float = 0.1
+
+
+@dataclasses.dataclass(**_FROZEN)
+class Clock(_Validated):
+    """Sim -> all: the tick and simulated time; ``final`` on the last tick of the run."""
+
+    tick: int
+    time: float
+    final: bool = False
+
+
+@dataclasses.dataclass(**_FROZEN)
+class Obs(_Validated):
+    """Sim -> robot i: what robot i senses at this tick."""
+
+    tick: int
+    robot: int
+    pose: Pose
+    cell: Cell
+    readings: tuple[Reading, ...] = ()
+    neighbours: tuple[int, ...] = ()
+    doors: tuple[Door, ...] = ()
+    served: tuple[str, ...] = ()
+    failed: tuple[int, ...] = ()
+
+
+@dataclasses.dataclass(**_FROZEN)
+class Cmd(_Validated):
+    """Robot i -> sim: the motion primitive (or service action) for this tick."""
+
+    tick: int
+    robot: int
+    action: Action
+    serve: tuple[str, ...] = ()
+    done: bool = False
+
+
+@dataclasses.dataclass(**_FROZEN)
+class Share(_Validated):
+    """Robot i -> neighbours: map knowledge, served requests and proposals after this tick."""
+
+    tick: int
+    robot: int
+    cells: tuple[Reading, ...] = ()
+    served: tuple[str, ...] = ()
+    proposals: tuple[JSONObject, ...] = ()
+
+
+@dataclasses.dataclass(**_FROZEN)
+class Status(_Validated):
+    """Robot i -> recorder: DFA state, verdict, plan, chosen frontier, planning time."""
+
+    tick: int
+    robot: int
+    dfa_state: int
+    verdict: Verdict
+    outcome: Outcome
+    mode: Mode
+    plan: tuple[Cell, ...] = ()
+    frontier: Cell | None = None
+    reason: str = ""
+    wall_planning_ms: float = 0.0
+
+
+@dataclasses.dataclass(**_FROZEN)
+class Event(_Validated):
+    """Sim -> all: something that happened (robot failed, task satisfied, run end)."""
+
+    tick: int
+    kind: str
+    robot: int | None = None
+    detail: str = ""
+
+
+@dataclasses.dataclass(**_FROZEN)
+class Control(_Validated):
+    """Coordinator -> all: ``stop`` on SIGINT/SIGTERM."""
+
+    tick: int
+    action: ControlAction
+    reason: str = ""
+
+
+Message = Meta | Clock | Obs | Cmd | Share | Status | Event | Control
+
+MESSAGE_TYPES: dict[str, type] = {
+    cls.__name__: cls for cls in (Meta, Clock, Obs, Cmd, Share, Status, Event, Control)
+}
+"""Top-level message types by class name (the schema name is ``tlswarm.<name>``)."""
+
+_RECORD_TYPES: tuple[type, ...] = (Reading, Door, *MESSAGE_TYPES.values())
+for _cls in _RECORD_TYPES:
+    _cls.schema_name = SCHEMA_PREFIX + _cls.__name__
+
+
+def schema_name(cls: type) -> str:
+    """``tlswarm.<Class>``: the name shared by the Zenoh payload type and the MCAP schema."""
+    return SCHEMA_PREFIX + cls.__name__
+
+
+def type_for_schema(name: str) -> type:
+    """The message class for a schema name such as ``tlswarm.Obs``."""
+    if not name.startswith(SCHEMA_PREFIX) or name[len(SCHEMA_PREFIX) :] not in MESSAGE_TYPES:
+        raise WireError(
+            f"unknown schema name {name!r}: expected one of "
+            + ", ".join(schema_name(c) for c in MESSAGE_TYPES.values())
+        )
+    return MESSAGE_TYPES[name[len(SCHEMA_PREFIX) :]]
+
+
+# --------------------------------------------------------------------------------------------
+# Converters: compiled once per annotation; each checks a value, returns it normalised, and
+# raises WireError naming the type and the field path.
+
+Converter = Callable[[Any, str], Any]
+
+
+def _type_label(value: Any) -> str:
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return f"boolean {value!r}"
+    if isinstance(value, list | tuple):
+        return f"a list of {len(value)} items"
+    if isinstance(value, int | float | str):
+        text = repr(value)
+        return f"{type(value).__name__} {text if len(text) <= 40 else text[:37] + '...'}"
+    return type(value).__name__
+
+
+def _fail(path: str, expected: str, value: Any) -> typing.NoReturn:
+    owner, _, field = path.partition(".")
+    raise WireError(f"{owner} field {field or '?'}: expected {expected}, got {_type_label(value)}")
+
+
+def _conv_int(value: Any, path: str) -> int:
+    if type(value) is int:
+        return value
+    if isinstance(value, int) and not isinstance(value, bool):
+        return int(value)
+    _fail(path, "an integer", value)
+
+
+def _conv_float(value: Any, path: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        _fail(path, "a number", value)
+    value = float(value)
+    if not math.isfinite(value):
+        _fail(path, "a finite number", value)
+    return value
+
+
+def _conv_bool(value: Any, path: str) -> bool:
+    if isinstance(value, bool):
+        return value
+    _fail(path, "true or false", value)
+
+
+def _conv_str(value: Any, path: str) -> str:
+    if isinstance(value, str):
+        return value
+    _fail(path, "a string", value)
+
+
+def _conv_json(value: Any, path: str) -> Any:
+    """Any JSON value, copied into tuples-free plain containers with finite floats."""
+    if value is None or isinstance(value, bool | str):
+        return value
+    if isinstance(value, int):
+        return int(value)
+    if isinstance(value, float):
+        return _conv_float(value, path)
+    if isinstance(value, list | tuple):
+        return [_conv_json(v, f"{path}[{i}]") for i, v in enumerate(value)]
+    if isinstance(value, Mapping):
+        out = {}
+        for k, v in value.items():
+            if not isinstance(k, str):
+                _fail(f"{path}", "an object with string keys", k)
+            out[k] = _conv_json(v, f"{path}.{k}")
+        return out
+    _fail(path, "a JSON value", value)
+
+
+def _compile(tp: Any) -> Converter:
+    if tp is int:
+        return _conv_int
+    if tp is float:
+        return _conv_float
+    if tp is bool:
+        return _conv_bool
+    if tp is str:
+        return _conv_str
+    if tp is Any:
+        return _conv_json
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
+        return _record_converter(tp)
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin is Literal:
+        allowed = frozenset(args)
+        label = " or ".join(repr(a) for a in args)
+
+        def conv_literal(value: Any, path: str) -> Any:
+            if isinstance(value, str) and value in allowed:
+                return value
+            _fail(path, label, value)
+
+        return conv_literal
+    if origin in (Union, types.UnionType):
+        inner = [a for a in args if a is not type(None)]
+        if len(inner) != 1 or len(args) != 2:
+            raise TypeError(f"only Optional unions are supported, not {tp}")
+        conv_inner = _compile(inner[0])
+
+        def conv_optional(value: Any, path: str) -> Any:
+            return None if value is None else conv_inner(value, path)
+
+        return conv_optional
+    if origin is tuple:
+        if len(args) == 2 and args[1] is Ellipsis:
+            conv_item = _compile(args[0])
+
+            def conv_seq(value: Any, path: str) -> tuple:
+                if not isinstance(value, list | tuple):
+                    _fail(path, "a list", value)
+                return tuple(conv_item(v, f"{path}[{i}]") for i, v in enumerate(value))
+
+            return conv_seq
+        convs = [_compile(a) for a in args]
+        n = len(convs)
+
+        def conv_fixed(value: Any, path: str) -> tuple:
+            if not isinstance(value, list | tuple) or len(value) != n:
+                _fail(path, f"a list of {n} items", value)
+            return tuple(
+                c(v, f"{path}[{i}]") for i, (c, v) in enumerate(zip(convs, value, strict=True))
+            )
+
+        return conv_fixed
+    if origin is dict:
+        if args[0] is not str:
+            raise TypeError(f"dict keys must be str, not {tp}")
+        conv_value = _compile(args[1])
+
+        def conv_dict(value: Any, path: str) -> dict:
+            if not isinstance(value, Mapping):
+                _fail(path, "an object", value)
+            out = {}
+            for k, v in value.items():
+                if not isinstance(k, str):
+                    _fail(path, "an object with string keys", k)
+                out[k] = conv_value(v, f"{path}.{k}")
+            return out
+
+        return conv_dict
+    raise TypeError(f"no wire converter for annotation {tp!r}")
+
+
+_HINTS: dict[type, dict[str, Any]] = {}
+_CONVERTERS: dict[type, tuple[tuple[str, Converter], ...]] = {}
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    if cls not in _HINTS:
+        hints = typing.get_type_hints(cls, globalns=globals())
+        _HINTS[cls] = {f.name: hints[f.name] for f in dataclasses.fields(cls)}
+    return _HINTS[cls]
+
+
+def _converters(cls: type) -> tuple[tuple[str, Converter], ...]:
+    convs = _CONVERTERS.get(cls)
+    if convs is None:
+        convs = tuple((name, _compile(tp)) for name, tp in _hints(cls).items())
+        _CONVERTERS[cls] = convs
+    return convs
+
+
+def _check_fields(record: Any) -> None:
+    cls = type(record)
+    name = cls.__name__
+    for field, conv in _converters(cls):
+        value = getattr(record, field)
+        normal = conv(value, f"{name}.{field}")
+        if normal is not value:
+            object.__setattr__(record, field, normal)
+
+
+def _record_converter(cls: type) -> Converter:
+    def conv_record(value: Any, path: str) -> Any:
+        if isinstance(value, cls):
+            return value
+        if isinstance(value, Mapping):
+            return _from_mapping(cls, value, path)
+        _fail(path, f"a {cls.__name__} object", value)
+
+    return conv_record
+
+
+def _from_mapping(cls: type, data: Mapping[str, Any], path: str) -> Any:
+    names = _hints(cls)
+    unknown = sorted(set(data) - set(names))
+    if unknown:
+        raise WireError(
+            f"{path} has unknown field {unknown[0]!r}: expected fields of {cls.__name__} "
+            f"({', '.join(names)})"
+        )
+    # Strict: the codec always writes every field, so a missing one means another format.
+    missing = [n for n in names if n not in data]
+    if missing:
+        raise WireError(f"{path} lacks field {missing[0]!r}")
+    try:
+        return cls(**data)
+    except WireError as error:
+        # A nested record reports its own type name; prefix the path that led to it.
+        text = str(error)
+        own = f"{cls.__name__} field "
+        if path != cls.__name__ and text.startswith(own):
+            owner, _, where = path.partition(".")
+            raise WireError(f"{owner} field {where}.{text[len(own) :]}") from None
+        if path != cls.__name__:
+            raise WireError(f"{path}: {text}") from None
+        raise
+
+
+def from_dict(cls: type, data: Any) -> Any:
+    """Build a ``cls`` message from a decoded JSON object, checking every field's shape."""
+    if not isinstance(data, Mapping):
+        raise WireError(f"{cls.__name__}: expected a JSON object, got {_type_label(data)}")
+    return _from_mapping(cls, data, cls.__name__)
+
+
+def to_dict(msg: Any) -> dict[str, Any]:
+    """The message as plain JSON values: tuples become lists, nested records become objects."""
+    return {name: _plain(getattr(msg, name)) for name, _ in _converters(type(msg))}
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    if isinstance(value, _Validated):
+        return to_dict(value)
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
+# --------------------------------------------------------------------------------------------
+# JSON Schemas, from the same annotations.
+
+
+def _schema_of(tp: Any) -> dict[str, Any]:
+    if tp is bool:
+        return {"type": "boolean"}
+    if tp is int:
+        return {"type": "integer"}
+    if tp is float:
+        return {"type": "number"}
+    if tp is str:
+        return {"type": "string"}
+    if tp is Any:
+        return {}
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
+        return _record_schema(tp)
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin is Literal:
+        return {"type": "string", "enum": list(args)}
+    if origin in (Union, types.UnionType):
+        (inner,) = [a for a in args if a is not type(None)]
+        return {"anyOf": [_schema_of(inner), {"type": "null"}]}
+    if origin is tuple:
+        if len(args) == 2 and args[1] is Ellipsis:
+            return {"type": "array", "items": _schema_of(args[0])}
+        if len(set(args)) == 1:
+            # Homogeneous fixed length (cells, poses): plain items + length bounds, which
+            # every JSON Schema consumer (Foxglove included) understands.
+            return {
+                "type": "array",
+                "items": _schema_of(args[0]),
+                "minItems": len(args),
+                "maxItems": len(args),
+            }
+        return {
+            "type": "array",
+            "prefixItems": [_schema_of(a) for a in args],
+            "items": False,
+            "minItems": len(args),
+        }
+    if origin is dict:
+        return {"type": "object", "additionalProperties": _schema_of(args[1])}
+    raise TypeError(f"no JSON Schema for annotation {tp!r}")
+
+
+def _record_schema(cls: type) -> dict[str, Any]:
+    hints = _hints(cls)
+    props = {}
+    for name, tp in hints.items():
+        prop = _schema_of(tp)
+        if name.startswith("wall_"):
+            prop = {**prop, "description": "wall-clock value: excluded from replay comparison"}
+        props[name] = prop
+    return {
+        "title": schema_name(cls),
+        "description": (cls.__doc__ or "").strip().splitlines()[0],
+        "type": "object",
+        "properties": props,
+        # On the wire every field is always present (the codec writes them all).
+        "required": list(hints),
+        "additionalProperties": False,
+    }
+
+
+_SCHEMAS: dict[type, dict[str, Any]] = {}
+
+
+def json_schema(cls: type) -> dict[str, Any]:
+    """The draft 2020-12 JSON Schema of a message type (a fresh copy each call)."""
+    if cls not in _SCHEMAS:
+        _SCHEMAS[cls] = {"$schema": JSON_SCHEMA_DIALECT, **_record_schema(cls)}
+
+    return copy.deepcopy(_SCHEMAS[cls])
+
+
+# Compile every converter now so that an annotation the wire cannot carry fails at import.
+for _cls in _RECORD_TYPES:
+    _converters(_cls)
+    json_schema(_cls)
