@@ -1,0 +1,242 @@
+"""Labelled transition systems (Def. 2.1) as CSR arrays, built from grid maps or networkx graphs."""
+
+from __future__ import annotations
+
+from collections.abc import Hashable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from agents.errors import TlswarmError
+from agents.planning.grid import MOVES, Cell, Grid
+
+
+class TransitionSystemError(TlswarmError):
+    """A transition system was built from inconsistent parts, or a state key is unknown."""
+
+
+@dataclass(frozen=True, eq=False)
+class TransitionSystem:
+    """A finite directed graph of states with a set of true propositions per state.
+
+    Edges are in CSR form: the successors of state ``i`` are
+    ``indices[indptr[i]:indptr[i + 1]]`` in that order (the order fixes tie-breaking of the
+    planners), with ``weights`` aligned to ``indices`` or ``None`` for unit costs. Labels are
+    stored once per distinct set: state ``i`` is labelled ``label_sets[label_of[i]]``, so a
+    product with a DFA needs one DFA step per (DFA state, distinct label), not per cell.
+
+    A state is addressed by a *key*: its name when ``names`` is given (graphs), else its
+    ``(row, col)`` cell when ``cells`` is given (grids), else its index. Construct with keywords
+    only; arrays are copied, validated and made read-only.
+    """
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    weights: np.ndarray | None
+    label_sets: tuple[frozenset[str], ...]
+    label_of: np.ndarray
+    names: tuple[Hashable, ...] | None
+    cells: np.ndarray | None
+    shape: tuple[int, int] | None
+
+    def __init__(
+        self,
+        *,
+        indptr: Sequence[int] | np.ndarray,
+        indices: Sequence[int] | np.ndarray,
+        labels: Sequence[Iterable[str]],
+        weights: Sequence[float] | np.ndarray | None = None,
+        names: Sequence[Hashable] | None = None,
+        cells: Sequence[Cell] | np.ndarray | None = None,
+        shape: tuple[int, int] | None = None,
+    ) -> None:
+        ptr = np.array(indptr, dtype=np.int64, copy=True)
+        idx = np.array(indices, dtype=np.int64, copy=True).reshape(-1)
+        n = len(labels)
+        if ptr.ndim != 1 or ptr.size != n + 1:
+            raise TransitionSystemError(
+                f"indptr has {ptr.size} entries; expected {n + 1} for {n} labelled states"
+            )
+        if ptr[0] != 0 or ptr[-1] != idx.size or np.any(np.diff(ptr) < 0):
+            raise TransitionSystemError(
+                f"indptr must rise from 0 to len(indices) = {idx.size}; got {ptr.tolist()[:8]}..."
+            )
+        if idx.size and (idx.min() < 0 or idx.max() >= n):
+            raise TransitionSystemError(f"an edge points outside the states 0..{n - 1}")
+        w = None
+        if weights is not None:
+            w = np.array(weights, dtype=np.float64, copy=True).reshape(-1)
+            if w.size != idx.size:
+                raise TransitionSystemError(
+                    f"{w.size} weights for {idx.size} edges; expected one weight per edge"
+                )
+            # Zero weights would vanish from scipy's sparse graphs, negative ones break Dijkstra.
+            if not np.all(np.isfinite(w)) or np.any(w <= 0):
+                raise TransitionSystemError("edge weights must be finite and > 0")
+            w.setflags(write=False)
+        # Distinct label sets in first-seen order, one small integer per state.
+        sets: dict[frozenset[str], int] = {}
+        label_of = np.empty(n, dtype=np.int64)
+        for i, raw in enumerate(labels):
+            if isinstance(raw, str):
+                raise TransitionSystemError(
+                    f"labels of state {i} is the string {raw!r}; expected a set of names"
+                )
+            key = frozenset(raw)
+            label_of[i] = sets.setdefault(key, len(sets))
+        name_tuple = None
+        if names is not None:
+            name_tuple = tuple(names)
+            if len(name_tuple) != n:
+                raise TransitionSystemError(f"{len(name_tuple)} names for {n} states")
+            if len(set(name_tuple)) != n:
+                raise TransitionSystemError("state names must be distinct")
+        cell_arr = None
+        if cells is not None:
+            cell_arr = np.array(cells, dtype=np.int64, copy=True).reshape(-1, 2)
+            if cell_arr.shape[0] != n:
+                raise TransitionSystemError(f"{cell_arr.shape[0]} cells for {n} states")
+            cell_arr.setflags(write=False)
+        for arr in (ptr, idx, label_of):
+            arr.setflags(write=False)
+        object.__setattr__(self, "indptr", ptr)
+        object.__setattr__(self, "indices", idx)
+        object.__setattr__(self, "weights", w)
+        object.__setattr__(self, "label_sets", tuple(sets))
+        object.__setattr__(self, "label_of", label_of)
+        object.__setattr__(self, "names", name_tuple)
+        object.__setattr__(self, "cells", cell_arr)
+        object.__setattr__(self, "shape", None if shape is None else (int(shape[0]), int(shape[1])))
+        # Key -> index lookup, built once (frozen value, so it never goes stale).
+        if name_tuple is not None:
+            lookup: dict[Any, int] = {k: i for i, k in enumerate(name_tuple)}
+        elif cell_arr is not None:
+            lookup = {(int(r), int(c)): i for i, (r, c) in enumerate(cell_arr.tolist())}
+        else:
+            lookup = {}
+        object.__setattr__(self, "_lookup", lookup)
+
+    # -- constructors -----------------------------------------------------------------------
+    @staticmethod
+    def from_grid(grid: Grid, known: np.ndarray | None = None) -> TransitionSystem:
+        """The 4-connected free cells of a grid (restricted to ``known`` cells when given).
+
+        States are numbered in row-major order; successors are listed in MOVES order (N, S, W,
+        E), which fixes tie-breaking between equally short paths.
+        """
+        return TransitionSystem.from_mask(grid.free, grid.labels, known)
+
+    @staticmethod
+    def from_mask(
+        free: np.ndarray, labels: np.ndarray, known: np.ndarray | None = None
+    ) -> TransitionSystem:
+        """Like ``from_grid`` from a boolean free mask and an object array of label sets."""
+        mask = np.asarray(free, dtype=bool)
+        if mask.ndim != 2:
+            raise TransitionSystemError(f"the free mask must be 2-D, got shape {mask.shape}")
+        if known is not None:
+            known_arr = np.asarray(known, dtype=bool)
+            if known_arr.shape != mask.shape:
+                raise TransitionSystemError(
+                    f"known mask has shape {known_arr.shape}; expected the grid's {mask.shape}"
+                )
+            mask = mask & known_arr
+        rows, cols = mask.shape
+        ids = -np.ones((rows + 2, cols + 2), dtype=np.int64)  # padded: borders are walls
+        cells = np.argwhere(mask)
+        n = cells.shape[0]
+        ids[cells[:, 0] + 1, cells[:, 1] + 1] = np.arange(n)
+        nbrs = np.stack(
+            [ids[cells[:, 0] + 1 + dr, cells[:, 1] + 1 + dc] for dr, dc in MOVES.values()],
+            axis=1,
+        )
+        valid = nbrs >= 0
+        indptr = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(valid.sum(axis=1), out=indptr[1:])
+        indices = nbrs[valid]  # row-major over (state, move): MOVES order per state
+        cell_labels = [labels[r, c] for r, c in cells.tolist()]
+        return TransitionSystem(
+            indptr=indptr, indices=indices, labels=cell_labels, cells=cells, shape=(rows, cols)
+        )
+
+    @staticmethod
+    def from_graph(
+        g: Any, labels: str = "labels", weight: str | None = "weight"
+    ) -> TransitionSystem:
+        """A networkx Graph (edges both ways) or DiGraph; states are its nodes in node order.
+
+        The node attribute ``labels`` is an iterable of proposition names (a plain string counts
+        as one name). When some edge carries the attribute ``weight`` the system is weighted and
+        edges without it weigh 1 (networkx's convention); otherwise costs are unit moves.
+        """
+        nodes = list(g.nodes)
+        index = {v: i for i, v in enumerate(nodes)}
+        node_labels = []
+        for v in nodes:
+            raw = g.nodes[v].get(labels, ())
+            node_labels.append((raw,) if isinstance(raw, str) else tuple(raw))
+        weighted = weight is not None and any(weight in d for _, _, d in g.edges(data=True))
+        indptr = [0]
+        indices: list[int] = []
+        weights: list[float] = []
+        for v in nodes:
+            # g.adj gives both directions for an undirected Graph and successors for a DiGraph.
+            for u, data in g.adj[v].items():
+                indices.append(index[u])
+                if weighted:
+                    weights.append(float(data.get(weight, 1.0)))
+            indptr.append(len(indices))
+        return TransitionSystem(
+            indptr=indptr,
+            indices=indices,
+            labels=node_labels,
+            weights=weights if weighted else None,
+            names=nodes,
+        )
+
+    # -- queries ----------------------------------------------------------------------------
+    @property
+    def num_states(self) -> int:
+        return int(self.label_of.size)
+
+    @property
+    def num_edges(self) -> int:
+        return int(self.indices.size)
+
+    @property
+    def weighted(self) -> bool:
+        return self.weights is not None
+
+    def labels(self, i: int) -> frozenset[str]:
+        return self.label_sets[int(self.label_of[i])]
+
+    def successors(self, i: int) -> list[int]:
+        return self.indices[self.indptr[i] : self.indptr[i + 1]].tolist()
+
+    def key(self, i: int) -> Any:
+        """The user-facing key of state ``i``: its name, its (row, col) cell, or ``i``."""
+        if self.names is not None:
+            return self.names[i]
+        if self.cells is not None:
+            r, c = self.cells[i]
+            return (int(r), int(c))
+        return int(i)
+
+    def index(self, key: Any) -> int:
+        """The index of the state with this key; unknown keys raise TransitionSystemError."""
+        if self.names is None and self.cells is None:
+            if isinstance(key, (int, np.integer)) and 0 <= int(key) < self.num_states:
+                return int(key)
+            raise TransitionSystemError(f"state {key!r} is not in 0..{self.num_states - 1}")
+        lookup: dict[Any, int] = self.__dict__["_lookup"]
+        try:
+            probe = tuple(int(x) for x in key) if self.names is None else key
+            return lookup[probe]
+        except (KeyError, TypeError, ValueError):
+            what = "a free (known) cell" if self.names is None else "a node of the graph"
+            raise TransitionSystemError(f"state {key!r} is not {what}") from None
+
+    def __repr__(self) -> str:
+        kind = "weighted" if self.weighted else "unit-cost"
+        return f"TransitionSystem(states={self.num_states}, edges={self.num_edges}, {kind})"
