@@ -125,11 +125,15 @@ class ProductPlanner:
         """
         return self._plan(self.ts.index(state), self._check_q(dfa_state))
 
-    def reach(self, state: Any, dfa_state: int) -> Reach:
-        """The whole reachable product from ``(state, dfa_state)`` (for frontier ranking)."""
+    def reach(self, state: Any, dfa_state: int, *, stop_at_goal: bool = False) -> Reach:
+        """The reachable product from ``(state, dfa_state)`` (for frontier ranking).
+
+        With ``stop_at_goal`` a unit-cost search stops at the first goal, so the result is
+        complete only when ``goal`` is None.
+        """
         s = self.ts.index(state)
         q = self._check_q(dfa_state)
-        dist, parent, goal = self._search(s * self._n_q + q, stop_at_goal=False)
+        dist, parent, goal = self._search(s * self._n_q + q, stop_at_goal=stop_at_goal)
         n_q = self._n_q
         return Reach(
             planner=self,
