@@ -1,0 +1,202 @@
+"""The robot process: bus in (obs, neighbours' shares) -> mind.step -> bus out (cmd, share)."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import os
+import queue
+import signal
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from agents.errors import TlswarmError
+from agents.mind import Mind, RobotState, initial_state, step
+from wire import keys
+from wire.codec import decode
+from wire.lifeline import watch_parent
+from wire.messages import Clock, Control, Event, Obs, Share
+from wire.scenario import load_scenario
+from wire.session import close_session, declare_publisher, declare_token, open_client
+
+# How long a robot waits for a neighbour's share of the previous tick before going on without
+# it. The share is published before the neighbour's cmd, and the sim listed the neighbour only
+# because that cmd arrived, so a missing share means the neighbour died in between.
+SHARE_WAIT_S = 5.0
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    router: str
+    run_id: str
+    scenario: str
+    robot: int
+    seed: int | None = None
+    max_ticks: int | None = None
+    parent: int | None = None
+
+
+class _Bus:
+    """The robot's subscriptions: its obs, the run's event/control, and neighbours' shares."""
+
+    def __init__(self, session, run_id: str, robot: int) -> None:
+        self.session = session
+        self.run_id = run_id
+        self.robot = robot
+        self.inbox: queue.Queue = queue.Queue()
+        self.shares: dict[tuple[int, int], Share] = {}
+        self.share_ready = threading.Condition()
+        self.share_subs: dict[int, object] = {}
+        self.subs = [
+            session.declare_subscriber(
+                keys.robot_key(run_id, robot, "obs"),
+                lambda s: self.inbox.put(("obs", bytes(s.payload.to_bytes()))),
+            ),
+            session.declare_subscriber(
+                keys.event_key(run_id),
+                lambda s: self.inbox.put(("event", bytes(s.payload.to_bytes()))),
+            ),
+            session.declare_subscriber(
+                keys.control_key(run_id),
+                lambda s: self.inbox.put(("control", bytes(s.payload.to_bytes()))),
+            ),
+            session.declare_subscriber(
+                keys.clock_key(run_id),
+                lambda s: self.inbox.put(("clock", bytes(s.payload.to_bytes()))),
+            ),
+        ]
+
+    def follow(self, neighbours: Sequence[int]) -> None:
+        """Subscribe to the shares of robots that came into range (kept afterwards: cheap)."""
+        for j in neighbours:
+            if j not in self.share_subs and j != self.robot:
+                self.share_subs[j] = self.session.declare_subscriber(
+                    keys.robot_key(self.run_id, j, "share"), self._on_share
+                )
+
+    def _on_share(self, sample) -> None:
+        share = decode(Share, bytes(sample.payload.to_bytes()))
+        with self.share_ready:
+            self.shares[(share.tick, share.robot)] = share
+            self.share_ready.notify_all()
+
+    def collect(self, tick: int, neighbours: Sequence[int]) -> tuple[Share, ...]:
+        """Shares of ``tick`` from every listed neighbour (waiting for late ones)."""
+        deadline = time.monotonic() + SHARE_WAIT_S
+        wanted = [(tick, j) for j in neighbours if j != self.robot]
+        with self.share_ready:
+            while True:
+                missing = [k for k in wanted if k not in self.shares]
+                left = deadline - time.monotonic()
+                if not missing or left <= 0:
+                    break
+                self.share_ready.wait(left)
+            got = tuple(self.shares[k] for k in wanted if k in self.shares)
+            for k in [k for k in self.shares if k[0] <= tick]:
+                del self.shares[k]
+        return got
+
+    def close(self) -> None:
+        for sub in [*self.subs, *self.share_subs.values()]:
+            with contextlib.suppress(Exception):
+                sub.undeclare()
+
+
+def main(config: RobotConfig) -> int:
+    scenario = load_scenario(config.scenario).with_overrides(
+        seed=config.seed, max_ticks=config.max_ticks
+    )
+    if not 0 <= config.robot < len(scenario.robots):
+        raise TlswarmError(f"robot {config.robot}: the scenario has {len(scenario.robots)} robots")
+    task = scenario.task_of(config.robot)
+    if task is None:
+        raise TlswarmError(f"robot {config.robot} has no task")
+    mind = Mind.for_task(config.robot, task)
+    state: RobotState = initial_state(scenario.grid.shape, scenario.belief, scenario.known)
+
+    session = open_client(config.router)
+    stop = threading.Event()
+    bus = _Bus(session, config.run_id, config.robot)
+    watch_parent(config.parent, lambda: (stop.set(), bus.inbox.put(("orphan", b""))))
+    run_id, i = config.run_id, config.robot
+    pub_share = declare_publisher(session, keys.robot_key(run_id, i, "share"))
+    pub_status = declare_publisher(session, keys.robot_key(run_id, i, "status"))
+    pub_cmd = declare_publisher(session, keys.robot_key(run_id, i, "cmd"))
+    # The token comes last: once the coordinator sees it, every subscription is in place.
+    token = declare_token(session, keys.alive_key(run_id, "robot", i))
+    try:
+        while not stop.is_set():
+            kind, data = bus.inbox.get()
+            if kind == "obs":
+                obs = decode(Obs, data)
+                bus.follow(obs.neighbours)
+                inbox = bus.collect(obs.tick - 1, obs.neighbours) if obs.tick > 0 else ()
+                started = time.perf_counter()
+                state, cmd, share, status = step(mind, state, obs, inbox)
+                elapsed_ms = (time.perf_counter() - started) * 1000.0
+                status = dataclasses.replace(status, wall_planning_ms=round(elapsed_ms, 3))
+                pub_share.put(share)
+                pub_status.put(status)
+                pub_cmd.put(cmd)
+            elif kind == "event":
+                if decode(Event, data).kind == "end":
+                    break
+            elif kind == "control":
+                if decode(Control, data).action == "stop":
+                    break
+            elif kind == "clock":
+                if decode(Clock, data).final:
+                    break
+            else:
+                break
+    finally:
+        bus.close()
+        for pub in (pub_share, pub_status, pub_cmd):
+            pub.undeclare()
+        with contextlib.suppress(Exception):
+            token.undeclare()
+        close_session(session)
+    return 0
+
+
+def parse_args(argv: Sequence[str] | None = None) -> RobotConfig:
+    p = argparse.ArgumentParser(prog="python -m agents.robot", description=__doc__)
+    p.add_argument("--router", required=True, help="router endpoint, tcp/127.0.0.1:PORT")
+    p.add_argument("--run-id", required=True)
+    p.add_argument("--scenario", required=True)
+    p.add_argument("--robot", type=int, required=True)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--max-ticks", type=int)
+    p.add_argument("--parent", type=int, help="end when this process (the coordinator) is gone")
+    a = p.parse_args(argv)
+    return RobotConfig(
+        router=a.router,
+        run_id=a.run_id,
+        scenario=a.scenario,
+        robot=a.robot,
+        seed=a.seed,
+        max_ticks=a.max_ticks,
+        parent=a.parent,
+    )
+
+
+def cli(argv: Sequence[str] | None = None) -> int:
+    config = parse_args(argv)
+    # SIGTERM from the coordinator: leave the loop through KeyboardInterrupt-free path.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+    try:
+        return main(config)
+    except TlswarmError as error:
+        print(f"robot {config.robot}: {error}", file=sys.stderr)
+        return error.exit_code
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    sys.exit(cli())

@@ -1,0 +1,71 @@
+"""`tlswarm run SCENARIO.toml`: launch a swarm, show progress, print the summary."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+from coordinator.launch import RunConfig, run
+from coordinator.summary import format_table, summarise
+from logs.reader import open_log
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("run", help="run a scenario: one process per robot, an MCAP log")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--out", default="runs", help="directory for the log (default: runs/)")
+    p.add_argument("--log", help="exact log path (overrides --out)")
+    p.add_argument("--seed", type=int, help="override [run] seed")
+    p.add_argument("--max-ticks", type=int, help="override [run] max_ticks")
+    p.add_argument("--port", type=int, help="router port on 127.0.0.1 (default: a free one)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+    p.add_argument("--quiet", action="store_true", help="no live progress line")
+    p.set_defaults(handler=handle)
+
+
+class _Progress:
+    """One self-overwriting status line on a terminal; silent when stderr is not a tty."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled and sys.stderr.isatty()
+        self.last = 0.0
+
+    def __call__(self, tick: int, failed: int, elapsed: float) -> None:
+        now = time.monotonic()
+        if not self.enabled or now - self.last < 0.2:
+            return
+        self.last = now
+        rate = tick / elapsed if elapsed > 0 else 0.0
+        sys.stderr.write(f"\rtick {tick:>6}  {rate:7.1f} ticks/s  robots failed: {failed}   ")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\r" + " " * 60 + "\r")
+
+
+def handle(args: argparse.Namespace) -> int:
+    config = RunConfig(
+        scenario=args.scenario,
+        out_dir=args.out,
+        seed=args.seed,
+        max_ticks=args.max_ticks,
+        port=args.port,
+        log_path=args.log,
+    )
+    progress = _Progress(not args.quiet)
+    try:
+        result = run(config, on_progress=progress)
+    finally:
+        progress.close()
+    summary = summarise(open_log(result.log, warn=False))
+    if args.json:
+        print(json.dumps(summary.to_json(), sort_keys=True))
+    else:
+        print(format_table(summary))
+        print(f"{result.ticks} ticks in {result.wall_s:.1f} s ({result.ended or 'ended'})")
+    if result.interrupted:
+        print(f"tlswarm run: interrupted; log kept at {result.log}", file=sys.stderr)
+    return 0 if summary.outcome == "satisfied" else 1
