@@ -462,3 +462,94 @@ def test_projection_follows_long_epsilon_paths():
     Q = project(L, ["c"])
     assert Q.accepts(["c", "c"]) and not Q.accepts(["c"])
     assert Q.accepts(["c", "c", "c"])
+
+
+# -- from formulas (the translator's DFA of good prefixes, restricted to single events) ---------
+
+
+def test_formula_fixtures_match_hand_built_languages():
+    from agents.logic.translate import to_dfa
+
+    assert analyse("F a & F b", AB).language == BOTH.minimize()
+    assert analyse("F (a & F b)", AB).language == SEQ.minimize()
+    assert analyse("F a | F b", AB).language == EITHER.minimize()
+    assert analyse("F (a & F (c & F b))", SHARED).language == ACB.minimize()
+    assert analyse("F (a & F c) & F (b & F c)", SHARED).language == C_AFTER_BOTH.minimize()
+    # A request type outside the formula reads the empty letter.
+    ev = event_dfa(to_dfa("F a"), ["a", "z"])
+    assert ev.accepts(["z", "a"]) and not ev.accepts(["z", "z"])
+
+
+def test_formula_distribution_verdicts():
+    d = distribute("F a & F b", AB)
+    assert [d.local[n].num_states for n in ("r1", "r2")] == [2, 2]
+    with pytest.raises(TaskDistributionError, match="not trace-closed"):
+        distribute("F (a & F b)", AB)
+    with pytest.raises(TaskDistributionError, match="not a product language"):
+        distribute("F a | F b", AB)
+    with pytest.raises(TaskDistributionError, match="not a product language"):
+        distribute("F (a & F (c & F b))", SHARED)
+    shared = distribute("F (a & F c) & F (b & F c)", SHARED)
+    # r1's part: an a, then later a c (served jointly with r2).
+    assert shared.local["r1"].accepts(["a", "c"]) and not shared.local["r1"].accepts(["c", "a"])
+    # One robot owning everything: any formula is trivially distributable.
+    one = distribute("F (a & F (c & F b))", {"r": ["a", "b", "c"]})
+    assert one.local["r"] == ACB.minimize()
+
+
+def test_formula_errors_propagate():
+    from agents.logic.parser import FormulaError
+
+    with pytest.raises(FormulaError):
+        analyse("F (a", AB)
+    with pytest.raises(TaskDistributionError, match="'c' is in no agent"):
+        analyse("F a & F b & F c", AB)
+
+
+def formulas(depth: int):
+    atoms = st.sampled_from(["a", "b", "c", "!a", "!b", "true"])
+    if depth == 0:
+        return atoms
+    sub = formulas(depth - 1)
+    return st.one_of(
+        atoms,
+        st.builds("F ({})".format, sub),
+        st.builds("X ({})".format, sub),
+        st.builds("({}) & ({})".format, sub, sub),
+        st.builds("({}) | ({})".format, sub, sub),
+        st.builds("({}) U ({})".format, sub, sub),
+    )
+
+
+ALPHABETS = [
+    {"r1": ["a"], "r2": ["b"], "r3": ["c"]},
+    {"r1": ["a", "c"], "r2": ["b", "c"]},
+    {"r1": ["a", "b"], "r2": ["b", "c"]},
+    {"r1": ["a"], "r2": ["b", "c"], "r3": ["a", "c"]},
+]
+
+
+@settings(max_examples=60, deadline=None)
+@given(formulas(3), st.sampled_from(ALPHABETS))
+def test_formula_language_and_verdicts_by_enumeration(text, agents):
+    from agents.logic.translate import to_dfa
+
+    dfa = to_dfa(text, propositions=["a", "b", "c"])
+    d = analyse(dfa, agents)
+    L = d.language
+    # The event language is the DFA over 2^AP read on singleton letters.
+    for w in words(("a", "b", "c"), 4):
+        assert member(L, w) == dfa.accepts([{e} for e in w])
+    bound = max(2 * L.num_states - 1, 2)  # exact (see the random-DFA test) when small enough
+    if bound <= 7:
+        assert d.trace_closed == brute_trace_closed(L, d.alphabet, bound)
+    elif d.trace_closed:
+        assert brute_trace_closed(L, d.alphabet, 7)
+    for w in words(("a", "b", "c"), 4):
+        assert in_product(L, d.alphabet, w) == synchronous_product_accepts(d.local, d.alphabet, w)
+        if d.product_language:
+            assert member(L, w) == in_product(L, d.alphabet, w)
+    # Good prefixes stay good: L and every P_i(L) are closed under extension.
+    for local in (L, *d.local.values()):
+        for q in local.accepting:
+            assert all(int(r) in local.accepting for r in local.delta[q])
