@@ -1,0 +1,205 @@
+"""Sensing: cells in range and line of sight with noisy labels, and radio neighbours."""
+
+from __future__ import annotations
+
+from collections.abc import Collection, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+import numpy as np
+
+from agents.planning.grid import Cell, Grid
+from wire.messages import Reading
+
+T = TypeVar("T")
+
+
+def unchecked(cls: type[T], **fields: Any) -> T:
+    """A wire record built without its field-by-field validation (the hot path of the sim).
+
+    Only for values the sim builds itself with exactly the normalised types (tuples, ints,
+    floats, str); the tests check that the validating constructor gives an equal record.
+    """
+    record = object.__new__(cls)
+    for name, value in fields.items():
+        object.__setattr__(record, name, value)
+    return record
+
+
+@dataclass(frozen=True, kw_only=True)
+class SensingSpec:
+    """The sensor: range in cells (Euclidean between cell centres) and per-label error rates.
+
+    ``false_positive`` is P(a label the cell lacks is reported), ``false_negative`` is P(a label
+    the cell holds is not reported), each drawn independently per cell, label and tick. 0 = exact.
+    """
+
+    range: int = 2
+    false_positive: float = 0.0
+    false_negative: float = 0.0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.range, bool) or not isinstance(self.range, int) or self.range < 0:
+            raise ValueError(f"sensing range must be an integer >= 0, got {self.range!r}")
+        for name in ("false_positive", "false_negative"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"sensing {name} must lie in [0, 1], got {value!r}")
+
+    @property
+    def exact(self) -> bool:
+        return self.false_positive == 0.0 and self.false_negative == 0.0
+
+
+def line_of_sight(grid: Grid, a: Cell, b: Cell) -> bool:
+    """True when the segment between the centres of ``a`` and ``b`` crosses no wall.
+
+    Exact integer supercover walk: every cell whose interior the segment enters, other than the
+    two ends, must be free; where the segment passes exactly through a lattice corner it is
+    blocked only when both cells beside the corner (off the segment) are walls, a closed crack.
+    The end cell itself may be a wall (a wall is seen). Symmetric in ``a`` and ``b``.
+    """
+    free = grid.free
+    rows, cols = free.shape
+    (r, c), (r1, c1) = a, b
+    dr, dc = r1 - r, c1 - c
+    nr, nc = abs(dr), abs(dc)
+    sr = 1 if dr > 0 else -1
+    sc = 1 if dc > 0 else -1
+
+    def wall(rr: int, cc: int) -> bool:
+        return not (0 <= rr < rows and 0 <= cc < cols and free[rr, cc])
+
+    ir = ic = 0
+    while ir < nr or ic < nc:
+        # Compare the parameters of the next horizontal and vertical grid-line crossings,
+        # (2*ic + 1) / (2*nc) against (2*ir + 1) / (2*nr), in integers.
+        lhs = (2 * ic + 1) * nr
+        rhs = (2 * ir + 1) * nc
+        if lhs == rhs:
+            # Through a corner: the two side cells are (r + sr, c) and (r, c + sc).
+            if wall(r + sr, c) and wall(r, c + sc):
+                return False
+            r += sr
+            c += sc
+            ir += 1
+            ic += 1
+        elif lhs < rhs:
+            c += sc
+            ic += 1
+        else:
+            r += sr
+            ir += 1
+        if (r, c) != (r1, c1) and wall(r, c):
+            return False
+    return True
+
+
+class Sensor:
+    """The sensor over one static map; visible sets and exact readings are cached per cell.
+
+    ``propositions`` is the label universe that false positives draw from (default: every label
+    on the map), in sorted order so the draws are aligned with a fixed column per label.
+    """
+
+    def __init__(
+        self, grid: Grid, spec: SensingSpec, propositions: Sequence[str] | None = None
+    ) -> None:
+        self.grid = grid
+        self.spec = spec
+        names = grid.propositions() if propositions is None else propositions
+        self.propositions: tuple[str, ...] = tuple(sorted(set(names)))
+        self._visible: dict[Cell, tuple[Cell, ...]] = {}
+        self._exact: dict[Cell, tuple[Reading, ...]] = {}
+        self._noisy: dict[Cell, tuple[tuple[Cell, ...], tuple[Reading, ...], np.ndarray]] = {}
+        self._offsets = tuple(
+            (dr, dc)
+            for dr in range(-spec.range, spec.range + 1)
+            for dc in range(-spec.range, spec.range + 1)
+            if dr * dr + dc * dc <= spec.range * spec.range
+        )
+
+    def visible(self, cell: Cell) -> tuple[Cell, ...]:
+        """Cells within range and line of sight of ``cell`` (itself included), row-major."""
+        got = self._visible.get(cell)
+        if got is None:
+            r, c = cell
+            got = tuple(
+                (r + dr, c + dc)
+                for dr, dc in self._offsets
+                if self.grid.in_bounds((r + dr, c + dc))
+                and line_of_sight(self.grid, cell, (r + dr, c + dc))
+            )
+            self._visible[cell] = got
+        return got
+
+    def exact(self, cell: Cell) -> tuple[Reading, ...]:
+        """The noise-free readings from ``cell``: free/wall and the true labels (sorted)."""
+        got = self._exact.get(cell)
+        if got is None:
+            grid = self.grid
+            got = tuple(
+                Reading(cell=v, free=bool(grid.free[v]), labels=tuple(sorted(grid.labels_at(v))))
+                for v in self.visible(cell)
+            )
+            self._exact[cell] = got
+        return got
+
+    def read(self, cell: Cell, rng: np.random.Generator) -> tuple[Reading, ...]:
+        """The readings from ``cell`` this tick; noise from ``rng`` unless the sensor is exact.
+
+        With noise, exactly one uniform is drawn per (visible free cell, label of the universe)
+        in row-major cell order and sorted label order, so the stream use is fixed by the cell.
+        """
+        if self.spec.exact or not self.propositions:
+            return self.exact(cell)
+        entry = self._noisy.get(cell)
+        if entry is None:
+            readings = self.exact(cell)
+            free_cells = tuple(x.cell for x in readings if x.free)
+            walls = tuple(x for x in readings if not x.free)
+            has = np.array(
+                [[p in self.grid.labels_at(v) for p in self.propositions] for v in free_cells],
+                dtype=bool,
+            ).reshape(len(free_cells), len(self.propositions))
+            entry = (free_cells, walls, has)
+            self._noisy[cell] = entry
+        free_cells, walls, has = entry
+        u = rng.random(has.shape)
+        reported = np.where(has, u >= self.spec.false_negative, u < self.spec.false_positive)
+        props = self.propositions
+        out = [
+            unchecked(
+                Reading, cell=v, free=True, labels=tuple(props[j] for j in np.flatnonzero(row))
+            )
+            for v, row in zip(free_cells, reported, strict=True)
+        ]
+        out.extend(walls)
+        out.sort(key=lambda x: x.cell)
+        return tuple(out)
+
+
+def neighbours(
+    cells: Mapping[int, Cell],
+    comm_range: Mapping[int, float],
+    failed: Collection[int] = (),
+) -> dict[int, tuple[int, ...]]:
+    """Radio neighbours of every robot in ``cells``, sorted ids; failed robots have none.
+
+    ``j`` is a neighbour of ``i`` iff the Euclidean distance between their cells is at most
+    ``min(comm_range[i], comm_range[j])``: symmetric, so no robot waits on a one-way link. Walls
+    do not block the radio.
+    """
+    out: dict[int, tuple[int, ...]] = {i: () for i in cells}
+    ids = sorted(i for i in cells if i not in failed)
+    if len(ids) < 2:
+        return out
+    pos = np.array([cells[i] for i in ids], dtype=np.int64)
+    reach = np.array([comm_range[i] for i in ids], dtype=float)
+    d2 = ((pos[:, None, :] - pos[None, :, :]) ** 2).sum(axis=2)
+    lim = np.minimum(reach[:, None], reach[None, :])
+    near = d2 <= lim * lim  # exact: d2 is an integer, lim*lim a float (inf stays inf)
+    np.fill_diagonal(near, False)
+    for a, i in enumerate(ids):
+        out[i] = tuple(ids[b] for b in np.flatnonzero(near[a]))
+    return out

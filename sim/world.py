@@ -1,0 +1,405 @@
+"""The pymunk world: wall segments, circle robots, the motion-primitive controller and `step`."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Collection, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pymunk
+
+from agents.planning.grid import MOVES, Cell, Grid
+from sim.sensing import SensingSpec, Sensor, neighbours, unchecked
+from wire.messages import Obs
+
+Pose = tuple[float, float, float]
+
+# Heading of each move in the world frame (x = column axis, y = row axis, y grows downwards
+# like the map text, angles from +x towards +y).
+HEADINGS: dict[str, float] = {"E": 0.0, "S": math.pi / 2, "W": math.pi, "N": -math.pi / 2}
+ACTIONS = ("stay", "N", "S", "E", "W", "serve")
+
+# Spawn tree under SeedSequence(seed): child 0 is the simulator; under it child `robot id`;
+# under that child 0 = motion (slip), child 1 = sensing (label noise). Robots spawn their own
+# streams under other children of the root (1, 2, ...), never under 0.
+SIM_STREAM = 0
+MOTION_STREAM = 0
+SENSING_STREAM = 1
+POSE_DIGITS = 6  # poses on the wire are rounded to the micrometre (cell_size 1 = 1 m)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RobotNoise:
+    """The two noise generators of one robot: motion slip and sensor label noise."""
+
+    motion: np.random.Generator
+    sensing: np.random.Generator
+
+
+def make_noise(seed: int, robot_ids: Iterable[int]) -> dict[int, RobotNoise]:
+    """One generator per robot and noise source, from ``SeedSequence(seed)`` (see SIM_STREAM).
+
+    The key of robot ``i``'s source ``s`` is ``spawn_key=(SIM_STREAM, i, s)``, which is what
+    ``SeedSequence(seed).spawn(..)[SIM_STREAM].spawn(..)[i].spawn(2)[s]`` gives; spelling the
+    key out makes a robot's streams independent of how many robots the run has.
+    """
+    out = {}
+    for i in sorted(robot_ids):
+
+        def gen(source: int, robot: int = i) -> np.random.Generator:
+            seq = np.random.SeedSequence(seed, spawn_key=(SIM_STREAM, robot, source))
+            return np.random.Generator(np.random.PCG64(seq))
+
+        out[i] = RobotNoise(motion=gen(MOTION_STREAM), sensing=gen(SENSING_STREAM))
+    return out
+
+
+@dataclass(frozen=True, kw_only=True)
+class Physics:
+    """Body and controller parameters, in cells and control periods (scaled by cell_size)."""
+
+    radius: float = 0.3  # robot radius, cells
+    wall_radius: float = 0.01  # half-thickness of wall segments, cells
+    substeps: int = 20  # fixed-dt pymunk steps per control period
+    max_speed: float = 1.5  # speed cap, cells per control period (nominal move = 1)
+    iterations: int = 10  # pymunk solver iterations
+    slop: float = 0.002  # allowed overlap of shapes, cells
+    replans: int = 2  # velocity updates per control period (must divide substeps)
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.radius < 0.5:
+            raise ValueError(f"robot radius must lie in (0, 0.5) cells, got {self.radius!r}")
+        if self.substeps < 1 or self.iterations < 1:
+            raise ValueError("substeps and iterations must be >= 1")
+        if self.replans < 1 or self.substeps % self.replans:
+            raise ValueError("replans must be >= 1 and divide substeps")
+        # A body may move at most max_speed / substeps cells per substep; it must stay below the
+        # radius so a body never tunnels through a wall segment in one substep.
+        if self.max_speed / self.substeps >= self.radius:
+            raise ValueError("max_speed / substeps must be below the robot radius (tunnelling)")
+        if self.max_speed < 1.0:
+            raise ValueError("max_speed must be >= 1 cell per control period")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RobotState:
+    """One robot after a tick: the cell holding its body centre, its pose, failed or not."""
+
+    id: int
+    cell: Cell
+    pose: Pose
+    failed: bool = False
+    served: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, kw_only=True)
+class WorldState:
+    """The world after ``tick`` control periods (robots in id order)."""
+
+    tick: int
+    time: float
+    robots: tuple[RobotState, ...]
+
+    @property
+    def failed(self) -> tuple[int, ...]:
+        return tuple(r.id for r in self.robots if r.failed)
+
+    @property
+    def live(self) -> tuple[int, ...]:
+        return tuple(r.id for r in self.robots if not r.failed)
+
+    def robot(self, robot_id: int) -> RobotState:
+        for r in self.robots:
+            if r.id == robot_id:
+                return r
+        raise KeyError(robot_id)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RobotSetup:
+    """A robot as the world needs it: id, start cell, radio range in cells."""
+
+    id: int
+    start: Cell
+    comm_range: float = math.inf
+
+
+def wall_segments(grid: Grid) -> list[tuple[Cell, Cell]]:
+    """Edges between free and wall cells (outside = wall), merged into maximal straight runs.
+
+    Returned in a fixed order (horizontal runs top to bottom, then vertical runs left to right)
+    as pairs of lattice points ``((row, col), (row, col))``.
+    """
+    free = np.pad(grid.free, 1, constant_values=False)  # padded index = grid index + 1
+    rows, cols = grid.shape
+    out: list[tuple[Cell, Cell]] = []
+    # Horizontal edges: lattice row y between padded rows y and y+1 (grid rows y-1 and y).
+    for y in range(rows + 1):
+        edge = free[y, 1:-1] != free[y + 1, 1:-1]
+        out.extend(((y, a), (y, b)) for a, b in _runs(edge))
+    for x in range(cols + 1):
+        edge = free[1:-1, x] != free[1:-1, x + 1]
+        out.extend(((a, x), (b, x)) for a, b in _runs(edge))
+    return out
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Maximal runs of True in a 1-D mask as half-open [start, end) index pairs."""
+    padded = np.concatenate(([False], mask, [False])).astype(np.int8)
+    change = np.flatnonzero(np.diff(padded))
+    return [(int(a), int(b)) for a, b in zip(change[::2], change[1::2], strict=True)]
+
+
+@dataclass(eq=False)
+class World:
+    """One simulated world. The pymunk space is the only mutable part: ``step`` must be given
+    the state it returned last (checked by tick), and everything else is passed in explicitly.
+    """
+
+    grid: Grid
+    cell_size: float
+    control_period: float
+    robots: tuple[RobotSetup, ...]
+    sensing: SensingSpec = field(default_factory=SensingSpec)
+    slip: float = 0.0
+    physics: Physics = field(default_factory=Physics)
+    propositions: Sequence[str] | None = None
+
+    def __post_init__(self) -> None:
+        self.robots = tuple(sorted(self.robots, key=lambda r: r.id))
+        ids = [r.id for r in self.robots]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"robot ids must be distinct, got {ids}")
+        for r in self.robots:
+            if not self.grid.is_free(r.start):
+                raise ValueError(f"robot {r.id} starts on {r.start}, which is not a free cell")
+        if not 0.0 <= self.slip <= 1.0:
+            raise ValueError(f"slip must lie in [0, 1], got {self.slip!r}")
+        if self.cell_size <= 0 or self.control_period <= 0:
+            raise ValueError("cell_size and control_period must be positive")
+        self.sensor = Sensor(self.grid, self.sensing, self.propositions)
+        self._comm = {r.id: float(r.comm_range) for r in self.robots}
+        self._dt = self.control_period / self.physics.substeps
+        self._vmax = self.physics.max_speed * self.cell_size / self.control_period
+        self._tick = 0
+        self._build_space()
+
+    @staticmethod
+    def from_scenario(scenario: object, physics: Physics | None = None) -> World:
+        """The world of a ``wire.scenario.Scenario`` (duck-typed: the fields are read by name)."""
+        s = scenario
+        return World(
+            grid=s.grid,
+            cell_size=float(s.cell_size),
+            control_period=float(s.control_period),
+            robots=tuple(
+                RobotSetup(
+                    id=int(r.id),
+                    start=(int(r.start[0]), int(r.start[1])),
+                    comm_range=float(r.comm_range),
+                )
+                for r in s.robots
+            ),
+            sensing=SensingSpec(
+                range=int(s.sensing.range),
+                false_positive=float(s.sensing.false_positive),
+                false_negative=float(s.sensing.false_negative),
+            ),
+            slip=float(s.motion.slip),
+            physics=physics or Physics(),
+            propositions=s.propositions() if hasattr(s, "propositions") else None,
+        )
+
+    # ---------------------------------------------------------------- construction
+
+    def _build_space(self) -> None:
+        cs = self.cell_size
+        space = pymunk.Space()
+        space.gravity = (0.0, 0.0)
+        space.damping = 1.0
+        space.iterations = self.physics.iterations
+        space.sleep_time_threshold = math.inf  # bodies never sleep: keeps stepping uniform
+        # Pymunk's defaults are in pixels (slop 0.1 would be a tenth of a 1 m cell): allow a
+        # tiny overlap only, and push overlapping bodies apart by half the overlap per substep.
+        space.collision_slop = self.physics.slop * cs
+        space.collision_bias = 0.5 ** (1.0 / self._dt)
+        static = space.static_body
+        segments = []
+        for (r0, c0), (r1, c1) in wall_segments(self.grid):
+            seg = pymunk.Segment(
+                static, (c0 * cs, r0 * cs), (c1 * cs, r1 * cs), self.physics.wall_radius * cs
+            )
+            seg.friction = 0.0
+            seg.elasticity = 0.0
+            segments.append(seg)
+        space.add(*segments)
+        self._bodies: dict[int, pymunk.Body] = {}
+        for r in self.robots:  # id order: the insertion order fixes the solver's order
+            body = pymunk.Body(mass=1.0, moment=math.inf)
+            body.position = self.centre(r.start)
+            shape = pymunk.Circle(body, self.physics.radius * cs)
+            shape.friction = 0.0
+            shape.elasticity = 0.0
+            space.add(body, shape)
+            self._bodies[r.id] = body
+        self.space = space
+
+    # ---------------------------------------------------------------- geometry
+
+    def centre(self, cell: Cell) -> tuple[float, float]:
+        """World coordinates ``(x, y)`` of a cell centre."""
+        return ((cell[1] + 0.5) * self.cell_size, (cell[0] + 0.5) * self.cell_size)
+
+    def cell_of(self, x: float, y: float) -> Cell:
+        """The grid cell holding the point ``(x, y)`` (clamped into the map)."""
+        row = min(max(math.floor(y / self.cell_size), 0), self.grid.rows - 1)
+        col = min(max(math.floor(x / self.cell_size), 0), self.grid.cols - 1)
+        return (row, col)
+
+    # ---------------------------------------------------------------- functional API
+
+    def reset(self, noise: Mapping[int, RobotNoise]) -> tuple[WorldState, tuple[Obs, ...]]:
+        """The state at tick 0 (bodies at their start centres) and its observations."""
+        if self._tick != 0:
+            raise RuntimeError("World.reset on a world that has stepped; build a fresh World")
+        state = WorldState(
+            tick=0,
+            time=0.0,
+            robots=tuple(
+                RobotState(id=r.id, cell=r.start, pose=(*self._round(self.centre(r.start)), 0.0))
+                for r in self.robots
+            ),
+        )
+        return state, self.observe(state, noise)
+
+    def step(
+        self,
+        state: WorldState,
+        actions: Mapping[int, str],
+        noise: Mapping[int, RobotNoise],
+        *,
+        fail: Collection[int] = (),
+        serve: Mapping[int, Sequence[str]] | None = None,
+    ) -> tuple[WorldState, tuple[Obs, ...]]:
+        """Apply one command per live robot for one control period; the new state and its obs.
+
+        ``fail`` lists robots declared failed now: they hold still from this tick on and need no
+        action. Every other live robot needs an action in ACTIONS. Slip draws one uniform per
+        live robot per tick from its motion generator, whatever the action, so the streams stay
+        aligned across command sequences.
+        """
+        if state.tick != self._tick:
+            raise RuntimeError(
+                f"World.step got the state of tick {state.tick}; the world is at {self._tick}"
+            )
+        serve = serve or {}
+        failed = {r.id for r in state.robots if r.failed} | set(fail)
+        targets: dict[int, tuple[float, float]] = {}
+        headings: dict[int, float] = {}
+        for r in state.robots:
+            if r.id in failed:
+                continue
+            action = actions.get(r.id)
+            if action not in ACTIONS:
+                raise ValueError(f"robot {r.id}: action {action!r} is not one of {ACTIONS}")
+            slipped = noise[r.id].motion.random() < self.slip
+            target = r.cell
+            if action in MOVES and not slipped:
+                dr, dc = MOVES[action]
+                target = (r.cell[0] + dr, r.cell[1] + dc)
+                headings[r.id] = HEADINGS[action]
+            targets[r.id] = self.centre(target)
+        for i in failed:
+            body = self._bodies[i]
+            if body.body_type != pymunk.Body.KINEMATIC:
+                # Kinematic with zero velocity: infinite mass, nothing pushes it, it never moves.
+                body.body_type = pymunk.Body.KINEMATIC
+            body.velocity = (0.0, 0.0)
+        self._run_controller(targets)
+        self._tick += 1
+        robots = []
+        for r in state.robots:
+            body = self._bodies[r.id]
+            x, y = body.position
+            cell = self.cell_of(x, y)
+            if not self.grid.free[cell]:
+                cell = r.cell  # cannot happen with the segment walls; keep the last free cell
+            served: tuple[str, ...] = ()
+            if r.id not in failed and actions.get(r.id) == "serve":
+                here = self.grid.labels_at(r.cell)
+                served = tuple(sorted(e for e in serve.get(r.id, ()) if e in here))
+            robots.append(
+                RobotState(
+                    id=r.id,
+                    cell=cell,
+                    pose=(*self._round((x, y)), headings.get(r.id, r.pose[2])),
+                    failed=r.id in failed,
+                    served=served,
+                )
+            )
+        new = WorldState(
+            tick=state.tick + 1,
+            time=(state.tick + 1) * self.control_period,
+            robots=tuple(robots),
+        )
+        return new, self.observe(new, noise)
+
+    def _run_controller(self, targets: Mapping[int, tuple[float, float]]) -> None:
+        """Fixed-dt substeps driving every live body to its target centre.
+
+        At ``replans`` evenly spaced substeps the controller sets each body's velocity to reach
+        its target at the end of the period (capped at max_speed); in between, pymunk's solver
+        alone changes it (contacts stop or deflect a body, zero elasticity). Chipmunk moves a body
+        with its velocity before it looks for contacts, so an unobstructed body covers exactly
+        ``velocity * remaining time``. Re-planning less often than every substep keeps the
+        Python cost per tick low: every pymunk property access costs microseconds.
+        """
+        dt = self._dt
+        n = self.physics.substeps
+        every = n // self.physics.replans
+        vmax = self._vmax
+        step = self.space.step
+        drive = [(self._bodies[i], tx, ty) for i, (tx, ty) in targets.items()]
+        for k in range(n):
+            if k % every == 0:
+                remaining = (n - k) * dt
+                for body, tx, ty in drive:
+                    x, y = body.position
+                    vx = (tx - x) / remaining
+                    vy = (ty - y) / remaining
+                    speed = math.hypot(vx, vy)
+                    if speed > vmax:
+                        vx *= vmax / speed
+                        vy *= vmax / speed
+                    body.velocity = (vx, vy)
+            step(dt)
+
+    def observe(self, state: WorldState, noise: Mapping[int, RobotNoise]) -> tuple[Obs, ...]:
+        """One ``Obs`` per live robot (id order): pose, cell, readings, neighbours, failed."""
+        cells = {r.id: r.cell for r in state.robots}
+        failed = state.failed
+        near = neighbours(cells, self._comm, failed)
+        out = []
+        for r in state.robots:
+            if r.failed:
+                continue
+            out.append(
+                unchecked(
+                    Obs,
+                    tick=state.tick,
+                    robot=r.id,
+                    pose=r.pose,
+                    cell=r.cell,
+                    readings=self.sensor.read(r.cell, noise[r.id].sensing),
+                    neighbours=near[r.id],
+                    served=r.served,
+                    doors=(),
+                    failed=failed,
+                )
+            )
+        return tuple(out)
+
+    @staticmethod
+    def _round(xy: tuple[float, float]) -> tuple[float, float]:
+        return (round(float(xy[0]), POSE_DIGITS), round(float(xy[1]), POSE_DIGITS))
