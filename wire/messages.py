@@ -84,7 +84,7 @@ class Meta(_Validated):
     wall_started: float
     # Added to ARCHITECTURE.md's list: simulated seconds per tick, so that a log's
     # log_time (simulated ns) is tick * control_period without parsing the scenario.
-    control_period: float = 0.1
+    control_period: float
 
 
 @dataclasses.dataclass(**_FROZEN)

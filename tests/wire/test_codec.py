@@ -69,7 +69,14 @@ def test_wall_fields_are_exactly_the_wall_prefixed_ones():
     assert "wall_planning_ms" not in stripped
     assert set(stripped) == {f.name for f in dataclasses.fields(Status)} - {"wall_planning_ms"}
     meta = Meta(
-        run_id="r", name="n", seed=1, scenario="", robots=(0,), versions={}, wall_started=1.0
+        run_id="r",
+        name="n",
+        seed=1,
+        scenario="",
+        robots=(0,),
+        versions={},
+        wall_started=1.0,
+        control_period=0.5,
     )
     assert "wall_started" not in strip_wall(json.loads(encode(meta)))
     obs = Obs(tick=0, robot=0, pose=(0.0, 0.0, 0.0), cell=(0, 0))
