@@ -7,17 +7,19 @@ Method (docs/logic.md, after Bacchus & Kabanza 1998):
    sub-formulas), with absorbed and contradictory terms removed. Atom sets are finite, so the
    residuals are too.
 2. Successors are computed over letter classes, not letters: every atom is expanded into its
-   "now / next" form (``F f = f | X F f``, ``f U g = g | (f & X(f U g))``), and the state is
-   split on one proposition at a time (Shannon cofactors), only while some literal still
-   mentions a proposition. Each leaf of that decision tree is a cube of letters with one
-   successor residual; propositions that do not matter never multiply the work.
+   "now / next" form (``F f = f | X F f``, ``f U g = g | (f & X(f U g))``): cubes of literals,
+   each with the residual obligation it leaves. An atom's successor table is built once, over
+   the valuations of its own *support* (the propositions its "now" part reads), and a state's
+   table over the valuations of the union of its atoms' supports, by folding the atoms' tables
+   with cached ``and``/``or`` of interned residuals (vectorised with numpy). Propositions that
+   do not matter to a residual never multiply the work; the full 2^AP row is a gather at the end.
 3. Progression reaches ``true`` exactly on informative prefixes. A prefix is *good* (every
    infinite extension satisfies the formula) when its residual is valid; for a co-safe residual
    that holds iff every infinite path from its state reaches ``true``. That set is the least
    fixpoint ``Good = {true} ∪ {q : every successor of q is in Good}``.
-4. Good states become the accepting set and the DFA is minimised (Moore refinement in
-   ``DFA.minimize``); all good states collapse into one accepting sink, and the states that cannot
-   reach it are the rejecting (bad) ones.
+4. Good states become the accepting set and the DFA is minimised (Moore refinement, numbered
+   breadth-first exactly as ``DFA.minimize`` numbers it); all good states collapse into one
+   accepting sink, and the states that cannot reach it are the rejecting (bad) ones.
 """
 
 from __future__ import annotations
@@ -30,6 +32,8 @@ from agents.errors import TlswarmError
 from agents.logic.dfa import DFA
 from agents.logic.parser import parse
 from agents.logic.syntax import (
+    FALSE,
+    TRUE,
     And,
     Const,
     Eventually,
@@ -48,45 +52,114 @@ __all__ = ["MAX_PROPOSITIONS", "MAX_STATES", "TranslationError", "build_dfa", "t
 MAX_PROPOSITIONS = 16
 #: Residual states explored before giving up (the DFA may be exponential in the formula).
 MAX_STATES = 50_000
-
-_TRUE = -2  # cofactor results that are not expansion ids
-_FALSE = -1
+#: Letter-table cells (states x 2^k) we are willing to allocate for the result (int32 each).
+MAX_CELLS = 1 << 25
 
 Term = frozenset[int]  # a conjunction of atom ids
 Dnf = frozenset[Term]  # a disjunction of terms; frozenset() is false, {frozenset()} is true
 _DNF_TRUE: Dnf = frozenset({frozenset()})
 _DNF_FALSE: Dnf = frozenset()
+TRUE_ID = 0  # interned ids of the two constant residuals
+FALSE_ID = 1
+_SHIFT = 32
 
 
 class TranslationError(TlswarmError):
     """A formula whose automaton is too large to build (too many propositions or states)."""
 
 
+def _implies(x: Formula, y: Formula, memo: dict[tuple[Formula, Formula], bool]) -> bool:
+    """A sound syntactic test of x ⊨ y (on infinite words); False means "not shown"."""
+    key = (x, y)
+    r = memo.get(key)
+    if r is None:
+        memo[key] = False  # guards against re-entry; the rules only recurse on sub-formulas
+        r = _implies_rules(x, y, memo)
+        memo[key] = r
+    return r
+
+
+def _implies_rules(x: Formula, y: Formula, memo: dict) -> bool:
+    if x in (y, FALSE) or y == TRUE:
+        return True
+    if isinstance(y, Const) or x == TRUE:
+        return False
+    if isinstance(x, Or):
+        return all(_implies(a, y, memo) for a in x.args)
+    if isinstance(y, And):
+        return all(_implies(x, b, memo) for b in y.args)
+    if isinstance(x, And) and any(_implies(a, y, memo) for a in x.args):
+        return True
+    if isinstance(y, Or):
+        return any(_implies(x, b, memo) for b in y.args)
+    if isinstance(y, Eventually):  # x ⊨ g gives x ⊨ F g; F and U both imply F of their goal
+        return (
+            _implies(x, y.arg, memo)
+            or (isinstance(x, Eventually) and _implies(x.arg, y.arg, memo))
+            or (isinstance(x, Until) and _implies(x.right, y.arg, memo))
+        )
+    if isinstance(y, Until):  # x ⊨ g gives x ⊨ f U g; U is monotone in both arguments
+        return _implies(x, y.right, memo) or (
+            isinstance(x, Until)
+            and _implies(x.left, y.left, memo)
+            and _implies(x.right, y.right, memo)
+        )
+    if isinstance(y, Next):
+        return isinstance(x, Next) and _implies(x.arg, y.arg, memo)
+    return False
+
+
+def _spread(mask: int) -> np.ndarray:
+    """All letters whose set bits lie within ``mask``, in the order of their compressed index."""
+    bits = [1 << i for i in range(mask.bit_length()) if mask >> i & 1]
+    letters = np.zeros(1, dtype=np.int64)
+    for b in bits:  # index j has bit b set iff bit (position of b in mask) of j is set
+        letters = np.concatenate([letters, letters | b])
+    return letters
+
+
+def _compress(letters: np.ndarray, mask: int) -> np.ndarray:
+    """For each letter, its index among the valuations of the bits in ``mask`` (see _spread)."""
+    index = np.zeros(letters.shape, dtype=np.int64)
+    j = 0
+    for i in range(mask.bit_length()):
+        if mask >> i & 1:
+            index |= ((letters >> i) & 1) << j
+            j += 1
+    return index
+
+
 class _Translator:
-    """One translation: interning tables for atoms and expansions, then the residual search."""
+    """One translation: interned atoms and residuals, cached successor tables and operations."""
 
     def __init__(self, props: tuple[str, ...]) -> None:
-        self.props = props
         self.bit = {p: 1 << i for i, p in enumerate(props)}
         # Atoms: non-Boolean formulas (literals, X, F, U) by id.
         self.atom_id: dict[Formula, int] = {}
         self.atoms: list[Formula] = []
         self.atom_pos: list[int] = []  # literal bit when the atom is a proposition
         self.atom_neg: list[int] = []  # literal bit when the atom is a negated proposition
-        self.atom_exp: list[int | None] = []  # expansion id (or _TRUE/_FALSE), lazily
-        # Payloads of X obligations: formulas, with their DNF over atom ids.
-        self.payload_id: dict[Formula, int] = {}
-        self.payload_dnf: list[Dnf] = []
-        # Expansions: frozensets of (pos_bits, neg_bits, frozenset of payload ids).
-        self.exp_id: dict[frozenset, int] = {}
-        self.exps: list[frozenset] = []
-        self.exp_lits: list[int] = []
-        self.cofactor_cache: dict[tuple[int, int, bool], int] = {}
-        self.exp_dnf_cache: dict[int, Dnf] = {}
-        self.leaf_cache: dict[frozenset, Dnf] = {}
-        self.dnf_cache: dict[Formula, Dnf] = {}
+        self.atom_table: list[tuple[int, np.ndarray] | None] = []  # (support, successor ids)
+        # Residuals: canonical DNFs over atom ids, interned.
+        self.dnf_id: dict[Dnf, int] = {}
+        self.dnfs: list[Dnf] = []
+        assert self.intern(_DNF_TRUE) == TRUE_ID and self.intern(_DNF_FALSE) == FALSE_ID
+        self.formula_cache: dict[Formula, int] = {}
+        self.and_cache: dict[tuple[int, int], int] = {}
+        self.or_cache: dict[tuple[int, int], int] = {}
+        self.compress_cache: dict[tuple[int, int], np.ndarray] = {}
+        self.implies_cache: dict[tuple[int, int], bool] = {}
+        self.formula_implies: dict[tuple[Formula, Formula], bool] = {}
 
-    # -- atoms and DNF over atoms -------------------------------------------------------
+    # -- residuals ---------------------------------------------------------------------
+    def intern(self, d: Dnf) -> int:
+        i = self.dnf_id.get(d)
+        if i is None:
+            i = len(self.dnfs)
+            self.dnf_id[d] = i
+            self.dnfs.append(d)
+        return i
+
     def atom(self, f: Formula) -> int:
         i = self.atom_id.get(f)
         if i is None:
@@ -95,26 +168,8 @@ class _Translator:
             self.atoms.append(f)
             self.atom_pos.append(self.bit[f.name] if isinstance(f, Prop) else 0)
             self.atom_neg.append(self.bit[f.name] if isinstance(f, NotProp) else 0)
-            self.atom_exp.append(None)
+            self.atom_table.append(None)
         return i
-
-    def dnf(self, f: Formula) -> Dnf:
-        """The canonical DNF of ``f`` over atom ids."""
-        cached = self.dnf_cache.get(f)
-        if cached is not None:
-            return cached
-        if isinstance(f, Const):
-            result = _DNF_TRUE if f.value else _DNF_FALSE
-        elif isinstance(f, Or):
-            result = self.absorb(t for a in f.args for t in self.dnf(a))
-        elif isinstance(f, And):
-            result = _DNF_TRUE
-            for a in f.args:
-                result = self.product(result, self.dnf(a))
-        else:
-            result = frozenset({frozenset({self.atom(f)})})
-        self.dnf_cache[f] = result
-        return result
 
     def consistent(self, term: Term) -> bool:
         pos = neg = 0
@@ -123,214 +178,259 @@ class _Translator:
             neg |= self.atom_neg[a]
         return not pos & neg
 
-    def absorb(self, terms) -> Dnf:
-        """Drop contradictory terms and terms that contain another term (t | (t & u) = t)."""
-        unique = sorted({t for t in terms if self.consistent(t)}, key=len)
+    def atom_implies(self, a: int, b: int) -> bool:
+        key = (a, b)
+        r = self.implies_cache.get(key)
+        if r is None:
+            r = a == b or _implies(self.atoms[a], self.atoms[b], self.formula_implies)
+            self.implies_cache[key] = r
+        return r
+
+    def term_implies(self, t: Term, u: Term) -> bool:
+        """Sound (not complete) test of t ⊨ u: every atom of ``u`` follows from one of ``t``."""
+        return u <= t or all(any(self.atom_implies(x, y) for x in t) for y in u)
+
+    def reduce_term(self, term: Term) -> Term:
+        """Drop atoms implied by another atom of the conjunction (``g & (f U g)`` = ``g``)."""
+        if len(term) < 2:
+            return term
+        kept: list[int] = []
+        for a in sorted(term):
+            if not any(self.atom_implies(k, a) for k in kept):
+                kept.append(a)
+        # Implications left among ``kept`` run from later to earlier atoms only, so dropping
+        # every atom implied by another keeps at least one atom of every chain.
+        return frozenset(
+            a for a in kept if not any(o != a and self.atom_implies(o, a) for o in kept)
+        )
+
+    def absorb(self, terms) -> int:
+        """Intern the DNF of ``terms`` minus contradictory and absorbed terms.
+
+        A term is absorbed when it implies another one (``t | t & u`` = ``t``, and by the atom
+        implications of :func:`_implies`, e.g. ``g | f U g`` = ``f U g``). This is what keeps
+        residuals of nested untils from multiplying into equivalent disjunctions.
+        """
+        unique = sorted(
+            {self.reduce_term(t) for t in terms if self.consistent(t)},
+            key=lambda t: (len(t), sorted(t)),
+        )
         if unique and not unique[0]:
-            return _DNF_TRUE
+            return TRUE_ID
         kept: list[Term] = []
         for t in unique:
-            if not any(k <= t for k in kept):
+            if not any(self.term_implies(t, k) for k in kept):
                 kept.append(t)
-        return frozenset(kept)
+        final = frozenset(
+            t for t in kept if not any(o is not t and self.term_implies(t, o) for o in kept)
+        )
+        return self.intern(final)
 
-    def product(self, d1: Dnf, d2: Dnf) -> Dnf:
-        if d1 == _DNF_TRUE:
-            return d2
-        if d2 == _DNF_TRUE:
-            return d1
-        return self.absorb(t1 | t2 for t1 in d1 for t2 in d2)
+    def conj(self, i: int, j: int) -> int:
+        if i in (TRUE_ID, j) or j == FALSE_ID:
+            return j
+        if j == TRUE_ID or i == FALSE_ID:
+            return i
+        key = (i, j) if i < j else (j, i)
+        r = self.and_cache.get(key)
+        if r is None:
+            r = self.absorb(t1 | t2 for t1 in self.dnfs[i] for t2 in self.dnfs[j])
+            self.and_cache[key] = r
+        return r
 
-    # -- expansions: the "now" literals and "next" obligations of an atom ----------------
-    def payload(self, f: Formula) -> int:
-        i = self.payload_id.get(f)
-        if i is None:
-            i = len(self.payload_dnf)
-            self.payload_id[f] = i
-            self.payload_dnf.append(self.dnf(f))
-        return i
+    def disj(self, i: int, j: int) -> int:
+        if i in (FALSE_ID, j) or j == TRUE_ID:
+            return j
+        if j == FALSE_ID or i == TRUE_ID:
+            return i
+        key = (i, j) if i < j else (j, i)
+        r = self.or_cache.get(key)
+        if r is None:
+            r = self.absorb(self.dnfs[i] | self.dnfs[j])
+            self.or_cache[key] = r
+        return r
 
-    def expand(self, f: Formula) -> set[tuple[int, int, frozenset[int]]]:
-        """``f`` as a set of (positive literals, negative literals, X obligations) terms."""
+    def formula(self, f: Formula) -> int:
+        """The interned residual (canonical DNF) of a formula."""
+        r = self.formula_cache.get(f)
+        if r is None:
+            if isinstance(f, Const):
+                r = TRUE_ID if f.value else FALSE_ID
+            elif isinstance(f, Or | And):
+                op = self.disj if isinstance(f, Or) else self.conj
+                r = self.formula(f.args[0])
+                for a in f.args[1:]:
+                    r = op(r, self.formula(a))
+            else:
+                r = self.intern(frozenset({frozenset({self.atom(f)})}))
+            self.formula_cache[f] = r
+        return r
+
+    # -- expansions: "now" literal cubes with the residual each leaves for "next" ----------
+    def expand(self, f: Formula) -> set[tuple[int, int, int]]:
+        """``f`` as a set of (positive literal bits, negative literal bits, next residual)."""
         if isinstance(f, Const):
-            return {(0, 0, frozenset())} if f.value else set()
+            return {(0, 0, TRUE_ID)} if f.value else set()
         if isinstance(f, Prop):
-            return {(self.bit[f.name], 0, frozenset())}
+            return {(self.bit[f.name], 0, TRUE_ID)}
         if isinstance(f, NotProp):
-            return {(0, self.bit[f.name], frozenset())}
+            return {(0, self.bit[f.name], TRUE_ID)}
         if isinstance(f, Or):
             return set().union(*(self.expand(a) for a in f.args))
         if isinstance(f, And):
-            result = {(0, 0, frozenset())}
+            result = {(0, 0, TRUE_ID)}
             for a in f.args:
-                result = _cross(result, self.expand(a))
+                result = self.cross(result, self.expand(a))
             return result
         if isinstance(f, Next):
-            return {(0, 0, frozenset({self.payload(f.arg)}))}
-        if isinstance(f, Eventually):
-            return self.expand(f.arg) | {(0, 0, frozenset({self.payload(f)}))}
-        if isinstance(f, Until):
-            stay = _cross(self.expand(f.left), {(0, 0, frozenset({self.payload(f)}))})
+            return {(0, 0, self.formula(f.arg))}
+        if isinstance(f, Eventually):  # F f = f | X F f
+            return self.expand(f.arg) | {(0, 0, self.formula(f))}
+        if isinstance(f, Until):  # f U g = g | (f & X(f U g))
+            stay = self.cross(self.expand(f.left), {(0, 0, self.formula(f))})
             return self.expand(f.right) | stay
         raise TypeError(f"not an scLTL formula: {f!r}")  # pragma: no cover
 
-    def intern_exp(self, triples) -> int:
-        exp = frozenset(triples)
-        if not exp:
-            return _FALSE
-        if (0, 0, frozenset()) in exp:
-            return _TRUE
-        i = self.exp_id.get(exp)
-        if i is None:
-            i = len(self.exps)
-            self.exp_id[exp] = i
-            self.exps.append(exp)
-            lits = 0
-            for p, n, _ in exp:
-                lits |= p | n
-            self.exp_lits.append(lits)
-        return i
-
-    def atom_expansion(self, a: int) -> int:
-        e = self.atom_exp[a]
-        if e is None:
-            e = self.intern_exp(self.expand(self.atoms[a]))
-            self.atom_exp[a] = e
-        return e
-
-    def cofactor(self, e: int, bit: int, value: bool) -> int:
-        """Expansion ``e`` with the proposition ``bit`` fixed to ``value``."""
-        key = (e, bit, value)
-        r = self.cofactor_cache.get(key)
-        if r is None:
-            if value:
-                triples = ((p & ~bit, n, x) for p, n, x in self.exps[e] if not n & bit)
-            else:
-                triples = ((p, n & ~bit, x) for p, n, x in self.exps[e] if not p & bit)
-            r = self.intern_exp(triples)
-            self.cofactor_cache[key] = r
-        return r
-
-    def exp_dnf(self, e: int) -> Dnf:
-        """The residual of a literal-free expansion: OR over terms of AND of their payloads."""
-        d = self.exp_dnf_cache.get(e)
-        if d is None:
-            parts = []
-            for _, _, obligations in self.exps[e]:
-                conj = _DNF_TRUE
-                for pid in obligations:
-                    conj = self.product(conj, self.payload_dnf[pid])
-                parts.append(conj)
-            d = self.absorb(t for part in parts for t in part)
-            self.exp_dnf_cache[e] = d
-        return d
-
-    # -- one state's transitions -------------------------------------------------------
-    def node_of(self, state: Dnf) -> frozenset[frozenset[int]] | Dnf:
-        """The state as OR of ANDs of expansion ids (or the DNF constant it reduces to)."""
-        terms = set()
-        for term in state:
-            exps = set()
-            for a in term:
-                e = self.atom_expansion(a)
-                if e == _FALSE:
-                    break
-                if e != _TRUE:
-                    exps.add(e)
-            else:
-                if not exps:
-                    return _DNF_TRUE
-                terms.add(frozenset(exps))
-        return frozenset(terms) if terms else _DNF_FALSE
-
-    def leaf(self, node: frozenset[frozenset[int]]) -> Dnf:
-        d = self.leaf_cache.get(node)
-        if d is None:
-            parts = []
-            for term in node:
-                conj = _DNF_TRUE
-                for e in term:
-                    conj = self.product(conj, self.exp_dnf(e))
-                    if not conj:
-                        break
-                parts.append(conj)
-            d = self.absorb(t for part in parts for t in part)
-            self.leaf_cache[node] = d
-        return d
-
-    def transitions(self, state: Dnf) -> list[tuple[int, int, Dnf]]:
-        """Cubes ``(mask, value, successor)`` partitioning the letters read in ``state``."""
-        out: list[tuple[int, int, Dnf]] = []
-        start = self.node_of(state) if state not in (_DNF_TRUE, _DNF_FALSE) else state
-        stack: list[tuple[frozenset, int, int]] = [(start, 0, 0)]
-        while stack:
-            node, mask, value = stack.pop()
-            if node == _DNF_TRUE or not node:
-                out.append((mask, value, node if node else _DNF_FALSE))
-                continue
-            lits = 0
-            for term in node:
-                for e in term:
-                    lits |= self.exp_lits[e]
-            if not lits:
-                out.append((mask, value, self.leaf(node)))
-                continue
-            bit = lits & -lits  # split on the lowest proposition that still matters
-            for val in (True, False):
-                stack.append((self._split(node, bit, val), mask | bit, value | (bit if val else 0)))
+    def cross(self, a: set, b: set) -> set:
+        """Conjunction of two expansions, dropping cubes that need both ``p`` and ``!p``."""
+        out = set()
+        for p1, n1, x1 in a:
+            for p2, n2, x2 in b:
+                p, n = p1 | p2, n1 | n2
+                if not p & n:
+                    x = self.conj(x1, x2)
+                    if x != FALSE_ID:
+                        out.add((p, n, x))
         return out
 
-    def _split(self, node: frozenset[frozenset[int]], bit: int, val: bool) -> frozenset:
-        terms = set()
-        for term in node:
-            exps = set()
-            for e in term:
-                if self.exp_lits[e] & bit:
-                    e = self.cofactor(e, bit, val)
-                    if e == _FALSE:
-                        break
-                    if e == _TRUE:
-                        continue
-                exps.add(e)
-            else:
-                if not exps:
-                    return _DNF_TRUE
-                terms.add(frozenset(exps))
-        return frozenset(terms) if terms else _DNF_FALSE
+    def atom_successors(self, a: int) -> tuple[int, np.ndarray]:
+        """(support, table): the atom's residual for each valuation of its support."""
+        entry = self.atom_table[a]
+        if entry is None:
+            cubes = self.expand(self.atoms[a])
+            support = 0
+            for p, n, _ in cubes:
+                support |= p | n
+            letters = _spread(support)
+            table = np.full(letters.size, FALSE_ID, dtype=np.int64)
+            for p, n, x in sorted(cubes):
+                hit = ((letters & p) == p) & ((letters & n) == 0)
+                table = self.fold(self.disj, table, np.where(hit, x, FALSE_ID))
+            entry = (support, table)
+            self.atom_table[a] = entry
+        return entry
+
+    def fold(self, op, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """Element-wise ``op`` of two residual tables, calling ``op`` once per distinct pair."""
+        codes = (left << _SHIFT) | right
+        uniq, inverse = np.unique(codes, return_inverse=True)
+        mask = (1 << _SHIFT) - 1
+        values = np.fromiter(
+            (op(int(c) >> _SHIFT, int(c) & mask) for c in uniq), dtype=np.int64, count=uniq.size
+        )
+        return values[inverse.ravel()]
+
+    def index(self, outer: int, inner: int) -> np.ndarray:
+        """Map valuations of ``outer`` bits to valuations of its sub-mask ``inner``."""
+        key = (outer, inner)
+        m = self.compress_cache.get(key)
+        if m is None:
+            # Work on local indices: bit j of a local index is the j-th set bit of ``outer``.
+            local = np.arange(1 << outer.bit_count(), dtype=np.int64)
+            outer_bits = [i for i in range(outer.bit_length()) if outer >> i & 1]
+            m = np.zeros_like(local)
+            j = 0
+            for pos, i in enumerate(outer_bits):
+                if inner >> i & 1:
+                    m |= ((local >> pos) & 1) << j
+                    j += 1
+            self.compress_cache[key] = m
+        return m
+
+    def successors(self, state: int) -> tuple[int, np.ndarray]:
+        """(support, table): the successor residual of ``state`` per valuation of its support."""
+        if state in (TRUE_ID, FALSE_ID):
+            return 0, np.array([state], dtype=np.int64)
+        dnf = self.dnfs[state]
+        support = 0
+        for term in dnf:
+            for a in term:
+                support |= self.atom_successors(a)[0]
+        size = 1 << support.bit_count()
+        result = np.full(size, FALSE_ID, dtype=np.int64)
+        for term in sorted(dnf, key=sorted):
+            row = np.full(size, TRUE_ID, dtype=np.int64)
+            for a in sorted(term):
+                sub, table = self.atom_successors(a)
+                row = self.fold(self.conj, row, table[self.index(support, sub)])
+                if not (row != FALSE_ID).any():
+                    break
+            result = self.fold(self.disj, result, row)
+        return support, result
 
 
-def _cross(a: set, b: set) -> set:
-    """Conjunction of two expansion term sets, dropping terms that need ``p`` and ``!p``."""
-    out = set()
-    for p1, n1, x1 in a:
-        for p2, n2, x2 in b:
-            p, n = p1 | p2, n1 | n2
-            if not p & n:
-                out.add((p, n, x1 | x2))
-    return out
-
-
-def _good_states(successors: list[set[int]], true_state: int | None) -> set[int]:
+def _good_states(successors: list[np.ndarray], true_state: int | None) -> np.ndarray:
     """Least fixpoint of Good = {true} ∪ {q : all successors in Good} (backward counting)."""
+    good = np.zeros(len(successors), dtype=bool)
     if true_state is None:
-        return set()
+        return good
     preds: list[list[int]] = [[] for _ in successors]
-    pending = [len(s) for s in successors]
+    pending = [int(s.size) for s in successors]
     for q, succ in enumerate(successors):
-        for r in succ:
+        for r in succ.tolist():
             preds[r].append(q)
-    good = {true_state}
+    good[true_state] = True
     queue = [true_state]
     while queue:
         r = queue.pop()
         for q in preds[r]:
-            if q in good:
+            if good[q]:
                 continue
             pending[q] -= 1
             if pending[q] == 0:
-                good.add(q)
+                good[q] = True
                 queue.append(q)
     return good
+
+
+def _minimise(delta: np.ndarray, accepting: np.ndarray) -> tuple[np.ndarray, list[int]]:
+    """Moore refinement from initial state 0, renumbered breadth-first like ``DFA.minimize``.
+
+    Rows of successor blocks are compared as bytes in a dict, which is much faster than
+    sorting them when there are 2**k columns; the BFS numbering (successors in letter order)
+    is the same as ``DFA.minimize``'s, so the result equals ``DFA(...).minimize()``.
+    """
+    block = accepting.astype(np.int32)
+    count = len(set(block.tolist()))
+    while True:
+        sig = np.ascontiguousarray(np.concatenate([block[:, None], block[delta]], axis=1))
+        ids: dict[bytes, int] = {}
+        new = np.fromiter(
+            (ids.setdefault(row.tobytes(), len(ids)) for row in sig),
+            dtype=np.int32,
+            count=sig.shape[0],
+        )
+        block = new
+        if len(ids) == count:
+            break
+        count = len(ids)
+    rep = np.zeros(count, dtype=np.int64)
+    rep[block] = np.arange(block.size)
+    quotient = block[delta[rep]]
+    start = int(block[0])
+    position = {start: 0}
+    order = [start]
+    for b in order:
+        succ, first = np.unique(quotient[b], return_index=True)
+        for c in succ[np.argsort(first, kind="stable")].tolist():
+            if c not in position:
+                position[c] = len(order)
+                order.append(c)
+    inverse = np.empty(count, dtype=np.int64)
+    inverse[np.array(order)] = np.arange(count)
+    new_delta = inverse[quotient[np.array(order)]]
+    accepting_blocks = sorted({int(inverse[block[q]]) for q in np.flatnonzero(accepting)})
+    return new_delta, accepting_blocks
 
 
 def to_dfa(
@@ -342,8 +442,9 @@ def to_dfa(
     """The minimal complete DFA over 2^AP accepting exactly the good prefixes of ``formula``.
 
     AP is the sorted union of the formula's propositions and ``propositions``; letters are
-    bitmasks over AP (see :class:`~agents.logic.dfa.DFA`). The one accepting state is the
-    good sink; ``DFA.rejecting`` holds the bad states (no good prefix reachable).
+    bitmasks over AP (see :class:`~agents.logic.dfa.DFA`). The one accepting state (if any) is
+    the good sink; ``DFA.rejecting`` holds the bad states (no good prefix reachable). States
+    are numbered breadth-first from the initial state 0, so ``to_dfa(f) == to_dfa(f).minimize()``.
     """
     f = parse(formula) if isinstance(formula, str) else formula
     if not isinstance(f, Formula):
@@ -356,35 +457,44 @@ def to_dfa(
             f"(the letter table has 2**k columns)"
         )
     tr = _Translator(props)
-    letters = np.arange(1 << len(props), dtype=np.int64)
-    initial = tr.dnf(f)
-    index: dict[Dnf, int] = {initial: 0}
-    order: list[Dnf] = [initial]
-    rows: list[np.ndarray] = []
-    successors: list[set[int]] = []
-    for state in order:  # ``order`` grows while we walk it: breadth-first exploration
-        row = np.empty(letters.size, dtype=np.int32)
-        succ_ids: set[int] = set()
-        for mask, value, succ in tr.transitions(state):
-            j = index.get(succ)
+    initial = tr.formula(f)
+    number: dict[int, int] = {initial: 0}  # residual id -> state number
+    order: list[int] = [initial]
+    local: list[tuple[int, np.ndarray]] = []
+    distinct: list[np.ndarray] = []
+    for residual in order:  # ``order`` grows while we walk it: breadth-first exploration
+        support, table = tr.successors(residual)
+        succ, inverse = np.unique(table, return_inverse=True)
+        ids = []
+        for r in succ.tolist():
+            j = number.get(r)
             if j is None:
                 j = len(order)
                 if j >= max_states:
                     raise TranslationError(
                         f"the automaton of {str(f)!r} has more than {max_states} states"
                     )
-                index[succ] = j
-                order.append(succ)
-            succ_ids.add(j)
-            if mask == 0:
-                row[:] = j
-            else:
-                row[(letters & mask) == value] = j
-        rows.append(row)
-        successors.append(succ_ids)
-    good = _good_states(successors, index.get(_DNF_TRUE))
-    dfa = DFA(propositions=props, delta=np.stack(rows), initial=0, accepting=good)
-    return dfa.minimize()
+                number[r] = j
+                order.append(r)
+            ids.append(j)
+        ids_arr = np.array(ids, dtype=np.int64)
+        local.append((support, ids_arr[inverse.ravel()]))
+        distinct.append(ids_arr)
+    n, width = len(order), 1 << len(props)
+    if n * width > MAX_CELLS:
+        raise TranslationError(
+            f"the automaton of {str(f)!r} has {n} states x {width} letters, too large a table"
+        )
+    letters = np.arange(width, dtype=np.int64)
+    full_index: dict[int, np.ndarray] = {}
+    delta = np.empty((n, width), dtype=np.int32)
+    for q, (support, row) in enumerate(local):
+        if support not in full_index:
+            full_index[support] = _compress(letters, support)
+        delta[q] = row[full_index[support]]
+    good = _good_states(distinct, number.get(TRUE_ID))
+    new_delta, accepting = _minimise(delta, good)
+    return DFA(propositions=props, delta=new_delta, initial=0, accepting=accepting)
 
 
 def build_dfa(text: str) -> DFA:
