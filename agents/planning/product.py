@@ -23,8 +23,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import dijkstra
 
 from agents.errors import TlswarmError
 from agents.logic.dfa import DFA
@@ -104,7 +102,7 @@ class ProductPlanner:
         self.rejecting = np.zeros(n_q, dtype=bool)
         self.rejecting[list(dfa.rejecting)] = True
         self._label_of = ts.label_of
-        self._product: sp.csr_matrix | None = None
+        self._product: Any = None  # scipy.sparse.csr_matrix, built on first weighted query
 
     # -- public queries ---------------------------------------------------------------------
     def initial_dfa_state(self, start: Any) -> int:
@@ -230,7 +228,11 @@ class ProductPlanner:
             frontier = new[~done]
         return dist, parent, goal
 
-    def _product_matrix(self) -> sp.csr_matrix:
+    def _product_matrix(self) -> Any:
+        # scipy is imported only here: unit-cost planning (every robot tick) does not need it,
+        # and it costs a robot process tens of megabytes and a second of start-up.
+        import scipy.sparse as sp
+
         if self._product is None:
             ts, n_q = self.ts, self._n_q
             assert ts.weights is not None
@@ -263,6 +265,8 @@ class ProductPlanner:
             dist = np.full(size, np.inf)
             dist[src] = 0.0
             return dist, np.full(size, -1, dtype=np.int64), src
+        from scipy.sparse.csgraph import dijkstra
+
         dist, pred = dijkstra(self._product_matrix(), indices=src, return_predecessors=True)
         parent = np.where(pred < 0, -1, pred).astype(np.int64)
         goals = np.flatnonzero(self.accepting[np.arange(size) % n_q] & np.isfinite(dist))

@@ -16,7 +16,7 @@ from agents.planning.explore import Decision, ExploreError, Knowledge, decide
 from agents.planning.grid import Grid
 from agents.planning.product import plan, plan_from
 from agents.planning.transition_system import TransitionSystem
-from tests.agents.planning.test_product import random_grid
+from tests.agents.planning.test_product import random_grid, random_text
 
 
 class LocalMonitor:
@@ -92,20 +92,6 @@ def check_sound(world: Grid, dfa: DFA, outcome: str, trail, q: int) -> None:
         assert not plan_from(TransitionSystem.from_grid(world), dfa, trail[-1], q).satisfiable
 
 
-def _text(rng: np.random.Generator, props: str, depth: int, positive: bool) -> str:
-    """A random formula as text; ``positive`` uses only F, &, | over atoms."""
-    if depth == 0 or rng.random() < 0.3:
-        p = str(rng.choice(list(props)))
-        return f"!{p}" if not positive and rng.random() < 0.3 else p
-    ops = ["F", "&", "|"] if positive else ["F", "&", "|", "X", "U"]
-    op = str(rng.choice(ops))
-    if op in ("F", "X"):
-        return f"{op} ({_text(rng, props, depth - 1, positive)})"
-    a = _text(rng, props, depth - 1, positive)
-    b = _text(rng, props, depth - 1, positive)
-    return f"({a}) {op} ({b})"
-
-
 def insertion_closed_tasks(rng: np.random.Generator, count: int) -> list[DFA]:
     """Fixed tasks plus random ``F (positive)``: good prefixes closed under inserting letters."""
     fixed = [
@@ -115,7 +101,7 @@ def insertion_closed_tasks(rng: np.random.Generator, count: int) -> list[DFA]:
         "true U (b & F a)",
         "F ((a | b) & F (c & F d))",
     ]
-    texts = fixed + [f"F ({_text(rng, 'abcd', 3, True)})" for _ in range(count)]
+    texts = fixed + [f"F ({random_text(rng, 'abcd', 3, True)})" for _ in range(count)]
     return [to_dfa(t) for t in texts]
 
 
@@ -123,7 +109,7 @@ def arbitrary_tasks(rng: np.random.Generator, count: int) -> list[DFA]:
     fixed = ["(!a U c) | (!b U d)", "!a U b", "F (a & X b)", "(!c U a) & F c", "X X c"]
     out = [to_dfa(t) for t in fixed]
     while len(out) < len(fixed) + count:
-        dfa = to_dfa(_text(rng, "abcd", 3, False))
+        dfa = to_dfa(random_text(rng, "abcd", 3, False))
         if dfa.num_states > 1:  # skip tasks that are trivially true or false
             out.append(dfa)
     return out
@@ -201,11 +187,11 @@ def test_complete_and_sound_on_insertion_closed_tasks() -> None:
         dfa = tasks[trial % len(tasks)]
         radius = 1 + trial % 2
         outcome, trail, q, _ = simulate(world, dfa, start, radius)
-        assert outcome != "undecided", (trial, world.to_text())
+        assert outcome != "undecided", (trial, world.torandom_text())
         check_sound(world, dfa, outcome, trail, q)
         full = plan(TransitionSystem.from_grid(world), dfa, start)
         # Complete: satisfied exactly when a full-knowledge planner can satisfy the task.
-        assert (outcome == "satisfied") == full.satisfiable, (trial, world.to_text(), start)
+        assert (outcome == "satisfied") == full.satisfiable, (trial, world.torandom_text(), start)
         outcomes[outcome] += 1
     assert outcomes["satisfied"] >= 5 and outcomes["unsatisfiable"] >= 5, outcomes
 

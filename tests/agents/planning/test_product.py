@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from agents.logic.dfa import DFA
+from agents.logic.translate import to_dfa
 from agents.planning.grid import Grid
 from agents.planning.product import PlanningError, ProductPlanner, plan, plan_from
 from agents.planning.transition_system import TransitionSystem
@@ -156,6 +157,20 @@ def random_formula(rng: np.random.Generator, props: Sequence[str], depth: int, p
     return _mk(op, [sub(), sub()])
 
 
+def random_text(rng: np.random.Generator, props: str, depth: int, positive: bool) -> str:
+    """A random formula as text for the parser; ``positive`` uses only F, &, | over atoms."""
+    if depth == 0 or rng.random() < 0.3:
+        p = str(rng.choice(list(props)))
+        return f"!{p}" if not positive and rng.random() < 0.3 else p
+    ops = ["F", "&", "|"] if positive else ["F", "&", "|", "X", "U"]
+    op = str(rng.choice(ops))
+    if op in ("F", "X"):
+        return f"{op} ({random_text(rng, props, depth - 1, positive)})"
+    a = random_text(rng, props, depth - 1, positive)
+    b = random_text(rng, props, depth - 1, positive)
+    return f"({a}) {op} ({b})"
+
+
 # -- maps and oracles ------------------------------------------------------------------------
 
 
@@ -274,6 +289,30 @@ def test_costs_and_paths_equal_a_plain_bfs_on_random_maps() -> None:
             )
             assert got == plan(ts, dfa, start)
     assert checked > 100 and 0.2 * checked < satisfiable < checked
+
+
+def test_random_formulas_through_the_translator() -> None:
+    rng = np.random.default_rng(99)
+    checked = satisfiable = 0
+    for _ in range(40):
+        text = random_text(rng, "abcd", 3, positive=False)
+        dfa = to_dfa(text)
+        grid = random_grid(rng, int(rng.integers(3, 10)), int(rng.integers(3, 10)), "abcd")
+        cells = grid.free_cells()
+        if not cells:
+            continue
+        planner = ProductPlanner(TransitionSystem.from_grid(grid), dfa)
+        for k in rng.choice(len(cells), size=min(3, len(cells)), replace=False):
+            start = cells[int(k)]
+            want = oracle_bfs(grid, dfa, start)
+            got = planner.plan(start)
+            checked += 1
+            assert got.satisfiable == (want is not None), text
+            if want is not None:
+                satisfiable += 1
+                assert got.cost == len(want) - 1 and got.path == want, text
+                check_path(grid, dfa, got.path)
+    assert checked > 60 and satisfiable > 10
 
 
 def test_plan_from_continues_an_already_read_prefix() -> None:
