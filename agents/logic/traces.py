@@ -479,10 +479,10 @@ class ProductCheck:
             f"{name} sees {format_word(self.alphabet.project_word(w, name))}"
             for name in self.alphabet.agents
         )
+        subject = f"the word {format_word(w)}" if w else format_word(w)
         return (
-            f"{'the word ' if w else ''}{format_word(w)} is not in the language, yet every "
-            "agent's projection "
-            f"of it is in that agent's local language ({seen})"
+            f"{subject} is not in the language, yet every agent's projection of it is in "
+            f"that agent's local language ({seen})"
         )
 
 
