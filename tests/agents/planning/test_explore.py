@@ -4,48 +4,18 @@ insertion-closed tasks, and the documented counterexample outside that class."""
 from __future__ import annotations
 
 import itertools
-import math
-from collections import deque
 
 import numpy as np
 import pytest
 
 from agents.logic.dfa import DFA
+from agents.logic.monitor import Monitor
 from agents.logic.translate import to_dfa
 from agents.planning.explore import Decision, ExploreError, Knowledge, decide
 from agents.planning.grid import Grid
 from agents.planning.product import plan, plan_from
 from agents.planning.transition_system import TransitionSystem
 from tests.agents.planning.test_product import random_grid, random_text
-
-
-class LocalMonitor:
-    """Distances to good / bad per DFA state by backward BFS over the letter graph (Def. 2.13)."""
-
-    def __init__(self, dfa: DFA) -> None:
-        self.to_good = self._dist(dfa, dfa.accepting)
-        self.to_bad = self._dist(dfa, dfa.rejecting)
-
-    @staticmethod
-    def _dist(dfa: DFA, targets) -> list[float]:
-        preds: list[set[int]] = [set() for _ in range(dfa.num_states)]
-        for q in range(dfa.num_states):
-            for t in dfa.delta[q]:
-                preds[int(t)].add(q)
-        dist = [math.inf] * dfa.num_states
-        queue = deque(targets)
-        for t in targets:
-            dist[t] = 0
-        while queue:
-            t = queue.popleft()
-            for q in preds[t]:
-                if dist[q] == math.inf:
-                    dist[q] = dist[t] + 1
-                    queue.append(q)
-        return dist
-
-    def future_aspect(self, q: int) -> float:
-        return self.to_bad[q] - self.to_good[q]
 
 
 def sense(world: Grid, cell, radius: int):
@@ -60,7 +30,7 @@ def sense(world: Grid, cell, radius: int):
 
 def simulate(world: Grid, dfa: DFA, start, radius: int = 1, max_ticks: int | None = None):
     """Run the explorer discretely; returns (outcome, trail, final DFA state, decisions)."""
-    monitor = LocalMonitor(dfa)
+    monitor = Monitor.of(dfa)
     knowledge = Knowledge.blank(world.shape).update(sense(world, start, radius))
     cell = start
     q = dfa.step(dfa.initial, dfa.letter(world.labels_at(start)))
@@ -135,13 +105,13 @@ def test_knowledge_update_frontier_and_transition_system() -> None:
     with pytest.raises(ExploreError, match="off the"):
         k1.update([((9, 9), True, ())])
     with pytest.raises(ExploreError, match="not a known free cell"):
-        decide(k1, to_dfa("F b"), LocalMonitor(to_dfa("F b")), (1, 3), 0)
+        decide(k1, to_dfa("F b"), Monitor.of(to_dfa("F b")), (1, 3), 0)
 
 
 def test_modes_on_a_small_world() -> None:
     world = Grid.parse("#######\n#a...b#\n#######")
     dfa = to_dfa("F (a & F b)")
-    mon = LocalMonitor(dfa)
+    mon = Monitor.of(dfa)
     full = Knowledge.from_grid(world)
     q0 = dfa.step(dfa.initial, 0)
     d = decide(full, dfa, mon, (1, 3), q0)
@@ -154,10 +124,10 @@ def test_modes_on_a_small_world() -> None:
     assert decide(part, dfa, mon, (1, 3), good).mode == "satisfied"
     bad_dfa = to_dfa("!a U b")
     bad = next(iter(bad_dfa.rejecting))
-    assert decide(part, bad_dfa, LocalMonitor(bad_dfa), (1, 3), bad).mode == "unsatisfiable"
+    assert decide(part, bad_dfa, Monitor.of(bad_dfa), (1, 3), bad).mode == "unsatisfiable"
     # Known everywhere, no way to a 'c': unsatisfiable in this world.
     c_dfa = to_dfa("F c")
-    d = decide(full, c_dfa, LocalMonitor(c_dfa), (1, 3), 0)
+    d = decide(full, c_dfa, Monitor.of(c_dfa), (1, 3), 0)
     assert d.mode == "unsatisfiable" and "unsatisfiable in this world" in d.reason
 
 
@@ -166,7 +136,7 @@ def test_frontiers_behind_a_bad_prefix_are_dropped() -> None:
     world = Grid.parse("######\n#.a..b\n######")
     dfa = to_dfa("!a U b")
     knowledge = Knowledge.blank(world.shape).update(sense(world, (1, 1), 2))
-    d = decide(knowledge, dfa, LocalMonitor(dfa), (1, 1), dfa.initial)
+    d = decide(knowledge, dfa, Monitor.of(dfa), (1, 1), dfa.initial)
     assert d.mode == "unsatisfiable"
     assert not plan(TransitionSystem.from_grid(world), dfa, (1, 1)).satisfiable
 
@@ -260,7 +230,7 @@ def test_decide_is_cheap_on_a_30x30_map() -> None:
     dfa = to_dfa("F (a & F (b & F (c & F d)))")
     start = world.free_cells()[0]
     knowledge = Knowledge.blank(world.shape).update(sense(world, start, 3))
-    mon = LocalMonitor(dfa)
+    mon = Monitor.of(dfa)
     q = dfa.step(dfa.initial, dfa.letter(world.labels_at(start)))
     t0 = time.perf_counter()
     for _ in range(20):
