@@ -12,7 +12,8 @@ import coordinator.commands as _commands
 from agents.errors import TlswarmError
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser; with ``only``, just that subcommand's module is imported (fast start-up)."""
     parser = argparse.ArgumentParser(
         prog="tlswarm",
         description="A distributed multi-robot runtime for temporal-logic missions.",
@@ -20,10 +21,14 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     # Each module in coordinator/commands registers its own subcommand, so adding a command
     # never means editing this file.
-    for info in sorted(pkgutil.iter_modules(_commands.__path__), key=lambda m: m.name):
-        if info.name.startswith("_"):
-            continue
-        module = importlib.import_module(f"coordinator.commands.{info.name}")
+    names = sorted(m.name for m in pkgutil.iter_modules(_commands.__path__))
+    names = [n for n in names if not n.startswith("_")]
+    if only in names:
+        # A command's module is named after it: importing only that one keeps `tlswarm dfa`
+        # from paying for zenoh, mcap and scipy start-up.
+        names = [only]
+    for name in names:
+        module = importlib.import_module(f"coordinator.commands.{name}")
         register = getattr(module, "register", None)
         if register is not None:
             register(sub)
@@ -31,7 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    first = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(first)
     args = parser.parse_args(argv)
     try:
         code = args.handler(args)

@@ -255,8 +255,9 @@ class _Builder:
                 "sensing", "false_negative", sensing_t.get("false_negative", 0.0), 0.0, 1.0
             ),
         )
-        if sensing.range < 0:
-            self.fail("sensing", "range", f"expected a non-negative integer, got {sensing.range}")
+        if sensing.range < 1:
+            # A robot must at least see its 4-neighbours, or exploration could never move it.
+            self.fail("sensing", "range", f"expected an integer >= 1, got {sensing.range}")
         motion = Motion(slip=self.number("motion", "slip", motion_t.get("slip", 0.0), 0.0, 1.0))
         team_task = task_t.get("formula")
         if team_task is not None:

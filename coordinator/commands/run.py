@@ -7,10 +7,6 @@ import json
 import sys
 import time
 
-from coordinator.launch import RunConfig, run
-from coordinator.summary import format_table, summarise
-from logs.reader import open_log
-
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("run", help="run a scenario: one process per robot, an MCAP log")
@@ -47,6 +43,11 @@ class _Progress:
 
 
 def handle(args: argparse.Namespace) -> int:
+    # Imported here: every `tlswarm` command pays only for what it uses (zenoh, mcap).
+    from coordinator.launch import RunConfig, run
+    from coordinator.summary import format_table, summarise
+    from logs.reader import open_log
+
     config = RunConfig(
         scenario=args.scenario,
         out_dir=args.out,
