@@ -1,0 +1,89 @@
+"""`tlswarm monitor FORMULA --trace FILE`: the LTL3 verdict and distances after each prefix."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from agents.errors import TlswarmError
+from agents.logic.monitor import Monitor
+from agents.logic.translate import build_dfa
+
+
+class TraceError(TlswarmError):
+    """A trace file that is missing, not JSON, or not an array of arrays of names."""
+
+
+def read_trace(path: str) -> list[list[str]]:
+    """The steps of a trace file (``-`` = stdin): each step the names true at that step."""
+    where = "trace from stdin" if path == "-" else f"trace {path}"
+    try:
+        if path == "-":
+            text = sys.stdin.read()
+        else:
+            with open(path, encoding="utf-8") as handle:
+                text = handle.read()
+    except OSError as error:
+        raise TraceError(f"{where}: cannot read it ({error.strerror or error})") from None
+    except UnicodeDecodeError:
+        raise TraceError(f"{where}: not UTF-8 text") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise TraceError(
+            f"{where}: not JSON (line {error.lineno}, column {error.colno}: {error.msg}); "
+            'expected an array of steps such as [["a"], [], ["a", "b"]]'
+        ) from None
+    if not isinstance(data, list):
+        raise TraceError(
+            f"{where}: expected a JSON array of steps, got {type(data).__name__} "
+            '(e.g. [["a"], [], ["a", "b"]])'
+        )
+    for k, step in enumerate(data):
+        if not isinstance(step, list) or not all(isinstance(name, str) for name in step):
+            raise TraceError(
+                f"{where}: step {k} (0-based) must be an array of proposition names, "
+                f"got {json.dumps(step)}"
+            )
+    return data
+
+
+def _cell(value: int | None) -> str:
+    return "-" if value is None else str(value)
+
+
+def run(args: argparse.Namespace) -> int:
+    dfa = build_dfa(args.formula)  # formula errors first: they are about the command line
+    trace = read_trace(args.trace)
+    steps = Monitor.of(dfa).trace(trace)
+    if args.json:
+        print(json.dumps([s.as_json() for s in steps]))
+        return 0
+    print(f"formula: {args.formula}")
+    print(f"{'step':>4}  {'verdict':<12}  {'to_good':>7}  {'to_bad':>6}  letter")
+    for s in steps:
+        letter = "" if s.step == 0 else "{" + ", ".join(sorted(set(trace[s.step - 1]))) + "}"
+        print(
+            f"{s.step:>4}  {s.verdict:<12}  {_cell(s.to_good):>7}  {_cell(s.to_bad):>6}  {letter}"
+        )
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "monitor",
+        help="LTL3 verdicts of a trace against an scLTL formula",
+        description="Run the LTL3 monitor of FORMULA over a trace and print, for every prefix "
+        "length k = 0..n, the verdict (good / bad / inconclusive) and the fewest letters to a "
+        "good and to a bad prefix.",
+    )
+    p.add_argument("formula", metavar="FORMULA", help="scLTL formula, e.g. 'F (a & F b)'")
+    p.add_argument(
+        "--trace",
+        required=True,
+        metavar="FILE",
+        help="JSON array of steps, each an array of the names true then (FILE or - for stdin)",
+    )
+    p.add_argument("--json", action="store_true", help="one JSON array on stdout")
+    p.set_defaults(handler=run)
