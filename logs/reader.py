@@ -135,7 +135,8 @@ class RunLog:
         decode: str = "dataclass",
     ) -> Iterator[LoggedMessage]:
         """Messages in (tick, topic, sequence) order, decoded to dataclasses (or ``"dict"``)."""
-        wanted = {topics} if isinstance(topics, str) else set(topics) if topics else None
+        # An empty list selects nothing; None selects every topic.
+        wanted = None if topics is None else {topics} if isinstance(topics, str) else set(topics)
         types = {t: type_for_schema(info.schema) for t, info in self.channels.items()}
         for record in self.records:
             if wanted is not None and record.topic not in wanted:

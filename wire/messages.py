@@ -28,7 +28,7 @@ Action = Literal["stay", "N", "S", "E", "W", "serve"]
 Verdict = Literal["good", "bad", "inconclusive"]
 Outcome = Literal["running", "satisfied", "unsatisfiable", "failed"]
 Mode = Literal["plan", "frontier", "idle"]
-ControlAction = Literal["stop"]
+ControlAction = Literal["start", "stop"]  # "start": ours, the go after all tokens
 
 
 class WireError(TlswarmError):
@@ -161,7 +161,7 @@ class Event(_Validated):
 
 @dataclasses.dataclass(**_FROZEN)
 class Control(_Validated):
-    """Coordinator -> all: ``stop`` on SIGINT/SIGTERM."""
+    """Coordinator -> all: ``start`` once every process is up, ``stop`` on SIGINT/SIGTERM."""
 
     tick: int
     action: ControlAction

@@ -58,6 +58,8 @@ def test_complete_log_in_tick_order(tmp_path):
     obs = next(iter(log.messages(keys.obs_key(RUN, 0))))
     assert isinstance(obs.message, Obs) and obs.message.neighbours == (1,)
     assert log.meta["control_period"] == 0.25
+    assert list(log.messages([])) == []
+    assert log.topics("event") == [keys.event_key(RUN)]
 
 
 def test_every_cut_of_a_log_reads_a_prefix_or_fails_cleanly(full_log):

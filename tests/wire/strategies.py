@@ -90,5 +90,5 @@ messages = st.one_of(
         wall_planning_ms=floats,
     ),
     st.builds(Event, tick=ints, kind=names, robot=st.none() | ints, detail=text),
-    st.builds(Control, tick=ints, action=st.just("stop"), reason=text),
+    st.builds(Control, tick=ints, action=st.sampled_from(["start", "stop"]), reason=text),
 )

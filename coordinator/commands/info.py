@@ -1,0 +1,123 @@
+"""`tlswarm info RUN.mcap`: channels, message counts, ticks, robots and outcome of a log."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from logs.reader import RunLog, open_log
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "info",
+        help="summarise a run log: channels, message counts, ticks, robots, outcome",
+        description=(
+            "Read a tlswarm MCAP log (also one cut short by a crash, with a warning) and print "
+            "its channels with message counts, the ticks it covers, its robots and the outcome."
+        ),
+    )
+    p.add_argument("log", metavar="RUN.mcap", help="a log written by tlswarm run")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(handler=run)
+
+
+def describe(log: RunLog) -> dict[str, Any]:
+    """The facts `info` prints, as one JSON-ready object."""
+    robots: dict[int, dict[str, Any]] = {}
+
+    def entry(robot: int) -> dict[str, Any]:
+        return robots.setdefault(
+            robot, {"id": robot, "outcome": "undecided", "ticks": 0, "messages": 0}
+        )
+
+    for r in log.robots:
+        entry(r)
+    end: dict[str, Any] | None = None
+    failures: list[dict[str, Any]] = []
+    for topic in log.topics("status"):
+        # Decoded to dataclasses: a payload that does not fit its type is a LogError, not a crash.
+        for item in log.messages(topic):
+            status = item.message
+            robot = entry(status.robot)
+            robot["outcome"] = status.outcome
+            robot["ticks"] = item.tick + 1
+            robot["dfa_state"] = status.dfa_state
+            robot["verdict"] = status.verdict
+    for item in log.messages(log.topics("event")):
+        event = item.message
+        if event.kind == "end":
+            end = {"tick": item.tick, "detail": event.detail}
+        elif event.robot is not None and "fail" in event.kind:
+            failures.append({"tick": item.tick, "robot": event.robot, "detail": event.detail})
+            entry(event.robot)["outcome"] = "failed"
+    for info in log.channels.values():
+        if info.robot is not None and info.robot in robots:
+            robots[info.robot]["messages"] += info.count
+    outcomes = [r["outcome"] for r in robots.values()]
+    if not robots:
+        overall = "unknown"
+    elif all(o == "satisfied" for o in outcomes):
+        overall = "satisfied"
+    elif any(o == "failed" for o in outcomes):
+        overall = "failed"
+    elif all(o in ("satisfied", "unsatisfiable") for o in outcomes):
+        overall = "unsatisfied"
+    else:
+        overall = "undecided"
+    return {
+        "log": str(log.path),
+        "run_id": log.run_id,
+        "name": log.metadata.get("name", ""),
+        "seed": log.seed,
+        "format_version": log.format_version,
+        "complete": log.complete,
+        "warning": log.warning,
+        "ticks": log.ticks,
+        "messages": len(log.records),
+        "channels": [
+            {"topic": c.topic, "schema": c.schema, "count": c.count, "pids": list(c.pids)}
+            for c in log.channels.values()
+        ],
+        "robots": [robots[r] for r in sorted(robots)],
+        "failures": failures,
+        "end": end,
+        "outcome": overall,
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    log = open_log(args.log, warn=False)
+    facts = describe(log)
+    if log.warning:
+        print(f"tlswarm info: warning: {log.warning}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(facts, sort_keys=True))
+        return 0
+    print(_text(facts))
+    return 0
+
+
+def _text(facts: dict[str, Any]) -> str:
+    lines = [
+        f"log       {facts['log']}",
+        f"run       {facts['run_id']}  name {facts['name'] or '-'}  seed {facts['seed']}",
+        f"state     {'complete' if facts['complete'] else 'CUT SHORT (recorder did not finish)'}",
+        f"ticks     {facts['ticks']}   messages {facts['messages']}",
+        f"outcome   {facts['outcome']}"
+        + (f"  (run ended at tick {facts['end']['tick']})" if facts["end"] else ""),
+        "",
+    ]
+    width = max([len("topic"), *(len(c["topic"]) for c in facts["channels"])])
+    lines.append(f"{'topic':<{width}}  {'schema':<16} {'count':>7}")
+    for c in facts["channels"]:
+        lines.append(f"{c['topic']:<{width}}  {c['schema']:<16} {c['count']:>7}")
+    if facts["robots"]:
+        lines += ["", f"{'robot':>5}  {'outcome':<14} {'ticks':>6} {'messages':>9}"]
+        for r in facts["robots"]:
+            lines.append(f"{r['id']:>5}  {r['outcome']:<14} {r['ticks']:>6} {r['messages']:>9}")
+    for f in facts["failures"]:
+        lines.append(f"robot {f['robot']} failed at tick {f['tick']}: {f['detail']}")
+    return "\n".join(lines)
