@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import math
 import types
 import typing
 from collections.abc import Callable, Mapping
@@ -196,10 +195,20 @@ def type_for_schema(name: str) -> type:
 
 
 # --------------------------------------------------------------------------------------------
-# Converters: compiled once per annotation; each checks a value, returns it normalised, and
-# raises WireError naming the type and the field path.
+# Converters: compiled once per annotation; each checks a value and returns it normalised.
+# The success path builds no strings (this runs for every message on the bus); a failure
+# raises _Bad, and each enclosing container adds its part of the field path on the way out.
 
-Converter = Callable[[Any, str], Any]
+Converter = Callable[[Any], Any]
+
+
+class _Bad(Exception):
+    def __init__(self, expected: str, value: Any) -> None:
+        super().__init__(expected)
+        self.expected = expected
+        self.value = value
+        self.where: list[str] = []
+        self.text: str | None = None  # a complete message (unknown/missing field)
 
 
 def _type_label(value: Any) -> str:
@@ -215,69 +224,89 @@ def _type_label(value: Any) -> str:
     return type(value).__name__
 
 
-def _fail(path: str, expected: str, value: Any) -> typing.NoReturn:
-    owner, _, field = path.partition(".")
-    raise WireError(f"{owner} field {field or '?'}: expected {expected}, got {_type_label(value)}")
+def _where(parts: list[str]) -> str:
+    return "".join(parts).lstrip(".")
 
 
-def _conv_int(value: Any, path: str) -> int:
+def _error(owner: str, bad: _Bad) -> WireError:
+    where = _where(bad.where)
+    if bad.text is not None:
+        return WireError(f"{owner}{'.' + where if where else ''} {bad.text}")
+    return WireError(
+        f"{owner} field {where or '?'}: expected {bad.expected}, got {_type_label(bad.value)}"
+    )
+
+
+def _conv_int(value: Any) -> int:
     if type(value) is int:
         return value
     if isinstance(value, int) and not isinstance(value, bool):
         return int(value)
-    _fail(path, "an integer", value)
+    raise _Bad("an integer", value)
 
 
-def _conv_float(value: Any, path: str) -> float:
+def _conv_float(value: Any) -> float:
+    if type(value) is float:
+        if value - value == 0.0:  # finite: inf - inf and nan - nan are nan
+            return value
+        raise _Bad("a finite number", value)
     if isinstance(value, bool) or not isinstance(value, int | float):
-        _fail(path, "a number", value)
-    value = float(value)
-    if not math.isfinite(value):
-        _fail(path, "a finite number", value)
-    return value
+        raise _Bad("a number", value)
+    return _conv_float(float(value))
 
 
-def _conv_bool(value: Any, path: str) -> bool:
-    if isinstance(value, bool):
+def _conv_bool(value: Any) -> bool:
+    if value is True or value is False:
         return value
-    _fail(path, "true or false", value)
+    raise _Bad("true or false", value)
 
 
-def _conv_str(value: Any, path: str) -> str:
-    if isinstance(value, str):
+def _conv_str(value: Any) -> str:
+    if type(value) is str or isinstance(value, str):
         return value
-    _fail(path, "a string", value)
+    raise _Bad("a string", value)
 
 
-def _conv_json(value: Any, path: str) -> Any:
-    """Any JSON value, copied into tuples-free plain containers with finite floats."""
+def _conv_json(value: Any) -> Any:
+    """Any JSON value, copied into plain lists and dicts with finite floats."""
     if value is None or isinstance(value, bool | str):
         return value
     if isinstance(value, int):
         return int(value)
     if isinstance(value, float):
-        return _conv_float(value, path)
+        return _conv_float(value)
     if isinstance(value, list | tuple):
-        return [_conv_json(v, f"{path}[{i}]") for i, v in enumerate(value)]
+        return [_at(_conv_json, v, i) for i, v in enumerate(value)]
     if isinstance(value, Mapping):
         out = {}
         for k, v in value.items():
             if not isinstance(k, str):
-                _fail(f"{path}", "an object with string keys", k)
-            out[k] = _conv_json(v, f"{path}.{k}")
+                raise _Bad("an object with string keys", k)
+            out[k] = _in(_conv_json, v, k)
         return out
-    _fail(path, "a JSON value", value)
+    raise _Bad("a JSON value", value)
+
+
+def _at(conv: Converter, value: Any, index: int) -> Any:
+    try:
+        return conv(value)
+    except _Bad as bad:
+        bad.where.insert(0, f"[{index}]")
+        raise
+
+
+def _in(conv: Converter, value: Any, name: str) -> Any:
+    try:
+        return conv(value)
+    except _Bad as bad:
+        bad.where.insert(0, f".{name}")
+        raise
 
 
 def _compile(tp: Any) -> Converter:
-    if tp is int:
-        return _conv_int
-    if tp is float:
-        return _conv_float
-    if tp is bool:
-        return _conv_bool
-    if tp is str:
-        return _conv_str
+    simple = {int: _conv_int, float: _conv_float, bool: _conv_bool, str: _conv_str}
+    if tp in simple:
+        return simple[tp]
     if tp is Any:
         return _conv_json
     if isinstance(tp, type) and dataclasses.is_dataclass(tp):
@@ -288,10 +317,10 @@ def _compile(tp: Any) -> Converter:
         allowed = frozenset(args)
         label = " or ".join(repr(a) for a in args)
 
-        def conv_literal(value: Any, path: str) -> Any:
-            if isinstance(value, str) and value in allowed:
+        def conv_literal(value: Any) -> Any:
+            if type(value) is str and value in allowed:
                 return value
-            _fail(path, label, value)
+            raise _Bad(label, value)
 
         return conv_literal
     if origin in (Union, types.UnionType):
@@ -300,48 +329,69 @@ def _compile(tp: Any) -> Converter:
             raise TypeError(f"only Optional unions are supported, not {tp}")
         conv_inner = _compile(inner[0])
 
-        def conv_optional(value: Any, path: str) -> Any:
-            return None if value is None else conv_inner(value, path)
+        def conv_optional(value: Any) -> Any:
+            return None if value is None else conv_inner(value)
 
         return conv_optional
     if origin is tuple:
         if len(args) == 2 and args[1] is Ellipsis:
-            conv_item = _compile(args[0])
-
-            def conv_seq(value: Any, path: str) -> tuple:
-                if not isinstance(value, list | tuple):
-                    _fail(path, "a list", value)
-                return tuple(conv_item(v, f"{path}[{i}]") for i, v in enumerate(value))
-
-            return conv_seq
-        convs = [_compile(a) for a in args]
-        n = len(convs)
-
-        def conv_fixed(value: Any, path: str) -> tuple:
-            if not isinstance(value, list | tuple) or len(value) != n:
-                _fail(path, f"a list of {n} items", value)
-            return tuple(
-                c(v, f"{path}[{i}]") for i, (c, v) in enumerate(zip(convs, value, strict=True))
-            )
-
-        return conv_fixed
+            return _seq_converter(_compile(args[0]))
+        return _fixed_converter(tuple(_compile(a) for a in args))
     if origin is dict:
         if args[0] is not str:
             raise TypeError(f"dict keys must be str, not {tp}")
         conv_value = _compile(args[1])
 
-        def conv_dict(value: Any, path: str) -> dict:
+        def conv_dict(value: Any) -> dict:
             if not isinstance(value, Mapping):
-                _fail(path, "an object", value)
+                raise _Bad("an object", value)
             out = {}
             for k, v in value.items():
                 if not isinstance(k, str):
-                    _fail(path, "an object with string keys", k)
-                out[k] = conv_value(v, f"{path}.{k}")
+                    raise _Bad("an object with string keys", k)
+                out[k] = _in(conv_value, v, k)
             return out
 
         return conv_dict
     raise TypeError(f"no wire converter for annotation {tp!r}")
+
+
+def _seq_converter(conv_item: Converter) -> Converter:
+    def conv_seq(value: Any) -> tuple:
+        if type(value) is not list and type(value) is not tuple:
+            raise _Bad("a list", value)
+        try:
+            return tuple(map(conv_item, value))
+        except _Bad:
+            # Slow path, failures only: find the index for the message.
+            for i, v in enumerate(value):
+                _at(conv_item, v, i)
+            raise
+
+    return conv_seq
+
+
+def _fixed_converter(convs: tuple[Converter, ...]) -> Converter:
+    n = len(convs)
+    label = f"a list of {n} items"
+    if n == 2 and convs[0] is _conv_int and convs[1] is _conv_int:
+        # Cells: the most common shape on the wire.
+        def conv_cell(value: Any) -> tuple:
+            if (type(value) is tuple or type(value) is list) and len(value) == 2:
+                a, b = value
+                if type(a) is int and type(b) is int:
+                    return value if type(value) is tuple else (a, b)
+                return (_at(_conv_int, a, 0), _at(_conv_int, b, 1))
+            raise _Bad(label, value)
+
+        return conv_cell
+
+    def conv_fixed(value: Any) -> tuple:
+        if (type(value) is not list and type(value) is not tuple) or len(value) != n:
+            raise _Bad(label, value)
+        return tuple(_at(c, v, i) for i, (c, v) in enumerate(zip(convs, value, strict=True)))
+
+    return conv_fixed
 
 
 _HINTS: dict[type, dict[str, Any]] = {}
@@ -363,58 +413,65 @@ def _converters(cls: type) -> tuple[tuple[str, Converter], ...]:
     return convs
 
 
-def _check_fields(record: Any) -> None:
-    cls = type(record)
-    name = cls.__name__
-    for field, conv in _converters(cls):
+def _normalise(record: Any) -> None:
+    """Check and normalise every field of a record built in Python (raises _Bad)."""
+    setter = object.__setattr__
+    for field, conv in _converters(type(record)):
         value = getattr(record, field)
-        normal = conv(value, f"{name}.{field}")
+        normal = _in(conv, value, field)
         if normal is not value:
-            object.__setattr__(record, field, normal)
+            setter(record, field, normal)
+
+
+def _check_fields(record: Any) -> None:
+    try:
+        _normalise(record)
+    except _Bad as bad:
+        raise _error(type(record).__name__, bad) from None
 
 
 def _record_converter(cls: type) -> Converter:
-    def conv_record(value: Any, path: str) -> Any:
-        if isinstance(value, cls):
-            return value
+    def conv_record(value: Any) -> Any:
+        if type(value) is cls:
+            return value  # already checked when it was built
         if isinstance(value, Mapping):
-            return _from_mapping(cls, value, path)
-        _fail(path, f"a {cls.__name__} object", value)
+            return _build(cls, value)
+        raise _Bad(f"a {cls.__name__} object", value)
 
     return conv_record
 
 
-def _from_mapping(cls: type, data: Mapping[str, Any], path: str) -> Any:
-    names = _hints(cls)
-    unknown = sorted(set(data) - set(names))
-    if unknown:
-        raise WireError(
-            f"{path} has unknown field {unknown[0]!r}: expected fields of {cls.__name__} "
-            f"({', '.join(names)})"
-        )
-    # Strict: the codec always writes every field, so a missing one means another format.
-    missing = [n for n in names if n not in data]
-    if missing:
-        raise WireError(f"{path} lacks field {missing[0]!r}")
-    try:
-        return cls(**data)
-    except WireError as error:
-        # A nested record reports its own type name; prefix the path that led to it.
-        text = str(error)
-        own = f"{cls.__name__} field "
-        if path != cls.__name__ and text.startswith(own):
-            owner, _, where = path.partition(".")
-            raise WireError(f"{owner} field {where}.{text[len(own) :]}") from None
-        if path != cls.__name__:
-            raise WireError(f"{path}: {text}") from None
-        raise
+def _build(cls: type, data: Mapping[str, Any]) -> Any:
+    """A record from a mapping with exactly its fields (the codec always writes them all)."""
+    convs = _converters(cls)
+    if len(data) != len(convs) or any(name not in data for name, _ in convs):
+        names = [name for name, _ in convs]
+        unknown = sorted(k for k in data if k not in names)
+        bad = _Bad("", data)
+        if unknown:
+            bad.text = (
+                f"has unknown field {unknown[0]!r}: expected fields of {cls.__name__} "
+                f"({', '.join(names)})"
+            )
+        else:
+            bad.text = f"lacks field {next(n for n in names if n not in data)!r}"
+        raise bad
+    # Fields are converted here, so the dataclass __init__ (and its check) is skipped.
+    record = object.__new__(cls)
+    setter = object.__setattr__
+    for name, conv in convs:
+        setter(record, name, _in(conv, data[name], name))
+    return record
 
 
 def from_dict(cls: type, data: Any) -> Any:
     """Build a ``cls`` message from a decoded JSON object, checking every field's shape."""
     if not isinstance(data, Mapping):
         raise WireError(f"{cls.__name__}: expected a JSON object, got {_type_label(data)}")
-    return _from_mapping(cls, data, cls.__name__)
+    try:
+        return _build(cls, data)
+    except _Bad as bad:
+        raise _error(cls.__name__, bad) from None
 
 
 def to_dict(msg: Any) -> dict[str, Any]:
@@ -423,8 +480,11 @@ def to_dict(msg: Any) -> dict[str, Any]:
 
 
 def _plain(value: Any) -> Any:
-    if isinstance(value, tuple | list):
+    kind = type(value)
+    if kind is tuple or kind is list:
         return [_plain(v) for v in value]
+    if kind is int or kind is float or kind is str or kind is bool or value is None:
+        return value
     if isinstance(value, _Validated):
         return to_dict(value)
     if isinstance(value, dict):
