@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from agents.errors import TlswarmError
 from agents.mind import Mind, RobotState, initial_state, step
 from wire import keys
-from wire.codec import decode
+from wire.codec import decode, encode
 from wire.lifeline import watch_parent
 from wire.messages import Clock, Control, Event, Obs, Share
 from wire.scenario import load_scenario
@@ -27,6 +27,10 @@ from wire.session import close_session, declare_publisher, declare_token, open_c
 # it. The share is published before the neighbour's cmd, and the sim listed the neighbour only
 # because that cmd arrived, so a missing share means the neighbour died in between.
 SHARE_WAIT_S = 5.0
+# A neighbour's share normally arrives on the subscription; after this long the robot asks the
+# neighbour's queryable instead (a subscription declared this tick may have missed it).
+SHARE_GRACE_S = 0.05
+SHARE_KEEP = 4  # ticks of own shares kept for such queries
 
 
 @dataclass(frozen=True)
@@ -51,6 +55,10 @@ class _Bus:
         self.shares: dict[tuple[int, int], Share] = {}
         self.share_ready = threading.Condition()
         self.share_subs: dict[int, object] = {}
+        self.sent: dict[int, bytes] = {}
+        self.queryable = session.declare_queryable(
+            keys.robot_key(run_id, robot, "share"), self._on_query
+        )
         self.subs = [
             session.declare_subscriber(
                 keys.robot_key(run_id, robot, "obs"),
@@ -79,29 +87,71 @@ class _Bus:
                 )
 
     def _on_share(self, sample) -> None:
-        share = decode(Share, bytes(sample.payload.to_bytes()))
+        self._store(decode(Share, bytes(sample.payload.to_bytes())))
+
+    def _store(self, share: Share) -> None:
         with self.share_ready:
             self.shares[(share.tick, share.robot)] = share
             self.share_ready.notify_all()
 
+    def publish_share(self, publisher, share: Share) -> None:
+        """Keep the share for late queries (newest few ticks), then publish it."""
+        data = encode(share)
+        with self.share_ready:
+            self.sent[share.tick] = data
+            for tick in [t for t in self.sent if t < share.tick - SHARE_KEEP]:
+                del self.sent[tick]
+        publisher.put_bytes(data)
+
+    def _on_query(self, query) -> None:
+        # A robot that just came into range missed our share on its (new) subscription:
+        # answer from what we kept. Our share of tick k exists before our cmd of tick k, and
+        # the asker only asks after the sim listed us, i.e. after our cmd arrived.
+        tick = query.parameters.get("tick")
+        with self.share_ready:
+            data = self.sent.get(int(tick)) if tick is not None and tick.isdigit() else None
+        if data is not None:
+            query.reply(query.key_expr, data)
+
     def collect(self, tick: int, neighbours: Sequence[int]) -> tuple[Share, ...]:
-        """Shares of ``tick`` from every listed neighbour (waiting for late ones)."""
+        """Shares of ``tick`` from every listed neighbour: subscription first, query the rest."""
         deadline = time.monotonic() + SHARE_WAIT_S
         wanted = [(tick, j) for j in neighbours if j != self.robot]
+        queried = False
         with self.share_ready:
             while True:
                 missing = [k for k in wanted if k not in self.shares]
                 left = deadline - time.monotonic()
                 if not missing or left <= 0:
                     break
-                self.share_ready.wait(left)
+                if not queried and left < SHARE_WAIT_S - SHARE_GRACE_S:
+                    queried = True
+                    self.share_ready.release()
+                    try:
+                        self._query(missing)
+                    finally:
+                        self.share_ready.acquire()
+                    continue
+                self.share_ready.wait(min(left, SHARE_GRACE_S) if not queried else left)
             got = tuple(self.shares[k] for k in wanted if k in self.shares)
             for k in [k for k in self.shares if k[0] <= tick]:
                 del self.shares[k]
         return got
 
+    def _query(self, missing: list[tuple[int, int]]) -> None:
+        pending = [
+            self.session.get(
+                f"{keys.robot_key(self.run_id, j, 'share')}?tick={tick}", timeout=SHARE_WAIT_S
+            )
+            for tick, j in missing
+        ]
+        for replies in pending:
+            for reply in replies:
+                if reply.ok is not None:
+                    self._store(decode(Share, bytes(reply.ok.payload.to_bytes())))
+
     def close(self) -> None:
-        for sub in [*self.subs, *self.share_subs.values()]:
+        for sub in [*self.subs, *self.share_subs.values(), self.queryable]:
             with contextlib.suppress(Exception):
                 sub.undeclare()
 
@@ -139,7 +189,7 @@ def main(config: RobotConfig) -> int:
                 state, cmd, share, status = step(mind, state, obs, inbox)
                 elapsed_ms = (time.perf_counter() - started) * 1000.0
                 status = dataclasses.replace(status, wall_planning_ms=round(elapsed_ms, 3))
-                pub_share.put(share)
+                bus.publish_share(pub_share, share)
                 pub_status.put(status)
                 pub_cmd.put(cmd)
             elif kind == "event":
