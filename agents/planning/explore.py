@@ -175,9 +175,9 @@ def decide(knowledge: Knowledge, dfa: DFA, monitor: Any, cell: Cell, dfa_state: 
         raise ExploreError(f"robot cell {list(here)} is not a known free cell of the map")
     ts = knowledge.transition_system()
     planner = ProductPlanner(ts, dfa)
-    # One search serves both questions: it stops at the first goal, and when there is none it
-    # has covered the whole reachable known product, which is what frontier ranking needs.
-    reach = planner.reach(here, q, stop_at_goal=True)
+    # One search serves both questions: the cheapest goal, and when there is none the whole
+    # reachable known product, which is what frontier ranking needs.
+    reach = planner.reach(here, q)
     if reach.goal is not None:
         s, qg = reach.goal
         path = [ts.key(i) for i in reach.path_to(s, qg)]

@@ -3,18 +3,18 @@
 Semantics (DESIGN.md §5): a path s0 s1 ... sn generates the word l(s0) l(s1) ... l(sn); it
 satisfies the task when that word is a good prefix, i.e. the DFA run on it ends in an accepting
 state. The cost of a path is its number of moves, or the sum of its edge weights on a weighted
-system. Product states are numbered ``p = s * n_dfa + q`` and never built as Python objects:
+system. Product states are numbered ``p = s * n_dfa + q``; the product is never a Python graph
+of tuples but one CSR matrix, built with numpy from the system's CSR arrays and a DFA step table
+per (DFA state, distinct label) -- once per planner, then reused by every query:
 
-* unit costs: a level-synchronous breadth-first search whose frontier is a numpy array of
-  product states; each level expands every frontier state's successors at once;
-* weights: the product's CSR matrix (built once per planner and cached) handed to
-  ``scipy.sparse.csgraph.dijkstra``.
+* unit costs: ``scipy.sparse.csgraph.breadth_first_order`` (a FIFO search in C);
+* weights: ``scipy.sparse.csgraph.dijkstra``.
 
 Product states whose DFA state is rejecting (a bad prefix) are never entered; accepting ones are
-goals and never expanded. Ties between equally cheap unit-cost paths are broken like a FIFO
-breadth-first search that expands successors in CSR order (N, S, W, E on grids) and stops at the
-first accepting product state it dequeues; weighted ties go to the accepting product state with
-the smallest index, reached along scipy's (deterministic) predecessor tree.
+goals and have no outgoing edges. Ties between equally cheap unit-cost paths are broken like a
+FIFO breadth-first search that expands successors in CSR order (N, S, W, E on grids) and stops at
+the first accepting product state it dequeues; weighted ties go to the accepting product state
+with the smallest index, reached along scipy's (deterministic) predecessor tree.
 """
 
 from __future__ import annotations
@@ -86,7 +86,8 @@ class ProductPlanner:
     """Plans on the product of one transition system with one DFA; reuse it across calls.
 
     Construction precomputes the DFA step for each (DFA state, distinct label set) of the system
-    once; on weighted systems the product's CSR matrix is built on first use and cached.
+    once; the product's CSR matrix is built on the first query and cached, so repeated queries
+    (a robot replanning every tick on the same map) cost one C-level search each.
     """
 
     def __init__(self, ts: TransitionSystem, dfa: DFA) -> None:
@@ -102,7 +103,7 @@ class ProductPlanner:
         self.rejecting = np.zeros(n_q, dtype=bool)
         self.rejecting[list(dfa.rejecting)] = True
         self._label_of = ts.label_of
-        self._product: Any = None  # scipy.sparse.csr_matrix, built on first weighted query
+        self._product: Any = None  # scipy.sparse.csr_matrix, built on first query
 
     # -- public queries ---------------------------------------------------------------------
     def initial_dfa_state(self, start: Any) -> int:
@@ -123,22 +124,36 @@ class ProductPlanner:
         """
         return self._plan(self.ts.index(state), self._check_q(dfa_state))
 
-    def reach(self, state: Any, dfa_state: int, *, stop_at_goal: bool = False) -> Reach:
-        """The reachable product from ``(state, dfa_state)`` (for frontier ranking).
-
-        With ``stop_at_goal`` a unit-cost search stops at the first goal, so the result is
-        complete only when ``goal`` is None.
-        """
+    def reach(self, state: Any, dfa_state: int) -> Reach:
+        """Everything reachable in the product from ``(state, dfa_state)`` (frontier ranking)."""
         s = self.ts.index(state)
         q = self._check_q(dfa_state)
-        dist, parent, goal = self._search(s * self._n_q + q, stop_at_goal=stop_at_goal)
         n_q = self._n_q
+        src = s * n_q + q
+        if self.ts.weights is None:
+            order, parent = self._bfs(src)
+            dist = _depths(parent, order, self.ts.num_states * n_q)
+            goal = self._first_goal(order)
+        else:
+            dist, parent = self._dijkstra(src)
+            goal = self._cheapest_goal(dist)
         return Reach(
             planner=self,
             dist=dist.reshape(-1, n_q),
             parent=parent,
             goal=None if goal < 0 else (goal // n_q, goal % n_q),
         )
+
+    def matrix(self) -> Any:
+        """The product as a ``scipy.sparse.csr_matrix`` (built on first use, then cached).
+
+        Row ``s * n_dfa + q`` lists the successors ``(t, step(q, l(t)))`` of state ``s`` in CSR
+        order, with the edge's weight (1 on unit-cost systems); rows of accepting and rejecting
+        DFA states are empty and no edge enters a rejecting one.
+        """
+        if self._product is None:
+            self._product = self._build()
+        return self._product
 
     # -- internals --------------------------------------------------------------------------
     def _check_q(self, dfa_state: int) -> int:
@@ -147,133 +162,122 @@ class ProductPlanner:
             raise PlanningError(f"DFA state {dfa_state} is outside 0..{self._n_q - 1}")
         return q
 
+    def _build(self) -> Any:
+        # scipy is imported here, not at module load: the CLI registers every command at start-up.
+        import scipy.sparse as sp
+
+        ts, n_q = self.ts, self._n_q
+        n, n_e = ts.num_states, ts.num_edges
+        deg = np.diff(ts.indptr)
+        src = np.repeat(np.arange(n, dtype=np.int64), deg)  # source state of each edge
+        t = ts.indices
+        child_q = self.step[:, self._label_of[t]].T  # (edges, dfa states)
+        live = ~self.accepting & ~self.rejecting
+        ok = live[None, :] & ~self.rejecting[child_q]
+        # Row-major product layout: state s, then DFA state q, then s's edges in CSR order.
+        # Entry (e, q) lands at n_q * indptr[s] + q * deg[s] + (e - indptr[s]); no sort needed.
+        first = ts.indptr[src]
+        slot = n_q * first + (np.arange(n_e) - first)
+        pos = slot[:, None] + np.arange(n_q)[None, :] * deg[src][:, None]
+        size = n_e * n_q
+        layout_ok = np.zeros(size, dtype=bool)
+        layout_ok[pos] = ok
+        layout_child = np.empty(size, dtype=np.int64)
+        layout_child[pos] = t[:, None] * n_q + child_q
+        rows = src[:, None] * n_q + np.arange(n_q)[None, :]
+        counts = np.bincount(rows[ok], minlength=n * n_q)
+        indptr = np.zeros(n * n_q + 1, dtype=np.int64)
+        np.cumsum(counts, out=indptr[1:])
+        indices = layout_child[layout_ok]
+        if ts.weights is None:
+            data = np.ones(indices.size, dtype=np.float64)
+        else:
+            layout_w = np.empty(size, dtype=np.float64)
+            layout_w[pos] = np.broadcast_to(ts.weights[:, None], (n_e, n_q))
+            data = layout_w[layout_ok]
+        index_type = np.int32 if max(n * n_q, indices.size) < 2**31 - 1 else np.int64
+        return sp.csr_matrix(
+            (data, indices.astype(index_type), indptr.astype(index_type)),
+            shape=(n * n_q, n * n_q),
+        )
+
+    def _bfs(self, src: int) -> tuple[np.ndarray, np.ndarray]:
+        """BFS order and parents (-1 for none) from one product state."""
+        from scipy.sparse.csgraph import breadth_first_order
+
+        order, pred = breadth_first_order(
+            self.matrix(), src, directed=True, return_predecessors=True
+        )
+        return order.astype(np.int64), np.where(pred < 0, -1, pred).astype(np.int64)
+
+    def _dijkstra(self, src: int) -> tuple[np.ndarray, np.ndarray]:
+        from scipy.sparse.csgraph import dijkstra
+
+        dist, pred = dijkstra(self.matrix(), indices=src, return_predecessors=True)
+        return dist, np.where(pred < 0, -1, pred).astype(np.int64)
+
+    def _first_goal(self, order: np.ndarray) -> int:
+        done = self.accepting[order % self._n_q]
+        return int(order[int(np.argmax(done))]) if done.any() else -1
+
+    def _cheapest_goal(self, dist: np.ndarray) -> int:
+        size = dist.size
+        goals = np.flatnonzero(self.accepting[np.arange(size) % self._n_q] & np.isfinite(dist))
+        if not goals.size:
+            return -1
+        return int(goals[int(np.argmin(dist[goals]))])  # argmin: smallest index on ties
+
     def _plan(self, s: int, q: int) -> Plan:
         n_q = self._n_q
-        src = s * n_q + q
+        none = Plan(satisfiable=False, cost=None, path=[], states=[], dfa_states=[])
         if self.rejecting[q]:
-            return Plan(satisfiable=False, cost=None, path=[], states=[], dfa_states=[])
-        dist, parent, goal = self._search(src, stop_at_goal=True)
-        if goal < 0:
-            return Plan(satisfiable=False, cost=None, path=[], states=[], dfa_states=[])
-        chain = []
-        p = goal
-        while p >= 0:
-            chain.append(p)
-            p = int(parent[p])
-        chain.reverse()
+            return none
+        src = s * n_q + q
+        if self.accepting[q]:
+            chain = [src]
+            cost: int | float = 0 if self.ts.weights is None else 0.0
+        else:
+            if self.ts.weights is None:
+                order, parent = self._bfs(src)
+                goal = self._first_goal(order)
+            else:
+                dist, parent = self._dijkstra(src)
+                goal = self._cheapest_goal(dist)
+            if goal < 0:
+                return none
+            chain = []
+            p = goal
+            while p >= 0:
+                chain.append(p)
+                p = int(parent[p])
+            chain.reverse()
+            cost = len(chain) - 1 if self.ts.weights is None else float(dist[goal])
         states = [pp // n_q for pp in chain]
-        cost = dist[goal]
         return Plan(
             satisfiable=True,
-            cost=int(cost) if dist.dtype.kind == "i" else float(cost),
+            cost=cost,
             path=[self.ts.key(i) for i in states],
             states=states,
             dfa_states=[pp % n_q for pp in chain],
         )
 
-    def _search(self, src: int, *, stop_at_goal: bool) -> tuple[np.ndarray, np.ndarray, int]:
-        if self.ts.weights is None:
-            return self._bfs(src, stop_at_goal)
-        return self._dijkstra(src)
 
-    def _bfs(self, src: int, stop_at_goal: bool) -> tuple[np.ndarray, np.ndarray, int]:
-        n_q = self._n_q
-        size = self.ts.num_states * n_q
-        dist = np.full(size, -1, dtype=np.int32)
-        parent = np.full(size, -1, dtype=np.int64)
-        dist[src] = 0
-        if self.accepting[src % n_q]:
-            return dist, parent, src
-        if self.rejecting[src % n_q]:
-            return dist, parent, -1
-        indptr, indices, label_of, step = self.ts.indptr, self.ts.indices, self._label_of, self.step
-        rejecting, accepting = self.rejecting, self.accepting
-        frontier = np.array([src], dtype=np.int64)
-        goal = -1
-        level = 0
-        while frontier.size:
-            level += 1
-            s = frontier // n_q
-            q = frontier - s * n_q
-            first_edge = indptr[s]
-            deg = indptr[s + 1] - first_edge
-            total = int(deg.sum())
-            if total == 0:
-                break
-            # One row per (frontier state, successor), in frontier order then CSR order: the
-            # order in which a FIFO search would generate them.
-            owner = np.repeat(np.arange(frontier.size), deg)
-            offset = np.arange(total) - np.repeat(np.cumsum(deg) - deg, deg)
-            t = indices[first_edge[owner] + offset]
-            nq = step[q[owner], label_of[t]]
-            child = t * n_q + nq
-            keep = (dist[child] < 0) & ~rejecting[nq]
-            child = child[keep]
-            if not child.size:
-                break
-            owner = owner[keep]
-            # First generation of each new product state wins, and the next frontier keeps
-            # generation order, exactly as a FIFO queue would.
-            _, first = np.unique(child, return_index=True)
-            first.sort()
-            new = child[first]
-            dist[new] = level
-            parent[new] = frontier[owner[first]]
-            done = accepting[new % n_q]
-            if done.any():
-                if goal < 0:
-                    goal = int(new[int(np.argmax(done))])
-                if stop_at_goal:
-                    break
-            frontier = new[~done]
-        return dist, parent, goal
+def _depths(parent: np.ndarray, order: np.ndarray, size: int) -> np.ndarray:
+    """Tree depth of every node in ``order`` (-1 elsewhere), by pointer jumping.
 
-    def _product_matrix(self) -> Any:
-        # scipy is imported only here: unit-cost planning (every robot tick) does not need it,
-        # and it costs a robot process tens of megabytes and a second of start-up.
-        import scipy.sparse as sp
-
-        if self._product is None:
-            ts, n_q = self.ts, self._n_q
-            assert ts.weights is not None
-            live = np.flatnonzero(~self.accepting & ~self.rejecting)
-            src_state = np.repeat(np.arange(ts.num_states), np.diff(ts.indptr))
-            # Every (edge, live DFA state) pair becomes one product edge.
-            e = np.repeat(np.arange(ts.num_edges), live.size)
-            q = np.tile(live, ts.num_edges)
-            t = ts.indices[e]
-            nq = self.step[q, self._label_of[t]]
-            keep = ~self.rejecting[nq]
-            rows = src_state[e[keep]] * n_q + q[keep]
-            cols = t[keep] * n_q + nq[keep]
-            w = ts.weights[e[keep]]
-            # Parallel edges would be summed by scipy: keep the cheapest of each pair instead.
-            order = np.lexsort((w, cols, rows))
-            rows, cols, w = rows[order], cols[order], w[order]
-            first = np.ones(rows.size, dtype=bool)
-            first[1:] = (rows[1:] != rows[:-1]) | (cols[1:] != cols[:-1])
-            size = ts.num_states * n_q
-            self._product = sp.csr_matrix(
-                (w[first], (rows[first], cols[first])), shape=(size, size)
-            )
-        return self._product
-
-    def _dijkstra(self, src: int) -> tuple[np.ndarray, np.ndarray, int]:
-        n_q = self._n_q
-        size = self.ts.num_states * n_q
-        if self.accepting[src % n_q]:
-            dist = np.full(size, np.inf)
-            dist[src] = 0.0
-            return dist, np.full(size, -1, dtype=np.int64), src
-        from scipy.sparse.csgraph import dijkstra
-
-        dist, pred = dijkstra(self._product_matrix(), indices=src, return_predecessors=True)
-        parent = np.where(pred < 0, -1, pred).astype(np.int64)
-        goals = np.flatnonzero(self.accepting[np.arange(size) % n_q] & np.isfinite(dist))
-        goal = -1
-        if goals.size:
-            goal = int(goals[int(np.argmin(dist[goals]))])  # argmin: smallest index on ties
-        return dist, parent, goal
+    Each round adds the distance to the current jump target and doubles the jump, so a tree of
+    depth d needs about log2(d) vectorised rounds instead of a Python walk per node.
+    """
+    up = parent.copy()
+    depth = np.full(size, -1, dtype=np.int64)
+    depth[order] = (up[order] >= 0).astype(np.int64)
+    active = order[up[order] >= 0]
+    while active.size:
+        target = up[active]
+        depth[active] = depth[active] + depth[target]
+        up[active] = up[target]
+        active = active[up[active] >= 0]
+    return depth
 
 
 def plan(ts: TransitionSystem, dfa: DFA, start: Any) -> Plan:

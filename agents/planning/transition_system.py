@@ -64,6 +64,14 @@ class TransitionSystem:
             )
         if idx.size and (idx.min() < 0 or idx.max() >= n):
             raise TransitionSystemError(f"an edge points outside the states 0..{n - 1}")
+        if idx.size:
+            # Parallel edges would make product rows ambiguous (and scipy would add weights).
+            src = np.repeat(np.arange(n, dtype=np.int64), np.diff(ptr))
+            pairs = np.sort(src * n + idx)
+            dup = np.flatnonzero(pairs[1:] == pairs[:-1])
+            if dup.size:
+                a, b = divmod(int(pairs[dup[0]]), n)
+                raise TransitionSystemError(f"edge {a} -> {b} is given twice")
         w = None
         if weights is not None:
             w = np.array(weights, dtype=np.float64, copy=True).reshape(-1)
@@ -170,6 +178,10 @@ class TransitionSystem:
         as one name). When some edge carries the attribute ``weight`` the system is weighted and
         edges without it weigh 1 (networkx's convention); otherwise costs are unit moves.
         """
+        if g.is_multigraph():
+            raise TransitionSystemError(
+                "a multigraph has parallel edges; expected a networkx Graph or DiGraph"
+            )
         nodes = list(g.nodes)
         index = {v: i for i, v in enumerate(nodes)}
         node_labels = []

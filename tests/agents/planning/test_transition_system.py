@@ -98,6 +98,10 @@ def test_validation_rejects_inconsistent_parts() -> None:
         TransitionSystem(indptr=[0, 0], indices=[], labels=["ab"])
     with pytest.raises(TransitionSystemError, match="distinct"):
         TransitionSystem(indptr=[0, 0, 0], indices=[], labels=[(), ()], names=["u", "u"])
+    with pytest.raises(TransitionSystemError, match="twice"):
+        TransitionSystem(indptr=[0, 2, 2], indices=[1, 1], labels=[(), ()])
+    with pytest.raises(TransitionSystemError, match="multigraph"):
+        TransitionSystem.from_graph(nx.MultiGraph([(0, 1), (0, 1)]))
     ts = TransitionSystem(indptr=[0, 1, 1], indices=[1], labels=[("p",), ()])
     assert ts.index(1) == 1 and ts.key(1) == 1
     with pytest.raises(TransitionSystemError):
