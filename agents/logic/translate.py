@@ -148,8 +148,9 @@ class _Translator:
         self.and_cache: dict[tuple[int, int], int] = {}
         self.or_cache: dict[tuple[int, int], int] = {}
         self.compress_cache: dict[tuple[int, int], np.ndarray] = {}
-        self.implies_cache: dict[tuple[int, int], bool] = {}
         self.formula_implies: dict[tuple[Formula, Formula], bool] = {}
+        self.weaker: list[frozenset[int]] = []  # per atom: the atoms it implies, itself too
+        self.entailing: set[int] = set()  # atoms that imply some other atom
 
     # -- residuals ---------------------------------------------------------------------
     def intern(self, d: Dnf) -> int:
@@ -169,6 +170,17 @@ class _Translator:
             self.atom_pos.append(self.bit[f.name] if isinstance(f, Prop) else 0)
             self.atom_neg.append(self.bit[f.name] if isinstance(f, NotProp) else 0)
             self.atom_table.append(None)
+            # Implications with every earlier atom, both ways; later absorption only looks up.
+            weaker = {i}
+            for j, g in enumerate(self.atoms[:-1]):
+                if _implies(f, g, self.formula_implies):
+                    weaker.add(j)
+                if _implies(g, f, self.formula_implies):
+                    self.weaker[j] = self.weaker[j] | {i}
+                    self.entailing.add(j)
+            self.weaker.append(frozenset(weaker))
+            if len(weaker) > 1:
+                self.entailing.add(i)
         return i
 
     def consistent(self, term: Term) -> bool:
@@ -178,38 +190,33 @@ class _Translator:
             neg |= self.atom_neg[a]
         return not pos & neg
 
-    def atom_implies(self, a: int, b: int) -> bool:
-        key = (a, b)
-        r = self.implies_cache.get(key)
-        if r is None:
-            r = a == b or _implies(self.atoms[a], self.atoms[b], self.formula_implies)
-            self.implies_cache[key] = r
-        return r
-
-    def term_implies(self, t: Term, u: Term) -> bool:
-        """Sound (not complete) test of t ⊨ u: every atom of ``u`` follows from one of ``t``."""
-        return u <= t or all(any(self.atom_implies(x, y) for x in t) for y in u)
+    def consequences(self, term: Term) -> Term:
+        """The atoms implied by some atom of ``term`` (``term`` included)."""
+        if self.entailing.isdisjoint(term):
+            return term
+        return frozenset().union(*(self.weaker[a] for a in term))
 
     def reduce_term(self, term: Term) -> Term:
         """Drop atoms implied by another atom of the conjunction (``g & (f U g)`` = ``g``)."""
-        if len(term) < 2:
+        if len(term) < 2 or self.entailing.isdisjoint(term):
             return term
         kept: list[int] = []
         for a in sorted(term):
-            if not any(self.atom_implies(k, a) for k in kept):
+            if not any(a in self.weaker[k] for k in kept):
                 kept.append(a)
-        # Implications left among ``kept`` run from later to earlier atoms only, so dropping
-        # every atom implied by another keeps at least one atom of every chain.
-        return frozenset(
-            a for a in kept if not any(o != a and self.atom_implies(o, a) for o in kept)
-        )
+        # Implications left among ``kept`` run from later to earlier atoms only (an atom
+        # implied by an earlier one was skipped), so dropping every atom implied by another
+        # one keeps the strongest atom of every chain.
+        return frozenset(a for a in kept if not any(o != a and a in self.weaker[o] for o in kept))
 
     def absorb(self, terms) -> int:
         """Intern the DNF of ``terms`` minus contradictory and absorbed terms.
 
-        A term is absorbed when it implies another one (``t | t & u`` = ``t``, and by the atom
-        implications of :func:`_implies`, e.g. ``g | f U g`` = ``f U g``). This is what keeps
-        residuals of nested untils from multiplying into equivalent disjunctions.
+        A term ``t`` is absorbed when it implies another term ``k`` (``t | k`` = ``k``): when
+        ``k`` is a subset of ``t`` (``t | t & u`` = ``t``), and more generally when every atom
+        of ``k`` follows from an atom of ``t`` by the implications of :func:`_implies` (e.g.
+        ``g | f U g`` = ``f U g``). That keeps residuals of nested untils from multiplying
+        into equivalent disjunctions.
         """
         unique = sorted(
             {self.reduce_term(t) for t in terms if self.consistent(t)},
@@ -217,13 +224,17 @@ class _Translator:
         )
         if unique and not unique[0]:
             return TRUE_ID
+        if len(unique) == 1:
+            return self.intern(frozenset(unique))
+        closure = {t: self.consequences(t) for t in unique}
         kept: list[Term] = []
         for t in unique:
-            if not any(self.term_implies(t, k) for k in kept):
+            up = closure[t]
+            if not any(k <= up for k in kept):
                 kept.append(t)
-        final = frozenset(
-            t for t in kept if not any(o is not t and self.term_implies(t, o) for o in kept)
-        )
+        # As in reduce_term: what remains implies only earlier terms, so this keeps the
+        # weakest term of every chain.
+        final = frozenset(t for t in kept if not any(o is not t and o <= closure[t] for o in kept))
         return self.intern(final)
 
     def conj(self, i: int, j: int) -> int:
