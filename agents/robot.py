@@ -167,6 +167,10 @@ def main(config: RobotConfig) -> int:
         raise TlswarmError(f"robot {config.robot} has no task")
     mind = Mind.for_task(config.robot, task)
     state: RobotState = initial_state(scenario.grid.shape, scenario.belief, scenario.known)
+    # Warm-up: the first step pays for lazy imports and caches (~0.5 s); do it before the
+    # clock starts so tick 0 is as fast as the rest. step is pure, so the result is dropped.
+    start = scenario.robots[config.robot].start
+    step(mind, state, Obs(tick=0, robot=config.robot, pose=(0.0, 0.0, 0.0), cell=start), ())
 
     session = open_client(config.router)
     stop = threading.Event()
