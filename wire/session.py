@@ -272,19 +272,14 @@ def declare_token(session: zenoh.Session, key: str) -> zenoh.LivelinessToken:
     return session.liveliness().declare_token(key)
 
 
-def alive_keys(session: zenoh.Session, pattern: str, *, timeout_s: float = 1.0) -> set[str]:
-    """Keys of the liveliness tokens alive now that match ``pattern``."""
-    found = set()
-    for reply in session.liveliness().get(pattern, timeout=timeout_s):
-        if reply.ok is not None:
-            found.add(str(reply.ok.key_expr))
-    return found
-
-
 def watch_liveliness(
     session: zenoh.Session, pattern: str, on_change: Callable[[str, bool], Any]
 ) -> zenoh.Subscriber:
-    """Call ``on_change(key, alive)`` for tokens present now and every later join or leave."""
+    """Call ``on_change(key, alive)`` for tokens present now and every later join or leave.
+
+    This (a subscriber with history) is the reliable way to learn which tokens exist: a
+    liveliness ``get`` sent right after a client session opens can return nothing at all.
+    """
 
     def callback(sample: zenoh.Sample) -> None:
         on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)

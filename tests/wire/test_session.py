@@ -18,7 +18,6 @@ from wire.messages import Clock
 from wire.session import (
     EndpointError,
     Inbox,
-    alive_keys,
     check_endpoint,
     close_session,
     declare_publisher,
@@ -179,7 +178,6 @@ def test_liveliness_join_and_leave(router, clients):
     key = keys.alive_key("t4", "robot", 2)
     token = declare_token(a, key)
     wait_for_tokens(watcher, keys.alive_wildcard("t4"), [key], timeout_s=5.0)
-    assert alive_keys(watcher, keys.alive_wildcard("t4")) == {key}
     with pytest.raises(
         RuntimeFailure, match=r"no liveliness token after 0\.3 s from: tlswarm/t4/alive/sim/0"
     ):
