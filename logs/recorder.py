@@ -94,6 +94,7 @@ class LogWriter:
         self.run_id = run_id
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library=f"tlswarm-recorder {FORMAT_VERSION}")
+        self._types: dict[str, type] = {}
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._sequence: dict[str, int] = {}
@@ -126,7 +127,9 @@ class LogWriter:
     def add(self, key: str, payload: bytes, pid: int | None) -> dict[str, Any] | None:
         """Record one sample; returns its decoded JSON (None when it was skipped)."""
         try:
-            cls = keys.channel_type(key)
+            cls = self._types.get(key)
+            if cls is None:
+                cls = self._types[key] = keys.channel_type(key)
             data = json.loads(payload)
             tick = data.get("tick") if isinstance(data, dict) else None
             if type(tick) is not int or tick < 0:

@@ -144,6 +144,8 @@ def _validate_with_plain_mcap(path: Path) -> int:
                 doc = json.loads(schema.data)
                 jsonschema.Draft202012Validator.check_schema(doc)
                 assert doc["title"] == schema.name
+                # Foxglove: a top-level object schema, and no external references.
+                assert doc["type"] == "object" and b"$ref" not in schema.data
                 validators[schema.id] = jsonschema.Draft202012Validator(doc)
             validators[schema.id].validate(json.loads(message.data))
             n += 1
