@@ -19,7 +19,7 @@ from agents.mind import Mind, RobotState, initial_state, step
 from wire import keys
 from wire.codec import decode, encode
 from wire.lifeline import watch_parent
-from wire.messages import Clock, Control, Event, Obs, Share
+from wire.messages import Clock, Control, Event, Obs, Reading, Share
 from wire.scenario import load_scenario
 from wire.session import close_session, declare_publisher, declare_token, open_client
 
@@ -170,7 +170,9 @@ def main(config: RobotConfig) -> int:
     # Warm-up: the first step pays for lazy imports and caches (~0.5 s); do it before the
     # clock starts so tick 0 is as fast as the rest. step is pure, so the result is dropped.
     start = scenario.robots[config.robot].start
-    step(mind, state, Obs(tick=0, robot=config.robot, pose=(0.0, 0.0, 0.0), cell=start), ())
+    here = Reading(cell=start, free=True, labels=tuple(sorted(scenario.grid.labels_at(start))))
+    warm = Obs(tick=0, robot=config.robot, pose=(0.0, 0.0, 0.0), cell=start, readings=(here,))
+    step(mind, state, warm, ())
 
     session = open_client(config.router)
     stop = threading.Event()

@@ -110,7 +110,7 @@ def summarise(log: RunLog, *, failure: str | None = None) -> RunSummary:
         overall = "unsatisfied"
     return RunSummary(
         outcome=overall,
-        ticks=log.ticks,
+        ticks=log.last_tick or 0,
         log=str(log.path),
         robots=tuple(robots),
         warning=log.warning,

@@ -62,7 +62,7 @@ def _bad(text: str) -> str:
 
 
 def test_unknown_key_names_line_and_key() -> None:
-    message = _bad(GOOD.replace('seed = 3', 'seed = 3\nspeed = 2'))
+    message = _bad(GOOD.replace("seed = 3", "seed = 3\nspeed = 2"))
     assert message.startswith("bad.toml:4: [run] speed: unknown key")
 
 
