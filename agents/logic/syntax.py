@@ -41,9 +41,23 @@ class Formula:
     __slots__ = ()
 
     precedence: int = _PREC_UNARY
+    _fields: tuple[str, ...] = ()
 
     def __str__(self) -> str:  # pragma: no cover - every subclass overrides
         raise NotImplementedError
+
+    def _cached_hash(self) -> int:
+        # Residual search hashes the same nested formulas again and again; the generated
+        # dataclass hash would walk the whole tree every time.
+        h = self.__dict__.get("_hash")
+        if h is None:
+            h = hash((type(self).__name__, *(getattr(self, f) for f in self._fields)))
+            self.__dict__["_hash"] = h
+        return h
+
+    def __getstate__(self) -> dict[str, object]:
+        # Cached text and hash stay behind: string hashes differ between processes.
+        return {k: v for k, v in self.__dict__.items() if not k.startswith("_")}
 
     def __and__(self, other: Formula) -> Formula:
         return conj(self, other)
@@ -61,6 +75,9 @@ def _wrap(f: Formula, min_prec: int) -> str:
 @dataclass(frozen=True)
 class Const(Formula):
     """``true`` or ``false``."""
+
+    _fields = ("value",)
+    __hash__ = Formula._cached_hash
 
     value: bool
 
@@ -81,6 +98,9 @@ def _check_name(name: str) -> None:
 class Prop(Formula):
     """An atomic proposition ``a``: holds at a position whose letter contains ``a``."""
 
+    _fields = ("name",)
+    __hash__ = Formula._cached_hash
+
     name: str
 
     def __post_init__(self) -> None:
@@ -93,6 +113,9 @@ class Prop(Formula):
 @dataclass(frozen=True)
 class NotProp(Formula):
     """A negated proposition ``!a`` (the only negation in negation normal form)."""
+
+    _fields = ("name",)
+    __hash__ = Formula._cached_hash
 
     name: str
 
@@ -133,6 +156,9 @@ class _NAry(Formula):
 class And(_NAry):
     """Conjunction of two or more operands (use :func:`conj` to build one)."""
 
+    _fields = ("args",)
+    __hash__ = Formula._cached_hash
+
     args: tuple[Formula, ...]
     precedence = _PREC_AND
 
@@ -150,6 +176,9 @@ class And(_NAry):
 @dataclass(frozen=True)
 class Or(_NAry):
     """Disjunction of two or more operands (use :func:`disj` to build one)."""
+
+    _fields = ("args",)
+    __hash__ = Formula._cached_hash
 
     args: tuple[Formula, ...]
     precedence = _PREC_OR
@@ -169,6 +198,9 @@ class Or(_NAry):
 class Next(Formula):
     """``X f``: the word has a next position and ``f`` holds there."""
 
+    _fields = ("arg",)
+    __hash__ = Formula._cached_hash
+
     arg: Formula
 
     def __str__(self) -> str:
@@ -183,6 +215,9 @@ class Next(Formula):
 class Eventually(Formula):
     """``F f``: ``f`` holds at some position from here on."""
 
+    _fields = ("arg",)
+    __hash__ = Formula._cached_hash
+
     arg: Formula
 
     def __str__(self) -> str:
@@ -196,6 +231,9 @@ class Eventually(Formula):
 @dataclass(frozen=True)
 class Until(Formula):
     """``f U g``: ``g`` holds at some position and ``f`` at every position before it."""
+
+    _fields = ("left", "right")
+    __hash__ = Formula._cached_hash
 
     left: Formula
     right: Formula
