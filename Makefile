@@ -14,7 +14,7 @@ $(BIN)/tlswarm: pyproject.toml
 setup: $(BIN)/tlswarm
 
 demo: setup
-	$(BIN)/tlswarm run examples/explore.toml --out runs
+	$(BIN)/tlswarm run examples/swarm.toml --out runs
 
 test: setup
 	$(BIN)/ruff check .
