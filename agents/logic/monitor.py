@@ -44,10 +44,10 @@ class Step:
 def _predecessors(delta: np.ndarray) -> list[list[int]]:
     """Predecessors of every state over the distinct edges of ``delta``."""
     n = delta.shape[0]
-    src = np.repeat(np.arange(n), delta.shape[1])
-    edges = np.unique(np.stack([src, delta.ravel()], axis=1), axis=0)
+    # One int64 code per edge (src * n + dst): a 1-D unique is much faster than rows.
+    codes = np.unique(np.arange(n, dtype=np.int64)[:, None] * n + delta.astype(np.int64))
     preds: list[list[int]] = [[] for _ in range(n)]
-    for q, r in edges.tolist():
+    for q, r in zip((codes // n).tolist(), (codes % n).tolist(), strict=True):
         preds[r].append(q)
     return preds
 
