@@ -4,6 +4,7 @@ those computed from Spot's deterministic terminal automaton (`spot.translate(...
 
 from __future__ import annotations
 
+import importlib
 import os
 import random
 import re
@@ -29,8 +30,10 @@ from agents.logic.syntax import (
 from agents.logic.translate import to_dfa
 
 if os.environ.get("CI") == "true":
-    import buddy  # CI must have Spot: a missing import fails here
-    import spot
+    # CI must have Spot: a missing import fails here. Spot first: its wheel makes its BDD
+    # module ``buddy`` importable once spot is loaded.
+    spot = importlib.import_module("spot")
+    buddy = importlib.import_module("buddy")
 else:
     spot = pytest.importorskip("spot")
     buddy = pytest.importorskip("buddy")
