@@ -190,7 +190,11 @@ def decide(knowledge: Knowledge, dfa: DFA, monitor: Any, cell: Cell, dfa_state: 
         )
     frontier = np.argwhere(knowledge.frontier_mask())
     if frontier.size:
-        ids = np.array([ts.index(tuple(rc)) for rc in frontier.tolist()], dtype=np.int64)
+        # States are numbered in row-major order of their cells, so a binary search maps cells
+        # to state indices without a Python loop.
+        assert ts.cells is not None
+        flat = ts.cells[:, 0] * cols + ts.cells[:, 1]
+        ids = np.searchsorted(flat, frontier[:, 0] * cols + frontier[:, 1]).astype(np.int64)
         dist = reach.dist[ids]  # (frontier cells, DFA states); -1 = not reachable
         fi, qa = np.nonzero(dist >= 0)
     else:
