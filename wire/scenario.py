@@ -89,6 +89,20 @@ class Scenario:
         spec = self.robots[robot]
         return spec.task if spec.task is not None else self.team_task
 
+    def team(self) -> tuple[int, ...]:
+        """The robots that share the team task: those with no own task (none without [task])."""
+        if self.team_task is None:
+            return ()
+        return tuple(r.id for r in self.robots if r.task is None)
+
+    def owners(self) -> dict[str, tuple[int, ...]]:
+        """Request type -> the team robots that serve it (all of them must serve it jointly)."""
+        out: dict[str, list[int]] = {}
+        for i in self.team():
+            for event in self.robots[i].services:
+                out.setdefault(event, []).append(i)
+        return {event: tuple(ids) for event, ids in sorted(out.items())}
+
 
 # Allowed keys per table: name -> (types, required). Types are Python types accepted by TOML.
 _NUM = (int, float)
@@ -266,7 +280,12 @@ class _Builder:
         if threshold is not None:
             threshold = self.number("task", "threshold", threshold, 0.0, 1.0)
 
-        robots = self.robots(data.get("robot"), grid, team_task)
+        request_types = set(grid.propositions()) | set(labels.values())
+        if team_task is not None:
+            request_types |= set(self.formula_props(team_task))
+        robots = self.robots(data.get("robot"), request_types, grid, team_task)
+        if team_task is not None:
+            self.team_services(robots, request_types, labels)
         uncertain = self.uncertain(data.get("uncertain", {}), grid)
         return Scenario(
             name=name,
@@ -335,14 +354,41 @@ class _Builder:
         try:
             parse(text)
         except FormulaError as error:
-            self.fail(table, key, f"bad formula {text!r}: {error}", index)
+            # One line: the formula's column and reason (the caret drawing is for the CLI).
+            reason = f"column {error.column}: {error.reason}"
+            self.fail(table, key, f"bad formula {text!r}: {reason}", index)
 
-    def robots(self, value: Any, grid: Grid, team_task: str | None) -> tuple[RobotSpec, ...]:
+    @staticmethod
+    def formula_props(text: str) -> tuple[str, ...]:
+        from agents.logic.parser import parse
+        from agents.logic.syntax import propositions
+
+        return propositions(parse(text))
+
+    def team_services(
+        self, robots: tuple[RobotSpec, ...], request_types: set[str], labels: dict[str, str]
+    ) -> None:
+        """Every request type needs a team robot that serves it (chapter 4 teams)."""
+        team = [r for r in robots if r.task is None]
+        served = {e for r in team for e in r.services}
+        for event in sorted(request_types - served):
+            letters = [k for k, v in labels.items() if v == event]
+            offer = ", ".join(f"robot {r.id}: {list(r.services)}" for r in team)
+            message = (
+                f"request type {event!r} is served by no team robot ({offer}); expected it in "
+                "some [[robot]] services"
+            )
+            if letters:
+                self.fail("labels", letters[0], message)
+            self.fail("task", "formula", message)
+
+    def robots(
+        self, value: Any, props: set[str], grid: Grid, team_task: str | None
+    ) -> tuple[RobotSpec, ...]:
         if value is None:
             self.fail("robot", None, "missing: expected at least one [[robot]] table")
         if not isinstance(value, list):
             self.fail("robot", None, "expected an array of tables [[robot]]")
-        props = set(grid.propositions())
         specs = []
         for i, item in enumerate(value):
             self.check_keys("robot", item, i)
@@ -379,6 +425,8 @@ class _Builder:
                         f"unknown proposition {s!r}; expected one of {sorted(props)}",
                         i,
                     )
+            if len(set(services)) != len(services):
+                self.fail("robot", "services", f"{services} names a request type twice", i)
             comm = item.get("comm_range", math.inf)
             if comm < 0:
                 self.fail("robot", "comm_range", f"expected a non-negative number, got {comm}", i)
