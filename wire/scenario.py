@@ -370,6 +370,9 @@ class _Builder:
     ) -> None:
         """Every request type needs a team robot that serves it (chapter 4 teams)."""
         team = [r for r in robots if r.task is None]
+        for r in team:
+            if not r.services:
+                self.fail("robot", "services", "a team robot needs at least one service", r.id)
         served = {e for r in team for e in r.services}
         for event in sorted(request_types - served):
             letters = [k for k, v in labels.items() if v == event]
