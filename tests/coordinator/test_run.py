@@ -180,3 +180,27 @@ def test_port_in_use_is_a_clear_error(tmp_path: Path) -> None:
     assert result.returncode == 3
     assert "already in use" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_sim_death_ends_the_run_with_exit_3(tmp_path: Path) -> None:
+    coordinator = start("run", str(DATA / "long.toml"), "--out", str(tmp_path))
+    try:
+        robot_processes(coordinator, 3)
+        wait_for_ticks(tmp_path)
+        sims = [
+            c
+            for c in psutil.Process(coordinator.pid).children(recursive=True)
+            if "sim" in c.cmdline() and "-m" in c.cmdline()
+        ]
+        assert len(sims) == 1
+        sims[0].kill()
+        _, err = coordinator.communicate(timeout=60)
+    finally:
+        if coordinator.poll() is None:
+            coordinator.kill()
+            coordinator.wait()
+    assert coordinator.returncode == 3
+    assert "the sim process died" in err
+    assert "Traceback" not in err
+    log = open_log(next(tmp_path.glob("*.mcap")))
+    assert log.ticks > 0
