@@ -94,12 +94,26 @@ class RobotState:
 
 
 @dataclass(frozen=True, kw_only=True)
+class Service:
+    """One request served in the last control period: the event, its cell, who served it."""
+
+    event: str
+    cell: Cell
+    robots: tuple[int, ...]
+
+
+@dataclass(frozen=True, kw_only=True)
 class WorldState:
-    """The world after ``tick`` control periods (robots in id order)."""
+    """The world after ``tick`` control periods (robots in id order).
+
+    ``services`` lists the requests served during the period that led to this state, ordered
+    by their lowest robot id (one entry per event, however many robots served it jointly).
+    """
 
     tick: int
     time: float
     robots: tuple[RobotState, ...]
+    services: tuple[Service, ...] = ()
 
     @property
     def failed(self) -> tuple[int, ...]:
@@ -165,6 +179,10 @@ class World:
     slip: float = 0.0
     physics: Physics = field(default_factory=Physics)
     propositions: Sequence[str] | None = None
+    # Request type -> the robots that own it (team scenarios): such an event is served only when
+    # every owner serves it from the same cell in the same tick. Other events (or owners None)
+    # are served by whoever asks for them at a cell that holds them.
+    owners: Mapping[str, Collection[int]] | None = None
 
     def __post_init__(self) -> None:
         self.robots = tuple(sorted(self.robots, key=lambda r: r.id))
@@ -209,6 +227,7 @@ class World:
             slip=float(s.motion.slip),
             physics=physics or Physics(),
             propositions=s.propositions() if hasattr(s, "propositions") else None,
+            owners=s.owners() if hasattr(s, "owners") else None,
         )
 
     # ---------------------------------------------------------------- construction
@@ -318,6 +337,11 @@ class World:
             body.velocity = (0.0, 0.0)
         self._run_controller(targets)
         self._tick += 1
+        services = self._services(state, actions, serve, failed)
+        served_by: dict[int, list[str]] = {}
+        for service in services:
+            for i in service.robots:
+                served_by.setdefault(i, []).append(service.event)
         robots = []
         for r in state.robots:
             body = self._bodies[r.id]
@@ -325,10 +349,7 @@ class World:
             cell = self.cell_of(x, y)
             if not self.grid.free[cell]:
                 cell = r.cell  # cannot happen with the segment walls; keep the last free cell
-            served: tuple[str, ...] = ()
-            if r.id not in failed and actions.get(r.id) == "serve":
-                here = self.grid.labels_at(r.cell)
-                served = tuple(sorted(e for e in serve.get(r.id, ()) if e in here))
+            served = tuple(sorted(served_by.get(r.id, ())))
             robots.append(
                 RobotState(
                     id=r.id,
@@ -342,8 +363,43 @@ class World:
             tick=state.tick + 1,
             time=(state.tick + 1) * self.control_period,
             robots=tuple(robots),
+            services=services,
         )
         return new, self.observe(new, noise)
+
+    def _services(
+        self,
+        state: WorldState,
+        actions: Mapping[int, str],
+        serve: Mapping[int, Sequence[str]],
+        failed: Collection[int],
+    ) -> tuple[Service, ...]:
+        """The requests served this period, from the cells robots stood in when they asked.
+
+        A robot serves with action "serve" the events of its ``serve`` list that label its
+        cell. An owned event counts once, only if every owner (none failed) asked for it from
+        one cell; otherwise each asking robot serves it alone.
+        """
+        asks: dict[str, dict[int, Cell]] = {}
+        for r in state.robots:
+            if r.id in failed or actions.get(r.id) != "serve":
+                continue
+            here = self.grid.labels_at(r.cell)
+            for event in sorted(set(serve.get(r.id, ()))):
+                if event in here:
+                    asks.setdefault(event, {})[r.id] = r.cell
+        out: list[Service] = []
+        owners = self.owners or {}
+        for event, cells in asks.items():
+            team = owners.get(event)
+            if team is None:
+                out.extend(Service(event=event, cell=c, robots=(i,)) for i, c in cells.items())
+                continue
+            team = tuple(sorted(team))
+            at = {cells.get(i) for i in team}
+            if len(at) == 1 and None not in at:
+                out.append(Service(event=event, cell=cells[team[0]], robots=team))
+        return tuple(sorted(out, key=lambda s: (s.robots[0], s.event)))
 
     def _run_controller(self, targets: Mapping[int, tuple[float, float]]) -> None:
         """Fixed-dt substeps driving every live body to its target centre.
