@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.errors import RuntimeFailure, TlswarmError
-from sim.world import World, make_noise
+from sim.world import Service, World, make_noise
 from wire import keys
 from wire.codec import decode, decode_json, dumps, encode
 from wire.lifeline import watch_parent
@@ -128,6 +128,12 @@ class ObsEncoder:
             f'"served":{json.dumps(list(obs.served))},"tick":{obs.tick!r}}}'
         )
         return text.encode()
+
+
+def served_event(tick: int, service: Service) -> Event:
+    """The log's record of a served request: ``tick`` is the tick whose Obs report it."""
+    detail = {"event": service.event, "cell": list(service.cell), "robots": list(service.robots)}
+    return Event(tick=tick, kind="served", robot=service.robots[0], detail=dumps(detail).decode())
 
 
 def _ints(values: tuple[int, ...]) -> str:
@@ -299,6 +305,8 @@ class Lockstep:
             actions = {i: cmds[i].action if i in cmds else "stay" for i in survivors}
             serve = {i: cmds[i].serve for i in cmds if i in survivors}
             state, obs = world.step(state, actions, self.noise, fail=sorted(lost), serve=serve)
+            for service in state.services:
+                bus.event.put(served_event(state.tick, service))
             if stop is not None:
                 reason = stop
                 break
