@@ -1,0 +1,60 @@
+"""`tlswarm replay RUN.mcap [--robot ID]`: re-simulate a logged run (or one robot) and compare."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "replay",
+        help="re-run a logged run (or one robot's planner) and compare with the log",
+        description=(
+            "Without --robot: re-run the whole swarm (router, recorder, sim, robot processes) "
+            "from the scenario, seed and run id stored in the log and compare every message "
+            "payload with the log, channel by channel, ignoring only wall_* fields. With "
+            "--robot ID: feed that robot's logged observations and inbox to a fresh planner in "
+            "this process (no Zenoh) and compare its cmd, share and status. Exit 0 identical, "
+            "1 a divergence (or a run that cannot be re-simulated), 2 bad input."
+        ),
+    )
+    p.add_argument("log", metavar="RUN.mcap", help="a log written by tlswarm run")
+    p.add_argument("--robot", type=int, metavar="ID", help="replay only this robot's planner")
+    p.add_argument("--keep", metavar="PATH", help="keep the re-simulated log at PATH")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from logs.reader import open_log
+    from logs.replay import NotReplayable, replay
+
+    log = open_log(args.log, warn=False)
+    if log.warning:
+        print(f"tlswarm replay: warning: {log.warning}", file=sys.stderr)
+    if args.robot is not None:
+        from logs.robot_replay import replay_robot
+
+        result = replay_robot(log, args.robot)
+        if args.json:
+            print(json.dumps(result.to_json(), sort_keys=True))
+        else:
+            print(result.describe())
+        return 0 if result.identical else 1
+    try:
+        outcome = replay(log, keep=args.keep)
+    except NotReplayable as why:
+        if args.json:
+            print(json.dumps({"identical": False, "replayable": False, "reason": str(why)}))
+        else:
+            print(f"not replayable: {why}")
+        return 1
+    if args.json:
+        data = {"replayable": True, **outcome.comparison.to_json()}
+        data["replay_failures"] = list(outcome.failures)
+        print(json.dumps(data, sort_keys=True))
+    else:
+        print(outcome.describe())
+    return 0 if outcome.comparison.identical else 1

@@ -1,0 +1,259 @@
+"""Per-robot replay: a fresh planner fed a robot's logged obs and inbox, checked against the log."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
+
+from agents.mind import Mind, RobotState, initial_state, step
+from agents.planning.explore import Knowledge
+from logs.reader import RunLog
+from logs.replay import NOTHING, Divergence, ReplayError, channel_of, payload_difference
+from wire.codec import decode, strip_wall
+from wire.messages import Cmd, Obs, Reading, Share, Status, to_dict
+from wire.scenario import parse_scenario
+
+StepFn = Callable[[Mind, RobotState, Obs, tuple[Share, ...]], tuple[RobotState, Cmd, Share, Status]]
+
+
+def _same(state: RobotState) -> RobotState:
+    return state
+
+
+@dataclass(frozen=True, kw_only=True)
+class Planner:
+    """The robot's planner as replay runs it: a step function and how it sets its start state.
+
+    This is the injection point for checking that replay can fail: pass a planner whose
+    parameters differ from the one that ran (``TRANSPOSED`` changes the tie-breaking) and the
+    comparison must find a divergence.
+    """
+
+    name: str
+    step: StepFn
+    prepare: Callable[[RobotState], RobotState] = _same
+
+
+REFERENCE = Planner(name="agents.mind.step", step=step)
+"""The planner every robot process runs."""
+
+
+# --- a planner with another tie-breaking rule --------------------------------------------------
+# explore.decide ranks equally good frontier cells by (row, col) and its breadth-first search
+# expands moves in the order N, S, W, E. Running the same planner on the transposed map (rows
+# and columns swapped) and mapping the answer back keeps every decision rule except those tie
+# breaks: frontiers then rank by (col, row) and moves expand W, E, N, S.
+_T_ACTION = {"N": "W", "W": "N", "S": "E", "E": "S", "stay": "stay", "serve": "serve"}
+
+
+def _t(cell: Any) -> tuple[int, int]:
+    return (int(cell[1]), int(cell[0]))
+
+
+def _t_readings(readings: tuple[Reading, ...]) -> tuple[Reading, ...]:
+    return tuple(replace(r, cell=_t(r.cell)) for r in readings)
+
+
+def _t_state(state: RobotState) -> RobotState:
+    k = state.knowledge
+    knowledge = Knowledge(known=k.known.T, free=k.free.T, labels=k.labels.T)
+    return replace(state, knowledge=knowledge, cell=None if state.cell is None else _t(state.cell))
+
+
+def _transposed_step(
+    mind: Mind, state: RobotState, obs: Obs, inbox: tuple[Share, ...]
+) -> tuple[RobotState, Cmd, Share, Status]:
+    t_obs = replace(obs, cell=_t(obs.cell), readings=_t_readings(obs.readings))
+    t_inbox = tuple(replace(s, cells=_t_readings(s.cells)) for s in inbox)
+    state, cmd, share, status = step(mind, state, t_obs, t_inbox)
+    cmd = replace(cmd, action=_T_ACTION[cmd.action])
+    share = replace(share, cells=_t_readings(share.cells))
+    status = replace(
+        status,
+        plan=tuple(_t(c) for c in status.plan),
+        frontier=None if status.frontier is None else _t(status.frontier),
+    )
+    return state, cmd, share, status
+
+
+TRANSPOSED = Planner(name="transposed tie-breaking", step=_transposed_step, prepare=_t_state)
+"""The reference planner with frontier ties broken by (col, row) and moves tried W, E, N, S."""
+
+
+# --- replay ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True)
+class RobotReplay:
+    """How a robot's replayed outputs compare with its logged ones."""
+
+    robot: int
+    planner: str
+    steps: int  # ticks stepped
+    messages: int  # logged outputs compared
+    divergence: Divergence | None
+    wall_s: float
+    note: str = ""
+
+    @property
+    def identical(self) -> bool:
+        return self.divergence is None
+
+    def describe(self) -> str:
+        if self.divergence is not None:
+            return f"robot {self.robot}: {self.divergence.describe()}"
+        suffix = f", {self.note}" if self.note else ""
+        return (
+            f"robot {self.robot}: identical ({self.messages} messages, {self.steps} ticks{suffix})"
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        d = self.divergence
+        return {
+            "robot": self.robot,
+            "planner": self.planner,
+            "identical": self.identical,
+            "steps": self.steps,
+            "messages": self.messages,
+            "note": self.note,
+            "wall_s": self.wall_s,
+            "divergence": None if d is None else d.to_json(),
+        }
+
+
+_OUTPUTS = ("share", "status", "cmd")  # the order the robot publishes them
+
+
+class _Plain:
+    """``wire.messages.to_dict`` with readings cached: a Share repeats its Obs's readings, and
+    the same reading recurs tick after tick, so each is converted once."""
+
+    def __init__(self) -> None:
+        self._readings: dict[Reading, dict[str, Any]] = {}
+
+    def reading(self, reading: Reading) -> dict[str, Any]:
+        got = self._readings.get(reading)
+        if got is None:
+            got = self._readings[reading] = to_dict(reading)
+        return got
+
+    def __call__(self, msg: Any) -> dict[str, Any]:
+        if type(msg) is Share and not msg.proposals:
+            return {
+                "cells": [self.reading(r) for r in msg.cells],
+                "proposals": [],
+                "robot": msg.robot,
+                "served": list(msg.served),
+                "tick": msg.tick,
+            }
+        return to_dict(msg)
+
+
+def replay_robot(
+    log: RunLog,
+    robot: int,
+    *,
+    planner: Planner = REFERENCE,
+    task: str | None = None,
+) -> RobotReplay:
+    """Step a fresh mind on ``robot``'s logged obs and inbox; compare cmd, share and status.
+
+    The inbox of tick k is what the robot process waits for: the Share(k-1) of every robot in
+    Obs(k).neighbours, taken from the log. ``task`` replaces the robot's task formula (another
+    way to make the check fail on purpose). The comparison stops at the first divergence.
+    """
+    if robot not in log.robots:
+        listed = ", ".join(map(str, log.robots)) or "none"
+        raise ReplayError(f"{log.path}: no robot {robot} in this log (robots: {listed})")
+    if not log.scenario:
+        raise ReplayError(
+            f"{log.path}: the log has no scenario text in its metadata (the run ended before "
+            "its Meta message was recorded); cannot build the robot's planner"
+        )
+    scenario = parse_scenario(log.scenario, source=f"{log.path} (scenario)")
+    if not any(r.id == robot for r in scenario.robots):
+        raise ReplayError(f"{log.path}: robot {robot} is not in the logged scenario")
+    formula = task if task is not None else scenario.task_of(robot)
+    if formula is None:
+        raise ReplayError(f"{log.path}: robot {robot} has no task in the logged scenario")
+    started = time.perf_counter()
+    mind = Mind.for_task(robot, formula)
+    state = planner.prepare(initial_state(scenario.grid.shape, scenario.belief, scenario.known))
+
+    obs_topic = log.topics("obs", robot)
+    out_topics = {name: log.topics(name, robot) for name in _OUTPUTS}
+    share_topics = set(log.topics("share"))
+    obs_data: dict[int, bytes] = {}
+    outputs: dict[str, dict[int, bytes]] = {name: {} for name in _OUTPUTS}
+    shares: dict[tuple[int, int], bytes] = {}
+    robot_of_share = {t: log.channels[t].robot for t in share_topics}
+    topic_kind = {t: name for name, ts in out_topics.items() for t in ts}
+    for record in log.records:
+        topic = record.topic
+        if topic in topic_kind:
+            outputs[topic_kind[topic]].setdefault(record.tick, record.data)
+        if topic in share_topics:
+            shares.setdefault((record.tick, robot_of_share[topic]), record.data)
+        elif obs_topic and topic == obs_topic[0]:
+            obs_data.setdefault(record.tick, record.data)
+
+    last_out = max((t for per in outputs.values() for t in per), default=-1)
+    channels = {
+        name: channel_of(log, ts[0]) if ts else f"robot/{robot}/{name}"
+        for name, ts in out_topics.items()
+    }
+    decoded_shares: dict[tuple[int, int], Share] = {}
+    plain = _Plain()
+    steps = compared = 0
+    divergence: Divergence | None = None
+    for tick in range(last_out + 1):
+        data = obs_data.get(tick)
+        if data is None:
+            raise ReplayError(
+                f"{log.path}: robot {robot}'s obs of tick {tick} is missing from the log, "
+                "but the robot answered later ticks; the log is damaged"
+            )
+        obs = decode(Obs, data)
+        inbox_keys = [(tick - 1, j) for j in obs.neighbours if j != robot] if tick > 0 else []
+        inbox = []
+        for key in inbox_keys:
+            if key not in decoded_shares and key in shares:
+                decoded_shares[key] = decode(Share, shares[key])
+            if key in decoded_shares:
+                inbox.append(decoded_shares[key])
+        state, cmd, share, status = planner.step(mind, state, obs, tuple(inbox))
+        steps += 1
+        for name, value in (("share", share), ("status", status), ("cmd", cmd)):
+            logged = outputs[name].get(tick)
+            if logged is None:
+                if not log.complete and tick == last_out:
+                    continue  # the cut fell inside this tick
+                divergence = Divergence(
+                    tick=tick,
+                    channel=channels[name],
+                    field="(message)",
+                    logged=NOTHING,
+                    replayed=strip_wall(to_dict(value)),
+                )
+                break
+            compared += 1
+            divergence = payload_difference(channels[name], tick, logged, plain(value))
+            if divergence is not None:
+                break
+        if divergence is not None:
+            break
+        # Shares older than the previous tick are never needed again.
+        for key in [k for k in decoded_shares if k[0] < tick - 1]:
+            del decoded_shares[key]
+    note = "" if log.complete else "up to the cut of a log cut short"
+    return RobotReplay(
+        robot=robot,
+        planner=planner.name,
+        steps=steps,
+        messages=compared,
+        divergence=divergence,
+        wall_s=time.perf_counter() - started,
+        note=note,
+    )
