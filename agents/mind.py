@@ -41,6 +41,16 @@ class RobotState:
     outcome: str = "running"
     reason: str = ""
     decided_tick: int | None = None
+    # The decision being followed: the remaining path from the current cell, its mode and
+    # target frontier. Reused while nothing new is learnt (see ``step``).
+    plan: tuple[Cell, ...] = ()
+    mode: str = "idle"
+    frontier: Cell | None = None
+
+
+# Status messages carry at most this many cells of the current plan: the full path can be
+# hundreds of cells, re-sent every tick by every robot.
+STATUS_PLAN_CELLS = 64
 
 
 def initial_state(shape: tuple[int, int], belief: Grid | None, known: np.ndarray) -> RobotState:
@@ -59,11 +69,13 @@ def step(
     first): staying in a cell, blocked or not, adds no letter, as in the transition system.
     """
     knowledge = state.knowledge
+    learnt = False
     # Heard knowledge first, in robot-id order, then own readings: what a robot senses itself
     # this tick overrides what it was told (its own sensor is the freshest source).
-    for share in sorted(inbox, key=lambda s: s.robot):
-        knowledge = knowledge.update(share.cells)
-    knowledge = knowledge.update(obs.readings)
+    for readings in [*(s.cells for s in sorted(inbox, key=lambda s: s.robot)), obs.readings]:
+        if _news(knowledge, readings):
+            knowledge = knowledge.update(readings)
+            learnt = True
     cell = (int(obs.cell[0]), int(obs.cell[1]))
 
     q = state.dfa_state
@@ -88,6 +100,10 @@ def step(
                 reason="the word so far is a bad prefix",
                 decided_tick=obs.tick,
             )
+        elif not learnt and (kept := _follow(state, cell)) is not None:
+            # Nothing new since the last decision and the robot is on its path: the rest of a
+            # shortest path is a shortest path, so deciding again would only cost time.
+            plan, mode, frontier = list(kept), state.mode, state.frontier
         else:
             decision = decide(knowledge, mind.dfa, mind.monitor, cell, q)
             if decision.mode in ("plan", "frontier"):
@@ -104,6 +120,7 @@ def step(
             elif decision.mode == "satisfied":  # pragma: no cover - verdict good handled above
                 state = replace(state, outcome="satisfied", decided_tick=obs.tick)
 
+    state = replace(state, plan=tuple(plan), mode=mode, frontier=frontier)
     action = "stay"
     if state.outcome == "running" and len(plan) > 1:
         nxt = plan[1]
@@ -118,8 +135,35 @@ def step(
         verdict=verdict,
         outcome=state.outcome,
         mode=mode,
-        plan=tuple(plan),
+        plan=tuple(plan[:STATUS_PLAN_CELLS]),
         frontier=frontier,
         reason=state.reason,
     )
     return state, cmd, share, status
+
+
+def _news(knowledge: Knowledge, readings) -> bool:
+    """Whether any reading tells something the knowledge does not already hold."""
+    known, free, labels = knowledge.known, knowledge.free, knowledge.labels
+    for r in readings:
+        c = (int(r.cell[0]), int(r.cell[1]))
+        if not known[c] or free[c] != r.free or (r.free and labels[c] != frozenset(r.labels)):
+            return True
+    return False
+
+
+def _follow(state: RobotState, cell: Cell) -> tuple[Cell, ...] | None:
+    """The current plan seen from ``cell``: advanced one step, kept (blocked, slipped), or None.
+
+    A frontier plan that has arrived is not kept: the robot must decide where to go next.
+    """
+    plan = state.plan
+    if state.mode not in ("plan", "frontier") or not plan:
+        return None
+    if len(plan) > 1 and cell == plan[1]:
+        plan = plan[1:]
+    elif cell != plan[0]:
+        return None
+    if len(plan) == 1:
+        return None
+    return plan
