@@ -244,7 +244,15 @@ def cli(argv: Sequence[str] | None = None) -> int:
     config = parse_args(argv)
     # SIGTERM from the coordinator: leave the loop through KeyboardInterrupt-free path.
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+    profile_dir = os.environ.get("TLSWARM_PROFILE")
     try:
+        if profile_dir:  # developer aid: per-robot cProfile dumps, e.g. for the benchmarks
+            import cProfile
+
+            with cProfile.Profile() as prof:
+                code = main(config)
+            prof.dump_stats(os.path.join(profile_dir, f"robot-{config.robot}.prof"))
+            return code
         return main(config)
     except TlswarmError as error:
         print(f"robot {config.robot}: {error}", file=sys.stderr)
