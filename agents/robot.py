@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from agents.errors import TlswarmError
-from agents.mind import Mind, RobotState, initial_state, step
+from agents.team import agent_for
 from wire import keys
 from wire.codec import decode, encode
 from wire.lifeline import watch_parent
@@ -165,8 +165,10 @@ def main(config: RobotConfig) -> int:
     task = scenario.task_of(config.robot)
     if task is None:
         raise TlswarmError(f"robot {config.robot} has no task")
-    mind = Mind.for_task(config.robot, task)
-    state: RobotState = initial_state(scenario.grid.shape, scenario.belief, scenario.known)
+    # A robot without its own task under a [task] formula is a team robot (agents/team.py);
+    # both minds have the same pure step signature.
+    agent = agent_for(scenario, config.robot)
+    mind, state, step = agent.mind, agent.state, agent.step
     # Warm-up: the first step pays for lazy imports and caches (~0.5 s); do it before the
     # clock starts so tick 0 is as fast as the rest. step is pure, so the result is dropped.
     start = scenario.robots[config.robot].start
