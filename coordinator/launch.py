@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from agents.errors import RuntimeFailure
+from coordinator.teams import check_team
 from wire import keys
 from wire.codec import decode
 from wire.messages import Clock, Control, Event, Meta
@@ -171,6 +172,7 @@ def run(
     scenario = load_scenario(config.scenario).with_overrides(
         seed=config.seed, max_ticks=config.max_ticks
     )
+    check_team(scenario)  # a team task the robots cannot split is refused before any process
     log_path = (
         Path(config.log_path) if config.log_path else default_log_path(scenario, config.out_dir)
     )
