@@ -18,19 +18,21 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from agents.errors import RuntimeFailure
+from agents.errors import RuntimeFailure, TlswarmError
 from coordinator.teams import check_team
 from wire import keys
-from wire.codec import decode
+from wire.codec import decode, dumps
 from wire.messages import Clock, Control, Event, Meta
 from wire.scenario import Scenario, load_scenario
-from wire.session import declare_publisher, open_router, watch_liveliness
+from wire.session import check_endpoint, declare_publisher, open_router, watch_liveliness
 
 # Seconds to wait for every process's liveliness token: Python start-up (numpy, scipy, zenoh)
 # of N processes on 2 cores is the dominant cost.
 TOKEN_BASE_S = 30.0
 TOKEN_PER_PROCESS_S = 1.5
 STOP_GRACE_S = 3.0
+# `tlswarm host` asks this key (a queryable of the coordinator) for the run to join.
+JOIN_KEY = "tlswarm/join"
 _PACKAGES = ("tlswarm", "eclipse-zenoh", "mcap", "numpy", "scipy", "networkx", "pymunk")
 
 
@@ -44,6 +46,11 @@ class RunConfig:
     run_id: str | None = None
     log_path: str | None = None
     progress: bool = True
+    # Multi-host: the router's listen endpoint (loopback by default), and the robots that
+    # join from other hosts with `tlswarm host` instead of being spawned here.
+    listen: str | None = None
+    remote_robots: frozenset[int] = frozenset()
+    join_timeout: float = 120.0
 
 
 @dataclass
@@ -190,11 +197,21 @@ def run(
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     started = time.monotonic()
     workdir = Path(tempfile.mkdtemp(prefix="tlswarm-"))
-    router = open_router(config.port)
+    for robot in sorted(config.remote_robots):
+        if not 0 <= robot < len(scenario.robots):
+            raise TlswarmError(
+                f"--remote {robot}: the scenario has robots 0..{len(scenario.robots) - 1}"
+            )
+    if config.listen is not None:
+        host, port = check_endpoint(config.listen)
+        router = open_router(port, host=host)
+    else:
+        router = open_router(config.port)
     sup = Supervisor(router.endpoint, run_id, workdir)
     events: queue.Queue = queue.Queue()
     last_tick = [0]
     subs = []
+    joins: list = []
     try:
         session = router.session
         subs.append(
@@ -229,8 +246,21 @@ def run(
         )
         sup.spawn("sim", 0, "sim", *scen_args)
         for spec in scenario.robots:
-            sup.spawn("robot", spec.id, "agents.robot", *scen_args, "--robot", str(spec.id))
+            if spec.id not in config.remote_robots:
+                sup.spawn("robot", spec.id, "agents.robot", *scen_args, "--robot", str(spec.id))
         _wait_tokens(session, run_id, sup, sup.children, stop_reason)
+        if config.remote_robots:
+            joins.append(_offer_join(session, run_id, scenario, config.remote_robots))
+            remote = [keys.alive_key(run_id, "robot", i) for i in sorted(config.remote_robots)]
+            _wait_tokens(
+                session,
+                run_id,
+                sup,
+                sup.children,
+                stop_reason,
+                extra=remote,
+                timeout=config.join_timeout,
+            )
         pub_control.put(Control(tick=0, action="start", reason=""))
 
         reported: set[int] = set()
@@ -277,7 +307,7 @@ def run(
         result.ticks = result.ticks or last_tick[0]
         return result
     finally:
-        for sub in subs:
+        for sub in [*subs, *joins]:
             with contextlib.suppress(Exception):
                 sub.undeclare()
         sup.stop_all()
@@ -291,9 +321,40 @@ def run(
             workdir.rmdir()
 
 
-def _wait_tokens(session, run_id: str, sup: Supervisor, children: list[Child], stop) -> None:
-    """Wait for the children's liveliness tokens, failing fast when one of them exits."""
-    expected = {keys.alive_key(run_id, c.role, c.index): c for c in children}
+def _offer_join(session, run_id: str, scenario: Scenario, remote: frozenset[int]):
+    """Answer `tlswarm host` on JOIN_KEY with what its robots need to join this run."""
+    offer = dumps(
+        {
+            "run_id": run_id,
+            "scenario": scenario.text,
+            "seed": scenario.seed,
+            "max_ticks": scenario.max_ticks,
+            "robots": sorted(remote),
+        }
+    )
+
+    def on_query(query) -> None:
+        query.reply(query.key_expr, offer)
+
+    return session.declare_queryable(JOIN_KEY, on_query)
+
+
+def _wait_tokens(
+    session,
+    run_id: str,
+    sup: Supervisor,
+    children: list[Child],
+    stop,
+    *,
+    extra: list[str] = (),
+    timeout: float | None = None,
+) -> None:
+    """Wait for the liveliness tokens of ``children`` and of the ``extra`` keys (robots on
+    other hosts), failing fast when one of the children exits."""
+    expected: dict[str, Child | None] = {
+        keys.alive_key(run_id, c.role, c.index): c for c in children
+    }
+    expected.update({key: None for key in extra})
     alive: set[str] = set()
     lock = threading.Lock()
 
@@ -302,7 +363,9 @@ def _wait_tokens(session, run_id: str, sup: Supervisor, children: list[Child], s
             (alive.add if is_alive else alive.discard)(key)
 
     watcher = watch_liveliness(session, keys.alive_wildcard(run_id), on_change)
-    deadline = time.monotonic() + TOKEN_BASE_S + TOKEN_PER_PROCESS_S * len(children)
+    if timeout is None:
+        timeout = TOKEN_BASE_S + TOKEN_PER_PROCESS_S * len(children)
+    deadline = time.monotonic() + timeout
     try:
         while True:
             with lock:
@@ -320,7 +383,13 @@ def _wait_tokens(session, run_id: str, sup: Supervisor, children: list[Child], s
                         + (f": {tail}" if tail else "")
                     )
             if time.monotonic() > deadline:
-                names = ", ".join(expected[k].name for k in missing)
+                names = ", ".join(
+                    expected[k].name
+                    if expected[k]
+                    else f"remote {k.rsplit('/', 2)[-2]} "
+                    f"{k.rsplit('/', 1)[-1]} (no `tlswarm host` joined)"
+                    for k in missing
+                )
                 raise RuntimeFailure(f"no liveliness token in time from: {names}")
             time.sleep(0.05)
     finally:

@@ -16,6 +16,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, help="override [run] seed")
     p.add_argument("--max-ticks", type=int, help="override [run] max_ticks")
     p.add_argument("--port", type=int, help="router port on 127.0.0.1 (default: a free one)")
+    p.add_argument(
+        "--listen",
+        help="router endpoint tcp/ADDR:PORT for a multi-host run (default: loopback only)",
+    )
+    p.add_argument(
+        "--remote",
+        help="robot ids that join from other hosts with `tlswarm host`, e.g. 8-15",
+    )
+    p.add_argument(
+        "--join-timeout", type=float, default=120.0, help="seconds to wait for remote robots"
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no live progress line")
     p.set_defaults(handler=handle)
@@ -44,6 +55,7 @@ class _Progress:
 
 def handle(args: argparse.Namespace) -> int:
     # Imported here: every `tlswarm` command pays only for what it uses (zenoh, mcap).
+    from coordinator.host import parse_ranges
     from coordinator.launch import RunConfig, run
     from coordinator.summary import format_table, summarise
     from logs.reader import open_log
@@ -55,6 +67,9 @@ def handle(args: argparse.Namespace) -> int:
         max_ticks=args.max_ticks,
         port=args.port,
         log_path=args.log,
+        listen=args.listen,
+        remote_robots=parse_ranges(args.remote, "--remote") if args.remote else frozenset(),
+        join_timeout=args.join_timeout,
     )
     progress = _Progress(not args.quiet)
     try:
