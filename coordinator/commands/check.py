@@ -76,8 +76,6 @@ def reorderings(records: list[ServedRecord]):
 
 def check(log: Any, formula: str | None = None) -> dict[str, Any]:
     """The verdict of the merged trace, with the trace and the same-tick ordering check."""
-    from agents.logic.monitor import Monitor
-    from agents.logic.translate import build_dfa
     from wire.scenario import parse_scenario
 
     if formula is None:
@@ -90,8 +88,15 @@ def check(log: Any, formula: str | None = None) -> dict[str, Any]:
                 f"{log.path}: the run's scenario has no [task] formula; give FORMULA to check"
             )
         formula = team_task
+    return check_records(served_records(log), formula)
+
+
+def check_records(records: list[ServedRecord], formula: str) -> dict[str, Any]:
+    """The monitor's verdict on records already in tick order (see ``check``)."""
+    from agents.logic.monitor import Monitor
+    from agents.logic.translate import build_dfa
+
     monitor = Monitor.of(build_dfa(formula))
-    records = served_records(log)
     word = [(r.event,) for r in records]
     steps = monitor.trace(word)
     count = orderings(records)
