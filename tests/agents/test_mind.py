@@ -72,10 +72,82 @@ def test_word_reads_entered_cells_only() -> None:
         cell=(1, 3),
         readings=(Reading(cell=(1, 3), free=True, labels=("b",)),),
     )
-    state, cmd, _, status = step(mind, state, obs, ())
+    state, _, _, status = step(mind, state, obs, ())
     q_after_start = status.dfa_state
-    state, cmd, _, status = step(
+    state, _cmd, _, status = step(
         mind, state, Obs(tick=1, robot=0, pose=(1.5, 1.5, 0.0), cell=(1, 3)), ()
     )
     assert status.dfa_state == q_after_start  # no new letter while standing still
     assert np.all(state.knowledge.known[1, 3])
+
+
+# -- soundness and completeness of the robot's whole step (plan reuse included) -------------
+
+TASKS_INSERTION_CLOSED = ["F a", "F a & F b", "F (a & F b)", "F a | F (b & F c)"]
+TASKS_ANY = ["!b U a", "X X a", "(!a U b) | F c", "F a & !c U b"]
+
+
+def _random_grid(rng: np.random.Generator):
+    from agents.planning.grid import Grid
+
+    rows, cols = int(rng.integers(4, 9)), int(rng.integers(4, 11))
+    cells = rng.choice(list(".......#abc"), size=(rows, cols))
+    cells[0, :] = cells[-1, :] = "#"
+    cells[:, 0] = cells[:, -1] = "#"
+    free = [(r, c) for r in range(rows) for c in range(cols) if cells[r, c] != "#"]
+    if not free:
+        return None, None
+    start = free[int(rng.integers(len(free)))]
+    return Grid.parse("\n".join("".join(row) for row in cells)), start
+
+
+def _explore_discretely(grid, start, task: str, ticks: int = 400):
+    """The mind against a discrete world: moves always succeed into free cells."""
+    from agents.planning.grid import MOVES
+    from sim.sensing import SensingSpec, Sensor
+
+    sensor = Sensor(grid, SensingSpec(range=2))
+    mind = Mind.for_task(0, task)
+    state = initial_state(grid.shape, None, np.zeros(grid.shape, dtype=bool))
+    cell = start
+    for tick in range(ticks):
+        obs = Obs(tick=tick, robot=0, pose=(0.0, 0.0, 0.0), cell=cell, readings=sensor.exact(cell))
+        state, cmd, _, status = step(mind, state, obs, ())
+        if cmd.done:
+            return status.outcome
+        if cmd.action in MOVES:
+            dr, dc = MOVES[cmd.action]
+            nxt = (cell[0] + dr, cell[1] + dc)
+            assert grid.is_free(nxt), "the robot planned into a wall it knew"
+            cell = nxt
+    return "undecided"
+
+
+def _full_knowledge_satisfiable(grid, start, task: str) -> bool:
+    from agents.logic.translate import to_dfa
+    from agents.planning.product import plan
+    from agents.planning.transition_system import TransitionSystem
+
+    ts = TransitionSystem.from_grid(grid)
+    return plan(ts, to_dfa(task), start).satisfiable
+
+
+def test_sound_and_complete_on_random_maps() -> None:
+    rng = np.random.default_rng(2026)
+    checked = 0
+    while checked < 40:
+        grid, start = _random_grid(rng)
+        if grid is None:
+            continue
+        checked += 1
+        for task in TASKS_INSERTION_CLOSED:
+            outcome = _explore_discretely(grid, start, task)
+            expected = (
+                "satisfied" if _full_knowledge_satisfiable(grid, start, task) else ("unsatisfiable")
+            )
+            assert outcome == expected, (grid.to_text(), start, task, outcome)
+        for task in TASKS_ANY:
+            outcome = _explore_discretely(grid, start, task)
+            if outcome == "satisfied":  # sound: a satisfying path really exists
+                assert _full_knowledge_satisfiable(grid, start, task)
+            assert outcome != "undecided", (grid.to_text(), start, task)
