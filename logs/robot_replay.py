@@ -7,36 +7,37 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
-from agents.mind import Mind, RobotState, initial_state, step
+from agents.mind import Mind, RobotState, step
 from agents.planning.explore import Knowledge
+from agents.team import Agent, agent_for
 from logs.reader import RunLog
 from logs.replay import NOTHING, Divergence, ReplayError, channel_of, payload_difference
 from wire.codec import decode, strip_wall
 from wire.messages import Cmd, Obs, Reading, Share, Status, to_dict
 from wire.scenario import parse_scenario
 
-StepFn = Callable[[Mind, RobotState, Obs, tuple[Share, ...]], tuple[RobotState, Cmd, Share, Status]]
+StepFn = Callable[[Any, Any, Obs, tuple[Share, ...]], tuple[Any, Cmd, Share, Status]]
 
 
-def _same(state: RobotState) -> RobotState:
-    return state
+def _same(agent: Agent) -> Agent:
+    return agent
 
 
 @dataclass(frozen=True, kw_only=True)
 class Planner:
-    """The robot's planner as replay runs it: a step function and how it sets its start state.
+    """How replay changes the planner the robot process ran (``agents.team.agent_for``).
 
-    This is the injection point for checking that replay can fail: pass a planner whose
-    parameters differ from the one that ran (``TRANSPOSED`` changes the tie-breaking) and the
-    comparison must find a divergence.
+    ``wrap`` takes the process's Agent (mind, start state, step) and returns the one to replay
+    with. This is the injection point for checking that replay can fail: a planner whose
+    parameters differ from the one that ran (``TRANSPOSED`` changes the tie-breaking) must make
+    the comparison find a divergence.
     """
 
     name: str
-    step: StepFn
-    prepare: Callable[[RobotState], RobotState] = _same
+    wrap: Callable[[Agent], Agent] = _same
 
 
-REFERENCE = Planner(name="agents.mind.step", step=step)
+REFERENCE = Planner(name="agents.team.agent_for")
 """The planner every robot process runs."""
 
 
@@ -59,11 +60,17 @@ def _t_readings(readings: tuple[Reading, ...]) -> tuple[Reading, ...]:
 def _t_state(state: RobotState) -> RobotState:
     k = state.knowledge
     knowledge = Knowledge(known=k.known.T, free=k.free.T, labels=k.labels.T)
-    return replace(state, knowledge=knowledge, cell=None if state.cell is None else _t(state.cell))
+    return replace(
+        state,
+        knowledge=knowledge,
+        cell=None if state.cell is None else _t(state.cell),
+        plan=tuple(_t(c) for c in state.plan),
+        frontier=None if state.frontier is None else _t(state.frontier),
+    )
 
 
 def _transposed_step(
-    mind: Mind, state: RobotState, obs: Obs, inbox: tuple[Share, ...]
+    step: StepFn, mind: Mind, state: RobotState, obs: Obs, inbox: tuple[Share, ...]
 ) -> tuple[RobotState, Cmd, Share, Status]:
     t_obs = replace(obs, cell=_t(obs.cell), readings=_t_readings(obs.readings))
     t_inbox = tuple(replace(s, cells=_t_readings(s.cells)) for s in inbox)
@@ -78,7 +85,20 @@ def _transposed_step(
     return state, cmd, share, status
 
 
-TRANSPOSED = Planner(name="transposed tie-breaking", step=_transposed_step, prepare=_t_state)
+def _transposed(agent: Agent) -> Agent:
+    if not isinstance(agent.state, RobotState):
+        raise ReplayError(
+            "the transposed planner applies to robots with their own task (agents.mind), "
+            "not to team robots"
+        )
+
+    def transposed_step(mind, state, obs, inbox):
+        return _transposed_step(agent.step, mind, state, obs, inbox)
+
+    return Agent(mind=agent.mind, state=_t_state(agent.state), step=transposed_step)
+
+
+TRANSPOSED = Planner(name="transposed tie-breaking", wrap=_transposed)
 """The reference planner with frontier ties broken by (col, row) and moves tried W, E, N, S."""
 
 
@@ -175,12 +195,18 @@ def replay_robot(
     scenario = parse_scenario(log.scenario, source=f"{log.path} (scenario)")
     if not any(r.id == robot for r in scenario.robots):
         raise ReplayError(f"{log.path}: robot {robot} is not in the logged scenario")
-    formula = task if task is not None else scenario.task_of(robot)
-    if formula is None:
-        raise ReplayError(f"{log.path}: robot {robot} has no task in the logged scenario")
     started = time.perf_counter()
-    mind = Mind.for_task(robot, formula)
-    state = planner.prepare(initial_state(scenario.grid.shape, scenario.belief, scenario.known))
+    # The robot process builds its planner with agent_for: the same call here.
+    agent = agent_for(scenario, robot)
+    if task is not None:
+        if not isinstance(agent.state, RobotState):
+            raise ReplayError(
+                f"robot {robot} runs the team task; a task override applies only to a robot "
+                "with its own task"
+            )
+        agent = Agent(mind=Mind.for_task(robot, task), state=agent.state, step=step)
+    agent = planner.wrap(agent)
+    mind, state = agent.mind, agent.state
 
     obs_topic = log.topics("obs", robot)
     out_topics = {name: log.topics(name, robot) for name in _OUTPUTS}
@@ -223,7 +249,7 @@ def replay_robot(
                 decoded_shares[key] = decode(Share, shares[key])
             if key in decoded_shares:
                 inbox.append(decoded_shares[key])
-        state, cmd, share, status = planner.step(mind, state, obs, tuple(inbox))
+        state, cmd, share, status = agent.step(mind, state, obs, tuple(inbox))
         steps += 1
         for name, value in (("share", share), ("status", status), ("cmd", cmd)):
             logged = outputs[name].get(tick)

@@ -13,7 +13,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from agents.mind import step
+from agents.team import Agent
 from logs.reader import RunLog, open_log
 from logs.robot_replay import REFERENCE, TRANSPOSED, Planner, _t_state, replay_robot
 from tests.logs.test_replay import DATA, ROOT, one_line_error, rewrite, run_scenario, tlswarm
@@ -79,7 +79,14 @@ def test_a_changed_task_is_detected(three):
 
 def test_the_inbox_is_what_the_robot_heard(three):
     # Without its neighbours' shares a robot that heard any knows less, and plans otherwise.
-    deaf = Planner(name="deaf", step=lambda mind, state, obs, inbox: step(mind, state, obs, ()))
+    def deafen(agent: Agent) -> Agent:
+        return Agent(
+            mind=agent.mind,
+            state=agent.state,
+            step=lambda mind, state, obs, inbox: agent.step(mind, state, obs, ()),
+        )
+
+    deaf = Planner(name="deaf", wrap=deafen)
     heard = {
         m.message.robot
         for m in three.messages(three.topics("obs"))

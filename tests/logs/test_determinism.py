@@ -1,0 +1,92 @@
+"""Every example scenario, run twice through the real processes, gives identical logs; and the
+logged run equals the same minds stepped in one process against the world (an independent path).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from agents.team_offline import run_team_offline
+from logs.determinism import check_determinism
+from logs.reader import open_log
+from tests.logs.test_replay import DATA, ROOT, one_line_error
+from wire.codec import strip_wall
+from wire.messages import to_dict
+from wire.scenario import load_scenario
+
+EXAMPLES = sorted((ROOT / "examples").glob("*.toml"))
+# The examples run for hundreds of ticks (explore ~400, swarm up to 1500); 100 ticks of each
+# (two runs each, plus the in-process run) keep this module near a minute on two cores and
+# still cover exploration, sharing between robots in range and robots finishing their tasks.
+MAX_TICKS = 100
+
+
+def test_there_are_single_and_multi_robot_examples():
+    sizes = {len(load_scenario(p).robots) for p in EXAMPLES}
+    assert 1 in sizes and max(sizes) > 1
+
+
+@pytest.mark.parametrize("example", EXAMPLES, ids=lambda p: p.stem)
+def test_every_example_runs_identically_twice(example, tmp_path):
+    report = check_determinism(example, max_ticks=MAX_TICKS, keep=tmp_path)
+    assert report.problem is None, report.problem
+    assert report.identical, report.describe()
+    first = open_log(tmp_path / "first.mcap")
+    assert report.comparison.messages >= len(first.records) - 3 * len(first.robots)
+    assert report.comparison.ticks == first.ticks
+    # Independent of the bus: the same minds against the same world, in this process.
+    _same_as_offline(example, first)
+
+
+def _same_as_offline(example: Path, log) -> None:
+    scenario = load_scenario(example).with_overrides(max_ticks=MAX_TICKS)
+    trace = run_team_offline(scenario)
+    channels = (
+        ("obs", trace.obs),
+        ("cmd", trace.cmds),
+        ("share", trace.shares),
+        ("status", trace.statuses),
+    )
+    for channel, per_tick in channels:
+        logged: dict[tuple[int, int], dict] = {}
+        for item in log.messages(log.topics(channel), decode="dict"):
+            logged[(item.tick, item.message["robot"])] = strip_wall(item.message)
+        for tick, messages in enumerate(per_tick):
+            for msg in messages:
+                got = logged.get((tick, msg.robot))
+                assert got == strip_wall(to_dict(msg)), (channel, tick, msg.robot)
+
+
+def test_the_module_command_line(tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-m", "logs.determinism", str(DATA / "three.toml"), "--max-ticks", "20"],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        cwd=ROOT,
+    )
+    assert result.returncode == 0, (result.stdout, result.stderr)
+    assert result.stdout.startswith("identical (")
+
+
+def test_bad_scenario_is_one_line_and_exit_2(tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-m", "logs.determinism", str(tmp_path / "nope.toml")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("determinism: ") and "nope.toml" in lines[0]
+
+
+def test_one_line_error_helper_rejects_tracebacks():
+    bad = subprocess.CompletedProcess(args=[], returncode=2, stdout="", stderr="Traceback ...\n")
+    with pytest.raises(AssertionError):
+        one_line_error(bad, "replay", "x")
