@@ -53,6 +53,7 @@ class TeamMind:
     local: Mapping[int, EventDFA]
     homes: Mapping[int, Cell]
     partners: tuple[int, ...]
+    group: tuple[int, ...]  # robots connected to this one by shared events, itself included
     zone: float  # rally zone radius: half the smallest comm_range, so robots in it hear each other
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
@@ -64,6 +65,16 @@ class TeamMind:
         mine = set(scenario.robots[robot].services)
         partners = sorted({j for e in mine for j in owners.get(e, ()) if j != robot})
         ranges = [scenario.robots[i].comm_range for i in team]
+        # The robots linked to this one through shared events (transitively): only they can
+        # ever need each other, so they rally at the start cell of the lowest live one.
+        group, todo = {robot}, [robot]
+        while todo:
+            i = todo.pop()
+            for e in scenario.robots[i].services:
+                for j in owners.get(e, ()):
+                    if j not in group:
+                        group.add(j)
+                        todo.append(j)
         return TeamMind(
             robot=robot,
             task=scenario.team_task,
@@ -72,6 +83,7 @@ class TeamMind:
             local=MappingProxyType({i: dist.local[agent_name(i)] for i in team}),
             homes=MappingProxyType({i: tuple(scenario.robots[i].start) for i in team}),
             partners=tuple(partners),
+            group=tuple(sorted(group)),
             zone=min(ranges) / 2.0,
         )
 
@@ -573,7 +585,7 @@ class _Tick:
         """Wait where the team meets: stay once every robot waited for is in range (or, with
         nobody to wait for, inside the rally zone); else walk to the rally cell."""
         here = [self.cell]
-        live = [i for i in self.mind.team if i not in self.failed]
+        live = [i for i in self.mind.group if i not in self.failed]
         target = self.mind.homes[min(live)] if live else self.cell
         if others and all(j in self.heard for j in others):
             return "stay", (), "idle", here, None, f"{why}: in range, waiting"

@@ -233,3 +233,12 @@ def test_local_dfa_distances_avoid_excluded_events() -> None:
     q0 = m.dfa.initial
     assert m.dist(0, frozenset())[q0] == 2  # alpha then joint
     assert m.dist(0, frozenset({"joint"}))[q0] == float("inf")
+
+
+def test_team16_example_satisfies_the_global_task() -> None:
+    scenario = load_scenario(ROOT / "examples" / "team16.toml")
+    trace = run_team_offline(scenario)
+    assert set(trace.outcomes.values()) == {"satisfied"}
+    assert accepted_by_global_task(scenario.team_task, trace.word())
+    assert all(s.robots == scenario.owners()[s.event] for s in trace.served)
+    check_range_gating(trace)
