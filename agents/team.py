@@ -10,7 +10,7 @@ rules (docs/teams.md) in short:
 * a solo event is served at the nearest known request cell; a joint event by an agreement
   (propose -> accept -> agreed, led by the lowest owner id) between robots in range, met at the
   agreed cell; robots that need partners out of range go to the rally cell (the start cell of
-  the lowest-id live team robot) to re-establish contact;
+  the lowest-id live robot linked to them by shared events) to re-establish contact;
 * with nothing to serve it explores: the nearest frontier cell through known free cells.
 """
 
