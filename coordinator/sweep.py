@@ -40,6 +40,7 @@ class SweepOptions:
     out_dir: Path
     jobs: int
     retry_failed: bool = False
+    plots: bool = True
     grace_s: float = STOP_GRACE_S
 
 
@@ -178,7 +179,9 @@ def run_sweep(
     records = read_journal(journal_path)
     rows = table_rows(spec, records)
     csv_path, json_path = write_tables(spec, rows, out)
-    plots = plot_sweep(rows, spec.grid, spec.swept, out / "plots", spec.name)
+    plots = (
+        plot_sweep(rows, spec.grid, spec.swept, out / "plots", spec.name) if options.plots else []
+    )
     return SweepResult(
         out_dir=out,
         rows=tuple(rows),

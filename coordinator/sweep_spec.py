@@ -90,7 +90,12 @@ class Point:
         return hashlib.sha256(self.scenario.encode()).hexdigest()[:16]
 
     def label(self, swept: tuple[str, ...]) -> str:
-        return " ".join(f"{k}={self.params[k]}" for k in swept) or "base"
+        return _label(self.params, swept)
+
+
+def _label(params: dict[str, Any], swept: tuple[str, ...]) -> str:
+    """The swept parameters' values (all of them when nothing is swept)."""
+    return " ".join(f"{k}={params[k]}" for k in (swept or params)) or "base"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -198,7 +203,7 @@ def parse_sweep(text: str, *, source: str = "<sweep>", directory: Path | None = 
     family_types = max(grid.get("task_size", (0,))) if families else 0
     points = []
     for index, (params, seed) in enumerate(spec_points):
-        label = " ".join(f"{k}={params[k]}" for k in swept) or "base"
+        label = _label(params, swept)
         try:
             scenario = build_point(
                 base,
@@ -238,7 +243,7 @@ def _base_text(sweep: dict[str, Any], directory: Path | None, fail) -> tuple[str
     if "scenario" in sweep:
         if not isinstance(sweep["scenario"], str):
             fail("sweep", "scenario", "expected the base scenario as a TOML string")
-        return sweep["scenario"], "<inline base scenario>"
+        return sweep["scenario"], "<scenario>"  # the parser names such a run "run"
     if not isinstance(sweep["base"], str):
         fail("sweep", "base", f"expected {_SWEEP_KEYS['base']}")
     path = (directory or Path.cwd()) / sweep["base"]
@@ -489,8 +494,10 @@ def _value(v: Any) -> str:
             return "nan"
         return repr(v)
     if isinstance(v, str):
-        if "\n" in v and "'''" not in v:
-            return "'''\n" + v + "\n'''"  # a literal multi-line string: maps stay readable
+        if "\n" in v and "'''" not in v and not v.endswith("'"):
+            # A literal multi-line string keeps maps readable; the newline after the opening
+            # quotes is dropped by TOML, so the value round-trips exactly.
+            return "'''\n" + v + "'''"
         return json.dumps(v, ensure_ascii=False)
     if isinstance(v, list):
         return "[" + ", ".join(_inline(x) if isinstance(x, dict) else _value(x) for x in v) + "]"

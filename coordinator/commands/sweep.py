@@ -23,6 +23,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", help="output directory (default: sweeps/<name>)")
     p.add_argument("--jobs", type=int, help="concurrent runs (default: [sweep] jobs or cores/2)")
     p.add_argument("--retry-failed", action="store_true", help="run failed points again")
+    p.add_argument("--no-plots", action="store_true", help="tables only, no PNG plots")
     p.add_argument("--dry-run", action="store_true", help="list the points; run nothing")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.set_defaults(handler=handle)
@@ -48,7 +49,12 @@ def handle(args: argparse.Namespace) -> int:
             for p in spec.points:
                 print(f"{p.key}  {p.label(spec.swept)} seed={p.seed}")
         return 0
-    result = run_sweep(spec, SweepOptions(out_dir=out, jobs=jobs, retry_failed=args.retry_failed))
+    result = run_sweep(
+        spec,
+        SweepOptions(
+            out_dir=out, jobs=jobs, retry_failed=args.retry_failed, plots=not args.no_plots
+        ),
+    )
     if args.json:
         print(
             json.dumps(
