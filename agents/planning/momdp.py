@@ -179,6 +179,33 @@ class Hidden:
         return Hidden(cells=cells, props=props, holds=np.array(rows), prior=prior)
 
 
+def likelihood(
+    hidden: Hidden, sensor: SensorModel, cell: Cell, readings: Iterable[Any]
+) -> np.ndarray:
+    """P(these readings | h) from the robot at ``cell``: exact Bayes factor for the belief.
+
+    A reading has ``cell``, ``free`` and ``labels`` (like ``wire.messages.Reading``); only the
+    uncertain propositions on candidate cells count, each reading an independent draw.
+    """
+    out = np.ones(hidden.size)
+    if not hidden.props:
+        return out
+    kidx = {c: k for k, c in enumerate(hidden.cells)}
+    for r in readings:
+        v = (int(r.cell[0]), int(r.cell[1]))
+        k = kidx.get(v)
+        if k is None or not r.free:
+            continue
+        names = set(r.labels)
+        d2 = (v[0] - cell[0]) ** 2 + (v[1] - cell[1]) ** 2
+        fp, fn = sensor.rates(d2)
+        for p, prop in enumerate(hidden.props):
+            has = hidden.holds[:, k, p]
+            rep = prop in names
+            out = out * np.where(has, 1.0 - fn if rep else fn, fp if rep else 1.0 - fp)
+    return out
+
+
 def line_of_sight(free: np.ndarray, a: Cell, b: Cell) -> bool:
     """The sensor's line of sight (same rule as ``sim.sensing.line_of_sight``, tested equal).
 
@@ -390,27 +417,15 @@ class Momdp:
         return bool(self.accepting[i] or self.rejecting[i])
 
     def likelihood(self, cell: Cell, readings: Iterable[Any]) -> np.ndarray:
-        """P(these readings | h) for the uncertain pairs in view; other readings are ignored.
+        """P(these readings | h), see ``likelihood``."""
+        return likelihood(self.hidden, self.sensor, cell, readings)
 
-        A reading has ``cell`` and ``labels`` (attributes, like ``wire.messages.Reading``). Pairs
-        in view that got no reading (the cell was not reported) contribute nothing.
-        """
-        hidden = self.hidden
-        out = np.ones(hidden.size)
-        if not hidden.props:
-            return out
-        got = {(int(r.cell[0]), int(r.cell[1])): set(r.labels) for r in readings if r.free}
-        for v, names in got.items():
-            k = self._kidx.get(v)
-            if k is None:
-                continue
-            d2 = (v[0] - cell[0]) ** 2 + (v[1] - cell[1]) ** 2
-            fp, fn = self.sensor.rates(d2)
-            for p, prop in enumerate(hidden.props):
-                has = hidden.holds[:, k, p]
-                rep = prop in names
-                out *= np.where(has, 1.0 - fn if rep else fn, fp if rep else 1.0 - fp)
-        return out
+    def letters(self, cell: Cell) -> np.ndarray:
+        """The letter of ``cell`` under each placement (the word's letter on entering it)."""
+        got = self._cand_letter.get(cell)
+        if got is None:
+            return np.full(self.hidden.size, self._base[cell], dtype=np.int64)
+        return np.asarray(got, dtype=np.int64)
 
     def initial_beliefs(self) -> list[tuple[int, float, np.ndarray]]:
         """(x_v, weight, belief) before the tick-0 reading: P(x_v0) and b0 given x_v0."""
@@ -437,3 +452,66 @@ class Momdp:
     def next_q(self, i: int, cell: Cell) -> np.ndarray:
         """DFA states per placement after entering ``cell`` from x_v ``i`` (for online use)."""
         return self._next_q(self.states[i][1], cell)
+
+
+def to_drn(model: Momdp, horizon: int | None) -> str:
+    """The same MOMDP as a POMDP in Storm's explicit DRN format, for ``Pmax=? [F "goal"]``.
+
+    States are (x_v, x_h, last observation[, steps taken]); a POMDP observation is (x_v, last
+    observation[, steps]), so the robot sees x_v and its readings but not x_h. State 0 draws
+    (x_h, first observation). Accepting x_v go to one "goal" state; rejecting ones, and with a
+    horizon every non-goal state after ``horizon`` moves, go to one absorbing "fail" state.
+    """
+    index: dict[tuple[int, int, int, int], int] = {}
+    order: list[tuple[int, int, int, int]] = []
+    goal, fail = 1, 2
+    obs_ids: dict[tuple[int, int, int], int] = {}
+
+    def sid(i: int, h: int, o: int, t: int) -> int:
+        if model.accepting[i]:
+            return goal
+        if model.rejecting[i] or (horizon is not None and t >= horizon):
+            return fail
+        key = (i, h, o, t if horizon is not None else 0)
+        got = index.get(key)
+        if got is None:
+            got = 3 + len(order)
+            index[key] = got
+            order.append(key)
+        return got
+
+    def arrive(i: int, h: int, p: float, t: int, acc: dict[int, float]) -> None:
+        z = model.views[i].z[:, h]
+        for o in np.flatnonzero(z > 0):
+            s = sid(i, h, int(o), t)
+            acc[s] = acc.get(s, 0.0) + p * float(z[o])
+
+    init: dict[int, float] = {}
+    for i, w in model.initial:
+        for h in range(model.hidden.size):
+            p = float(model.hidden.prior[h] * w[h])
+            if p > 0:
+                arrive(i, h, p, 0, init)
+    lines = ["@type: POMDP", "@parameters", "", "@reward_models", ""]
+    body = ["state 0 {0} init", "\taction init"]
+    body += [f"\t\t{s} : {p!r}" for s, p in sorted(init.items())]
+    body += ["state 1 {1} goal", "\taction loop", "\t\t1 : 1", "state 2 {2} fail"]
+    body += ["\taction loop", "\t\t2 : 1"]
+    choices = 3
+    head = 0
+    while head < len(order):
+        i, h, o, t = order[head]
+        head += 1
+        obs = obs_ids.setdefault((i, o, t), 3 + len(obs_ids))
+        body.append(f"state {head + 2} {{{obs}}}")
+        for a, name in enumerate(ACTIONS):
+            acc: dict[int, float] = {}
+            for j, w in model.succ[i][a]:
+                if w[h] > 0:
+                    arrive(j, h, float(w[h]), t + 1, acc)
+            body.append(f"\taction {name}")
+            body += [f"\t\t{s} : {p!r}" for s, p in sorted(acc.items())]
+            choices += 1
+    n = 3 + len(order)
+    lines += ["@nr_states", str(n), "@nr_choices", str(choices), "@model"]
+    return "\n".join(lines + body) + "\n"

@@ -235,7 +235,7 @@ def _explore(sol: Solution, roots, max_beliefs: int) -> None:
         add(i, b, 0)
     head = 0
     limit = math.inf if sol.horizon is None else sol.horizon
-    while head < len(frontier):
+    while head < len(frontier) and sol.complete:
         i, b, depth = frontier[head]
         head += 1
         if depth + 1 >= limit:  # beliefs with 0 steps to go need no backup
@@ -249,6 +249,8 @@ def _explore(sol: Solution, roots, max_beliefs: int) -> None:
                 for row, m in zip(joint, mass, strict=True):
                     if m > 1e-14:
                         add(j, row / m, depth + 1)
+    if head < len(frontier):
+        sol.complete = False
     for i in range(model.num_states):
         if pts[i]:
             sol.points[i] = np.array(pts[i])
@@ -422,3 +424,35 @@ def mdp_value(model: Momdp, horizon: int | None) -> np.ndarray:
     for _ in range(horizon):
         v = _mdp_step(model, edges, v)
     return v
+
+
+def rollout(sol: Solution, h: int, rng: np.random.Generator, *, horizon: int) -> bool:
+    """One run of the policy in the discrete model with the true placement ``h``: satisfied?
+
+    The readings and slips are drawn from ``rng`` with the model's own probabilities; the robot
+    updates its belief by Bayes' rule and acts by ``sol.action`` with the steps it has left.
+    """
+    model = sol.model
+    prior = model.hidden.prior
+
+    def read(i: int, b: np.ndarray) -> np.ndarray:
+        z = model.views[i].z
+        o = int(rng.choice(z.shape[0], p=z[:, h] / z[:, h].sum()))
+        post = b * z[o]
+        return post / post.sum()
+
+    i = next(i for i, w in model.initial if w[h] > 0)
+    w0 = dict(model.initial)[i]
+    b = read(i, prior * w0 / float((prior * w0).sum()))
+    for k in range(horizon, 0, -1):
+        if model.terminal(i):
+            break
+        a = ACTIONS.index(sol.action(i, b, k))
+        succ = model.succ[i][a]
+        p = np.array([w[h] for _, w in succ])
+        pick = int(rng.choice(len(succ), p=p / p.sum()))
+        j, w = succ[pick]
+        b = b * w
+        b = read(j, b / b.sum())
+        i = j
+    return bool(model.accepting[i])
