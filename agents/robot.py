@@ -21,7 +21,13 @@ from wire.codec import decode, encode
 from wire.lifeline import watch_parent
 from wire.messages import Clock, Control, Event, Obs, Reading, Share
 from wire.scenario import load_scenario
-from wire.session import close_session, declare_publisher, declare_token, open_client
+from wire.session import (
+    close_session,
+    declare_publisher,
+    declare_token,
+    open_client,
+    watch_liveliness,
+)
 
 # How long a robot waits for a neighbour's share of the previous tick before going on without
 # it. The share is published before the neighbour's cmd, and the sim listed the neighbour only
@@ -156,6 +162,24 @@ class _Bus:
                 sub.undeclare()
 
 
+def _watch_sim(session, run_id: str, inbox: queue.Queue):
+    """Queue a 'sim_gone' when the sim's token, once seen, disappears.
+
+    A robot cut off from the run (a partition, or declared failed and then the run ended
+    behind a broken link) would otherwise wait for an obs forever: losing the sim's token is
+    the bus telling it that the run is over for it.
+    """
+    seen = threading.Event()
+
+    def on_change(_key: str, alive: bool) -> None:
+        if alive:
+            seen.set()
+        elif seen.is_set():
+            inbox.put(("sim_gone", b""))
+
+    return watch_liveliness(session, keys.alive_key(run_id, "sim", 0), on_change)
+
+
 def main(config: RobotConfig) -> int:
     scenario = load_scenario(config.scenario).with_overrides(
         seed=config.seed, max_ticks=config.max_ticks
@@ -186,6 +210,7 @@ def main(config: RobotConfig) -> int:
     pub_cmd = declare_publisher(session, keys.robot_key(run_id, i, "cmd"))
     # The token comes last: once the coordinator sees it, every subscription is in place.
     token = declare_token(session, keys.alive_key(run_id, "robot", i))
+    sim_watch = _watch_sim(session, run_id, bus.inbox)
     try:
         while not stop.is_set():
             kind, data = bus.inbox.get()
@@ -212,6 +237,8 @@ def main(config: RobotConfig) -> int:
             else:
                 break
     finally:
+        with contextlib.suppress(Exception):
+            sim_watch.undeclare()
         bus.close()
         for pub in (pub_share, pub_status, pub_cmd):
             pub.undeclare()

@@ -28,6 +28,7 @@ from wire.session import (
     close_session,
     free_port,
     router_config,
+    watch_liveliness,
 )
 
 
@@ -116,6 +117,17 @@ def main(config: HostConfig) -> int:
                 ended.put("stop")
                 wake.set()
 
+        sim_seen = threading.Event()
+
+        def on_sim(_key: str, alive: bool) -> None:
+            # The run's sim gone (the run ended, or a partition cut us off): nothing to wait for.
+            if alive:
+                sim_seen.set()
+            elif sim_seen.is_set():
+                ended.put("sim gone")
+                wake.set()
+
+        subs.append(watch_liveliness(router.session, keys.alive_key(run_id, "sim", 0), on_sim))
         subs.append(router.session.declare_subscriber(keys.event_key(run_id), on_event))
         subs.append(router.session.declare_subscriber(keys.control_key(run_id), on_control))
         sup = Supervisor(router.endpoint, run_id, workdir)
