@@ -318,7 +318,10 @@ def _progress(
     point = item.point
     if record["status"] == "ok":
         m = record["metrics"]
-        what = f"{m['outcome']} after {m['ticks']} ticks"
+        if m["ticks_to_satisfaction"] is not None:
+            what = f"satisfied at tick {m['ticks_to_satisfaction']}"
+        else:
+            what = f"{m['outcome']} after {m['ticks']} ticks"
     else:
         what = f"FAILED: {record['error']}"
     left = of - n
