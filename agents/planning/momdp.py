@@ -301,8 +301,9 @@ class Momdp:
         if not (0 <= self.start[0] < rows and 0 <= self.start[1] < cols and self.free[self.start]):
             raise MomdpError(f"start cell {list(self.start)} is not a free cell of the map")
         for cell in hidden.cells:
-            if not (0 <= cell[0] < rows and 0 <= cell[1] < cols and self.free[cell]):
-                raise MomdpError(f"candidate cell {list(cell)} is not a free cell of the map")
+            # A candidate may lie in the unknown part (a wall to the planner until sensed).
+            if not (0 <= cell[0] < rows and 0 <= cell[1] < cols):
+                raise MomdpError(f"candidate cell {list(cell)} is outside the {rows}x{cols} map")
         uncertain = set(hidden.props)
         self._base: dict[Cell, int] = {}
         for r, c in np.argwhere(self.free).tolist():
@@ -315,9 +316,9 @@ class Momdp:
         )
         # Letter of each candidate cell under each placement: base | uncertain bits there.
         self._cand_letter = {
-            c: self._base[c] | (hidden.holds[:, k, :].astype(np.int64) * pbits).sum(axis=1)
+            c: self._base.get(c, 0) | (hidden.holds[:, k, :].astype(np.int64) * pbits).sum(axis=1)
             if pbits.size
-            else np.full(hidden.size, self._base[c], dtype=np.int64)
+            else np.full(hidden.size, self._base.get(c, 0), dtype=np.int64)
             for c, k in self._kidx.items()
         }
         # The initial x_v depends on x_h only through the start cell's letter.

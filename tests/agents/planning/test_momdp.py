@@ -139,12 +139,12 @@ def test_sensor_by_distance_and_confusion() -> None:
 
 def test_bad_inputs_are_named() -> None:
     grid = Grid.parse("####\n#..#\n####")
-    with pytest.raises(MomdpError, match="candidate cell \\[0, 0\\]"):
+    with pytest.raises(MomdpError, match="candidate cell \\[5, 0\\] is outside"):
         Momdp(
             free=grid.free,
             labels=grid.labels,
             dfa=to_dfa("F a"),
-            hidden=Hidden.from_regions([Uncertain(name="a", candidates=((0, 0),), prior=(1,))]),
+            hidden=Hidden.from_regions([Uncertain(name="a", candidates=((5, 0),), prior=(1,))]),
             sensor=SensorModel(),
             slip=0.0,
             start=(1, 1),

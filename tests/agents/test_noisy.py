@@ -1,0 +1,202 @@
+"""The chapter-5 robot step: chapter 4 without noise, the example in the pymunk world, fallback."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from agents import noisy
+from agents.mind import Mind, initial_state, step
+from agents.planning.momdp import Momdp
+from agents.planning.momdp_solve import solve
+from sim.world import World, make_noise
+from wire.codec import encode
+from wire.messages import Obs, Reading
+from wire.scenario import load_scenario, parse_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+
+EXPLORE = '''[run]
+name = "exact"
+seed = 3
+max_ticks = 200
+[world]
+map = """
+###########
+#a...#....#
+#.##.#.##.#
+#....#....#
+#.##......#
+#b...#...c#
+###########
+"""
+known = "start"
+[sensing]
+range = 2
+[[robot]]
+start = [1, 1]
+task = "F (c & F (a & F b))"
+'''
+
+
+def _lockstep(scenario, step_fn, mind, state, ticks):
+    world = World.from_scenario(scenario)
+    rng = make_noise(scenario.seed, [0])
+    wstate, obs = world.reset(rng)
+    out = []
+    for _ in range(ticks):
+        state, cmd, share, status = step_fn(mind, state, obs[0], ())
+        out.append((encode(cmd), encode(share), encode(status)))
+        if cmd.done:
+            break
+        wstate, obs = world.step(wstate, {0: cmd.action}, rng)
+    return out
+
+
+def test_without_noise_it_is_the_chapter4_robot() -> None:
+    scenario = parse_scenario(EXPLORE)
+    shape, belief, known = scenario.grid.shape, scenario.belief, scenario.known
+    ch4 = _lockstep(
+        scenario,
+        step,
+        Mind.for_task(0, scenario.task_of(0)),
+        initial_state(shape, belief, known),
+        200,
+    )
+    mind = noisy.NoisyMind.for_scenario(scenario, 0)
+    assert mind.exact
+    ch5 = _lockstep(
+        scenario, noisy.step, mind, noisy.initial_state(mind, shape, belief, known), 200
+    )
+    assert ch5 == ch4
+    assert b'"outcome":"satisfied"' in ch4[-1][2]
+
+
+def test_noisy_example_in_the_pymunk_world_is_deterministic_and_grounded() -> None:
+    scenario = load_scenario(ROOT / "examples" / "noisy.toml")
+    a = noisy.run_world(scenario, seed=1, horizon=12, max_beliefs=400)
+    b = noisy.run_world(scenario, seed=1, horizon=12, max_beliefs=400)
+    assert [encode(c) for c in a.cmds] == [encode(c) for c in b.cmds]
+    assert a.true_placement is not None and a.probability is not None
+    # The guarantee reported at the start is the solver's lower bound from the tick-0 belief.
+    mind = noisy.NoisyMind.for_scenario(scenario, 0, horizon=12, max_beliefs=400)
+    state = noisy.initial_state(mind, scenario.grid.shape, scenario.belief, scenario.known)
+    world = World.from_scenario(scenario.with_overrides(seed=1))
+    _, obs = world.reset(make_noise(1, [0]))
+    state, *_ = noisy.step(mind, state, obs[0], ())
+    assert state.probability == a.probability
+    assert 0.0 < a.probability <= state.bounds.upper <= 1.0
+    assert all(s.mode in ("plan", "idle") for s in a.statuses)  # known map: no frontier
+
+
+FALLBACK = '''[run]
+name = "fallback"
+max_ticks = 50
+[world]
+map = """
+#########
+#b......#
+#.#####.#
+#...x...#
+#########
+"""
+known = """
+#########
+#b..????#
+#.#####?#
+#...????#
+#########
+"""
+[labels]
+b = "base"
+x = "exit"
+v = "void"
+[sensing]
+range = 1
+false_positive = 0.1
+false_negative = 0.1
+[task]
+formula = "!void U exit"
+threshold = 0.9
+[uncertain.void]
+candidates = [[1, 3], [3, 3]]
+prior = [0.7, 0.3]
+[uncertain.exit]
+candidates = [[3, 4], [1, 6]]
+prior = [0.5, 0.5]
+[[robot]]
+start = [1, 1]
+'''
+
+
+def test_below_threshold_it_heads_for_the_frontier_that_keeps_the_best_probability() -> None:
+    scenario = parse_scenario(FALLBACK)
+    mind = noisy.NoisyMind.for_scenario(scenario, 0, horizon=8)
+    state = noisy.initial_state(mind, scenario.grid.shape, scenario.belief, scenario.known)
+    obs = Obs(
+        tick=0,
+        robot=0,
+        pose=(1.5, 1.5, 0.0),
+        cell=(1, 1),
+        readings=(
+            Reading(cell=(1, 1), free=True, labels=("base",)),
+            Reading(cell=(1, 2), free=True),
+            Reading(cell=(2, 1), free=True),
+            Reading(cell=(0, 1), free=False),
+            Reading(cell=(1, 0), free=False),
+        ),
+    )
+    state, cmd, _, status = noisy.step(mind, state, obs, ())
+    assert state.bounds.lower < 0.9
+    assert status.mode == "frontier" and cmd.action in ("E", "S")
+    # Brute force: over every known frontier cell, P(no bad prefix on the nominal path).
+    model = Momdp(
+        free=state.knowledge.free,
+        labels=state.knowledge.labels,
+        dfa=mind.dfa,
+        hidden=mind.hidden,
+        sensor=mind.sensor,
+        slip=mind.slip,
+        start=(1, 1),
+        start_state=state.dfa_state,
+    )
+    paths = noisy._paths(state.knowledge, (1, 1))
+    keeps = {}
+    for f in state.knowledge.frontier_cells():
+        word = [state.knowledge.labels[c] for c in paths[f][1:]]
+        keep = 0.0
+        for h in range(mind.hidden.size):
+            q = state.dfa_state
+            for c, names in zip(paths[f][1:], word, strict=True):
+                extra = {
+                    mind.hidden.props[p]
+                    for k, cc in enumerate(mind.hidden.cells)
+                    for p in range(len(mind.hidden.props))
+                    if cc == c and mind.hidden.holds[h, k, p]
+                }
+                q = mind.dfa.step(q, mind.dfa.letter(set(names) | extra))
+            keep += state.belief[h] * (q not in mind.dfa.rejecting)
+        keeps[f] = keep
+    best = max(keeps.values())
+    assert keeps[tuple(status.frontier)] == best
+    assert model.num_states > 0 and solve(model, horizon=8).bounds().lower < 0.9
+
+
+def test_belief_is_bayes_on_the_readings() -> None:
+    scenario = parse_scenario(FALLBACK)
+    mind = noisy.NoisyMind.for_scenario(scenario, 0, horizon=4)
+    state = noisy.initial_state(mind, scenario.grid.shape, scenario.belief, scenario.known)
+    obs = Obs(
+        tick=0,
+        robot=0,
+        pose=(1.5, 1.5, 0.0),
+        cell=(1, 1),
+        readings=(
+            Reading(cell=(1, 1), free=True, labels=("base",)),
+            Reading(cell=(1, 2), free=True),
+        ),
+    )
+    state, *_ = noisy.step(mind, state, obs, ())
+    # (1, 3) is out of range 1: nothing said about it, so the belief is the prior.
+    assert np.allclose(state.belief, mind.hidden.prior)
