@@ -188,75 +188,147 @@ def _global(model: CTMDP, ch: _Choices, local_best: np.ndarray) -> np.ndarray:
 def poisson_weights(lam: float, delta: float) -> tuple[np.ndarray, float]:
     """Poisson(lam) probabilities of 0..R and the tail P(N > R) <= delta.
 
-    scipy evaluates the pmf through log-gamma, stable for any lam (no Fox-Glynn scaling
-    needed in double precision); R is the smallest count whose survival function is <= delta.
+    Small lam: the product recurrence w_n = w_{n-1} lam / n from e^{-lam}, with the tail
+    summed from the far terms (no cancellation). Large lam: scipy's log-gamma pmf, stable in
+    double precision where Fox-Glynn's scaling would otherwise be needed.
     """
     if lam <= 0.0:
         return np.ones(1), 0.0
+    if lam < 400.0:
+        top = int(lam + 20.0 * math.sqrt(lam) + 60.0)
+        w = np.empty(top + 1)
+        w[0] = math.exp(-lam)
+        w[1:] = lam / np.arange(1, top + 1)
+        w = np.cumprod(w)
+        tail = np.cumsum(w[::-1])[::-1]  # tail[n] = P(N >= n)
+        ok = np.flatnonzero(tail[1:] <= delta)
+        r = int(ok[0]) if ok.size else top - 1
+        r = max(r, 1)
+        return w[: r + 1], float(tail[r + 1])
     guess = poisson.isf(delta, lam)
     r = int(guess) if math.isfinite(guess) else int(lam)
     if poisson.sf(r, lam) > delta or not math.isfinite(guess):
-        # isf can be off by a few or fail for tiny delta: scan a window of candidates.
         span = np.arange(max(r - 1, 0), int(lam + 12.0 * math.sqrt(lam) + 60.0))
         ok = np.flatnonzero(poisson.sf(span, lam) <= delta)
         r = int(span[ok[0]]) if ok.size else int(span[-1])
-    r = max(r, 1)
     return poisson.pmf(np.arange(r + 1), lam), float(poisson.sf(r, lam))
 
 
-@dataclass
-class _Uniformised:
-    """The uniformised operator (rate q) on the undecided states' pairs."""
-
-    ch: _Choices
-    scaled: sp.csr_matrix  # R / q per local pair
-    stay: np.ndarray  # 1 - E(s, a) / q per local pair
-
-    def apply(self, v: np.ndarray) -> np.ndarray:
-        return self.scaled @ v + self.stay * v[self.ch.src]
+# Order of the Taylor bound on the policy's loss within one interval, and the number of
+# sample points of its Riemann sum.
+TAYLOR_ORDER = 3
+SAMPLES = 8
 
 
-def _interval(
-    uni: _Uniformised,
-    w_pol: np.ndarray,
-    w_opt: np.ndarray,
-    lam: float,
-    delta: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """One interval of remaining time of length h = lam / q.
+class _Generator:
+    """Q_a z for all undecided pairs, and Q_pi z for one choice per undecided state.
 
-    Returns (policy value, optimistic bound, chosen local pairs, matrix-vector products).
-    The optimistic bound lets the scheduler know how many uniformised jumps N will happen in
-    the interval: it is the Poisson mixture of the n-step optimal values, at least the value
-    of any (late, time-dependent) policy. The policy value is exact for the interval's fixed
-    choice: the pair maximising the first jump followed by the optimistic continuation.
+    One sparse matrix holds the generator rows R(s, a, .) - E(s, a) [s = .] of every pair, so
+    each product is a single sparse matrix-vector multiply.
     """
-    ch = uni.ch
-    und = ch.und
-    weights, tail = poisson_weights(lam, delta)
-    big = ch.maximise
-    v = w_opt.copy()
-    acc_opt = weights[0] * v[und]
-    acc_q = np.zeros(ch.pairs.size)
-    for n in range(1, weights.size):
-        q = uni.apply(v)
-        acc_q += weights[n] * q
-        v[und] = ch.opt(q)
-        acc_opt += weights[n] * v[und]
-    optimistic = w_opt.copy()
-    optimistic[und] = acc_opt + (tail if big else 0.0)
 
-    best = ch.argopt(acc_q)
-    scaled = uni.scaled[best]
-    stay = uni.stay[best]
-    u = w_pol.copy()
-    acc_pol = weights[0] * u[und]
+    def __init__(self, ch: _Choices, n_states: int):
+        self.ch = ch
+        self.q = float(ch.exit.max())
+        m = ch.pairs.size
+        diag = sp.csr_matrix((-ch.exit, (np.arange(m), ch.src)), shape=(m, n_states))
+        self.gen = sp.csr_matrix(ch.rates + diag)
+        row = np.empty(m, dtype=np.int64)
+        valid = ch.table < m
+        row[ch.table[valid]] = np.nonzero(valid)[0]
+        self.row = row  # undecided-state index of each local pair
+
+    def all_pairs(self, z: np.ndarray) -> np.ndarray:
+        return self.gen @ z
+
+    def select(self, best: np.ndarray) -> sp.csr_matrix:
+        return self.gen[best]
+
+
+def _choose(gen: _Generator, qw: np.ndarray, w: np.ndarray, sign: float):
+    """The next interval's policy: greedy on the derivative Q_a w, ties broken by the second
+    derivative (Miller's lexicographic rule). Returns (local pairs, selected rows, products)."""
+    ch = gen.ch
+    score = sign * qw
+    grid = ch.grid(score) if sign > 0 else -ch.grid(qw)  # pads are -inf either way
+    top = grid.max(axis=1)
+    best = ch.table[np.arange(ch.und.size), grid.argmax(axis=1)]
+    tie = score >= top[gen.row] - 1e-12 * (1.0 + np.abs(top[gen.row]))
+    if np.bincount(gen.row, weights=tie, minlength=ch.und.size).max() <= 1:
+        return best, gen.select(best), 0
+    z = w.copy()
+    z[ch.und] = gen.select(best) @ w  # Q_pi w, zero where nothing moves
+    z[~_und_mask(ch, w.size)] = 0.0
+    second = np.where(tie, sign * gen.all_pairs(z), -np.inf)
+    g2 = np.append(second, -np.inf)[ch.table] if not ch.dense else second.reshape(-1, grid.shape[1])
+    best = ch.table[np.arange(ch.und.size), g2.argmax(axis=1)]
+    return best, gen.select(best), 2
+
+
+def _und_mask(ch: _Choices, n: int) -> np.ndarray:
+    m = np.zeros(n, dtype=bool)
+    m[ch.und] = True
+    return m
+
+
+def _loss_bound(
+    gen: _Generator, qw: np.ndarray, w: np.ndarray, best: np.ndarray, sel, h: float, sign: float
+) -> tuple[float, int]:
+    """b with b' >= max_{s, a} sign (Q_a - Q_pi) x(s) on [0, h], x(s) = e^{Q_pi s} w.
+
+    Then x + sign b (on undecided states) is a super- (max) or sub- (min) solution of
+    Miller's equation dv/ds = opt_a Q_a v, so it bounds the optimum by the comparison
+    principle (the optimal value solves it; Q_a 1 <= 0 on undecided rows). Per pair,
+    g(s) = sign (Q_a - Q_pi) x(s) has Taylor coefficients c_k = sign (Q_a - Q_pi) Q_pi^k w
+    and a remainder bounded through ||e^{Q_pi s} y|| <= ||y||. The bound
+    g(s) <= c_0 + sum_k c_k^+ s^k / k! + rem s^{K+1} is non-decreasing in s, so a
+    right-endpoint Riemann sum over SAMPLES points bounds the integral of its maximum.
+    """
+    ch = gen.ch
+    und = ch.und
+    z = w
+    coeffs = np.empty((TAYLOR_ORDER + 1, ch.pairs.size))
+    q_all = qw
+    for k in range(TAYLOR_ORDER + 1):
+        qz = np.zeros_like(z)
+        qz[und] = sel @ z
+        if k > 0:
+            q_all = gen.all_pairs(z)
+        coeffs[k] = sign * (q_all - qz[ch.src])
+        z = qz
+    m_next = float(np.max(np.abs(sel @ z))) if und.size else 0.0
+    k1 = TAYLOR_ORDER + 1
+    rem = 2.0 * (ch.exit + ch.exit[best][gen.row]) * (m_next / math.factorial(k1))
+    plus = np.maximum(coeffs[1:], 0.0)
+    plus[:, best] = 0.0  # g = 0 exactly for the policy's own action
+    base = coeffs[0].copy()
+    base[best] = 0.0
+    rem[best] = 0.0
+    at_h = base + np.array([h**k / math.factorial(k) for k in range(1, k1)]) @ plus + rem * h**k1
+    cand = np.flatnonzero(at_h > 0.0)  # the bound is non-decreasing: others never count
+    if cand.size == 0:
+        return 0.0, 2 * TAYLOR_ORDER + 1
+    svals = h * np.arange(1, SAMPLES + 1) / SAMPLES
+    powers = np.array([[s**k / math.factorial(k) for k in range(1, k1)] for s in svals])
+    poly = base[cand][None, :] + powers @ plus[:, cand]
+    poly += svals[:, None] ** k1 * rem[cand][None, :]
+    total = float(np.maximum(poly.max(axis=1), 0.0).sum())
+    return total * h / SAMPLES, 2 * TAYLOR_ORDER + 1
+
+
+def _evolve(gen: _Generator, sel, w: np.ndarray, h: float, delta: float):
+    """e^{Q_pi h} w by uniformisation; returns (vector without tail, tail mass, products)."""
+    und = gen.ch.und
+    scaled = sel / gen.q
+    weights, tail = poisson_weights(gen.q * h, delta)
+    u = w.copy()
+    acc = weights[0] * u[und]
     for n in range(1, weights.size):
-        u[und] = scaled @ u + stay * u[und]
-        acc_pol += weights[n] * u[und]
-    achieved = w_pol.copy()
-    achieved[und] = acc_pol + (0.0 if big else tail)
-    return achieved, optimistic, best, 2 * (weights.size - 1)
+        u[und] += scaled @ u
+        acc += weights[n] * u[und]
+    out = w.copy()
+    out[und] = acc
+    return out, tail, weights.size - 1
 
 
 def until_uniformised(
@@ -268,58 +340,64 @@ def until_uniformised(
     epsilon: float,
     maximise: bool,
 ) -> BoundedResult:
-    """P_opt[safe U<=t goal] with a proven bound, by uniformisation over adaptive intervals.
+    """P_opt[safe U<=t goal] with a proven error bound, by uniformisation over adaptive intervals.
 
-    Backwards over remaining time, each interval carries two vectors: the exact value of a
-    piecewise-constant policy (a lower bound for max, upper for min) and the value of a
-    scheduler that knows the number of uniformised jumps ahead (an upper bound for max, lower
-    for min; Unif+ idea, Butkova et al. 2015). Both maps are monotone and non-expansive, so
-    the gap accumulates additively; an interval is accepted when the gap stays within
-    epsilon * (elapsed / t), otherwise it is shortened. When the optimal policy does not
-    switch, one interval suffices: about q t + O(sqrt(q t)) products per vector, q the largest
-    exit rate. Works for any CTMDP (late schedulers, Miller's equation); no local uniformity.
+    Backwards over remaining time. On each interval the policy pi is fixed (the derivative
+    greedy, ties broken lexicographically - Miller's optimal switching rule, as in Buchholz
+    and Schulz 2011); its exact value over the interval comes from uniformisation with
+    Poisson weights (about q h + O(sqrt(q h)) products). That value is achieved by the
+    returned policy, so it bounds the optimum from one side; a Taylor bound on how much any
+    other action could gain along the way (the comparison principle for Miller's equation)
+    bounds it from the other. The bounds' gap adds up over intervals; an interval is accepted
+    while the gap stays within epsilon * elapsed / t, and shortened otherwise. Where the
+    optimal policy does not switch the gain is exactly zero and intervals grow, so the work
+    is close to q t products. Works for any CTMDP: policies may switch at any time (late),
+    Miller's semantics, equal to the seed's late policies on locally uniform models.
     """
     goal, undecided = _masks(model, safe, goal)
     ch = _Choices(model, undecided, maximise)
-    w_pol = goal.astype(np.float64)
-    w_opt = w_pol.copy()
+    sign = 1.0 if maximise else -1.0
+    w = goal.astype(np.float64)
     breaks: list[float] = [0.0]
     decisions: list[np.ndarray] = []
     steps = 0
     gap = 0.0
     if ch.und.size and t > 0:
-        q = float(ch.exit.max())
-        uni = _Uniformised(ch, sp.csr_matrix(ch.rates / q), 1.0 - ch.exit / q)
+        gen = _Generator(ch, model.n_states)
+        q = gen.q
         tau = 0.0
-        h = t
+        h = min(t, 1.0 / q)
         h_min = t * 1e-9
+        qw = gen.all_pairs(w)
+        best, sel, n = _choose(gen, qw, w, sign)
+        steps += 1 + n
         while tau < t * (1 - 1e-12):
             h = min(h, t - tau)
-            budget = epsilon * (tau + h) / t
-            delta = 1e-3 * epsilon * h / t
-            a, b, best, n = _interval(uni, w_pol, w_opt, q * h, delta)
+            budget = epsilon * (tau + h) / t - gap
+            loss, n = _loss_bound(gen, qw, w, best, sel, h, sign)
             steps += n
-            new_gap = float(np.max(np.abs(b - a)))
-            local = max(new_gap - gap, 0.0)
-            if new_gap <= budget or h <= h_min:
+            delta = 1e-3 * epsilon * h / t
+            if loss + delta <= budget or h <= h_min:
+                nxt, tail, n = _evolve(gen, sel, w, h, delta)
+                steps += n
+                if not maximise:
+                    nxt[ch.und] += tail  # the policy's value is an upper bound for min
                 tau += h
-                w_pol, w_opt, gap = a, b, new_gap
+                gap += loss + tail
+                w = nxt
                 breaks.append(tau)
                 decisions.append(_global(model, ch, best))
-                # Next length: the local gap grows about quadratically in h; aim under budget.
-                slack = epsilon * tau / t - gap
-                if local <= 0.0:
-                    h *= 2.0
-                else:
-                    c = local / (h * h)
-                    rate = epsilon / t
-                    target = rate / c + math.sqrt(max(slack, 0.0) / c)
-                    h = min(2.0 * h, max(0.25 * h, 0.8 * target))
+                h = 2.0 * h if loss <= 0.25 * budget else h
+                qw = gen.all_pairs(w)
+                best, sel, n = _choose(gen, qw, w, sign)
+                steps += 1 + n
             else:
-                allowed = max(budget - gap, 0.0)
-                shrink = 0.9 * math.sqrt(allowed / local) if local > 0 else 0.5
-                h *= min(0.5, max(0.1, shrink))
-    lower, upper = (w_pol, w_opt) if maximise else (w_opt, w_pol)
+                # the loss grows at least quadratically in h near a switch
+                ratio = budget / loss if loss > 0 else 0.25
+                h *= min(0.5, max(0.1, 0.9 * math.sqrt(max(ratio, 0.0))))
+    achieved = w
+    other = np.clip(achieved + sign * gap * undecided, 0.0, 1.0)
+    lower, upper = (achieved, other) if maximise else (other, achieved)
     bp, dec = _compress(breaks, decisions, model.n_states)
     return BoundedResult(
         values=0.5 * (lower + upper),
