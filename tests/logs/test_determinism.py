@@ -4,6 +4,7 @@ logged run equals the same minds stepped in one process against the world (an in
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -13,16 +14,23 @@ import pytest
 from agents.team_offline import run_team_offline
 from logs.determinism import check_determinism
 from logs.reader import open_log
-from tests.logs.test_replay import DATA, ROOT, one_line_error
+from tests.logs.test_replay import ROOT, one_line_error
 from wire.codec import strip_wall
 from wire.messages import to_dict
 from wire.scenario import load_scenario
 
-EXAMPLES = sorted((ROOT / "examples").glob("*.toml"))
-# The examples run for hundreds of ticks (explore ~400, swarm up to 1500); 100 ticks of each
-# (two runs each, plus the in-process run) keep this module near a minute on two cores and
-# still cover exploration, sharing between robots in range and robots finishing their tasks.
-MAX_TICKS = 100
+EXAMPLES_DIR = ROOT / "examples"
+EXAMPLES = sorted(EXAMPLES_DIR.glob("*.toml"))
+# The examples run for hundreds of ticks (explore ~400, swarm up to 1500). Each is run for
+# at most 60 ticks, and for fewer when it has many robots (a budget of 480 robot-ticks: 30 for
+# team16): two runs each through the processes plus the in-process run stay near a minute on
+# two cores, and still cover exploration, sharing between robots in range and finished tasks.
+MAX_TICKS = 60
+ROBOT_TICKS = 480
+
+
+def ticks_for(example: Path) -> int:
+    return max(20, min(MAX_TICKS, ROBOT_TICKS // len(load_scenario(example).robots)))
 
 
 def test_there_are_single_and_multi_robot_examples():
@@ -32,7 +40,7 @@ def test_there_are_single_and_multi_robot_examples():
 
 @pytest.mark.parametrize("example", EXAMPLES, ids=lambda p: p.stem)
 def test_every_example_runs_identically_twice(example, tmp_path):
-    report = check_determinism(example, max_ticks=MAX_TICKS, keep=tmp_path)
+    report = check_determinism(example, max_ticks=ticks_for(example), keep=tmp_path)
     assert report.problem is None, report.problem
     assert report.identical, report.describe()
     first = open_log(tmp_path / "first.mcap")
@@ -43,7 +51,7 @@ def test_every_example_runs_identically_twice(example, tmp_path):
 
 
 def _same_as_offline(example: Path, log) -> None:
-    scenario = load_scenario(example).with_overrides(max_ticks=MAX_TICKS)
+    scenario = load_scenario(example).with_overrides(max_ticks=ticks_for(example))
     trace = run_team_offline(scenario)
     channels = (
         ("obs", trace.obs),
@@ -62,15 +70,18 @@ def _same_as_offline(example: Path, log) -> None:
 
 
 def test_the_module_command_line(tmp_path):
+    args = [str(EXAMPLES_DIR / "explore.toml"), "--max-ticks", "10", "--json"]
     result = subprocess.run(
-        [sys.executable, "-m", "logs.determinism", str(DATA / "three.toml"), "--max-ticks", "20"],
+        [sys.executable, "-m", "logs.determinism", *args],
         capture_output=True,
         text=True,
         timeout=240,
         cwd=ROOT,
     )
     assert result.returncode == 0, (result.stdout, result.stderr)
-    assert result.stdout.startswith("identical (")
+    data = json.loads(result.stdout)
+    assert data["identical"] is True and data["max_ticks"] == 10
+    assert data["comparison"]["ticks"] == 11 and data["problem"] is None
 
 
 def test_bad_scenario_is_one_line_and_exit_2(tmp_path):

@@ -34,7 +34,7 @@ def _channels_and_messages(path: Path):
 def example_log(tmp_path_factory) -> Path:
     # The team example has every message type in use: shares with proposals, served events.
     path = tmp_path_factory.mktemp("fox") / "team4.mcap"
-    run_scenario(ROOT / "examples" / "team4.toml", path, "--max-ticks", "40")
+    run_scenario(ROOT / "examples" / "team4.toml", path, "--max-ticks", "20")
     return path
 
 

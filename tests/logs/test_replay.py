@@ -64,10 +64,19 @@ def one_line_error(result: subprocess.CompletedProcess, command: str, what: str)
     assert what in lines[0], lines[0]
 
 
+def shared_three(tmp_path_factory) -> RunLog:
+    """A real three-robot run (processes, Zenoh, MCAP), made once per pytest session and shared
+    by the replay test modules (it lives in the session's base temporary directory)."""
+    path = tmp_path_factory.getbasetemp() / "shared-three" / "three.mcap"
+    if not path.exists():
+        path.parent.mkdir(exist_ok=True)
+        run_scenario(DATA / "three.toml", path)
+    return open_log(path)
+
+
 @pytest.fixture(scope="module")
 def three(tmp_path_factory) -> RunLog:
-    """A real three-robot run (processes, Zenoh, MCAP), shared by the tests of this module."""
-    return run_scenario(DATA / "three.toml", tmp_path_factory.mktemp("three") / "three.mcap")
+    return shared_three(tmp_path_factory)
 
 
 # --- comparing logs ----------------------------------------------------------------------------

@@ -16,14 +16,14 @@ import pytest
 from agents.team import Agent
 from logs.reader import RunLog, open_log
 from logs.robot_replay import REFERENCE, TRANSPOSED, Planner, _t_state, replay_robot
-from tests.logs.test_replay import DATA, ROOT, one_line_error, rewrite, run_scenario, tlswarm
+from tests.logs.test_replay import DATA, ROOT, one_line_error, rewrite, shared_three, tlswarm
 from wire import keys
 from wire.messages import Event
 
 
 @pytest.fixture(scope="module")
 def three(tmp_path_factory) -> RunLog:
-    return run_scenario(DATA / "three.toml", tmp_path_factory.mktemp("three") / "three.mcap")
+    return shared_three(tmp_path_factory)
 
 
 def test_every_robot_replays_identically(three):
