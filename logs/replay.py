@@ -145,7 +145,11 @@ def field_difference(a: Any, b: Any, path: str = "") -> tuple[str, Any, Any] | N
             if found is not None:
                 return found
         if len(a) != len(b):
-            return path or "(message)", a, b
+            # Equal up to the shorter one: name the first element only one side has.
+            n = min(len(a), len(b))
+            x = a[n] if len(a) > n else NOTHING
+            y = b[n] if len(b) > n else NOTHING
+            return f"{path}[{n}]", x, y
         return None
     # bool is an int in Python: compare types too, so true never equals 1.
     if type(a) is not type(b) or a != b:
