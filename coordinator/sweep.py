@@ -22,7 +22,7 @@ import psutil
 from agents.errors import TlswarmError
 from coordinator.sweep_metrics import FACTS, METRICS, memory_sidecar, point_metrics, read_sidecar
 from coordinator.sweep_plots import aggregate, plot_sweep
-from coordinator.sweep_spec import Point, SweepSpec
+from coordinator.sweep_spec import Point, SweepError, SweepSpec
 from logs.reader import open_log
 
 JOURNAL = "journal.jsonl"
@@ -100,7 +100,10 @@ def run_sweep(
     say = report or (lambda text: print(text, file=sys.stderr, flush=True))
     out = options.out_dir
     for sub in ("points", "logs"):
-        (out / sub).mkdir(parents=True, exist_ok=True)
+        try:
+            (out / sub).mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise SweepError(f"--out {out}: cannot create {out / sub} ({error.strerror})") from None
     journal_path = out / JOURNAL
     done = read_journal(journal_path)
     pending: list[Point] = []

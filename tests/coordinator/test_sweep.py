@@ -118,6 +118,14 @@ def test_cli_bad_file_one_message_exit_2(tmp_path: Path, capsys) -> None:
     assert len(err) == 1 and err[0].startswith(f"tlswarm sweep: {path}:")
     assert "warp: unknown parameter" in err[0]
     assert main(["sweep", str(tmp_path / "missing.toml")]) == 2
+    good = tmp_path / "good.toml"
+    good.write_text(sweep_text("robots = 1"))
+    (tmp_path / "a-file").write_text("")
+    assert main(["sweep", str(good), "--out", str(tmp_path / "a-file")]) == 2
+    assert main(["sweep", str(good), "--jobs", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3 and all(line.startswith("tlswarm sweep: ") for line in err)
+    assert "cannot create" in err[1] and "--jobs" in err[2]
 
 
 # ---- points ----------------------------------------------------------------------------------
