@@ -295,11 +295,21 @@ def run(
                             child.index, f"process exited with code {code}"
                         )
                     continue
+                if child.role == "sim" and code == 0:
+                    # The sim left in order (it publishes its end Event just before exiting;
+                    # that event may still be on its way here): the run is over.
+                    end = _await_end(events, timeout=2.0)
+                    result.ended = end.detail if end else "the simulator ended the run"
+                    result.ticks = end.tick if end else last_tick[0]
+                    ended = True
+                    break
                 tail = child.stderr_tail()
                 raise RuntimeFailure(
                     f"the {child.name} process died (exit code {code}) at tick {last_tick[0]}"
                     + (f": {tail}" if tail else "")
                 )
+            if ended:
+                break
         # An orderly end: the sim and robots leave on the end event, the recorder closes the
         # log after draining. Give them a moment before stop_all's signals.
         sup.wait_all([c for c in sup.children if c.role != "recorder"], STOP_GRACE_S)
@@ -319,6 +329,19 @@ def run(
             for path in workdir.iterdir():
                 path.unlink()
             workdir.rmdir()
+
+
+def _await_end(events: queue.Queue, timeout: float) -> Event | None:
+    """The run's end Event if it arrives within ``timeout`` seconds."""
+    deadline = time.monotonic() + timeout
+    while (left := deadline - time.monotonic()) > 0:
+        try:
+            event = events.get(timeout=left)
+        except queue.Empty:
+            return None
+        if event.kind == "end":
+            return event
+    return None
 
 
 def _offer_join(session, run_id: str, scenario: Scenario, remote: frozenset[int]):

@@ -20,6 +20,7 @@ from wire.codec import encode
 
 LOOPBACK = "127.0.0.1"
 DEFAULT_CONNECT_TIMEOUT_S = 5.0
+LEASE_MS = 3000
 PID_ATTACHMENT_PREFIX = b"pid="
 """Every tlswarm publisher attaches ``pid=<sender's process id>`` to its samples: the recorder
 learns which process sent each channel without a pid in the deterministic payload."""
@@ -53,6 +54,10 @@ def _base_config(mode: str) -> zenoh.Config:
     config.insert_json5("scouting/gossip/enabled", "false")
     config.insert_json5("listen/endpoints", "[]")
     config.insert_json5("connect/endpoints", "[]")
+    # A link that hears nothing for LEASE_MS is closed (default 10 s). Lockstep publishers use
+    # BLOCK, so a queue towards a dead link (a partition) stalls the router that feeds it
+    # until the link closes; 3 s keeps that stall under the sim's answer deadline.
+    config.insert_json5("transport/link/tx/lease", str(LEASE_MS))
     return config
 
 

@@ -122,11 +122,12 @@ def test_partition_fails_the_robots_across_the_cut_and_nothing_hangs(hosts, tmp_
     port = netns.free_port(h.here)
     endpoint = f"tcp/{h.here}:{port}"
     scenario = tmp_path / "long.toml"
-    # A short answer deadline so the cut is noticed quickly.
+    # A short answer deadline (4 s, still generous for a loaded 2-core box) so the cut is
+    # noticed quickly.
     scenario.write_text(
         (DATA / "long.toml")
         .read_text()
-        .replace("control_period = 0.5", "control_period = 0.5\ndeadline = 1.5")
+        .replace("control_period = 0.5", "control_period = 0.5\ndeadline = 4.0")
     )
     coord = coordinator(
         str(scenario),
@@ -151,7 +152,7 @@ def test_partition_fails_the_robots_across_the_cut_and_nothing_hangs(hosts, tmp_
         else:
             raise AssertionError("the run did not get under way")
         netns.link(h, up=False)
-        time.sleep(4)
+        time.sleep(8)  # twice the answer deadline: the robots behind the cut must fail
         netns.link(h, up=True)
     except Exception:
         finish([coord, remote], timeout=1)
