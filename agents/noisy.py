@@ -290,7 +290,9 @@ def step(
             dr, dc = MOVES[action]
             nxt = (cell[0] + dr, cell[1] + dc)
             mode = "plan"
-            plan = [cell, nxt] if knowledge.free[nxt] else [cell]
+            rows, cols = knowledge.shape
+            inside = 0 <= nxt[0] < rows and 0 <= nxt[1] < cols
+            plan = [cell, nxt] if inside and knowledge.free[nxt] else [cell]
             reason = f"MOMDP policy: {where}"
             if below:
                 reason += f", below the threshold {mind.threshold} and no frontier left"

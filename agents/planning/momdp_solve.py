@@ -96,6 +96,8 @@ class Solution:
             return False
         if self.horizon is None:
             return True
+        if k is not None and k > self.horizon:  # solved for fewer steps than are left
+            return False
         return int(self.depth[i][j]) <= self.horizon - self._stage(k)
 
     def lookahead(self, i: int, b: np.ndarray, k: int | None = None) -> np.ndarray:
