@@ -216,6 +216,8 @@ def main(config: RobotConfig) -> int:
             kind, data = bus.inbox.get()
             if kind == "obs":
                 obs = decode(Obs, data)
+                if obs.final:
+                    break  # the run's last observation: recorded, never answered
                 bus.follow(obs.neighbours)
                 inbox = bus.collect(obs.tick - 1, obs.neighbours) if obs.tick > 0 else ()
                 started = time.perf_counter()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import queue
 import signal
@@ -123,6 +124,7 @@ class ObsEncoder:
         x, y, t = obs.pose
         text = (
             f'{{"cell":[{r!r},{c!r}],"doors":[],"failed":{_ints(obs.failed)},'
+            f'"final":{"true" if obs.final else "false"},'
             f'"neighbours":{_ints(obs.neighbours)},"pose":[{x!r},{y!r},{t!r}],'
             f'"readings":[{self._fragment(obs.readings)}],"robot":{obs.robot!r},'
             f'"served":{json.dumps(list(obs.served))},"tick":{obs.tick!r}}}'
@@ -320,7 +322,7 @@ class Lockstep:
         # holds every robot's final pose and cell, then the end event.
         bus.clock.put(Clock(tick=state.tick, time=state.time, final=True))
         for o in obs:
-            bus.obs[o.robot].put_bytes(self.encoder.encode(o))
+            bus.obs[o.robot].put_bytes(self.encoder.encode(dataclasses.replace(o, final=True)))
         bus.event.put(Event(tick=state.tick, kind="end", robot=None, detail=reason))
         return Outcome(reason=reason, ticks=state.tick, failed=failed)
 

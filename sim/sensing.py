@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -12,6 +13,7 @@ from agents.planning.grid import Cell, Grid
 from wire.messages import Reading
 
 T = TypeVar("T")
+_DEFAULTS: dict[type, dict[str, Any]] = {}
 
 
 def unchecked(cls: type[T], **fields: Any) -> T:
@@ -21,6 +23,15 @@ def unchecked(cls: type[T], **fields: Any) -> T:
     floats, str); the tests check that the validating constructor gives an equal record.
     """
     record = object.__new__(cls)
+    defaults = _DEFAULTS.get(cls)
+    if defaults is None:
+        defaults = _DEFAULTS[cls] = {
+            f.name: f.default
+            for f in dataclasses.fields(cls)
+            if f.default is not dataclasses.MISSING
+        }
+    for name, value in defaults.items():  # defaults first: a field added later is never unset
+        object.__setattr__(record, name, value)
     for name, value in fields.items():
         object.__setattr__(record, name, value)
     return record

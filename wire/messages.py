@@ -108,6 +108,9 @@ class Obs(_Validated):
     doors: tuple[Door, ...] = ()
     served: tuple[str, ...] = ()
     failed: tuple[int, ...] = ()
+    # The last observation of the run (the state after the last commands): logged for the
+    # record, never answered, so every log of a run holds the same messages.
+    final: bool = False
 
 
 @dataclasses.dataclass(**_FROZEN)

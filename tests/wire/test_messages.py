@@ -38,6 +38,7 @@ def _obs_dict(**changes):
         "doors": [{"cell": [2, 2], "open": False}],
         "served": [],
         "failed": [],
+        "final": False,
     }
     data.update(changes)
     return data
@@ -67,7 +68,7 @@ def test_fields_match_architecture():
     expected = {
         "Meta": "tick run_id name seed scenario robots versions wall_started control_period",
         "Clock": "tick time final",
-        "Obs": "tick robot pose cell readings neighbours doors served failed",
+        "Obs": "tick robot pose cell readings neighbours doors served failed final",
         "Cmd": "tick robot action serve done",
         "Share": "tick robot cells served proposals",
         "Status": "tick robot dfa_state verdict outcome mode plan frontier reason wall_planning_ms",
