@@ -296,7 +296,7 @@ def _loss_bound(
             q_all = gen.all_pairs(z)
         coeffs[k] = sign * (q_all - qz[ch.src])
         z = qz
-    m_next = float(np.max(np.abs(sel @ z))) if und.size else 0.0
+    m_next = float(np.max(np.abs(z[und]))) if und.size else 0.0  # ||Q_pi^{K+1} w||
     k1 = TAYLOR_ORDER + 1
     rem = 2.0 * (ch.exit + ch.exit[best][gen.row]) * (m_next / math.factorial(k1))
     plus = np.maximum(coeffs[1:], 0.0)
