@@ -310,6 +310,7 @@ def step(
         plan=tuple(plan),
         frontier=frontier,
         reason=state.reason,
+        probability=state.probability,
     )
     return state, cmd, share, status
 

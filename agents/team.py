@@ -678,8 +678,26 @@ def agent_for(scenario: Any, robot: int, distribution: Distribution | None = Non
 
     start = single.initial_state(scenario.grid.shape, scenario.belief, scenario.known)
     spec = scenario.robots[robot]
-    if spec.task is None and scenario.team_task is not None:
+    # One robot under [task] formula is not a team: with noise it is the chapter-5 robot.
+    alone = len(scenario.robots) == 1
+    if spec.task is None and scenario.team_task is not None and not (alone and _noisy(scenario)):
         team_mind = TeamMind.build(scenario, robot, distribution)
         return Agent(mind=team_mind, state=initial_team_state(start.knowledge), step=step)
     task = scenario.task_of(robot)
+    if _noisy(scenario):
+        # Chapter 5: noisy sensing, slip or uncertain regions -> the MOMDP robot.
+        from agents import noisy
+
+        mind = noisy.NoisyMind.for_scenario(scenario, robot)
+        state = noisy.initial_state(mind, scenario.grid.shape, scenario.belief, scenario.known)
+        return Agent(mind=mind, state=state, step=noisy.step)
     return Agent(mind=single.Mind.for_task(robot, task), state=start, step=single.step)
+
+
+def _noisy(scenario: Any) -> bool:
+    return bool(
+        scenario.uncertain
+        or scenario.sensing.false_positive
+        or scenario.sensing.false_negative
+        or scenario.motion.slip
+    )

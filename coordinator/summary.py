@@ -58,12 +58,15 @@ def summarise(log: RunLog, *, failure: str | None = None) -> RunSummary:
     distance: dict[int, float] = {}
     last_pose: dict[int, tuple[float, float]] = {}
     failed: dict[int, str] = {}
+    probability: dict[int, float] = {}
     for item in log.messages(decode="dict"):
         topic, data = item.topic, item.message
         if topic.endswith("/status"):
             robot = data["robot"]
             last_status[robot] = data
             planning.setdefault(robot, []).append(float(data.get("wall_planning_ms", 0.0)))
+            if data.get("probability") is not None and robot not in probability:
+                probability[robot] = float(data["probability"])
             if data["outcome"] != "running" and robot not in decided:
                 decided[robot] = data["tick"]
         elif topic.endswith("/obs"):
@@ -100,6 +103,7 @@ def summarise(log: RunLog, *, failure: str | None = None) -> RunSummary:
                 planning_p50_ms=_pct(times, 50),
                 planning_p99_ms=_pct(times, 99),
                 reason=reason,
+                probability=probability.get(robot),
             )
         )
     if failure is not None:

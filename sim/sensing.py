@@ -161,6 +161,7 @@ class Sensor:
 
         With noise, exactly one uniform is drawn per (visible free cell, label of the universe)
         in row-major cell order and sorted label order, so the stream use is fixed by the cell.
+        The robot's own cell is read exactly (the noise applies from distance 1 on).
         """
         if self.spec.exact or not self.propositions:
             return self.exact(cell)
@@ -178,6 +179,11 @@ class Sensor:
         free_cells, walls, has = entry
         u = rng.random(has.shape)
         reported = np.where(has, u >= self.spec.false_negative, u < self.spec.false_positive)
+        # The robot's own cell reads exactly (its labels make the DFA state observable,
+        # DESIGN.md §5 "MOMDP"); its uniforms are still drawn, so the stream use is unchanged.
+        own = free_cells.index(cell) if cell in free_cells else -1
+        if own >= 0:
+            reported[own] = has[own]
         props = self.propositions
         out = [
             unchecked(

@@ -149,6 +149,9 @@ class Status(_Validated):
     frontier: Cell | None = None
     reason: str = ""
     wall_planning_ms: float = 0.0
+    # The planner's guaranteed probability of satisfaction computed at the start (chapter 5
+    # MOMDP lower bound); None where the task is planned without noise.
+    probability: float | None = None
 
 
 @dataclasses.dataclass(**_FROZEN)
