@@ -68,6 +68,7 @@ def step(
     The robot's word is the sequence of labels of the cells it *enters* (its start cell
     first): staying in a cell, blocked or not, adds no letter, as in the transition system.
     """
+    state_before = state
     knowledge = state.knowledge
     learnt = False
     # Heard knowledge first, in robot-id order, then own readings: what a robot senses itself
@@ -127,7 +128,10 @@ def step(
         action = _ACTION_OF.get((nxt[0] - cell[0], nxt[1] - cell[1]), "stay")
     done = state.outcome != "running"
     cmd = Cmd(tick=obs.tick, robot=mind.robot, action=action, done=done)
-    share = Share(tick=obs.tick, robot=mind.robot, cells=tuple(obs.readings))
+    # Tell neighbours only what the own sensor revealed that was not known before this tick:
+    # re-sending a known map every tick costs every neighbour a decode, for nothing.
+    told = tuple(r for r in obs.readings if _news(state_before.knowledge, (r,)))
+    share = Share(tick=obs.tick, robot=mind.robot, cells=told)
     status = Status(
         tick=obs.tick,
         robot=mind.robot,
