@@ -71,7 +71,10 @@ def test_fields_match_architecture():
         "Obs": "tick robot pose cell readings neighbours doors served failed final",
         "Cmd": "tick robot action serve done",
         "Share": "tick robot cells served proposals",
-        "Status": "tick robot dfa_state verdict outcome mode plan frontier reason wall_planning_ms probability",
+        "Status": (
+            "tick robot dfa_state verdict outcome mode plan frontier reason wall_planning_ms "
+            "probability"
+        ),
         "Event": "tick kind robot detail",
         "Control": "tick action reason",
     }
