@@ -125,3 +125,49 @@ class Grid:
 
     def to_text(self) -> str:
         return "\n".join("".join(row) for row in self.letters)
+
+
+def line_of_sight(free: np.ndarray, a: Cell, b: Cell) -> bool:
+    """True when the segment between the centres of ``a`` and ``b`` crosses no wall of ``free``.
+
+    The one line-of-sight rule of the project: the simulator's sensor and the MOMDP's
+    observation model both use it.
+
+    Exact integer supercover walk: every cell whose interior the segment enters, other than the
+    two ends, must be free; where the segment passes exactly through a lattice corner it is
+    blocked only when both cells beside the corner (off the segment) are walls, a closed crack.
+    The end cell itself may be a wall (a wall is seen). Symmetric in ``a`` and ``b``.
+    """
+    rows, cols = free.shape
+    (r, c), (r1, c1) = a, b
+    dr, dc = r1 - r, c1 - c
+    nr, nc = abs(dr), abs(dc)
+    sr = 1 if dr > 0 else -1
+    sc = 1 if dc > 0 else -1
+
+    def wall(rr: int, cc: int) -> bool:
+        return not (0 <= rr < rows and 0 <= cc < cols and free[rr, cc])
+
+    ir = ic = 0
+    while ir < nr or ic < nc:
+        # Compare the parameters of the next horizontal and vertical grid-line crossings,
+        # (2*ic + 1) / (2*nc) against (2*ir + 1) / (2*nr), in integers.
+        lhs = (2 * ic + 1) * nr
+        rhs = (2 * ir + 1) * nc
+        if lhs == rhs:
+            # Through a corner: the two side cells are (r + sr, c) and (r, c + sc).
+            if wall(r + sr, c) and wall(r, c + sc):
+                return False
+            r += sr
+            c += sc
+            ir += 1
+            ic += 1
+        elif lhs < rhs:
+            c += sc
+            ic += 1
+        else:
+            r += sr
+            ir += 1
+        if (r, c) != (r1, c1) and wall(r, c):
+            return False
+    return True

@@ -25,7 +25,7 @@ import numpy as np
 
 from agents.errors import TlswarmError
 from agents.logic.dfa import DFA
-from agents.planning.grid import MOVES, Cell
+from agents.planning.grid import MOVES, Cell, line_of_sight
 
 ACTIONS: tuple[str, ...] = ("N", "S", "E", "W")
 MAX_VIEW_BITS = 14  # uncertain (cell, proposition) pairs in view of one cell: 2^14 observations
@@ -204,39 +204,6 @@ def likelihood(
             rep = prop in names
             out = out * np.where(has, 1.0 - fn if rep else fn, fp if rep else 1.0 - fp)
     return out
-
-
-def line_of_sight(free: np.ndarray, a: Cell, b: Cell) -> bool:
-    """The sensor's line of sight (same rule as ``sim.sensing.line_of_sight``, tested equal).
-
-    Integer supercover walk between centres: every cell entered other than the ends must be
-    free; through a lattice corner it is blocked only when both side cells are walls.
-    """
-    rows, cols = free.shape
-    (r, c), (r1, c1) = a, b
-    dr, dc = r1 - r, c1 - c
-    nr, nc = abs(dr), abs(dc)
-    sr = 1 if dr > 0 else -1
-    sc = 1 if dc > 0 else -1
-
-    def wall(rr: int, cc: int) -> bool:
-        return not (0 <= rr < rows and 0 <= cc < cols and free[rr, cc])
-
-    ir = ic = 0
-    while ir < nr or ic < nc:
-        lhs = (2 * ic + 1) * nr
-        rhs = (2 * ir + 1) * nc
-        if lhs == rhs:
-            if wall(r + sr, c) and wall(r, c + sc):
-                return False
-            r, c, ir, ic = r + sr, c + sc, ir + 1, ic + 1
-        elif lhs < rhs:
-            c, ic = c + sc, ic + 1
-        else:
-            r, ir = r + sr, ir + 1
-        if (r, c) != (r1, c1) and wall(r, c):
-            return False
-    return True
 
 
 def visible(free: np.ndarray, cell: Cell, radius: int) -> list[Cell]:
