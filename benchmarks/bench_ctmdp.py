@@ -140,6 +140,45 @@ def fmt(x: float | None, digits: int = 3) -> str:
     return "-" if x is None else f"{x:.{digits}g}"
 
 
+def write_outputs(rows: list[dict], cap: float) -> None:
+    out = ROOT / "benchmarks" / "out"
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {"machine": platform.node(), "python": sys.version.split()[0], "cases": rows}
+    (out / "bench_ctmdp.json").write_text(json.dumps(meta, indent=1))
+    lines = [
+        "# U<=t on grid CTMDPs: uniformisation vs the seed's discretisation vs Storm",
+        "",
+        "`Pmax=? [safe U<=t goal]` on side x side grids (exit rates U[2,6] per cell, 4 moves "
+        "succeeding with 0.8, 10% cells to avoid, goal in the far corner). `unif` = our "
+        "uniformisation method with proven bound; `discretise` = the seed's eq. 3.4-3.5; Storm "
+        "= stormpy 2.0 on the Markov-automaton encoding (its default precision, one run per "
+        "grid, cut at the cap). Ratios: Storm seconds / unif seconds, discretise / unif.",
+        "",
+        "| states | t | epsilon | unif s | unif value | bound | discretise s | Storm s | "
+        "Storm value | Storm / unif | discretise / unif |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        u, d, s = r["unif"], r["discretise"], r["storm"]
+        ds = fmt(d["seconds"]) if d["seconds"] is not None else d["status"]
+        ss = fmt(s.get("seconds")) if s.get("seconds") is not None else s["status"]
+        ratio = (
+            f"{s['seconds'] / u['seconds']:.1f}x"
+            if s.get("seconds")
+            else (f">{cap / u['seconds']:.1f}x" if "timeout" in s["status"] else "-")
+        )
+        dr = f"{d['seconds'] / u['seconds']:.1f}x" if d["seconds"] else "-"
+        lines.append(
+            f"| {r['states']} | {r['t']:g} | {r['epsilon']:g} | {fmt(u['seconds'])} | "
+            f"{u['value']:.7f} | {u['error_bound']:.2g} | {ds} | {ss} | "
+            f"{fmt(s.get('value'), 7)} | {ratio} | {dr} |"
+        )
+    lines += ["", f"Machine: {platform.node()} (the shared 2-core box), Python {meta['python']}."]
+    res = ROOT / "benchmarks" / "results"
+    res.mkdir(parents=True, exist_ok=True)
+    (res / "bench_ctmdp.md").write_text("\n".join(lines) + "\n")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--full", action="store_true", help="add the 100x100 grid at t = 60")
@@ -166,42 +205,7 @@ def main(argv: list[str] | None = None) -> int:
                 row["agree_storm"] = abs(u["value"] - st["value"]) <= eps + 1e-6
             rows.append(row)
             print(json.dumps(row), flush=True)
-    out = ROOT / "benchmarks" / "out"
-    out.mkdir(parents=True, exist_ok=True)
-    meta = {"machine": platform.node(), "python": sys.version.split()[0], "cases": rows}
-    (out / "bench_ctmdp.json").write_text(json.dumps(meta, indent=1))
-    lines = [
-        "# U<=t on grid CTMDPs: uniformisation vs the seed's discretisation vs Storm",
-        "",
-        "`Pmax=? [safe U<=t goal]` on side x side grids (exit rates U[2,6] per cell, 4 moves "
-        "succeeding with 0.8, 10% cells to avoid, goal in the far corner). `unif` = our "
-        "uniformisation method with proven bound; `discretise` = the seed's eq. 3.4-3.5; Storm "
-        "= stormpy 2.0 on the Markov-automaton encoding (its default precision, one run per "
-        "grid, cut at the cap). Ratios: Storm seconds / unif seconds, discretise / unif.",
-        "",
-        "| states | t | epsilon | unif s | unif value | bound | discretise s | Storm s | "
-        "Storm value | Storm / unif | discretise / unif |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        u, d, s = r["unif"], r["discretise"], r["storm"]
-        ds = fmt(d["seconds"]) if d["seconds"] is not None else d["status"]
-        ss = fmt(s.get("seconds")) if s.get("seconds") is not None else s["status"]
-        ratio = (
-            f"{s['seconds'] / u['seconds']:.1f}x"
-            if s.get("seconds")
-            else (f">{args.storm_cap / u['seconds']:.1f}x" if "timeout" in s["status"] else "-")
-        )
-        dr = f"{d['seconds'] / u['seconds']:.1f}x" if d["seconds"] else "-"
-        lines.append(
-            f"| {r['states']} | {r['t']:g} | {r['epsilon']:g} | {fmt(u['seconds'])} | "
-            f"{u['value']:.7f} | {u['error_bound']:.2g} | {ds} | {ss} | "
-            f"{fmt(s.get('value'), 7)} | {ratio} | {dr} |"
-        )
-    lines += ["", f"Machine: {platform.node()} (the shared 2-core box), Python {meta['python']}."]
-    res = ROOT / "benchmarks" / "results"
-    res.mkdir(parents=True, exist_ok=True)
-    (res / "bench_ctmdp.md").write_text("\n".join(lines) + "\n")
+            write_outputs(rows, args.storm_cap)  # after every row: a cut run keeps its table
     return 0
 
 
