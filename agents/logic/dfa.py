@@ -65,9 +65,7 @@ class DFA:
         object.__setattr__(self, "delta", table)
         object.__setattr__(self, "initial", int(initial))
         object.__setattr__(self, "accepting", acc)
-        rej = (
-            _dead_states(table, acc) if rejecting is None else frozenset(int(q) for q in rejecting)
-        )
+        rej = dead_states(table, acc) if rejecting is None else frozenset(int(q) for q in rejecting)
         object.__setattr__(self, "rejecting", rej)
 
     # -- basic queries ---------------------------------------------------------------------
@@ -146,45 +144,54 @@ class DFA:
         Moore partition refinement, vectorised over all letters at once; the BFS numbering
         makes equal languages give equal (``==``) automata.
         """
-        keep = np.flatnonzero(self.reachable())
-        remap = -np.ones(self.num_states, dtype=np.int64)
-        remap[keep] = np.arange(keep.size)
-        table = remap[self.delta[keep]]
-        acc = np.zeros(keep.size, dtype=np.int64)
-        acc[[remap[q] for q in self.accepting if remap[q] >= 0]] = 1
-        block = acc
-        n_blocks = np.unique(block).size
-        while True:
-            signature = np.concatenate([block[:, None], block[table]], axis=1)
-            _, new_block = np.unique(signature, axis=0, return_inverse=True)
-            new_block = new_block.ravel()
-            count = int(new_block.max()) + 1
-            block = new_block
-            if count == n_blocks:
-                break
-            n_blocks = count
-        # Quotient automaton, then renumber blocks in BFS order from the initial block.
-        rep = np.zeros(n_blocks, dtype=np.int64)
-        rep[block] = np.arange(keep.size)
-        quotient = block[table[rep]]
-        start = int(block[remap[self.initial]])
-        order = [start]
-        position = {start: 0}
-        for b in order:
-            for c in quotient[b]:
-                c = int(c)
-                if c not in position:
-                    position[c] = len(order)
-                    order.append(c)
-        perm = np.array(order)
-        inverse = np.empty(n_blocks, dtype=np.int64)
-        inverse[perm] = np.arange(n_blocks)
-        new_delta = inverse[quotient[perm]]
-        accepting = {int(inverse[block[remap[q]]]) for q in self.accepting if remap[q] >= 0}
-        return DFA(propositions=self.propositions, delta=new_delta, initial=0, accepting=accepting)
+        delta, accepting = minimal_table(self.delta, self.initial, self.accepting, self.reachable())
+        return DFA(propositions=self.propositions, delta=delta, initial=0, accepting=accepting)
 
 
-def _dead_states(delta: np.ndarray, accepting: frozenset[int]) -> frozenset[int]:
+def minimal_table(
+    delta: np.ndarray, initial: int, accepting: Iterable[int], reachable: np.ndarray
+) -> tuple[np.ndarray, set[int]]:
+    """The minimal automaton of a complete transition table, numbered in BFS order from 0.
+
+    Shared by DFA (columns = letters of 2^AP) and traces.EventDFA (columns = events): trim to
+    the ``reachable`` states, Moore refinement over every column at once, then number the
+    blocks in BFS order from the initial one, visiting columns left to right.
+    """
+    keep = np.flatnonzero(reachable)
+    remap = -np.ones(delta.shape[0], dtype=np.int64)
+    remap[keep] = np.arange(keep.size)
+    table = remap[delta[keep]]
+    accepting = [q for q in accepting if remap[q] >= 0]
+    block = np.zeros(keep.size, dtype=np.int64)
+    block[[int(remap[q]) for q in accepting]] = 1
+    n_blocks = np.unique(block).size
+    while True:
+        signature = np.concatenate([block[:, None], block[table]], axis=1)
+        _, new_block = np.unique(signature, axis=0, return_inverse=True)
+        block = new_block.ravel()
+        count = int(block.max()) + 1
+        if count == n_blocks:
+            break
+        n_blocks = count
+    rep = np.zeros(n_blocks, dtype=np.int64)
+    rep[block] = np.arange(keep.size)
+    quotient = block[table[rep]]
+    start = int(block[remap[initial]])
+    order = [start]
+    position = {start: 0}
+    for b in order:
+        for c in quotient[b]:
+            c = int(c)
+            if c not in position:
+                position[c] = len(order)
+                order.append(c)
+    perm = np.array(order)
+    inverse = np.empty(n_blocks, dtype=np.int64)
+    inverse[perm] = np.arange(n_blocks)
+    return inverse[quotient[perm]], {int(inverse[block[remap[q]]]) for q in accepting}
+
+
+def dead_states(delta: np.ndarray, accepting: frozenset[int]) -> frozenset[int]:
     """States from which no accepting state can be reached (backward search over delta)."""
     n = delta.shape[0]
     alive = np.zeros(n, dtype=bool)

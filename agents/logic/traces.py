@@ -14,7 +14,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import shortest_path
 
 from agents.errors import TlswarmError
-from agents.logic.dfa import DFA, AutomatonError
+from agents.logic.dfa import DFA, AutomatonError, dead_states, minimal_table
 
 Word = tuple[str, ...]
 
@@ -165,7 +165,7 @@ class EventDFA:
         object.__setattr__(self, "delta", table)
         object.__setattr__(self, "initial", int(initial))
         object.__setattr__(self, "accepting", acc)
-        object.__setattr__(self, "rejecting", _dead(table, acc))
+        object.__setattr__(self, "rejecting", dead_states(table, acc))
 
     @property
     def num_states(self) -> int:
@@ -216,39 +216,8 @@ class EventDFA:
         The numbering visits events in their sorted order, so equal languages over the same
         events give ``==`` automata, and state numbers grow with the length of access words.
         """
-        keep = np.flatnonzero(self.reachable())
-        remap = -np.ones(self.num_states, dtype=np.int64)
-        remap[keep] = np.arange(keep.size)
-        table = remap[self.delta[keep]]
-        block = np.zeros(keep.size, dtype=np.int64)
-        block[[int(remap[q]) for q in self.accepting if remap[q] >= 0]] = 1
-        count = np.unique(block).size
-        while True:  # Moore refinement over all events at once
-            signature = np.concatenate([block[:, None], block[table]], axis=1)
-            _, new_block = np.unique(signature, axis=0, return_inverse=True)
-            block = new_block.ravel()
-            new_count = int(block.max()) + 1
-            if new_count == count:
-                break
-            count = new_count
-        rep = np.zeros(count, dtype=np.int64)
-        rep[block] = np.arange(keep.size)
-        quotient = block[table[rep]]
-        start = int(block[remap[self.initial]])
-        position = {start: 0}
-        order = [start]
-        for b in order:
-            for c in quotient[b]:
-                if int(c) not in position:
-                    position[int(c)] = len(order)
-                    order.append(int(c))
-        perm = np.array(order)
-        inverse = np.empty(count, dtype=np.int64)
-        inverse[perm] = np.arange(count)
-        accepting = {int(inverse[block[remap[q]]]) for q in self.accepting if remap[q] >= 0}
-        return EventDFA(
-            events=self.events, delta=inverse[quotient[perm]], initial=0, accepting=accepting
-        )
+        delta, accepting = minimal_table(self.delta, self.initial, self.accepting, self.reachable())
+        return EventDFA(events=self.events, delta=delta, initial=0, accepting=accepting)
 
     def access_words(self) -> dict[int, Word]:
         """A shortest word reaching each reachable state (BFS, events in sorted order)."""
@@ -298,16 +267,6 @@ class EventDFA:
             f"EventDFA(states={self.num_states}, events={list(self.events)}, "
             f"initial={self.initial}, accepting={sorted(self.accepting)})"
         )
-
-
-def _dead(delta: np.ndarray, accepting: frozenset[int]) -> frozenset[int]:
-    alive = np.zeros(delta.shape[0], dtype=bool)
-    alive[list(accepting)] = True
-    while True:
-        grown = alive | alive[delta].any(axis=1)
-        if np.array_equal(grown, alive):
-            return frozenset(int(q) for q in np.flatnonzero(~alive))
-        alive = grown
 
 
 def event_dfa(dfa: DFA, events: Iterable[str]) -> EventDFA:
