@@ -318,11 +318,19 @@ def load_specs(path: str | Path) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="write the DICE CTMDP as MODEL.json")
     parser.add_argument("--out", default="examples/dice/dice.json")
+    parser.add_argument(
+        "--reduced",
+        action="store_true",
+        help=f"switch only doors {', '.join(REDUCED_DOORS)} (the others stay open)",
+    )
     args = parser.parse_args(argv)
-    data = build_dice().to_json()
+    doors = REDUCED_DOORS if args.reduced else DOOR_NAMES
+    data = build_dice(doors).to_json()
     data["description"] = (
-        "DICE (seed ch. 3): 17 corridors, 10 intersections, 8 doors; state = "
-        "region_index * 256 + door bits (bit i set: door d{i+1} open); see docs/dice.md"
+        "DICE (seed ch. 3): 17 corridors, 10 intersections, 8 doors; switching doors "
+        f"{', '.join(doors)} (others open); state = region_index * {1 << len(doors)} + door "
+        "bits (bit i set: i-th switching door open); regions in the order C1..C17, I1..I10; "
+        "see docs/dice.md"
     )
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(data, separators=(",", ":")) + "\n", encoding="utf-8")

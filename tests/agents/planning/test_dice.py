@@ -127,3 +127,12 @@ def test_monte_carlo_detects_a_wrong_policy(reduced: CTMDP) -> None:
     _, lo, hi = dice.mean_interval(runs.astype(float))
     assert lo - 1e-4 <= worst.value <= hi + 1e-4
     assert hi < best.value
+
+
+def test_committed_example_is_the_reduced_model(reduced: CTMDP) -> None:
+    import json
+    from pathlib import Path
+
+    data = json.loads(Path("examples/dice/dice.json").read_text(encoding="utf-8"))
+    data.pop("description")
+    assert data == reduced.to_json()
