@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from agents.planning import dice
-from agents.planning.csl import parse_csl
+from agents.planning.csl import ProbQuery, parse_csl
 from agents.planning.csl_check import check
 from agents.planning.ctmdp import CTMDP, CTMDPError
 
@@ -83,7 +83,7 @@ def _mc(model: CTMDP, text: str, runs: int, seed: int) -> tuple[float, np.ndarra
     result = check(model, text, epsilon=1e-4)
     tree = parse_csl(text)
     rng = np.random.default_rng(seed)
-    if type(tree).__name__ == "ProbQuery":
+    if isinstance(tree, ProbQuery):
         path = tree.path
         safe = check(model, str(path.left)).values
         goal = check(model, str(path.right)).values
