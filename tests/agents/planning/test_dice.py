@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import json
+import math
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from agents.planning import dice
 from agents.planning.csl import ProbQuery, parse_csl
-from agents.planning.csl_check import check
+from agents.planning.csl_check import Policy, check
 from agents.planning.ctmdp import CTMDP, CTMDPError
 
 SPECS = dice.load_specs("examples/dice/specs.csl")
@@ -130,9 +134,43 @@ def test_monte_carlo_detects_a_wrong_policy(reduced: CTMDP) -> None:
 
 
 def test_committed_example_is_the_reduced_model(reduced: CTMDP) -> None:
-    import json
-    from pathlib import Path
-
     data = json.loads(Path("examples/dice/dice.json").read_text(encoding="utf-8"))
     data.pop("description")
     assert data == reduced.to_json()
+
+
+def test_simulator_switching_policy_matches_closed_form() -> None:
+    # race.json: "safe" (goal at rate 1) while more than r* = ln 2 / 3 remains, then "risky"
+    # (goal or fail at 1.5 each); closed form (1 - e^-(t-r*)) + e^-(t-r*) * (1 - e^-3r*) / 2.
+    model = CTMDP.load("examples/ctmdp/race.json")
+    r_star, t = math.log(2) / 3, 1.0
+    policy = Policy(
+        formula="hand-made",
+        kind="piecewise",
+        breakpoints=(0.0, r_star, t),
+        actions=(("risky", None, None), ("safe", None, None)),
+    )
+    safe = np.array([True, False, False])
+    goal = np.array([False, True, False])
+    runs = dice.simulate_until(
+        model, policy, safe, goal, t, runs=40000, rng=np.random.default_rng(11)
+    )
+    tail = math.exp(-(t - r_star))
+    want = (1 - tail) + tail * (1 - math.exp(-3 * r_star)) / 2
+    mean, lo, hi = dice.mean_interval(runs.astype(float))
+    assert abs(mean - want) < 2 * (hi - lo), (mean, want)
+    # never switching gives 1 - e^-1, which the same sample size tells apart
+    assert abs(mean - (1 - math.exp(-1))) > 2 * (hi - lo)
+
+
+def test_simulator_fraction_matches_two_state_chain() -> None:
+    model = CTMDP.from_transitions(
+        n_states=2, initial=1, labels={"a": [0]}, transitions=[(0, "go", 1, 1.0), (1, "go", 0, 3.0)]
+    )
+    policy = Policy(formula="go", kind="stationary", breakpoints=(), actions=(("go", "go"),))
+    target = np.array([True, False])
+    f = dice.simulate_fraction(
+        model, policy, target, burn_in=5.0, horizon=50.0, runs=4000, rng=np.random.default_rng(5)
+    )
+    mean, lo, hi = dice.mean_interval(f)
+    assert lo - 1e-3 <= 0.75 <= hi + 1e-3, (mean, lo, hi)
