@@ -128,15 +128,7 @@ class DFA:
     # -- transformations ------------------------------------------------------------------
     def reachable(self) -> np.ndarray:
         """Boolean mask of the states reachable from the initial state."""
-        seen = np.zeros(self.num_states, dtype=bool)
-        seen[self.initial] = True
-        frontier = np.array([self.initial])
-        while frontier.size:
-            succ = np.unique(self.delta[frontier].ravel())
-            new = succ[~seen[succ]]
-            seen[new] = True
-            frontier = new
-        return seen
+        return reachable_states(self.delta, self.initial)
 
     def minimize(self) -> DFA:
         """The minimal complete DFA of the same language, states renumbered in BFS order.
@@ -189,6 +181,19 @@ def minimal_table(
     inverse = np.empty(n_blocks, dtype=np.int64)
     inverse[perm] = np.arange(n_blocks)
     return inverse[quotient[perm]], {int(inverse[block[remap[q]]]) for q in accepting}
+
+
+def reachable_states(delta: np.ndarray, initial: int) -> np.ndarray:
+    """Boolean mask of the states reachable from ``initial`` (frontier-wise, all columns)."""
+    seen = np.zeros(delta.shape[0], dtype=bool)
+    seen[initial] = True
+    frontier = np.array([initial])
+    while frontier.size:
+        succ = np.unique(delta[frontier].ravel())
+        new = succ[~seen[succ]]
+        seen[new] = True
+        frontier = new
+    return seen
 
 
 def dead_states(delta: np.ndarray, accepting: frozenset[int]) -> frozenset[int]:

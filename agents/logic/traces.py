@@ -14,7 +14,13 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import shortest_path
 
 from agents.errors import TlswarmError
-from agents.logic.dfa import DFA, AutomatonError, dead_states, minimal_table
+from agents.logic.dfa import (
+    DFA,
+    AutomatonError,
+    dead_states,
+    minimal_table,
+    reachable_states,
+)
 
 Word = tuple[str, ...]
 
@@ -200,15 +206,7 @@ class EventDFA:
         return self.initial in self.rejecting
 
     def reachable(self) -> np.ndarray:
-        seen = np.zeros(self.num_states, dtype=bool)
-        seen[self.initial] = True
-        frontier = np.array([self.initial])
-        while frontier.size:
-            succ = np.unique(self.delta[frontier].ravel())
-            new = succ[~seen[succ]]
-            seen[new] = True
-            frontier = new
-        return seen
+        return reachable_states(self.delta, self.initial)
 
     def minimize(self) -> EventDFA:
         """The minimal complete DFA of the same language, states numbered in BFS order.
