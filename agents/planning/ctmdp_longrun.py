@@ -14,6 +14,19 @@ from agents.planning.ctmdp import CTMDP, padded_pairs
 
 # Values closer than this count as equal when picking optimal actions from an LP solution.
 TIE = 1e-9
+# MECs / stopping problems with at most this many state-action pairs go to HiGHS; larger ones
+# to value iteration with proven bounds. Why: the LP bases are (sub)generators of policies, and
+# on product models like DICE (regions x 2^8 door configurations, one MEC of 6912 states) their
+# sparse LU fills in badly (one policy's generator: 17M factor nonzeros, 11 s in SuperLU), so
+# the simplex method, refactorising thousands of times, grows like n^3 and more (docs/ctmdp.md).
+LP_MAX_PAIRS = 1000
+# Default width of the proven interval around iterated gains and stopping values.
+ITERATE_TOL = 1e-10
+LONGRUN_METHODS = ("auto", "lp", "iterate")
+# HiGHS's default feasibility tolerances (1e-7) left the DICE MEC gain 1e-7..1e-6 above the
+# proven upper bound (and its policy 2e-7 below the optimum); 1e-9 agrees with the exact gain
+# of the policy to 1e-14 at about 1.2x the time.
+LP_OPTIONS = {"primal_feasibility_tolerance": 1e-9, "dual_feasibility_tolerance": 1e-9}
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -22,6 +35,8 @@ class StationaryResult:
 
     values: np.ndarray
     choice: np.ndarray
+    # proven bound on |values - optimum| where iteration was used; 0 for LP (its tolerance)
+    error_bound: float = 0.0
 
 
 def _successor_graph(model: CTMDP, pair_mask: np.ndarray) -> sp.csr_matrix:
@@ -90,7 +105,7 @@ def _attractor_policy(
 
 
 def _solve(c, a_ub, b_ub, bounds, what: str) -> np.ndarray:
-    res = linprog(c, A_ub=a_ub, b_ub=b_ub, bounds=bounds, method="highs")
+    res = linprog(c, A_ub=a_ub, b_ub=b_ub, bounds=bounds, method="highs", options=LP_OPTIONS)
     if res.status != 0:
         raise RuntimeFailure(f"the {what} linear program failed: {res.message}")
     return res.x
@@ -242,6 +257,7 @@ def _mec_value(model: CTMDP, states: np.ndarray, pairs: np.ndarray, reward: np.n
         b_eq=b_eq,
         bounds=[(0, None)] * ks.size,
         method="highs",
+        options=LP_OPTIONS,
     )
     if res.status != 0:
         raise RuntimeFailure(f"the long-run average linear program failed: {res.message}")
@@ -250,26 +266,56 @@ def _mec_value(model: CTMDP, states: np.ndarray, pairs: np.ndarray, reward: np.n
     return float(-res.fun), y
 
 
-def long_run_average(model: CTMDP, target: np.ndarray, *, maximise: bool) -> StationaryResult:
+def long_run_average(
+    model: CTMDP,
+    target: np.ndarray,
+    *,
+    maximise: bool,
+    method: str = "auto",
+    tol: float = ITERATE_TOL,
+) -> StationaryResult:
     """S_opt[target]: the optimal expected long-run fraction of time in target states.
 
     Min is 1 - max of the complement (fractions of time add up to 1 for every policy). Max:
-    value per MEC by an LP, then the best expected MEC value reachable: the least x with
-    x >= P_a x for all pairs and x >= value(MEC(s)) on MEC states (one more LP).
+    the gain of each MEC, then the best expected MEC gain reachable: the least x with
+    x >= P_a x for all pairs and x >= gain(MEC(s)) on MEC states (an optimal stopping
+    problem). ``method``: ``lp`` solves both by HiGHS LPs (one per MEC, one over all states);
+    ``iterate`` by value iteration with proven bounds (interval width <= tol); ``auto`` (the
+    default) uses LPs up to LP_MAX_PAIRS pairs per problem and iteration beyond.
     """
+    if method not in LONGRUN_METHODS:
+        raise ValueError(f"unknown long-run method {method!r}; expected one of {LONGRUN_METHODS}")
     target = np.asarray(target, dtype=bool)
     if not maximise:
-        res = long_run_average(model, ~target, maximise=True)
-        return StationaryResult(values=1.0 - res.values, choice=res.choice)
+        res = long_run_average(model, ~target, maximise=True, method=method, tol=tol)
+        return StationaryResult(
+            values=1.0 - res.values, choice=res.choice, error_bound=res.error_bound
+        )
     mec, inside = maximal_end_components(model)
     n_mec = int(mec.max()) + 1
     mec_val = np.zeros(max(n_mec, 1))
     freq = np.zeros(model.n_pairs)
+    greedy = np.full(model.n_states, -1, dtype=np.int64)  # stay choice of iterated MECs
+    error = 0.0
+    # pairs of each MEC, grouped: pairs are sorted by state, so sort by (mec, pair) once
+    kin = np.flatnonzero(inside)
+    kin = kin[np.argsort(mec[model.pair_state[kin]], kind="stable")]
+    bounds = np.searchsorted(mec[model.pair_state[kin]], np.arange(n_mec + 1))
     for j in range(n_mec):
-        mec_val[j], y = _mec_value(model, mec == j, inside, target)
-        freq += y
+        ks = kin[bounds[j] : bounds[j + 1]]
+        if method == "lp" or (method == "auto" and ks.size <= LP_MAX_PAIRS):
+            mec_val[j], y = _mec_value(model, mec == j, inside, target)
+            freq += y
+        else:
+            mec_val[j], err, pick = _mec_gain_iterate(model, ks, target, tol)
+            greedy[model.pair_state[pick]] = pick
+            error = max(error, err)
     floor = np.where(mec >= 0, mec_val[np.maximum(mec, 0)], 0.0)
-    x = _stop_lp(model, floor)
+    if method == "lp":
+        x = _stop_lp(model, floor)
+    else:
+        x, err = _stop_values(model, mec, inside, floor, method, tol)
+        error = max(error, err)
     q = model.probabilities @ x
     best = _best_pairs(model, q, x, True)
     stop = (mec >= 0) & (np.abs(x - floor) <= TIE)
@@ -281,8 +327,176 @@ def long_run_average(model: CTMDP, target: np.ndarray, *, maximise: bool) -> Sta
     rc = _first(model, in_mec, recurrent)
     stay_choice = _attractor_policy(model, x, inside, recurrent)
     stay_choice[recurrent] = rc[recurrent]
+    # iterated MECs: the greedy policy, whose own gain is proven >= the lower bound
+    stay_choice[greedy >= 0] = greedy[greedy >= 0]
     choice[stop] = stay_choice[stop]
-    return StationaryResult(values=x, choice=choice)
+    return StationaryResult(values=x, choice=choice, error_bound=error)
+
+
+def _mec_gain_iterate(model: CTMDP, ks: np.ndarray, reward: np.ndarray, tol: float):
+    """Gain of one MEC (pairs ks, all inside it) by relative value iteration with proven bounds.
+
+    Uniformised at rate q > max E (a self-loop everywhere makes the chain aperiodic), the
+    Bellman step of the discrete-time average-reward MDP is v += d / q with, per state,
+    d(s) = max_a [r(s) + sum_s' R(s, a, s') (v(s') - v(s))]. For any v,
+    min_s d(s) <= g* <= max_s d(s) (Odoni 1969; Puterman 1994, Thm. 8.5.5) - the optimal gain
+    of a MEC is one number, the MEC being communicating - and the policy greedy in d has a
+    gain >= min_s d(s) in every state (its limiting matrix is stochastic and P* d_pi = g_pi).
+    Returns (midpoint, half-width, greedy pair per MEC state).
+    """
+    states = model.pair_state[ks]
+    mstates, starts = np.unique(states, return_index=True)
+    idx = np.full(model.n_states, -1, dtype=np.int64)
+    idx[mstates] = np.arange(mstates.size)
+    rates = model.rates[ks].tocsr()
+    # inside pairs only jump inside the MEC: remap columns to local indices
+    loc = sp.csr_matrix(
+        (rates.data, idx[rates.indices], rates.indptr), shape=(ks.size, mstates.size)
+    )
+    src = idx[states]
+    exits = model.exit_rates[ks]
+    gain_rate = reward[states].astype(np.float64)
+    q = 1.1 * float(exits.max())
+    v = np.zeros(mstates.size)
+    max_steps = 2_000_000
+    for _ in range(max_steps):
+        d_pair = gain_rate + loc @ v - exits * v[src]
+        d = np.maximum.reduceat(d_pair, starts)
+        lo, hi = float(d.min()), float(d.max())
+        if hi - lo <= tol:
+            break
+        v += d / q
+        v -= v[0]  # relative values: keep v bounded
+    else:
+        raise RuntimeFailure(
+            f"long-run value iteration on a MEC of {mstates.size} states did not reach width "
+            f"{tol:g} in {max_steps} steps (width {hi - lo:.3g})"
+        )
+    # greedy pair per state: the first pair attaining d(s)
+    hit = np.flatnonzero(d_pair >= d[src])
+    _, first = np.unique(src[hit], return_index=True)
+    return 0.5 * (lo + hi), 0.5 * (hi - lo), ks[hit[first]]
+
+
+def _stop_values(
+    model: CTMDP, mec: np.ndarray, inside: np.ndarray, floor: np.ndarray, method: str, tol: float
+) -> tuple[np.ndarray, float]:
+    """The optimal stopping problem over MEC gains, on the states where it is not trivial.
+
+    A MEC whose gain is the best reachable from it keeps its gain (leaving cannot help); on
+    DICE that is every state. The rest goes to a restricted LP when small, otherwise to
+    interval iteration on the MEC quotient (below).
+    """
+    graph = _successor_graph(model, np.ones(model.n_pairs, dtype=bool)).tocsr()
+    graph.sum_duplicates()
+    # best MEC gain reachable from each state (a max-propagation to a fixed point); every
+    # state reaches some MEC and every state has a successor, so no row is empty
+    reach = np.where(mec >= 0, floor, -1.0)
+    while True:
+        nxt = np.maximum(reach, np.maximum.reduceat(reach[graph.indices], graph.indptr[:-1]))
+        if np.array_equal(nxt, reach):
+            break
+        reach = nxt
+    undecided = ~((mec >= 0) & (reach <= floor))
+    x = np.where(undecided, 0.0, floor)
+    if not undecided.any():
+        return x, 0.0
+    pairs = undecided[model.pair_state]
+    if method == "auto" and int(pairs.sum()) <= LP_MAX_PAIRS:
+        return _stop_lp_restricted(model, undecided, floor, x), 0.0
+    return _stop_interval(model, mec, inside, floor, undecided, x, tol)
+
+
+def _stop_lp_restricted(
+    model: CTMDP, undecided: np.ndarray, floor: np.ndarray, fixed: np.ndarray
+) -> np.ndarray:
+    """_stop_lp on the undecided states only, the decided ones as constants."""
+    und = np.flatnonzero(undecided)
+    col = np.full(model.n_states, -1, dtype=np.int64)
+    col[und] = np.arange(und.size)
+    pairs = np.flatnonzero(undecided[model.pair_state])
+    p = model.probabilities[pairs].tocoo()
+    inner = col[p.col] >= 0
+    mat = sp.csr_matrix(
+        (p.data[inner], (p.row[inner], col[p.col[inner]])), shape=(pairs.size, und.size)
+    )
+    const = np.zeros(pairs.size)
+    np.add.at(const, p.row[~inner], p.data[~inner] * fixed[p.col[~inner]])
+    own = sp.csr_matrix(
+        (np.ones(pairs.size), (np.arange(pairs.size), col[model.pair_state[pairs]])),
+        shape=(pairs.size, und.size),
+    )
+    bounds = [(float(f), 1.0) for f in floor[und]]
+    # P x + const <= x
+    xu = _solve(np.ones(und.size), mat - own, -const, bounds, "MEC")
+    x = fixed.copy()
+    x[und] = np.clip(np.maximum(xu, floor[und]), 0.0, 1.0)
+    return x
+
+
+def _stop_interval(
+    model: CTMDP,
+    mec: np.ndarray,
+    inside: np.ndarray,
+    floor: np.ndarray,
+    undecided: np.ndarray,
+    fixed: np.ndarray,
+    tol: float,
+) -> tuple[np.ndarray, float]:
+    """Interval iteration (Haddad & Monmege 2018) for the stopping problem, width <= tol.
+
+    Each undecided MEC collapses to one node that may stop (its gain) or take a pair of its
+    states that leaves it; other states stay as they are. The quotient has no end component
+    but stopping (one would extend a MEC), so the Bellman operator has one fixed point and
+    iterating it from below (0 / gains) and from above (1) brackets the value at every step.
+    """
+    und = np.flatnonzero(undecided)
+    node = np.full(model.n_states, -1, dtype=np.int64)
+    free = und[mec[und] < 0]
+    node[free] = np.arange(free.size)
+    mecs, mec_node = np.unique(mec[und[mec[und] >= 0]], return_inverse=True)
+    node[und[mec[und] >= 0]] = free.size + mec_node
+    n_nodes = free.size + mecs.size
+    gain = np.zeros(int(mec.max()) + 1)
+    gain[mec[mec >= 0]] = floor[mec >= 0]  # one gain per MEC
+    stop_val = np.concatenate([np.zeros(free.size), gain[mecs]])
+    # the pairs that matter: all pairs of free states, leaving pairs of MEC states
+    ks = np.flatnonzero(undecided[model.pair_state] & ~inside)
+    ks = ks[np.argsort(node[model.pair_state[ks]], kind="stable")]
+    pnode = node[model.pair_state[ks]]
+    p = model.probabilities[ks].tocoo()
+    inner = node[p.col] >= 0
+    mat = sp.csr_matrix(
+        (p.data[inner], (p.row[inner], node[p.col[inner]])), shape=(ks.size, n_nodes)
+    )
+    const = np.zeros(ks.size)
+    np.add.at(const, p.row[~inner], p.data[~inner] * fixed[p.col[~inner]])
+    has = np.zeros(n_nodes, dtype=bool)
+    has[pnode] = True
+    starts = np.searchsorted(pnode, np.flatnonzero(has))
+
+    def step(y: np.ndarray) -> np.ndarray:
+        out = stop_val.copy()
+        if ks.size:
+            best = np.maximum.reduceat(mat @ y + const, starts)
+            out[has] = np.maximum(out[has], best)
+        return out
+
+    lo, hi = stop_val.copy(), np.ones(n_nodes)
+    max_steps = 2_000_000
+    for _ in range(max_steps):
+        width = float(np.max(hi - lo))
+        if width <= tol:
+            break
+        lo, hi = step(lo), np.maximum(step(hi), lo)
+    else:
+        raise RuntimeFailure(
+            f"interval iteration for the long-run stopping problem did not reach width {tol:g} "
+            f"in {max_steps} steps (width {width:.3g})"
+        )
+    x = fixed.copy()
+    x[und] = 0.5 * (lo + hi)[node[und]]
+    return np.clip(x, 0.0, 1.0), 0.5 * width
 
 
 def _stop_lp(model: CTMDP, floor: np.ndarray) -> np.ndarray:
