@@ -24,7 +24,7 @@ Method (docs/logic.md, after Bacchus & Kabanza 1998):
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Generator, Sequence
 
 import numpy as np
 
@@ -32,8 +32,6 @@ from agents.errors import TlswarmError
 from agents.logic.dfa import DFA
 from agents.logic.parser import parse
 from agents.logic.syntax import (
-    FALSE,
-    TRUE,
     And,
     Const,
     Eventually,
@@ -69,43 +67,82 @@ class TranslationError(TlswarmError):
 
 
 def _implies(x: Formula, y: Formula, memo: dict[tuple[Formula, Formula], bool]) -> bool:
-    """A sound syntactic test of x ⊨ y (on infinite words); False means "not shown"."""
+    """A sound syntactic test of x ⊨ y (on infinite words); False means "not shown".
+
+    The rules (:func:`_implies_rules`) ask sub-questions one at a time; they run on an
+    explicit stack rather than by recursion, because a long nested task (``F (a & F (b &
+    ...))``) asks chains of sub-questions as deep as the formula, beyond Python's recursion
+    limit. The order of the questions and the short cuts are those of the rules as written.
+    """
     key = (x, y)
     r = memo.get(key)
-    if r is None:
-        memo[key] = False  # guards against re-entry; the rules only recurse on sub-formulas
-        r = _implies_rules(x, y, memo)
-        memo[key] = r
-    return r
+    if r is not None:
+        return r
+    memo[key] = False  # guards against re-entry; the rules only ask about sub-formulas
+    stack = [(key, _implies_rules(x, y))]
+    answer: bool | None = None
+    while stack:
+        top, rules = stack[-1]
+        try:
+            sub = rules.send(answer)
+        except StopIteration as done:
+            memo[top] = answer = bool(done.value)
+            stack.pop()
+            continue
+        answer = memo.get(sub)
+        if answer is None:
+            memo[sub] = False
+            stack.append((sub, _implies_rules(*sub)))
+    return memo[key]
 
 
-def _implies_rules(x: Formula, y: Formula, memo: dict) -> bool:
-    if x in (y, FALSE) or y == TRUE:
+def _implies_rules(x: Formula, y: Formula) -> Generator[tuple[Formula, Formula], bool, bool]:
+    """The rules of :func:`_implies` for one pair: yields each sub-question, gets its answer."""
+    if isinstance(x, Const) and not x.value:
+        return True  # false implies everything
+    if isinstance(y, Const):
+        return y.value
+    if isinstance(x, Const):
+        return False  # true implies no non-constant formula (shown syntactically)
+    # Hashes are cached on the nodes: unequal hashes settle most pairs without walking the
+    # trees, which matters for long nested tasks (equal-looking chains of F's).
+    if x is y or (hash(x) == hash(y) and x == y):
         return True
-    if isinstance(y, Const) or x == TRUE:
-        return False
     if isinstance(x, Or):
-        return all(_implies(a, y, memo) for a in x.args)
-    if isinstance(y, And):
-        return all(_implies(x, b, memo) for b in y.args)
-    if isinstance(x, And) and any(_implies(a, y, memo) for a in x.args):
+        for a in x.args:
+            if not (yield (a, y)):
+                return False
         return True
+    if isinstance(y, And):
+        for b in y.args:
+            if not (yield (x, b)):
+                return False
+        return True
+    if isinstance(x, And):
+        for a in x.args:
+            if (yield (a, y)):
+                return True
     if isinstance(y, Or):
-        return any(_implies(x, b, memo) for b in y.args)
+        for b in y.args:
+            if (yield (x, b)):
+                return True
+        return False
     if isinstance(y, Eventually):  # x ⊨ g gives x ⊨ F g; F and U both imply F of their goal
-        return (
-            _implies(x, y.arg, memo)
-            or (isinstance(x, Eventually) and _implies(x.arg, y.arg, memo))
-            or (isinstance(x, Until) and _implies(x.right, y.arg, memo))
-        )
+        if (yield (x, y.arg)):
+            return True
+        if isinstance(x, Eventually):
+            return (yield (x.arg, y.arg))
+        if isinstance(x, Until):
+            return (yield (x.right, y.arg))
+        return False
     if isinstance(y, Until):  # x ⊨ g gives x ⊨ f U g; U is monotone in both arguments
-        return _implies(x, y.right, memo) or (
-            isinstance(x, Until)
-            and _implies(x.left, y.left, memo)
-            and _implies(x.right, y.right, memo)
-        )
+        if (yield (x, y.right)):
+            return True
+        if isinstance(x, Until):
+            return (yield (x.left, y.left)) and (yield (x.right, y.right))
+        return False
     if isinstance(y, Next):
-        return isinstance(x, Next) and _implies(x.arg, y.arg, memo)
+        return isinstance(x, Next) and (yield (x.arg, y.arg))
     return False
 
 
@@ -149,8 +186,10 @@ class _Translator:
         self.or_cache: dict[tuple[int, int], int] = {}
         self.compress_cache: dict[tuple[int, int], np.ndarray] = {}
         self.formula_implies: dict[tuple[Formula, Formula], bool] = {}
-        self.weaker: list[frozenset[int]] = []  # per atom: the atoms it implies, itself too
-        self.entailing: set[int] = set()  # atoms that imply some other atom
+        # Implications between atoms, asked for lazily (only pairs that meet in a residual):
+        # checking every new atom against every earlier one made long tasks quadratic.
+        self.atom_implies: dict[tuple[int, int], bool] = {}
+        self.expansions: dict[Formula, frozenset[tuple[int, int, int]]] = {}
 
     # -- residuals ---------------------------------------------------------------------
     def intern(self, d: Dnf) -> int:
@@ -170,17 +209,6 @@ class _Translator:
             self.atom_pos.append(self.bit[f.name] if isinstance(f, Prop) else 0)
             self.atom_neg.append(self.bit[f.name] if isinstance(f, NotProp) else 0)
             self.atom_table.append(None)
-            # Implications with every earlier atom, both ways; later absorption only looks up.
-            weaker = {i}
-            for j, g in enumerate(self.atoms[:-1]):
-                if _implies(f, g, self.formula_implies):
-                    weaker.add(j)
-                if _implies(g, f, self.formula_implies):
-                    self.weaker[j] = self.weaker[j] | {i}
-                    self.entailing.add(j)
-            self.weaker.append(frozenset(weaker))
-            if len(weaker) > 1:
-                self.entailing.add(i)
         return i
 
     def consistent(self, term: Term) -> bool:
@@ -190,24 +218,37 @@ class _Translator:
             neg |= self.atom_neg[a]
         return not pos & neg
 
-    def consequences(self, term: Term) -> Term:
-        """The atoms implied by some atom of ``term`` (``term`` included)."""
-        if self.entailing.isdisjoint(term):
-            return term
-        return frozenset().union(*(self.weaker[a] for a in term))
+    def implies(self, a: int, b: int) -> bool:
+        """Whether atom ``a`` implies atom ``b`` by the rules of :func:`_implies` (cached)."""
+        if a == b:
+            return True
+        key = (a, b)
+        r = self.atom_implies.get(key)
+        if r is None:
+            r = _implies(self.atoms[a], self.atoms[b], self.formula_implies)
+            self.atom_implies[key] = r
+        return r
+
+    def covers(self, t: Term, k: Term) -> bool:
+        """Whether term ``t`` implies term ``k``: every atom of ``k`` follows from one of ``t``."""
+        if k <= t:
+            return True
+        implies = self.implies
+        return all(any(implies(a, b) for a in t) for b in k - t)
 
     def reduce_term(self, term: Term) -> Term:
         """Drop atoms implied by another atom of the conjunction (``g & (f U g)`` = ``g``)."""
-        if len(term) < 2 or self.entailing.isdisjoint(term):
+        if len(term) < 2:
             return term
+        implies = self.implies
         kept: list[int] = []
         for a in sorted(term):
-            if not any(a in self.weaker[k] for k in kept):
+            if not any(implies(k, a) for k in kept):
                 kept.append(a)
         # Implications left among ``kept`` run from later to earlier atoms only (an atom
         # implied by an earlier one was skipped), so dropping every atom implied by another
         # one keeps the strongest atom of every chain.
-        return frozenset(a for a in kept if not any(o != a and a in self.weaker[o] for o in kept))
+        return frozenset(a for a in kept if not any(o != a and implies(o, a) for o in kept))
 
     def absorb(self, terms) -> int:
         """Intern the DNF of ``terms`` minus contradictory and absorbed terms.
@@ -226,15 +267,14 @@ class _Translator:
             return TRUE_ID
         if len(unique) == 1:
             return self.intern(frozenset(unique))
-        closure = {t: self.consequences(t) for t in unique}
+        covers = self.covers
         kept: list[Term] = []
         for t in unique:
-            up = closure[t]
-            if not any(k <= up for k in kept):
+            if not any(covers(t, k) for k in kept):
                 kept.append(t)
         # As in reduce_term: what remains implies only earlier terms, so this keeps the
         # weakest term of every chain.
-        final = frozenset(t for t in kept if not any(o is not t and o <= closure[t] for o in kept))
+        final = frozenset(t for t in kept if not any(o is not t and covers(t, o) for o in kept))
         return self.intern(final)
 
     def conj(self, i: int, j: int) -> int:
@@ -278,8 +318,15 @@ class _Translator:
         return r
 
     # -- expansions: "now" literal cubes with the residual each leaves for "next" ----------
-    def expand(self, f: Formula) -> set[tuple[int, int, int]]:
+    def expand(self, f: Formula) -> frozenset[tuple[int, int, int]]:
         """``f`` as a set of (positive literal bits, negative literal bits, next residual)."""
+        # Cached: a nested task expands each sub-formula once, not once per enclosing atom.
+        r = self.expansions.get(f)
+        if r is None:
+            r = self.expansions[f] = frozenset(self._expand(f))
+        return r
+
+    def _expand(self, f: Formula) -> set[tuple[int, int, int]]:
         if isinstance(f, Const):
             return {(0, 0, TRUE_ID)} if f.value else set()
         if isinstance(f, Prop):
@@ -322,9 +369,15 @@ class _Translator:
             support = 0
             for p, n, _ in cubes:
                 support |= p | n
+            # Cubes with the same literals are merged first: a nested task's atom has one cube
+            # per depth it can advance to, but only a few distinct literal pairs, and one
+            # table fold per cube made long tasks quadratic.
+            merged: dict[tuple[int, int], int] = {}
+            for p, n, x in sorted(cubes):
+                merged[(p, n)] = self.disj(merged.get((p, n), FALSE_ID), x)
             letters = _spread(support)
             table = np.full(letters.size, FALSE_ID, dtype=np.int64)
-            for p, n, x in sorted(cubes):
+            for (p, n), x in sorted(merged.items()):
                 hit = ((letters & p) == p) & ((letters & n) == 0)
                 table = self.fold(self.disj, table, np.where(hit, x, FALSE_ID))
             entry = (support, table)
