@@ -676,6 +676,12 @@ def agent_for(scenario: Any, robot: int, distribution: Distribution | None = Non
     single-robot mind of its task."""
     from agents import mind as single
 
+    if getattr(scenario, "dice", None) is not None:
+        # DICE (docs/dice.md): the robot executes the policy synthesised for the CSL formula.
+        from agents import dice_robot
+
+        mind = dice_robot.DiceMind.build(scenario, robot)
+        return Agent(mind=mind, state=dice_robot.DiceState(), step=dice_robot.step)
     start = single.initial_state(scenario.grid.shape, scenario.belief, scenario.known)
     spec = scenario.robots[robot]
     # One robot under [task] formula is not a team: with noise it is the chapter-5 robot.

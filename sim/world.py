@@ -10,8 +10,9 @@ import numpy as np
 import pymunk
 
 from agents.planning.grid import MOVES, Cell, Grid
+from sim.doors import SECONDS_PER_MINUTE, DoorChain, DoorSpec, door_edges, overlaps
 from sim.sensing import SensingSpec, Sensor, neighbours, unchecked
-from wire.messages import Obs
+from wire.messages import Door, Obs
 
 Pose = tuple[float, float, float]
 
@@ -27,6 +28,9 @@ SIM_STREAM = 0
 MOTION_STREAM = 0
 SENSING_STREAM = 1
 POSE_DIGITS = 6  # poses on the wire are rounded to the micrometre (cell_size 1 = 1 m)
+# pymunk collision types, set only in worlds with doors (a world without doors is unchanged)
+ROBOT_TYPE = 1
+DOOR_TYPE = 2
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -108,12 +112,15 @@ class WorldState:
 
     ``services`` lists the requests served during the period that led to this state, ordered
     by their lowest robot id (one entry per event, however many robots served it jointly).
+    ``doors``: each door's open flag at ``time`` (World.doors order); the walls keep this
+    state through the next control period.
     """
 
     tick: int
     time: float
     robots: tuple[RobotState, ...]
     services: tuple[Service, ...] = ()
+    doors: tuple[bool, ...] = ()
 
     @property
     def failed(self) -> tuple[int, ...]:
@@ -183,6 +190,10 @@ class World:
     # every owner serves it from the same cell in the same tick. Other events (or owners None)
     # are served by whoever asks for them at a cell that holds them.
     owners: Mapping[str, Collection[int]] | None = None
+    # Doors (sim/doors.py, docs/sim.md): switched by their own seeded chains (``seed`` is the
+    # run's seed); a closed door stops bodies entering its cells, a body inside may leave.
+    doors: tuple[DoorSpec, ...] = ()
+    seed: int = 0
 
     def __post_init__(self) -> None:
         self.robots = tuple(sorted(self.robots, key=lambda r: r.id))
@@ -196,6 +207,19 @@ class World:
             raise ValueError(f"slip must lie in [0, 1], got {self.slip!r}")
         if self.cell_size <= 0 or self.control_period <= 0:
             raise ValueError("cell_size and control_period must be positive")
+        self.doors = tuple(self.doors)
+        names = [d.name for d in self.doors]
+        if len(set(names)) != len(names):
+            raise ValueError(f"door names must be distinct, got {names}")
+        taken: dict[Cell, str] = {}
+        for d in self.doors:
+            for cell in d.cells:
+                if not self.grid.is_free(cell):
+                    raise ValueError(f"door {d.name}: cell {cell} is not a free cell")
+                if cell in taken:
+                    raise ValueError(f"door {d.name}: cell {cell} is also door {taken[cell]}'s")
+                taken[cell] = d.name
+        self._chain = DoorChain(self.doors, self.seed) if self.doors else None
         self.sensor = Sensor(self.grid, self.sensing, self.propositions)
         self._comm = {r.id: float(r.comm_range) for r in self.robots}
         self._dt = self.control_period / self.physics.substeps
@@ -228,6 +252,17 @@ class World:
             physics=physics or Physics(),
             propositions=s.propositions() if hasattr(s, "propositions") else None,
             owners=s.owners() if hasattr(s, "owners") else None,
+            doors=tuple(
+                DoorSpec(
+                    name=d.name,
+                    cells=tuple((int(r), int(c)) for r, c in d.cells),
+                    open_rate=float(d.open_rate),
+                    close_rate=float(d.close_rate),
+                    open=bool(d.open),
+                )
+                for d in getattr(s, "doors", ())
+            ),
+            seed=int(s.seed),
         )
 
     # ---------------------------------------------------------------- construction
@@ -244,6 +279,8 @@ class World:
         space.collision_slop = self.physics.slop * cs
         space.collision_bias = 0.5 ** (1.0 / self._dt)
         static = space.static_body
+        self._robot_of: dict[pymunk.Shape, int] = {}
+        self._door_of: dict[pymunk.Shape, int] = {}
         segments = []
         for (r0, c0), (r1, c1) in wall_segments(self.grid):
             seg = pymunk.Segment(
@@ -262,7 +299,54 @@ class World:
             shape.elasticity = 0.0
             space.add(body, shape)
             self._bodies[r.id] = body
+            if self.doors:
+                shape.collision_type = ROBOT_TYPE
+                self._robot_of[shape] = r.id
         self.space = space
+        self._door_shapes: list[list[pymunk.Segment]] = []
+        self._door_up = [False] * len(self.doors)
+        self._exempt: list[frozenset[int]] = [frozenset()] * len(self.doors)
+        if not self.doors:
+            return
+        for k, door in enumerate(self.doors):
+            shapes = []
+            for (r0, c0), (r1, c1) in door_edges(self.grid, door.cells):
+                seg = pymunk.Segment(
+                    static, (c0 * cs, r0 * cs), (c1 * cs, r1 * cs), self.physics.wall_radius * cs
+                )
+                seg.friction = 0.0
+                seg.elasticity = 0.0
+                seg.collision_type = DOOR_TYPE
+                self._door_of[seg] = k
+                shapes.append(seg)
+            self._door_shapes.append(shapes)
+        space.on_collision(ROBOT_TYPE, DOOR_TYPE, pre_solve=self._door_contact)
+
+    def _door_contact(self, arbiter: pymunk.Arbiter, _space: pymunk.Space, _data: object) -> None:
+        """A closed door's wall stops a body unless that body was inside the door's cells."""
+        a, b = arbiter.shapes
+        robot, door = (a, b) if a in self._robot_of else (b, a)
+        if self._robot_of[robot] in self._exempt[self._door_of[door]]:
+            arbiter.process_collision = False
+
+    def _set_doors(self, state: WorldState) -> None:
+        """Walls of the doors closed at ``state`` up, open ones down, in door order; a body
+        already overlapping a closed door's cells is let through it for this period."""
+        cs = self.cell_size
+        for k, door in enumerate(self.doors):
+            closed = not state.doors[k]
+            if closed and not self._door_up[k]:
+                self.space.add(*self._door_shapes[k])
+            elif not closed and self._door_up[k]:
+                self.space.remove(*self._door_shapes[k])
+            self._door_up[k] = closed
+            inside = set()
+            if closed:
+                for r in state.robots:
+                    x, y = self._bodies[r.id].position
+                    if overlaps(door.cells, x / cs, y / cs, self.physics.radius):
+                        inside.add(r.id)
+            self._exempt[k] = frozenset(inside)
 
     # ---------------------------------------------------------------- geometry
 
@@ -289,6 +373,7 @@ class World:
                 RobotState(id=r.id, cell=r.start, pose=(*self._round(self.centre(r.start)), 0.0))
                 for r in self.robots
             ),
+            doors=self._chain.advance(0.0) if self._chain else (),
         )
         return state, self.observe(state, noise)
 
@@ -329,6 +414,8 @@ class World:
                 target = (r.cell[0] + dr, r.cell[1] + dc)
                 headings[r.id] = HEADINGS[action]
             targets[r.id] = self.centre(target)
+        if self.doors:
+            self._set_doors(state)
         for i in failed:
             body = self._bodies[i]
             if body.body_type != pymunk.Body.KINEMATIC:
@@ -359,11 +446,13 @@ class World:
                     served=served,
                 )
             )
+        time = (state.tick + 1) * self.control_period
         new = WorldState(
             tick=state.tick + 1,
-            time=(state.tick + 1) * self.control_period,
+            time=time,
             robots=tuple(robots),
             services=services,
+            doors=self._chain.advance(time / SECONDS_PER_MINUTE) if self._chain else (),
         )
         return new, self.observe(new, noise)
 
@@ -436,6 +525,11 @@ class World:
         cells = {r.id: r.cell for r in state.robots}
         failed = state.failed
         near = neighbours(cells, self._comm, failed)
+        # Every robot sees every door: the DICE model's state holds all doors (docs/sim.md).
+        doors = tuple(
+            Door(cell=d.cells[0], open=bool(flag))
+            for d, flag in zip(self.doors, state.doors, strict=True)
+        )
         out = []
         for r in state.robots:
             if r.failed:
@@ -450,7 +544,7 @@ class World:
                     readings=self.sensor.read(r.cell, noise[r.id].sensing),
                     neighbours=near[r.id],
                     served=r.served,
-                    doors=(),
+                    doors=doors,
                     failed=failed,
                 )
             )

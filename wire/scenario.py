@@ -41,6 +41,25 @@ class Uncertain:
 
 
 @dataclass(frozen=True)
+class DoorDef:
+    """A door (sim/doors.py): the cells it guards, its rates per minute, its initial state."""
+
+    name: str
+    cells: tuple[Cell, ...]
+    open_rate: float
+    close_rate: float
+    open: bool = True
+
+
+@dataclass(frozen=True)
+class Dice:
+    """A DICE run (docs/dice.md): the robot executes the policy synthesised for ``formula``."""
+
+    formula: str
+    epsilon: float = 1e-4
+
+
+@dataclass(frozen=True)
 class RobotSpec:
     id: int
     start: Cell
@@ -74,6 +93,8 @@ class Scenario:
     robots: tuple[RobotSpec, ...]
     text: str
     source: str
+    doors: tuple[DoorDef, ...] = ()
+    dice: Dice | None = None
 
     def with_overrides(self, *, seed: int | None = None, max_ticks: int | None = None) -> Scenario:
         return replace(
@@ -87,6 +108,8 @@ class Scenario:
 
     def task_of(self, robot: int) -> str | None:
         spec = self.robots[robot]
+        if spec.task is None and self.dice is not None:
+            return self.dice.formula  # a DICE robot's task is the CSL specification
         return spec.task if spec.task is not None else self.team_task
 
     def team(self) -> tuple[int, ...]:
@@ -133,6 +156,13 @@ _SCHEMA: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
         "services": ((list,), False),
         "comm_range": (_NUM, False),
     },
+    "door": {
+        "cells": ((list,), True),
+        "open_rate": (_NUM, True),
+        "close_rate": (_NUM, True),
+        "open": ((bool,), False),
+    },
+    "dice": {"formula": ((str,), True), "epsilon": (_NUM, False)},
 }
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 
@@ -199,21 +229,24 @@ class _Builder:
         self.check_keys(name, value)
         return value
 
-    def check_keys(self, name: str, value: dict[str, Any], index: int | None = None) -> None:
+    def check_keys(
+        self, name: str, value: dict[str, Any], index: int | None = None, table: str | None = None
+    ) -> None:
         schema = _SCHEMA[name]
         if name == "labels":
             return
+        where = table or name
         for key, item in value.items():
             if key not in schema:
-                self.fail(name, key, f"unknown key; expected one of {sorted(schema)}", index)
+                self.fail(where, key, f"unknown key; expected one of {sorted(schema)}", index)
             types, _ = schema[key]
             # bool is an int subclass in Python; TOML true/false is never a number here.
-            if isinstance(item, bool) or not isinstance(item, types):
+            if (isinstance(item, bool) and bool not in types) or not isinstance(item, types):
                 expected = " or ".join(t.__name__ for t in types)
-                self.fail(name, key, f"expected {expected}, got {type(item).__name__}", index)
+                self.fail(where, key, f"expected {expected}, got {type(item).__name__}", index)
         for key, (_, required) in schema.items():
             if required and key not in value:
-                self.fail(name, None, f"missing required key {key!r}", index)
+                self.fail(where, None, f"missing required key {key!r}", index)
 
     def number(self, table: str, key: str, value: float, lo: float, hi: float, index=None):
         if not lo <= value <= hi or math.isnan(value):
@@ -221,7 +254,7 @@ class _Builder:
         return float(value)
 
     def build(self, data: dict[str, Any]) -> Scenario:
-        known_tables = set(_SCHEMA) | {"uncertain"}
+        known_tables = (set(_SCHEMA) - {"door"}) | {"uncertain", "doors"}
         for key in data:
             if key not in known_tables:
                 line = self.where.line_of(key)
@@ -280,13 +313,23 @@ class _Builder:
         if threshold is not None:
             threshold = self.number("task", "threshold", threshold, 0.0, 1.0)
 
+        dice = self.dice(data["dice"]) if "dice" in data else None
         request_types = set(grid.propositions()) | set(labels.values())
         if team_task is not None:
             request_types |= set(self.formula_props(team_task))
-        robots = self.robots(data.get("robot"), request_types, grid, team_task)
+        robots = self.robots(data.get("robot"), request_types, grid, team_task, dice is not None)
         if team_task is not None:
             self.team_services(robots, request_types, labels)
         uncertain = self.uncertain(data.get("uncertain", {}), grid)
+        doors = self.doors(data.get("doors", {}), grid)
+        if dice is not None:
+            from agents.dice_layout import check_world
+
+            free = map(tuple, np.argwhere(grid.free).tolist())
+            cells = {d.name: d.cells for d in doors}
+            problem = check_world(free, cells, {d.name: (d.open_rate, d.close_rate) for d in doors})
+            if problem is not None:
+                self.fail("dice", None, problem)
         return Scenario(
             name=name,
             seed=seed,
@@ -307,6 +350,8 @@ class _Builder:
             robots=robots,
             text=self.text,
             source=self.source,
+            doors=doors,
+            dice=dice,
         )
 
     def labels(self, table: dict[str, Any]) -> dict[str, str]:
@@ -386,7 +431,7 @@ class _Builder:
             self.fail("task", "formula", message)
 
     def robots(
-        self, value: Any, props: set[str], grid: Grid, team_task: str | None
+        self, value: Any, props: set[str], grid: Grid, team_task: str | None, dice: bool = False
     ) -> tuple[RobotSpec, ...]:
         if value is None:
             self.fail("robot", None, "missing: expected at least one [[robot]] table")
@@ -413,7 +458,7 @@ class _Builder:
             task = item.get("task")
             if task is not None:
                 self.formula("robot", "task", task, i)
-            elif team_task is None:
+            elif team_task is None and not dice:
                 self.fail(
                     "robot", None, "no task: give this robot a 'task' or set [task] formula", i
                 )
@@ -472,3 +517,78 @@ class _Builder:
                 Uncertain(name=name, candidates=tuple(cells), prior=tuple(map(float, prior)))
             )
         return tuple(out)
+
+    def doors(self, value: Any, grid: Grid) -> tuple[DoorDef, ...]:
+        """``[doors.NAME]`` tables: a door's cells (free, 4-connected, not another door's),
+        its rates per minute (> 0) and its initial state (default open)."""
+        if not isinstance(value, dict):
+            self.fail("doors", None, "expected tables [doors.NAME]")
+        out: list[DoorDef] = []
+        taken: dict[Cell, str] = {}
+        for name in sorted(value):
+            table = value[name]
+            where = f"doors.{name}"
+            if not _IDENT.match(name):
+                self.fail(where, None, f"door name {name!r}: expected an identifier")
+            if not isinstance(table, dict):
+                self.fail(where, None, "expected a table with 'cells', 'open_rate', 'close_rate'")
+            self.check_keys("door", table, table=where)
+            cells: list[Cell] = []
+            for item in table["cells"]:
+                ok = (
+                    isinstance(item, list)
+                    and len(item) == 2
+                    and all(isinstance(x, int) and not isinstance(x, bool) for x in item)
+                )
+                if not ok:
+                    self.fail(where, "cells", f"expected [row, column] integers, got {item!r}")
+                cell = (item[0], item[1])
+                if not grid.in_bounds(cell) or not grid.is_free(cell):
+                    self.fail(where, "cells", f"{list(cell)} is not a free cell of the map")
+                if cell in taken or cell in cells:
+                    other = taken.get(cell, name)
+                    self.fail(where, "cells", f"{list(cell)} is already a cell of door {other}")
+                cells.append(cell)
+            if not cells:
+                self.fail(where, "cells", "expected a non-empty list of [row, column]")
+            if not _connected(cells):
+                self.fail(where, "cells", "expected 4-connected cells (one corridor)")
+            rates = {}
+            for key in ("open_rate", "close_rate"):
+                rate = table[key]
+                if not (math.isfinite(rate) and 0 < rate <= 1e6):
+                    self.fail(where, key, f"expected a rate per minute in (0, 1e6], got {rate}")
+                rates[key] = float(rate)
+            taken.update((c, name) for c in cells)
+            out.append(
+                DoorDef(name=name, cells=tuple(cells), open=table.get("open", True), **rates)
+            )
+        return tuple(out)
+
+    def dice(self, table: Any) -> Dice:
+        if not isinstance(table, dict):
+            self.fail("dice", None, "expected a table")
+        self.check_keys("dice", table)
+        from agents.planning.csl import CSLError, parse_csl
+
+        try:
+            parse_csl(table["formula"])
+        except CSLError as error:
+            at = "" if error.column is None else f" at column {error.column + 1}"
+            self.fail(
+                "dice", "formula", f"bad CSL formula {table['formula']!r}: {error.message}{at}"
+            )
+        epsilon = self.number("dice", "epsilon", table.get("epsilon", 1e-4), 1e-12, 0.1)
+        return Dice(formula=table["formula"], epsilon=epsilon)
+
+
+def _connected(cells: list[Cell]) -> bool:
+    todo, seen = [cells[0]], {cells[0]}
+    rest = set(cells)
+    while todo:
+        r, c = todo.pop()
+        for n in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
+            if n in rest and n not in seen:
+                seen.add(n)
+                todo.append(n)
+    return len(seen) == len(rest)
