@@ -194,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="write the DICE scenario (examples/dice)")
     parser.add_argument("--out", default="examples/dice/dice.toml")
     args = parser.parse_args(argv)
-    text = scenario_toml(doors=dice.REDUCED_DOORS, formula=SPEC_3_1, seed=2, max_ticks=40)
+    text = scenario_toml(doors=dice.REDUCED_DOORS, formula=SPEC_3_1, seed=4, max_ticks=40)
     Path(args.out).write_text(text, encoding="utf-8")
     return 0
 
