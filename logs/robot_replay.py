@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -12,8 +15,8 @@ from agents.planning.explore import Knowledge
 from agents.team import Agent, agent_for
 from logs.reader import RunLog
 from logs.replay import NOTHING, Divergence, ReplayError, channel_of, payload_difference
-from wire.codec import decode, strip_wall
-from wire.messages import Cmd, Obs, Reading, Share, Status, to_dict
+from wire.codec import WALL_FIELDS, decode_fast, strip_wall
+from wire.messages import Cmd, Obs, Reading, Share, Status, WireError, to_dict
 from wire.scenario import parse_scenario
 
 StepFn = Callable[[Any, Any, Obs, tuple[Share, ...]], tuple[Any, Cmd, Share, Status]]
@@ -146,29 +149,62 @@ class RobotReplay:
 _OUTPUTS = ("share", "status", "cmd")  # the order the robot publishes them
 
 
-class _Plain:
-    """``wire.messages.to_dict`` with readings cached: a Share repeats its Obs's readings, and
-    the same reading recurs tick after tick, so each is converted once."""
+# --- comparing outputs as bytes ---------------------------------------------------------------
+# The logged outputs are the robot's own `wire.codec.encode` bytes. Encoding the replayed
+# output the same way and comparing bytes settles the common case (identical) without parsing
+# the logged payload or walking either; only a mismatch is parsed and walked field by field.
 
-    def __init__(self) -> None:
-        self._readings: dict[Reading, dict[str, Any]] = {}
+_NAMES: dict[type, tuple[str, ...]] = {}
 
-    def reading(self, reading: Reading) -> dict[str, Any]:
-        got = self._readings.get(reading)
-        if got is None:
-            got = self._readings[reading] = to_dict(reading)
-        return got
 
-    def __call__(self, msg: Any) -> dict[str, Any]:
-        if type(msg) is Share and not msg.proposals:
-            return {
-                "cells": [self.reading(r) for r in msg.cells],
-                "proposals": [],
-                "robot": msg.robot,
-                "served": list(msg.served),
-                "tick": msg.tick,
-            }
-        return to_dict(msg)
+def _fields(value: Any) -> dict[str, Any]:
+    """A wire record as a dict of its fields (``json.dumps`` default hook; tuples stay tuples,
+    which the C encoder writes as lists)."""
+    names = _NAMES.get(type(value))
+    if names is None:
+        if not dataclasses.is_dataclass(value):
+            raise TypeError(f"not a wire record: {type(value).__name__}")
+        names = _NAMES[type(value)] = tuple(f.name for f in dataclasses.fields(value))
+    return {name: getattr(value, name) for name in names}
+
+
+_ENCODER = json.JSONEncoder(
+    sort_keys=True, separators=(",", ":"), allow_nan=False, default=_fields
+)  # exactly wire.codec.dumps's settings, so the bytes are those of wire.codec.encode
+
+
+def _number_of(field: str) -> re.Pattern[bytes]:
+    # In canonical JSON a key is `"name":` and no string value can contain that sequence
+    # (a quote inside a string is escaped), so this finds the field's value and only it.
+    return re.compile(b'"' + field.encode() + rb'":(-?[0-9][0-9.eE+-]*)')
+
+
+_WALL_NUMBERS = {
+    name: tuple((field, _number_of(field)) for field in fields)
+    for name, fields in WALL_FIELDS.items()
+}
+
+
+def _same_bytes(value: Any, logged: bytes) -> bool:
+    """Whether ``value`` encodes to the ``logged`` bytes, its wall fields taken from the log."""
+    data = _fields(value)
+    for field, pattern in _WALL_NUMBERS.get(type(value).__name__, ()):
+        found = pattern.search(logged)
+        if found is None:
+            return False  # not the codec's shape: the slow comparison decides
+        data[field] = json.loads(found.group(1))
+    try:
+        return _ENCODER.encode(data).encode() == logged
+    except ValueError:
+        return False
+
+
+def _decode(log: RunLog, cls: type, data: bytes, what: str) -> Any:
+    """A logged input, decoded; a payload that does not fit its type is a damaged log."""
+    try:
+        return decode_fast(cls, data)
+    except WireError as error:
+        raise ReplayError(f"{log.path}: {what} does not fit its type: {error}") from None
 
 
 def replay_robot(
@@ -231,7 +267,6 @@ def replay_robot(
         for name, ts in out_topics.items()
     }
     decoded_shares: dict[tuple[int, int], Share] = {}
-    plain = _Plain()
     steps = compared = 0
     divergence: Divergence | None = None
     for tick in range(last_out + 1):
@@ -241,14 +276,20 @@ def replay_robot(
                 f"{log.path}: robot {robot}'s obs of tick {tick} is missing from the log, "
                 "but the robot answered later ticks; the log is damaged"
             )
-        obs = decode(Obs, data)
-        inbox_keys = [(tick - 1, j) for j in obs.neighbours if j != robot] if tick > 0 else []
+        obs = _decode(log, Obs, data, f"robot {robot}'s obs of tick {tick}")
         inbox = []
-        for key in inbox_keys:
-            if key not in decoded_shares and key in shares:
-                decoded_shares[key] = decode(Share, shares[key])
-            if key in decoded_shares:
-                inbox.append(decoded_shares[key])
+        if tick > 0:
+            for j in obs.neighbours:
+                if j == robot:
+                    continue
+                key = (tick - 1, j)
+                heard = decoded_shares.get(key)
+                if heard is None and key in shares:
+                    heard = decoded_shares[key] = _decode(
+                        log, Share, shares[key], f"robot {j}'s share of tick {tick - 1}"
+                    )
+                if heard is not None:
+                    inbox.append(heard)
         state, cmd, share, status = agent.step(mind, state, obs, tuple(inbox))
         steps += 1
         for name, value in (("share", share), ("status", status), ("cmd", cmd)):
@@ -265,14 +306,17 @@ def replay_robot(
                 )
                 break
             compared += 1
-            divergence = payload_difference(channels[name], tick, logged, plain(value))
+            if _same_bytes(value, logged):
+                continue
+            divergence = payload_difference(channels[name], tick, logged, to_dict(value))
             if divergence is not None:
                 break
         if divergence is not None:
             break
         # Shares older than the previous tick are never needed again.
-        for key in [k for k in decoded_shares if k[0] < tick - 1]:
-            del decoded_shares[key]
+        if len(decoded_shares) > 64:
+            for key in [k for k in decoded_shares if k[0] < tick - 1]:
+                del decoded_shares[key]
     note = "" if log.complete else "up to the cut of a log cut short"
     return RobotReplay(
         robot=robot,
