@@ -168,9 +168,11 @@ def _fields(value: Any) -> dict[str, Any]:
     return {name: getattr(value, name) for name in names}
 
 
+# wire.codec.dumps's settings, so the bytes are those of wire.codec.encode; records are plain
+# trees (no cycles), so the circular-reference bookkeeping per list (a plan has dozens) is off.
 _ENCODER = json.JSONEncoder(
-    sort_keys=True, separators=(",", ":"), allow_nan=False, default=_fields
-)  # exactly wire.codec.dumps's settings, so the bytes are those of wire.codec.encode
+    sort_keys=True, separators=(",", ":"), allow_nan=False, default=_fields, check_circular=False
+)
 
 
 def _number_of(field: str) -> re.Pattern[bytes]:
@@ -192,7 +194,8 @@ def _same_bytes(value: Any, logged: bytes) -> bool:
         found = pattern.search(logged)
         if found is None:
             return False  # not the codec's shape: the slow comparison decides
-        data[field] = json.loads(found.group(1))
+        text = found.group(1)
+        data[field] = float(text) if any(c in text for c in b".eE") else int(text)
     try:
         return _ENCODER.encode(data).encode() == logged
     except ValueError:
