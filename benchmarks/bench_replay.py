@@ -1,9 +1,10 @@
 """Replay benchmark: per-robot replay and whole-swarm re-simulation against the original run.
 
-Run: .venv/bin/python -m benchmarks.bench_replay [--ticks 1000] [--robots 3]
-Writes benchmarks/out/bench_replay.json and benchmarks/results/bench_replay.md. Every number is a
-ratio against the original run measured in the same process: `speed-up` = original wall time /
-replay wall time (more is faster). The per-robot replay is profiled to say where its time goes.
+Run: .venv/bin/python -m benchmarks.bench_replay [--ticks 1000] [--robots 3 8 16] [--large]
+(default: 3 robots; --large adds 8 and 16). Writes benchmarks/out/bench_replay.json and
+benchmarks/results/bench_replay.md. Every number is a ratio against the original run of the
+same swarm measured in the same process: `speed-up` = original wall time / replay wall time
+(more is faster). The per-robot replay of the smallest swarm is split into its parts.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import subprocess
 import sys
 import tempfile
 import time
@@ -23,6 +25,7 @@ from logs.robot_replay import replay_robot
 
 OUT = Path(__file__).resolve().parent / "out"
 RESULTS = Path(__file__).resolve().parent / "results"
+ROOT = Path(__file__).resolve().parent.parent
 TARGET = 50.0  # per-robot replay at least this many times faster than the original run
 _SETUP = "planner set-up (scenario, agent_for: task -> DFA)"
 
@@ -55,7 +58,7 @@ def _lockstep_wall(log) -> float:
 def _phases(log, robot: int) -> dict[str, float]:
     """The per-robot replay's parts, each timed alone (seconds): where its time goes."""
     from agents.team import agent_for
-    from wire.codec import decode
+    from wire.codec import decode_fast
     from wire.messages import Obs, Share
     from wire.scenario import parse_scenario
 
@@ -70,14 +73,15 @@ def _phases(log, robot: int) -> dict[str, float]:
 
     obs_topic = log.topics("obs", robot)[0]
     share_topics = set(log.topics("share"))
-    started = time.perf_counter()
-    observations = [decode(Obs, r.data) for r in log.records if r.topic == obs_topic]
     shares = {}
     for r in log.records:
         if r.topic in share_topics:
             shares[(r.tick, log.channels[r.topic].robot)] = r.data
+    obs_data = [r.data for r in log.records if r.topic == obs_topic]
+    started = time.perf_counter()
+    observations = [decode_fast(Obs, data) for data in obs_data]
     heard = [
-        decode(Share, shares[(o.tick - 1, j)])
+        decode_fast(Share, shares[(o.tick - 1, j)])
         for o in observations
         for j in o.neighbours
         if j != robot and (o.tick - 1, j) in shares
@@ -93,67 +97,96 @@ def _phases(log, robot: int) -> dict[str, float]:
     stepping = time.perf_counter() - started
     return {
         "total_s": total,
-        "planner set-up (scenario, agent_for: task -> DFA)": setup,
+        _SETUP: setup,
         "planner steps (agent.step, every tick)": stepping,
-        "decoding logged obs and heard shares": decoding,
-        "the rest: reading the records, comparing outputs": max(
+        "decoding logged obs and heard shares (wire.codec.decode_fast)": decoding,
+        "the rest: reading the records, comparing outputs as bytes": max(
             0.0, total - setup - stepping - decoding
         ),
         "heard_shares": float(len(heard)),
     }
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m benchmarks.bench_replay", description=__doc__)
-    p.add_argument("--ticks", type=int, default=1000)
-    p.add_argument("--robots", type=int, default=3)
-    args = p.parse_args(argv)
+def _command_line(log_path: Path, robot: int) -> float:
+    """Wall seconds of `tlswarm replay LOG --robot ID` as a user runs it (a fresh Python)."""
+    started = time.perf_counter()
+    result = subprocess.run(
+        [sys.executable, "-m", "coordinator", "replay", str(log_path), "--robot", str(robot)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        check=False,
+    )
+    wall = time.perf_counter() - started
+    assert result.returncode == 0 and "identical" in result.stdout, result.stderr
+    return wall
 
+
+def measure(robots: int, ticks: int, *, whole: bool, profile: bool) -> dict:
+    """One swarm size: the original run, then every replay of its log."""
     with tempfile.TemporaryDirectory(prefix="bench-replay-") as tmp:
         scenario = Path(tmp) / "replaybench.toml"
-        scenario.write_text(make_scenario(args.robots, args.ticks))
+        scenario.write_text(make_scenario(robots, ticks))
         log_path = Path(tmp) / "original.mcap"
-        print(f"original run: {args.robots} robots, {args.ticks} ticks ...", file=sys.stderr)
+        print(f"original run: {robots} robots, {ticks} ticks ...", file=sys.stderr)
         started = time.monotonic()
         result = run(RunConfig(scenario=str(scenario), log_path=str(log_path), progress=False))
         original_s = time.monotonic() - started
+        started = time.perf_counter()
         log = open_log(log_path)
-        lockstep_s = _lockstep_wall(log)
-        ticks = log.ticks
-
-        print("whole-swarm re-simulation ...", file=sys.stderr)
-        whole = replay(log)
-        assert whole.comparison.identical, whole.describe()
-
-        robots = []
+        open_s = time.perf_counter() - started
+        row = {
+            "robots": robots,
+            "ticks": log.ticks,
+            "records": len(log.records),
+            "run_end": result.ended,
+            "original_wall_s": original_s,
+            "original_lockstep_s": _lockstep_wall(log),
+            "open_log_s": open_s,
+        }
+        if whole:
+            print("whole-swarm re-simulation ...", file=sys.stderr)
+            again = replay(log)
+            assert again.comparison.identical, again.describe()
+            row["whole_replay_wall_s"] = again.wall_s
+        walls = []
         for robot in log.robots:
-            print(f"per-robot replay of robot {robot} ...", file=sys.stderr)
             started = time.perf_counter()
             r = replay_robot(log, robot)
-            wall = time.perf_counter() - started
+            walls.append(time.perf_counter() - started)
             assert r.identical, r.describe()
-            robots.append({"robot": robot, "steps": r.steps, "wall_s": wall})
-        profile = _phases(log, log.robots[0])
+            row["steps"] = r.steps
+        print(f"per-robot replays of {len(walls)} robots ...", file=sys.stderr)
+        row["robot_replay_s"] = walls
+        row["robot_replay_mean_s"] = sum(walls) / len(walls)
+        row["robot_replay_max_s"] = max(walls)
+        row["command_line_s"] = _command_line(log_path, log.robots[0])
+        if profile:
+            row["profile_robot0"] = _phases(log, log.robots[0])
+    row["speedup_mean"] = row["original_wall_s"] / row["robot_replay_mean_s"]
+    row["speedup_worst"] = row["original_wall_s"] / row["robot_replay_max_s"]
+    row["speedup_command_line"] = row["original_wall_s"] / row["command_line_s"]
+    return row
 
-    best = min(r["wall_s"] for r in robots)
-    mean = sum(r["wall_s"] for r in robots) / len(robots)
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m benchmarks.bench_replay", description=__doc__)
+    p.add_argument("--ticks", type=int, default=1000)
+    p.add_argument("--robots", type=int, nargs="+", default=None, help="swarm sizes (3)")
+    p.add_argument("--large", action="store_true", help="also 8 and 16 robots (several minutes)")
+    p.add_argument("--no-whole", action="store_true", help="skip the whole-swarm re-simulation")
+    args = p.parse_args(argv)
+    sizes = args.robots or [3]
+    if args.large:
+        sizes = sorted({*sizes, 8, 16})
+    rows = [
+        measure(n, args.ticks, whole=not args.no_whole, profile=i == 0) for i, n in enumerate(sizes)
+    ]
     data = {
         "machine": f"{platform.machine()}, 2 cores (shared), Python {platform.python_version()}",
-        "robots": args.robots,
-        "ticks": ticks,
-        "run_end": result.ended,
-        "original_wall_s": original_s,
-        "original_lockstep_s": lockstep_s,
-        "whole_replay_wall_s": whole.wall_s,
-        "whole_replay_messages": whole.comparison.messages,
-        "robot_replays": robots,
-        "robot_replay_mean_s": mean,
-        "speedup_robot_vs_original": original_s / mean,
-        "speedup_robot_vs_lockstep": lockstep_s / mean,
-        "speedup_whole_vs_original": original_s / whole.wall_s,
-        "profile_robot0": profile,
+        "command": "python -m benchmarks.bench_replay " + " ".join(argv or sys.argv[1:]),
         "target": TARGET,
-        "best_robot_replay_s": best,
+        "rows": rows,
     }
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "bench_replay.json").write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
@@ -164,72 +197,88 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _markdown(d: dict) -> str:
-    met = d["speedup_robot_vs_original"] >= d["target"]
-    per_step_ms = 1000 * d["robot_replay_mean_s"] / max(1, d["robot_replays"][0]["steps"])
-    orig_tick_ms = 1000 * d["original_lockstep_s"] / max(1, d["ticks"] - 1)
+    target = d["target"]
     lines = [
         "# Replay speed against the original run",
         "",
-        "Command: `python -m benchmarks.bench_replay` (defaults: 3 robots, 1000 ticks)  ",
+        f"Command: `{d['command'].strip()}`  ",
         f"Machine: {d['machine']}; other jobs were running, so absolute times are noisy and "
         "only the ratios (same process, same minute) mean much.  ",
-        f"Scenario: {d['robots']} robots shuttling in their own corridors, known map, a task of "
-        f'60 crossings, cut at max_ticks; the run ended with "{d["run_end"]}" after '
-        f"{d['ticks']} ticks.",
+        "Scenario: N robots shuttling in their own 20-cell corridors, known map, each with a "
+        "task of 60 crossings (a 60-step sequencing formula), cut at max_ticks.  ",
+        "Speed-up = the original run's wall time (`tlswarm run` in this process: start-up, "
+        "lockstep over Zenoh, shutdown) / the replay's wall time.",
         "",
-        "| what | wall (s) | speed-up vs original run | speed-up vs its lockstep part |",
-        "| --- | ---: | ---: | ---: |",
-        f"| original run (`tlswarm run`: start-up, lockstep over Zenoh, shutdown) | "
-        f"{d['original_wall_s']:.2f} | 1 | |",
-        f"| original run, lockstep part only (first to last Clock) | "
-        f"{d['original_lockstep_s']:.2f} | | 1 |",
-        f"| whole-swarm re-simulation + comparison (`tlswarm replay`) | "
-        f"{d['whole_replay_wall_s']:.2f} | {d['speedup_whole_vs_original']:.2f} | |",
+        "| robots | ticks | original run (s) | lockstep part (s) | whole-swarm re-sim + compare "
+        "(s) | per-robot replay, mean / slowest (s) | speed-up, mean / slowest | "
+        f"target {target:.0f}x |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |",
     ]
-    for r in d["robot_replays"]:
+    for r in d["rows"]:
+        whole = r.get("whole_replay_wall_s")
+        whole_text = (
+            f"{whole:.1f} ({r['original_wall_s'] / whole:.2f}x)" if whole is not None else "-"
+        )
+        met = r["speedup_worst"] >= target
+        verdict = (
+            "**met**"
+            if met
+            else (
+                "met on average, not by the slowest robot"
+                if r["speedup_mean"] >= target
+                else "**not met**"
+            )
+        )
         lines.append(
-            f"| per-robot replay, robot {r['robot']} ({r['steps']} steps, in process) | "
-            f"{r['wall_s']:.2f} | {d['original_wall_s'] / r['wall_s']:.1f} | "
-            f"{d['original_lockstep_s'] / r['wall_s']:.1f} |"
+            f"| {r['robots']} | {r['ticks']} | {r['original_wall_s']:.1f} | "
+            f"{r['original_lockstep_s']:.1f} | {whole_text} | {r['robot_replay_mean_s']:.2f} / "
+            f"{r['robot_replay_max_s']:.2f} | {r['speedup_mean']:.0f}x / {r['speedup_worst']:.0f}x "
+            f"| {verdict} |"
         )
     lines += [
         "",
-        f"Target: per-robot replay at least {d['target']:.0f}x faster than the original run: "
-        f"**{d['speedup_robot_vs_original']:.1f}x, {'met' if met else 'not met'}**.",
+        "The per-robot replay above is `logs.robot_replay.replay_robot` on a log already open "
+        "(every robot of the swarm replayed, one after the other). The command a user types also "
+        "starts Python, imports the package and reads the whole log:",
         "",
-        f"Per tick: the original lockstep took {orig_tick_ms:.1f} ms (all robots, over the bus); "
-        f"a replayed robot step takes {per_step_ms:.2f} ms. The replay cannot be faster than "
-        "the planner itself, and the planner is most of a replayed tick:",
-        "",
-        "| where the per-robot replay's time goes (robot 0, each part timed alone) | s | share |",
-        "| --- | ---: | ---: |",
+        "| robots | log records | reading the log (`open_log`, s) | `tlswarm replay LOG --robot 0`"
+        " (s) | speed-up of the command |",
+        "| ---: | ---: | ---: | ---: | ---: |",
     ]
-    prof = d["profile_robot0"]
-    total = prof["total_s"] or 1.0
-    for key, value in prof.items():
-        if key not in ("total_s", "heard_shares"):
-            lines.append(f"| {key} | {value:.2f} | {100 * value / total:.0f}% |")
-    lines.append(f"| total (`replay_robot`) | {total:.2f} | 100% |")
-    steady = d["original_lockstep_s"] / max(1e-9, total - prof[_SETUP])
-    lines += [
-        "",
-        f"Without the one-off planner set-up (which the robot processes also pay before the "
-        f"clock starts), the replay is {steady:.1f}x faster than the lockstep part of the "
-        "original run.",
-    ]
-    lines += [
-        "",
-        "Why: a replayed tick is one planner step plus decoding that tick's Obs and "
-        "comparing three small outputs, and the planner step and the Obs decode (a strict, "
-        "validating `wire` decode) are of the same order as the original run's whole "
-        "per-tick lockstep cost: the original run's robots step in parallel and the bus adds "
-        "only a few milliseconds per tick. The ratio is therefore bounded by about (lockstep "
-        "ms per tick) / (planner + decode ms per tick), far below 50 on this machine, whatever "
-        "the replay loop does. The one-off DFA translation of the 60-step task (about a "
-        "second) weighs on top. Raising it needs a cheaper planner step or decode in "
-        "agents/ and wire/ (not owned by the replay).",
-        "",
-    ]
+    for r in d["rows"]:
+        lines.append(
+            f"| {r['robots']} | {r['records']} | {r['open_log_s']:.2f} | "
+            f"{r['command_line_s']:.2f} | {r['speedup_command_line']:.0f}x |"
+        )
+    first = d["rows"][0]
+    prof = first.get("profile_robot0")
+    if prof:
+        total = prof["total_s"] or 1.0
+        lines += [
+            "",
+            f"Where a per-robot replay's time goes ({first['robots']} robots, robot 0, each part "
+            "timed alone):",
+            "",
+            "| part | s | share |",
+            "| --- | ---: | ---: |",
+        ]
+        for key, value in prof.items():
+            if key not in ("total_s", "heard_shares"):
+                lines.append(f"| {key} | {value:.3f} | {100 * value / total:.0f}% |")
+        lines.append(f"| total (`replay_robot`) | {total:.3f} | 100% |")
+        steps = max(1, first.get("steps", 1))
+        step_ms = 1000 * prof["planner steps (agent.step, every tick)"] / steps
+        tick_ms = 1000 * first["original_lockstep_s"] / max(1, first["ticks"] - 1)
+        lines += [
+            "",
+            f"Per tick: the original lockstep took {tick_ms:.1f} ms for the whole swarm; a "
+            f"replayed tick costs {1000 * prof['total_s'] / steps:.2f} ms, of which the planner "
+            f"step itself is {step_ms:.2f} ms (agents.mind.step, including the validated "
+            "construction of its Cmd, Share and Status). The original run's per-tick cost grows "
+            "with the swarm (every robot's obs, cmd, share and status cross the bus and the "
+            "recorder), a robot's replay does not, so the ratio grows with the swarm.",
+        ]
+    lines.append("")
     return "\n".join(lines)
 
 
