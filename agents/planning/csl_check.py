@@ -99,8 +99,18 @@ class CheckResult:
         }
 
 
+def _pair_names(model: CTMDP, pairs: np.ndarray) -> tuple:
+    """Action names of pair indices (None for -1), row by row: one object-array lookup, since
+    per-element calls took half of a DICE run (hundreds of intervals x 6912 states)."""
+    table = np.array([*(model.actions[a] for a in model.pair_action), None], dtype=object)
+    named = table[np.asarray(pairs, dtype=np.int64)]  # index -1 is the trailing None
+    if named.ndim == 1:
+        return tuple(named.tolist())
+    return tuple(tuple(row) for row in named.tolist())
+
+
 def _stationary(model: CTMDP, formula: str, choice: np.ndarray, reset: bool) -> Policy:
-    names = tuple(model.pair_name(int(k)) if k >= 0 else None for k in choice)
+    names = _pair_names(model, choice)
     return Policy(formula=formula, kind="stationary", breakpoints=(), actions=(names,), reset=reset)
 
 
@@ -170,9 +180,7 @@ class _Checker:
                 m, safe, goal, p.bound, epsilon=self.epsilon, maximise=maximise, method=self.method
             )
             self.error = max(self.error, r.error_bound)
-            names = tuple(
-                tuple(m.pair_name(int(k)) if k >= 0 else None for k in row) for row in r.decisions
-            )
+            names = _pair_names(m, r.decisions) if len(r.decisions) else ()
             if not names:  # nothing to decide (t = 0 or no undecided state)
                 return r.values, _stationary(m, text, np.full(m.n_states, -1), reset)
             policy = Policy(
@@ -189,6 +197,7 @@ class _Checker:
         self, f: object, maximise: bool, text: str, *, reset: bool
     ) -> tuple[np.ndarray, Policy]:
         res = long_run_average(self.model, self.sat(f), maximise=maximise)
+        self.error = max(self.error, res.error_bound)  # proven where MECs were iterated
         return res.values, _stationary(self.model, text, res.choice, reset)
 
 
