@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import subprocess
 import sys
@@ -27,6 +28,7 @@ OUT = Path(__file__).resolve().parent / "out"
 RESULTS = Path(__file__).resolve().parent / "results"
 ROOT = Path(__file__).resolve().parent.parent
 TARGET = 50.0  # per-robot replay at least this many times faster than the original run
+REPEATS = 3  # each per-robot replay is timed this many times; the best counts
 _SETUP = "planner set-up (scenario, agent_for: task -> DFA)"
 
 
@@ -129,6 +131,7 @@ def measure(robots: int, ticks: int, *, whole: bool, profile: bool) -> dict:
         scenario.write_text(make_scenario(robots, ticks))
         log_path = Path(tmp) / "original.mcap"
         print(f"original run: {robots} robots, {ticks} ticks ...", file=sys.stderr)
+        load_before = os.getloadavg()[0]  # how busy the shared box was (1-minute average)
         started = time.monotonic()
         result = run(RunConfig(scenario=str(scenario), log_path=str(log_path), progress=False))
         original_s = time.monotonic() - started
@@ -136,6 +139,7 @@ def measure(robots: int, ticks: int, *, whole: bool, profile: bool) -> dict:
         log = open_log(log_path)
         open_s = time.perf_counter() - started
         row = {
+            "load_before": load_before,
             "robots": robots,
             "ticks": log.ticks,
             "records": len(log.records),
@@ -149,15 +153,23 @@ def measure(robots: int, ticks: int, *, whole: bool, profile: bool) -> dict:
             again = replay(log)
             assert again.comparison.identical, again.describe()
             row["whole_replay_wall_s"] = again.wall_s
-        walls = []
+        print(f"per-robot replays of {len(log.robots)} robots ...", file=sys.stderr)
+        walls, cpus = [], []
         for robot in log.robots:
-            started = time.perf_counter()
-            r = replay_robot(log, robot)
-            walls.append(time.perf_counter() - started)
-            assert r.identical, r.describe()
+            # Best of REPEATS: the box is shared, and a replay (a fraction of a second of CPU)
+            # is far more exposed to a neighbour's burst than the run's tens of seconds.
+            best = best_cpu = float("inf")
+            for _ in range(REPEATS):
+                started, cpu = time.perf_counter(), time.process_time()
+                r = replay_robot(log, robot)
+                best = min(best, time.perf_counter() - started)
+                best_cpu = min(best_cpu, time.process_time() - cpu)
+                assert r.identical, r.describe()
+            walls.append(best)
+            cpus.append(best_cpu)
             row["steps"] = r.steps
-        print(f"per-robot replays of {len(walls)} robots ...", file=sys.stderr)
         row["robot_replay_s"] = walls
+        row["robot_replay_cpu_s"] = cpus
         row["robot_replay_mean_s"] = sum(walls) / len(walls)
         row["robot_replay_max_s"] = max(walls)
         row["command_line_s"] = _command_line(log_path, log.robots[0])
@@ -186,6 +198,7 @@ def main(argv: list[str] | None = None) -> int:
         "machine": f"{platform.machine()}, 2 cores (shared), Python {platform.python_version()}",
         "command": "python -m benchmarks.bench_replay " + " ".join(argv or sys.argv[1:]),
         "target": TARGET,
+        "repeats": REPEATS,
         "rows": rows,
     }
     OUT.mkdir(parents=True, exist_ok=True)
@@ -209,7 +222,7 @@ def _markdown(d: dict) -> str:
         "Speed-up = the original run's wall time (`tlswarm run` in this process: start-up, "
         "lockstep over Zenoh, shutdown) / the replay's wall time.",
         "",
-        "| robots | ticks | original run (s) | lockstep part (s) | whole-swarm re-sim + compare "
+        "| robots | load | original run (s) | lockstep part (s) | whole-swarm re-sim + compare "
         "(s) | per-robot replay, mean / slowest (s) | speed-up, mean / slowest | "
         f"target {target:.0f}x |",
         "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |",
@@ -230,16 +243,19 @@ def _markdown(d: dict) -> str:
             )
         )
         lines.append(
-            f"| {r['robots']} | {r['ticks']} | {r['original_wall_s']:.1f} | "
+            f"| {r['robots']} | {r['load_before']:.1f} | {r['original_wall_s']:.1f} | "
             f"{r['original_lockstep_s']:.1f} | {whole_text} | {r['robot_replay_mean_s']:.2f} / "
             f"{r['robot_replay_max_s']:.2f} | {r['speedup_mean']:.0f}x / {r['speedup_worst']:.0f}x "
             f"| {verdict} |"
         )
     lines += [
         "",
-        "The per-robot replay above is `logs.robot_replay.replay_robot` on a log already open "
-        "(every robot of the swarm replayed, one after the other). The command a user types also "
-        "starts Python, imports the package and reads the whole log:",
+        f"Every run is {d['rows'][0]['ticks']} ticks. Load: the box's 1-minute load average "
+        "before the row (2 cores; above 2 other jobs were competing). The per-robot replay is "
+        "`logs.robot_replay.replay_robot` on a log already open, every robot of the swarm, each "
+        f"the best of {d.get('repeats', REPEATS)} timings; the original run is timed once (it "
+        "takes tens of seconds). The command a user types also starts Python, imports the "
+        "package and reads the whole log:",
         "",
         "| robots | log records | reading the log (`open_log`, s) | `tlswarm replay LOG --robot 0`"
         " (s) | speed-up of the command |",
