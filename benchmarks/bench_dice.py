@@ -1,4 +1,4 @@
-"""DICE Table 3.1: computed value of Specs 3.1-3.4 against Monte-Carlo runs of the CTMDP."""
+"""DICE Table 3.1: Specs 3.1-3.4 computed, Monte-Carlo on the CTMDP, and in the pymunk world."""
 
 from __future__ import annotations
 
@@ -9,33 +9,85 @@ from pathlib import Path
 
 import numpy as np
 
+from agents import dice_robot
+from agents.dice_layout import scenario_toml
 from agents.planning import dice
-from agents.planning.csl import ProbQuery, parse_csl
-from agents.planning.csl_check import check
+from sim.world import World, make_noise
+from wire.scenario import parse_scenario
 
 OUT = Path("benchmarks/out/bench_dice.json")
 TABLE = Path("benchmarks/results/bench_dice.md")
 
 
-def row(model, name: str, text: str, runs: int, seed: int) -> dict:
+# Long-run specs: the time fraction over [BURN_IN, BURN_IN + HORIZON] minutes, in both simulators.
+BURN_IN = 20.0
+HORIZON = 20.0
+
+
+def pymunk_samples(doors: tuple[str, ...], text: str, runs: int, seed: int) -> np.ndarray:
+    """``runs`` seeded runs of the pymunk world with these doors and the DICE robot's mind,
+    stepped in this process (the same world and step the processes run, without the bus).
+
+    Until specs: 1.0 where the robot's outcome is satisfied. Long-run specs: the fraction of
+    the window's control periods that start in a state of the target set.
+    """
+    scenario = parse_scenario(scenario_toml(doors=doors, formula=text, seed=0, max_ticks=1))
+    mind = dice_robot.DiceMind.build(scenario, 0)
+    plan = mind.plan
+    window = None
+    if plan.target is not None:
+        per = mind.minutes_per_tick
+        window = (round(BURN_IN / per), round((BURN_IN + HORIZON) / per))
+    sensor = None
+    out = np.zeros(runs)
+    for i in range(runs):
+        run_seed = seed + i
+        world = World.from_scenario(scenario.with_overrides(seed=run_seed))
+        # one sensor for every run: it only caches what each cell shows on this static map
+        sensor = sensor or world.sensor
+        world.sensor = sensor
+        noise = make_noise(run_seed, [0])
+        wstate, obs = world.reset(noise)
+        state = dice_robot.DiceState()
+        inside = 0
+        tick = 0
+        while True:
+            o = obs[0]
+            if window is not None:
+                if tick >= window[1]:
+                    break
+                if tick >= window[0]:
+                    inside += bool(plan.target[dice_robot.ctmdp_state(mind, o.cell, o.doors)])
+            state, cmd, _, _ = dice_robot.step(mind, state, o, ())
+            if cmd.done:
+                break
+            wstate, obs = world.step(wstate, {0: cmd.action}, noise)
+            tick += 1
+        out[i] = inside / (window[1] - window[0]) if window else state.outcome == "satisfied"
+    return out
+
+
+def row(doors, name: str, text: str, runs: int, seed: int, pymunk_runs: int) -> dict:
     t0 = time.perf_counter()
-    result = check(model, text, epsilon=1e-4)
+    model, plan = dice_robot.synthesise(tuple(doors), text, 1e-4)
     solve = time.perf_counter() - t0
-    tree = parse_csl(text)
     rng = np.random.default_rng(seed)
     t1 = time.perf_counter()
-    if isinstance(tree, ProbQuery):
-        p = tree.path
-        safe, goal = check(model, str(p.left)).values, check(model, str(p.right)).values
-        samples = dice.simulate_until(model, result.policy, safe, goal, p.bound, runs=runs, rng=rng)
+    if plan.goal is not None:
+        samples = dice.simulate_until(
+            model, plan.policy, plan.safe, plan.goal, plan.bound, runs=runs, rng=rng
+        )
     else:
-        target = check(model, str(tree.operand)).values
         samples = dice.simulate_fraction(
-            model, result.policy, target, burn_in=20.0, horizon=20.0, runs=runs, rng=rng
+            model, plan.policy, plan.target, burn_in=BURN_IN, horizon=HORIZON, runs=runs, rng=rng
         )
     sim = time.perf_counter() - t1
     mean, lo, hi = dice.mean_interval(samples.astype(float))
-    value = float(result.value)
+    t2 = time.perf_counter()
+    world = pymunk_samples(tuple(doors), text, pymunk_runs, 1000 * seed)
+    pym = time.perf_counter() - t2
+    w_mean, w_lo, w_hi = dice.mean_interval(world)
+    value = float(plan.values[model.initial])
     return {
         "spec": name,
         "model": f"{model.n_states} states",
@@ -46,44 +98,69 @@ def row(model, name: str, text: str, runs: int, seed: int) -> dict:
         "mc_hi": hi,
         "inside": bool(lo - 1e-4 <= value <= hi + 1e-4),
         "runs": runs,
+        "world_mean": w_mean,
+        "world_lo": w_lo,
+        "world_hi": w_hi,
+        "world_runs": pymunk_runs,
         "solve_s": solve,
         "sim_s": sim,
+        "world_s": pym,
     }
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--runs", type=int, default=2000)
+    parser.add_argument(
+        "--world-runs", type=int, default=1000, help="pymunk runs per U<=t spec (3.1, 3.4)"
+    )
+    parser.add_argument(
+        "--world-fraction-runs", type=int, default=200, help="pymunk runs per S spec (3.2, 3.3)"
+    )
     args = parser.parse_args(argv)
     specs = dice.load_specs("examples/dice/specs.csl")
     names = ["3.1", "3.2", "3.3", "3.4"]
-    reduced = dice.build_dice(dice.REDUCED_DOORS)
-    full = dice.build_dice()
+    long_run = {"3.2", "3.3"}
+
+    def world_runs(name: str) -> int:
+        return args.world_fraction_runs if name in long_run else args.world_runs
+
     rows = [
-        row(reduced, n, s, args.runs, i) for i, (n, s) in enumerate(zip(names, specs, strict=True))
+        row(dice.REDUCED_DOORS, n, s, args.runs, i, world_runs(n))
+        for i, (n, s) in enumerate(zip(names, specs, strict=True))
     ]
-    rows.append(row(full, "3.1", specs[0], args.runs, 10))
+    rows.append(row(dice.DOOR_NAMES, "3.1", specs[0], args.runs, 10, world_runs("3.1")))
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(rows, indent=1) + "\n", encoding="utf-8")
     lines = [
         "# DICE: Specifications 3.1-3.4 (like the seed's Table 3.1)",
         "",
-        "`.venv/bin/python -m benchmarks.bench_dice` on the shared 2-core box, epsilon 1e-4.",
+        f"`.venv/bin/python -m benchmarks.bench_dice --runs {args.runs} --world-runs "
+        f"{args.world_runs} --world-fraction-runs {args.world_fraction_runs}` "
+        "on the shared 2-core box, epsilon 1e-4.",
         f"Monte-Carlo: {args.runs} seeded runs of the CTMDP under the synthesised policy; 95% "
         "normal interval. Long-run specs (3.2, 3.3): time fraction over [20, 40] min per run. "
         f"Reduced model: doors {', '.join(dice.REDUCED_DOORS)} switch, the others stay open "
         "(27 x 16 states); full model: all 8 doors (27 x 256 states), run for the U<=t spec "
         "only (the long-run LPs are too slow there, see docs/dice.md).",
         "",
-        "| spec | model | computed | Monte-Carlo mean | 95% interval | inside | solve (s) |"
-        " simulate (s) |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "Pymunk world: seeded runs of sim/world.py with the doors of the model (exact "
+        "exponential door chains, one-way door walls) and the DICE robot's mind "
+        "(agents/dice_robot.py) executing the same policy, stepped in this process; "
+        "examples/dice/dice.toml's time scaling (docs/dice.md). Its traversal times are "
+        "fixed numbers of moves, not exponential, and its motion never drifts, so its rate "
+        "is not expected to equal the CTMDP's value (as the seed's real-robot column).",
+        "",
+        "| spec | model | computed | Monte-Carlo mean | 95% interval | inside | pymunk world |"
+        " pymunk 95% interval | pymunk runs | solve (s) | simulate (s) | pymunk (s) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         lines.append(
             f"| {r['spec']} | {r['model']} | {r['value']:.4f} | {r['mc_mean']:.4f} | "
             f"[{r['mc_lo']:.4f}, {r['mc_hi']:.4f}] | {'yes' if r['inside'] else 'no'} | "
-            f"{r['solve_s']:.2f} | {r['sim_s']:.2f} |"
+            f"{r['world_mean']:.4f} | [{r['world_lo']:.4f}, {r['world_hi']:.4f}] | "
+            f"{r['world_runs']} | {r['solve_s']:.2f} | {r['sim_s']:.2f} | {r['world_s']:.2f} |"
         )
     TABLE.write_text("\n".join(lines) + "\n", encoding="utf-8")
     print("\n".join(lines))

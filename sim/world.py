@@ -262,7 +262,7 @@ class World:
                 )
                 for d in getattr(s, "doors", ())
             ),
-            seed=int(s.seed),
+            seed=int(getattr(s, "seed", 0)),
         )
 
     # ---------------------------------------------------------------- construction
