@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parent.parent
 TARGET = 50.0  # per-robot replay at least this many times faster than the original run
 REPEATS = 3  # each per-robot replay is timed this many times; the best counts
 _SETUP = "planner set-up (scenario, agent_for: task -> DFA)"
+_STEPS = "planner steps (agent.step with the heard shares, every tick)"
 
 
 def make_scenario(robots: int, ticks: int) -> str:
@@ -57,21 +58,26 @@ def _lockstep_wall(log) -> float:
     return (max(clocks) - min(clocks)) / 1e9 if len(clocks) > 1 else 0.0
 
 
+def _best(fn, repeats: int = REPEATS) -> tuple[float, object]:
+    """The best wall time of ``repeats`` calls of ``fn`` and its (last) result."""
+    best, result = float("inf"), None
+    for _ in range(repeats):
+        started = time.perf_counter()
+        result = fn()
+        best = min(best, time.perf_counter() - started)
+    return best, result
+
+
 def _phases(log, robot: int) -> dict[str, float]:
-    """The per-robot replay's parts, each timed alone (seconds): where its time goes."""
+    """The per-robot replay's parts, each timed alone, best of REPEATS (seconds)."""
     from agents.team import agent_for
+    from logs.robot_replay import _same_bytes
     from wire.codec import decode_fast
     from wire.messages import Obs, Share
     from wire.scenario import parse_scenario
 
-    started = time.perf_counter()
-    replay_robot(log, robot)
-    total = time.perf_counter() - started
-
-    started = time.perf_counter()
-    scenario = parse_scenario(log.scenario)
-    agent = agent_for(scenario, robot)
-    setup = time.perf_counter() - started
+    total, _ = _best(lambda: replay_robot(log, robot))
+    setup, agent = _best(lambda: agent_for(parse_scenario(log.scenario), robot))
 
     obs_topic = log.topics("obs", robot)[0]
     share_topics = set(log.topics("share"))
@@ -79,33 +85,48 @@ def _phases(log, robot: int) -> dict[str, float]:
     for r in log.records:
         if r.topic in share_topics:
             shares[(r.tick, log.channels[r.topic].robot)] = r.data
+    outputs = {name: {} for name in ("share", "status", "cmd")}
+    for name, per in outputs.items():
+        for r in log.records:
+            if r.topic in log.topics(name, robot):
+                per[r.tick] = r.data
     obs_data = [r.data for r in log.records if r.topic == obs_topic]
-    started = time.perf_counter()
-    observations = [decode_fast(Obs, data) for data in obs_data]
-    heard = [
-        decode_fast(Share, shares[(o.tick - 1, j)])
-        for o in observations
-        for j in o.neighbours
-        if j != robot and (o.tick - 1, j) in shares
-    ]
-    decoding = time.perf_counter() - started
 
-    answered = {r.tick for r in log.records if r.topic in log.topics("cmd", robot)}
-    state = agent.state
-    started = time.perf_counter()
-    for o in observations:
-        if o.tick in answered:
-            state, *_ = agent.step(agent.mind, state, o, ())
-    stepping = time.perf_counter() - started
+    def decode_all():
+        observations = [decode_fast(Obs, data) for data in obs_data]
+        inboxes = [
+            tuple(
+                decode_fast(Share, shares[(o.tick - 1, j)])
+                for j in o.neighbours
+                if j != robot and (o.tick - 1, j) in shares
+            )
+            for o in observations
+        ]
+        return observations, inboxes
+
+    decoding, (observations, inboxes) = _best(decode_all)
+
+    def step_all():
+        state, produced = agent.state, []
+        for o, inbox in zip(observations, inboxes, strict=True):
+            if o.tick in outputs["cmd"]:
+                state, cmd, share, status = agent.step(agent.mind, state, o, inbox)
+                produced += [(share, outputs["share"][o.tick]), (status, outputs["status"][o.tick])]
+                produced.append((cmd, outputs["cmd"][o.tick]))
+        return produced
+
+    stepping, produced = _best(step_all)
+    comparing, same = _best(lambda: all(_same_bytes(v, logged) for v, logged in produced))
+    assert same
     return {
         "total_s": total,
         _SETUP: setup,
-        "planner steps (agent.step, every tick)": stepping,
+        _STEPS: stepping,
         "decoding logged obs and heard shares (wire.codec.decode_fast)": decoding,
-        "the rest: reading the records, comparing outputs as bytes": max(
-            0.0, total - setup - stepping - decoding
+        "comparing share, status and cmd with the log (as bytes)": comparing,
+        "the rest: reading the records, the loop": max(
+            0.0, total - setup - stepping - decoding - comparing
         ),
-        "heard_shares": float(len(heard)),
     }
 
 
@@ -273,17 +294,17 @@ def _markdown(d: dict) -> str:
         lines += [
             "",
             f"Where a per-robot replay's time goes ({first['robots']} robots, robot 0, each part "
-            "timed alone):",
+            f"timed alone, best of {REPEATS}):",
             "",
             "| part | s | share |",
             "| --- | ---: | ---: |",
         ]
         for key, value in prof.items():
-            if key not in ("total_s", "heard_shares"):
+            if key != "total_s":
                 lines.append(f"| {key} | {value:.3f} | {100 * value / total:.0f}% |")
         lines.append(f"| total (`replay_robot`) | {total:.3f} | 100% |")
         steps = max(1, first.get("steps", 1))
-        step_ms = 1000 * prof["planner steps (agent.step, every tick)"] / steps
+        step_ms = 1000 * prof[_STEPS] / steps
         tick_ms = 1000 * first["original_lockstep_s"] / max(1, first["ticks"] - 1)
         lines += [
             "",

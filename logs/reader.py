@@ -262,7 +262,21 @@ def _scan(path: Path, stream: Any) -> _Scan:
         scan.cut = f"unreadable record: {type(error).__name__}"
     if scan.header is None and not scan.cut:
         scan.cut = "no header"
+    if scan.complete and not _ends_with_magic(stream):
+        # The footer was read but the closing magic bytes are cut (the reader does not ask
+        # for them): every record is intact, yet the file is not the one the writer finished.
+        scan.complete = False
+        scan.cut = scan.cut or "file ends inside the closing magic bytes"
     return scan
+
+
+def _ends_with_magic(stream: Any) -> bool:
+    stream.seek(0, 2)
+    size = stream.tell()
+    if size < len(MCAP_MAGIC):
+        return False
+    stream.seek(size - len(MCAP_MAGIC))
+    return stream.read(len(MCAP_MAGIC)) == MCAP_MAGIC
 
 
 def _collect(

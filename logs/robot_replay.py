@@ -187,6 +187,30 @@ _WALL_NUMBERS = {
 }
 
 
+_CELL_TEXT: dict[tuple[int, int], str] = {}
+
+
+def _cells_text(cells: tuple[tuple[int, int], ...]) -> str | None:
+    """The JSON of a tuple of cells (a plan), from cached cell texts; None if not all cells.
+
+    The C encoder spends most of a Status on its plan (dozens of two-int lists); the cells of a
+    run are few and recur, so their texts are made once.
+    """
+    texts = _CELL_TEXT
+    out = []
+    for cell in cells:
+        text = texts.get(cell)
+        if text is None:
+            if type(cell) is not tuple or len(cell) != 2 or any(type(x) is not int for x in cell):
+                return None
+            text = texts[cell] = f"[{cell[0]},{cell[1]}]"
+        out.append(text)
+    return "[" + ",".join(out) + "]"
+
+
+_LONG = 8  # tuples of cells longer than this are written from cached cell texts
+
+
 def _same_bytes(value: Any, logged: bytes) -> bool:
     """Whether ``value`` encodes to the ``logged`` bytes, its wall fields taken from the log."""
     data = _fields(value)
@@ -196,10 +220,25 @@ def _same_bytes(value: Any, logged: bytes) -> bool:
             return False  # not the codec's shape: the slow comparison decides
         text = found.group(1)
         data[field] = float(text) if any(c in text for c in b".eE") else int(text)
+    plain = dict(data)
+    spliced = []
+    for field, v in plain.items():
+        if type(v) is tuple and len(v) > _LONG and type(v[0]) is tuple:
+            cells = _cells_text(v)
+            if cells is not None:
+                data[field] = ()
+                spliced.append((f'"{field}":[]', f'"{field}":{cells}'))
     try:
-        return _ENCODER.encode(data).encode() == logged
+        text = _ENCODER.encode(data)
     except ValueError:
         return False
+    for empty, full in spliced:
+        # A key is `"name":` and no string value can contain that sequence (quotes inside
+        # strings are escaped), so a single match is the field itself; otherwise re-encode.
+        if text.count(empty) != 1:
+            return _ENCODER.encode(plain).encode() == logged
+        text = text.replace(empty, full)
+    return text.encode() == logged
 
 
 def _decode(log: RunLog, cls: type, data: bytes, what: str) -> Any:
