@@ -210,3 +210,23 @@ def test_a_world_without_doors_reports_none_and_keeps_its_shapes():
     assert state.doors == () and obs[0].doors == ()
     assert len(w.space.shapes) == shapes
     assert all(s.collision_type == 0 for s in w.space.shapes)
+
+
+def test_the_exemption_is_per_robot():
+    # One robot leaves the closed door by its west mouth while another is stopped at its east
+    # mouth in the same periods: the door lets through only the body that was inside.
+    door = DoorSpec(name="d", cells=CORRIDOR, open_rate=NEVER, close_rate=NEVER, open=False)
+    w = World(
+        grid=Grid.parse(MAP),
+        cell_size=1.0,
+        control_period=0.1,
+        robots=(RobotSetup(id=0, start=(2, 4)), RobotSetup(id=1, start=(2, 6))),
+        doors=(door,),
+    )
+    noise = make_noise(0, [0, 1])
+    state, _ = w.reset(noise)
+    cells = []
+    for _ in range(3):
+        state, _ = w.step(state, {0: "W", 1: "W"}, noise)
+        cells.append((state.robot(0).cell, state.robot(1).cell))
+    assert cells == [((2, 3), (2, 6)), ((2, 2), (2, 6)), ((2, 1), (2, 6))]
