@@ -202,6 +202,13 @@ def measure(robots: int, ticks: int, *, whole: bool, profile: bool) -> dict:
     return row
 
 
+def rewrite_markdown() -> str:
+    """The results table again from benchmarks/out/bench_replay.json (no new measurement)."""
+    text = _markdown(json.loads((OUT / "bench_replay.json").read_text()))
+    (RESULTS / "bench_replay.md").write_text(text)
+    return text
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks.bench_replay", description=__doc__)
     p.add_argument("--ticks", type=int, default=1000)
@@ -244,9 +251,9 @@ def _markdown(d: dict) -> str:
         "lockstep over Zenoh, shutdown) / the replay's wall time.",
         "",
         "| robots | load | original run (s) | lockstep part (s) | whole-swarm re-sim + compare "
-        "(s) | per-robot replay, mean / slowest (s) | speed-up, mean / slowest | "
-        f"target {target:.0f}x |",
-        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |",
+        "(s) | per-robot replay, mean / slowest (s) | its CPU time, mean (s) | speed-up, mean / "
+        f"slowest | target {target:.0f}x |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |",
     ]
     for r in d["rows"]:
         whole = r.get("whole_replay_wall_s")
@@ -266,7 +273,9 @@ def _markdown(d: dict) -> str:
         lines.append(
             f"| {r['robots']} | {r['load_before']:.1f} | {r['original_wall_s']:.1f} | "
             f"{r['original_lockstep_s']:.1f} | {whole_text} | {r['robot_replay_mean_s']:.2f} / "
-            f"{r['robot_replay_max_s']:.2f} | {r['speedup_mean']:.0f}x / {r['speedup_worst']:.0f}x "
+            f"{r['robot_replay_max_s']:.2f} | "
+            f"{sum(r['robot_replay_cpu_s']) / len(r['robot_replay_cpu_s']):.2f} | "
+            f"{r['speedup_mean']:.0f}x / {r['speedup_worst']:.0f}x "
             f"| {verdict} |"
         )
     lines += [
@@ -313,7 +322,16 @@ def _markdown(d: dict) -> str:
             f"step itself is {step_ms:.2f} ms (agents.mind.step, including the validated "
             "construction of its Cmd, Share and Status). The original run's per-tick cost grows "
             "with the swarm (every robot's obs, cmd, share and status cross the bus and the "
-            "recorder), a robot's replay does not, so the ratio grows with the swarm.",
+            "recorder); a robot's replay grows only with the robots it hears (each heard Share "
+            "is decoded and read by the planner, and the log to scan is longer), so the ratio "
+            "should grow with the swarm. Where a row breaks that, compare its replays' wall and "
+            "CPU times: the difference is time spent waiting for a core on the shared box.",
+            "",
+            f"Bound: the planner set-up and steps alone take {prof[_SETUP] + prof[_STEPS]:.3f} s "
+            f"here, so even a replay that cost nothing else would be at most "
+            f"{first['original_wall_s'] / (prof[_SETUP] + prof[_STEPS]):.0f}x faster than this "
+            f"{first['robots']}-robot run; the planner step (agents/mind.py, and the validated "
+            "construction of its messages in wire/messages.py) is outside the replay.",
         ]
     lines.append("")
     return "\n".join(lines)
