@@ -10,8 +10,6 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import shortest_path
 
 from agents.errors import TlswarmError
 from agents.logic.dfa import (
@@ -385,6 +383,12 @@ def project(language: EventDFA, sigma: Iterable[str]) -> EventDFA:
     cols = [language.events.index(e) for e in local]
     eps = [j for j, e in enumerate(language.events) if e not in local]
     if eps:
+        # scipy is imported here, not at module level: it costs about a second to import and
+        # every robot process (and `tlswarm replay --robot`) imports this module, most of them
+        # without ever projecting a language.
+        from scipy.sparse import csr_matrix
+        from scipy.sparse.csgraph import shortest_path
+
         src = np.repeat(np.arange(n), len(eps))
         dst = language.delta[:, eps].ravel()
         graph = csr_matrix((np.ones(src.size), (src, dst)), shape=(n, n))
