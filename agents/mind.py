@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import operator
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -11,7 +12,7 @@ from agents.logic.monitor import Monitor
 from agents.logic.translate import to_dfa
 from agents.planning.explore import Knowledge, decide
 from agents.planning.grid import MOVES, Cell, Grid
-from wire.messages import Cmd, Obs, Share, Status
+from wire.messages import Cmd, Obs, Reading, Share, Status
 
 _ACTION_OF: dict[Cell, str] = {offset: move for move, offset in MOVES.items()}
 
@@ -24,6 +25,12 @@ class Mind:
     task: str
     dfa: DFA
     monitor: Monitor
+
+    def __post_init__(self) -> None:
+        # The robot's messages are built unchecked from this id (see ``step``): an exact int.
+        if isinstance(self.robot, bool):
+            raise TypeError(f"robot id must be an integer, not {self.robot!r}")
+        object.__setattr__(self, "robot", int(operator.index(self.robot)))
 
     @staticmethod
     def for_task(robot: int, task: str) -> Mind:
@@ -68,92 +75,120 @@ def step(
     The robot's word is the sequence of labels of the cells it *enters* (its start cell
     first): staying in a cell, blocked or not, adds no letter, as in the transition system.
     """
-    state_before = state
-    knowledge = state.knowledge
+    before = state.knowledge
+    knowledge = before
     learnt = False
     # Heard knowledge first, in robot-id order, then own readings: what a robot senses itself
     # this tick overrides what it was told (its own sensor is the freshest source).
-    for readings in [*(s.cells for s in sorted(inbox, key=lambda s: s.robot)), obs.readings]:
-        if _news(knowledge, readings):
-            knowledge = knowledge.update(readings)
-            learnt = True
+    if inbox:
+        for heard in sorted(inbox, key=_robot_of):
+            if heard.cells and _news(knowledge, heard.cells):
+                knowledge = knowledge.update(heard.cells)
+                learnt = True
+    # Tell neighbours only what the own sensor revealed that was not known before this tick:
+    # re-sending a known map every tick costs every neighbour a decode, for nothing.
+    told = _new_readings(before, obs.readings)
+    # Against the knowledge before this tick the own news are exactly ``told``; only when a
+    # share taught something first must they be checked again.
+    if told if knowledge is before else _news(knowledge, obs.readings):
+        knowledge = knowledge.update(obs.readings)
+        learnt = True
     cell = (int(obs.cell[0]), int(obs.cell[1]))
 
     q = state.dfa_state
     if q is None or cell != state.cell:
         labels = knowledge.labels[cell] if knowledge.known[cell] else frozenset()
         q = mind.dfa.step(mind.dfa.initial if q is None else q, mind.dfa.letter(labels))
-    state = replace(state, knowledge=knowledge, cell=cell, dfa_state=q)
 
     verdict = str(mind.monitor.verdict[q])
-    plan: list[Cell] = [cell]
+    outcome, reason, decided_tick = state.outcome, state.reason, state.decided_tick
+    plan: tuple[Cell, ...] = (cell,)
     frontier: Cell | None = None
     mode = "idle"
-    if state.outcome == "running":
+    if outcome == "running":
         if verdict == "good":
-            state = replace(
-                state, outcome="satisfied", reason="task satisfied", decided_tick=obs.tick
-            )
+            outcome, reason, decided_tick = "satisfied", "task satisfied", obs.tick
         elif verdict == "bad":
-            state = replace(
-                state,
-                outcome="unsatisfiable",
-                reason="the word so far is a bad prefix",
-                decided_tick=obs.tick,
-            )
+            outcome, reason = "unsatisfiable", "the word so far is a bad prefix"
+            decided_tick = obs.tick
         elif not learnt and (kept := _follow(state, cell)) is not None:
             # Nothing new since the last decision and the robot is on its path: the rest of a
             # shortest path is a shortest path, so deciding again would only cost time.
-            plan, mode, frontier = list(kept), state.mode, state.frontier
+            plan, mode, frontier = kept, state.mode, state.frontier
         else:
             decision = decide(knowledge, mind.dfa, mind.monitor, cell, q)
             if decision.mode in ("plan", "frontier"):
                 mode = decision.mode
-                plan = [tuple(c) for c in decision.path]
-                frontier = decision.frontier
+                # Exact int pairs once per decision: the messages below are built unchecked.
+                plan = tuple((int(c[0]), int(c[1])) for c in decision.path)
+                f = decision.frontier
+                frontier = None if f is None else (int(f[0]), int(f[1]))
             elif decision.mode == "unsatisfiable":
-                state = replace(
-                    state,
-                    outcome="unsatisfiable",
-                    reason=decision.reason or "unsatisfiable in this world",
-                    decided_tick=obs.tick,
-                )
+                outcome = "unsatisfiable"
+                reason = decision.reason or "unsatisfiable in this world"
+                decided_tick = obs.tick
             elif decision.mode == "satisfied":  # pragma: no cover - verdict good handled above
-                state = replace(state, outcome="satisfied", decided_tick=obs.tick)
+                outcome, decided_tick = "satisfied", obs.tick
 
-    state = replace(state, plan=tuple(plan), mode=mode, frontier=frontier)
+    state = RobotState(
+        knowledge=knowledge,
+        cell=cell,
+        dfa_state=q,
+        outcome=outcome,
+        reason=reason,
+        decided_tick=decided_tick,
+        plan=plan,
+        mode=mode,
+        frontier=frontier,
+    )
     action = "stay"
-    if state.outcome == "running" and len(plan) > 1:
+    if outcome == "running" and len(plan) > 1:
         nxt = plan[1]
         action = _ACTION_OF.get((nxt[0] - cell[0], nxt[1] - cell[1]), "stay")
-    done = state.outcome != "running"
-    cmd = Cmd(tick=obs.tick, robot=mind.robot, action=action, done=done)
-    # Tell neighbours only what the own sensor revealed that was not known before this tick:
-    # re-sending a known map every tick costs every neighbour a decode, for nothing.
-    told = tuple(r for r in obs.readings if _news(state_before.knowledge, (r,)))
-    share = Share(tick=obs.tick, robot=mind.robot, cells=told)
-    status = Status(
-        tick=obs.tick,
-        robot=mind.robot,
+    # The messages are built with the trusted constructor: every value is of its wire shape
+    # already (obs and shares were checked when decoded or built, cells and the DFA state are
+    # exact ints, the strings come from fixed sets), and checking a 64-cell plan every tick
+    # was a third of the step. tests/wire/test_messages_trusted.py checks these against the
+    # checked constructor on real runs.
+    tick, robot = obs.tick, mind.robot
+    cmd = Cmd.trusted(tick=tick, robot=robot, action=action, done=outcome != "running")
+    share = Share.trusted(tick=tick, robot=robot, cells=told)
+    status = Status.trusted(
+        tick=tick,
+        robot=robot,
         dfa_state=q,
         verdict=verdict,
-        outcome=state.outcome,
+        outcome=outcome,
         mode=mode,
-        plan=tuple(plan[:STATUS_PLAN_CELLS]),
+        plan=plan if len(plan) <= STATUS_PLAN_CELLS else plan[:STATUS_PLAN_CELLS],
         frontier=frontier,
-        reason=state.reason,
+        reason=reason,
     )
     return state, cmd, share, status
 
 
+def _robot_of(share: Share) -> int:
+    return share.robot
+
+
+def _is_news(known, free, labels, r) -> bool:
+    # ndarray.item returns a Python scalar: several times cheaper than indexing, per cell.
+    c = r.cell
+    return not known(c) or free(c) != r.free or (r.free and labels(c) != frozenset(r.labels))
+
+
 def _news(knowledge: Knowledge, readings) -> bool:
     """Whether any reading tells something the knowledge does not already hold."""
-    known, free, labels = knowledge.known, knowledge.free, knowledge.labels
-    for r in readings:
-        c = (int(r.cell[0]), int(r.cell[1]))
-        if not known[c] or free[c] != r.free or (r.free and labels[c] != frozenset(r.labels)):
-            return True
-    return False
+    known, free, labels = knowledge.known.item, knowledge.free.item, knowledge.labels.item
+    return any(_is_news(known, free, labels, r) for r in readings)
+
+
+def _new_readings(knowledge: Knowledge, readings) -> tuple[Reading, ...]:
+    """The readings that tell something the knowledge does not already hold, in order."""
+    if not readings:
+        return ()
+    known, free, labels = knowledge.known.item, knowledge.free.item, knowledge.labels.item
+    return tuple(r for r in readings if _is_news(known, free, labels, r))
 
 
 def _follow(state: RobotState, cell: Cell) -> tuple[Cell, ...] | None:

@@ -51,6 +51,19 @@ class _Validated:
     def __post_init__(self) -> None:
         _check_fields(self)
 
+    @classmethod
+    def trusted(cls, **fields: Any) -> Any:
+        """The message built from values already of their wire shape, without checking them.
+
+        For our own code only, where every value comes from validated state (a decoded Obs,
+        the planner's cells): the result equals the checked constructor's and encodes to the
+        same bytes *when the values are already normal* (tuples, not lists; floats where a
+        float is declared; exact ints and strs). Nothing is checked or normalised, so anything
+        from outside (the wire, a log, a user) must go through the constructor or the codec.
+        A missing required field or an unknown one is a TypeError, as for the constructor.
+        """
+        return _TRUSTED[cls](**fields)
+
 
 @dataclasses.dataclass(**_FROZEN)
 class Reading(_Validated):
@@ -575,7 +588,35 @@ def json_schema(cls: type) -> dict[str, Any]:
     return copy.deepcopy(_SCHEMAS[cls])
 
 
+# --------------------------------------------------------------------------------------------
+# Trusted builders: one generated function per record type, keyword-only with the dataclass's
+# own defaults, so Python itself refuses a missing or unknown field; they set the slots
+# directly (as ``_build`` does after converting), skipping ``__post_init__``.
+
+_TRUSTED: dict[type, Callable[..., Any]] = {}
+
+
+def _trusted_builder(cls: type) -> Callable[..., Any]:
+    env: dict[str, Any] = {"_new": object.__new__, "_set": object.__setattr__, "_cls": cls}
+    params, body = [], []
+    for f in dataclasses.fields(cls):
+        if f.default_factory is not dataclasses.MISSING:
+            raise TypeError(f"{cls.__name__}.{f.name}: default factories are not supported")
+        if f.default is dataclasses.MISSING:
+            params.append(f.name)
+        else:
+            env[f"_d_{f.name}"] = f.default
+            params.append(f"{f.name}=_d_{f.name}")
+        body.append(f"    _set(r, {f.name!r}, {f.name})")
+    head = f"def trusted(*, {', '.join(params)}):"
+    exec("\n".join([head, "    r = _new(_cls)", *body, "    return r"]), env)  # from the fields
+    fn = env["trusted"]
+    fn.__qualname__ = f"{cls.__name__}.trusted"  # errors name the message type
+    return fn
+
+
 # Compile every converter now so that an annotation the wire cannot carry fails at import.
 for _cls in _RECORD_TYPES:
     _converters(_cls)
     json_schema(_cls)
+    _TRUSTED[_cls] = _trusted_builder(_cls)
