@@ -159,7 +159,7 @@ class _Checker:
     # ---- operators ----------------------------------------------------------------------
 
     def path(
-        self, p: PathFormula, maximise: bool, text: str, *, reset: bool
+        self, p: PathFormula, maximise: bool, text: str, *, reset: bool, focus: int | None = None
     ) -> tuple[np.ndarray, Policy]:
         m = self.model
         if isinstance(p, Next):
@@ -168,7 +168,11 @@ class _Checker:
         if isinstance(p, Globally):
             # P_opt[G<=t f] = 1 - P_opt'[true U<=t !f], the optimiser flipped
             values, policy = self.path(
-                Until(p.bound, TrueF(), Not(p.operand)), not maximise, text, reset=reset
+                Until(p.bound, TrueF(), Not(p.operand)),
+                not maximise,
+                text,
+                reset=reset,
+                focus=focus,
             )
             return 1.0 - values, policy
         if isinstance(p, Until):
@@ -177,7 +181,14 @@ class _Checker:
                 res = until_unbounded(m, safe, goal, maximise=maximise)
                 return res.values, _stationary(m, text, res.choice, reset)
             r = until_bounded(
-                m, safe, goal, p.bound, epsilon=self.epsilon, maximise=maximise, method=self.method
+                m,
+                safe,
+                goal,
+                p.bound,
+                epsilon=self.epsilon,
+                maximise=maximise,
+                method=self.method,
+                focus=focus,
             )
             self.error = max(self.error, r.error_bound)
             names = _pair_names(m, r.decisions) if len(r.decisions) else ()
@@ -231,7 +242,12 @@ def check(
     tree = parse_csl(formula) if isinstance(formula, str) else formula
     c = _Checker(model, epsilon=epsilon, method=method, text=text)
     if isinstance(tree, ProbQuery):
-        values, policy = c.path(tree.path, tree.maximise, str(tree), reset=False)
+        # A query reports the initial state's value: epsilon is guaranteed there (the other
+        # states' values are within their own brackets); a nested operator's truth set needs
+        # epsilon everywhere, so nested calls keep focus=None.
+        values, policy = c.path(
+            tree.path, tree.maximise, str(tree), reset=False, focus=model.initial
+        )
     elif isinstance(tree, SteadyQuery):
         values, policy = c.steady(tree.operand, tree.maximise, str(tree), reset=False)
     else:

@@ -69,6 +69,11 @@ class _Choices:
         g = self.grid(q)
         return g.max(axis=1) if self.maximise else g.min(axis=1)
 
+    def opt_max(self, q: np.ndarray) -> np.ndarray:
+        """Per-state maximum whatever the objective (error bounds propagate adversarially)."""
+        g = q.reshape(self.und.size, -1) if self.dense else np.append(q, -np.inf)[self.table]
+        return g.max(axis=1)
+
     def argopt(self, q: np.ndarray) -> np.ndarray:
         """Local pair index of the best action per undecided state (first on ties)."""
         g = self.grid(q)
@@ -214,10 +219,8 @@ def poisson_weights(lam: float, delta: float) -> tuple[np.ndarray, float]:
     return poisson.pmf(np.arange(r + 1), lam), float(poisson.sf(r, lam))
 
 
-# Order of the Taylor bound on the policy's loss within one interval, and the number of
-# sample points of its Riemann sum.
+# Order of the Taylor bound on the policy's loss within one interval.
 TAYLOR_ORDER = 3
-SAMPLES = 8
 
 
 class _Generator:
@@ -271,18 +274,18 @@ def _und_mask(ch: _Choices, n: int) -> np.ndarray:
     return m
 
 
-def _loss_bound(
+def _loss_rates(
     gen: _Generator, qw: np.ndarray, w: np.ndarray, best: np.ndarray, sel, h: float, sign: float
-) -> tuple[float, int]:
-    """b with b' >= max_{s, a} sign (Q_a - Q_pi) x(s) on [0, h], x(s) = e^{Q_pi s} w.
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """gamma(s) >= max_a sign (Q_a - Q_pi) x(u)(s) for all u in [0, h], x(u) = e^{Q_pi u} w.
 
-    Then x + sign b (on undecided states) is a super- (max) or sub- (min) solution of
-    Miller's equation dv/ds = opt_a Q_a v, so it bounds the optimum by the comparison
-    principle (the optimal value solves it; Q_a 1 <= 0 on undecided rows). Per pair,
-    g(s) = sign (Q_a - Q_pi) x(s) has Taylor coefficients c_k = sign (Q_a - Q_pi) Q_pi^k w
-    and a remainder bounded through ||e^{Q_pi s} y|| <= ||y||. The bound
-    g(s) <= c_0 + sum_k c_k^+ s^k / k! + rem s^{K+1} is non-decreasing in s, so a
-    right-endpoint Riemann sum over SAMPLES points bounds the integral of its maximum.
+    Also returns the per-pair bound (``at_h``) that gamma is the per-state maximum of.
+
+    Per pair, g(u) = sign (Q_a - Q_pi) x(u) has Taylor coefficients c_k = sign (Q_a - Q_pi)
+    Q_pi^k w and a remainder bounded through ||e^{Q_pi u} y|| <= ||y||; the bound
+    c_0 + sum_k c_k^+ u^k / k! + rem u^{K+1} is non-decreasing in u, so its value at h bounds
+    g on the whole interval. gamma is zero wherever no other action can overtake the policy's
+    within the interval, which is most states most of the time.
     """
     ch = gen.ch
     und = ch.und
@@ -300,20 +303,62 @@ def _loss_bound(
     k1 = TAYLOR_ORDER + 1
     rem = 2.0 * (ch.exit + ch.exit[best][gen.row]) * (m_next / math.factorial(k1))
     plus = np.maximum(coeffs[1:], 0.0)
-    plus[:, best] = 0.0  # g = 0 exactly for the policy's own action
-    base = coeffs[0].copy()
-    base[best] = 0.0
-    rem[best] = 0.0
-    at_h = base + np.array([h**k / math.factorial(k) for k in range(1, k1)]) @ plus + rem * h**k1
-    cand = np.flatnonzero(at_h > 0.0)  # the bound is non-decreasing: others never count
-    if cand.size == 0:
-        return 0.0, 2 * TAYLOR_ORDER + 1
-    svals = h * np.arange(1, SAMPLES + 1) / SAMPLES
-    powers = np.array([[s**k / math.factorial(k) for k in range(1, k1)] for s in svals])
-    poly = base[cand][None, :] + powers @ plus[:, cand]
-    poly += svals[:, None] ** k1 * rem[cand][None, :]
-    total = float(np.maximum(poly.max(axis=1), 0.0).sum())
-    return total * h / SAMPLES, 2 * TAYLOR_ORDER + 1
+    at_h = coeffs[0] + np.array([h**k / math.factorial(k) for k in range(1, k1)]) @ plus
+    at_h += rem * h**k1
+    at_h[best] = 0.0  # g = 0 exactly for the policy's own action
+    return np.maximum(ch.opt_max(at_h), 0.0), at_h, 2 * k1 - 1
+
+
+class _Spread:
+    """N(m)(s) = max of m over s and its successors under any action (undecided rows only).
+
+    (Q_a m)(s) <= q N(m)(s) for m >= 0, which is what the local loss bound needs.
+    """
+
+    def __init__(self, gen: _Generator, n_states: int):
+        ch = gen.ch
+        rows = gen.row
+        cols = ch.rates.tocoo()
+        adj = sp.csr_matrix(
+            (np.ones(cols.nnz), (rows[cols.row], cols.col)), shape=(ch.und.size, n_states)
+        )
+        adj = adj + sp.csr_matrix(
+            (np.ones(ch.und.size), (np.arange(ch.und.size), ch.und)), shape=adj.shape
+        )
+        adj = sp.csr_matrix(adj)
+        adj.sum_duplicates()
+        self.indices = adj.indices
+        self.starts = adj.indptr[:-1]
+        self.und = ch.und
+        self.n = n_states
+
+    def __call__(self, m: np.ndarray) -> np.ndarray:
+        out = np.zeros(self.n)
+        out[self.und] = np.maximum.reduceat(m[self.indices], self.starts)
+        return out
+
+
+def _local_loss(spread: _Spread, gamma: np.ndarray, h: float, q: float) -> np.ndarray:
+    """b(h) for b' = g + max_a Q_a b, b(0) = 0, g <= gamma on [0, h] (a supersolution).
+
+    c(u) = sum_k u^{k+1}/(k+1)! m_k with m_0 = gamma, m_{k+1} = q N(m_k) satisfies
+    c' = gamma + sum_k u^{k+1}/(k+1)! m_{k+1} >= g + max_a Q_a c; the series is cut after
+    TAYLOR_ORDER terms with the rest bounded by q^{K+1} ||gamma|| (Q_a 1 <= 0 closes it).
+    The loss therefore stays where it arises, spreading one neighbourhood per order.
+    """
+    m = np.zeros(spread.n)
+    m[spread.und] = gamma
+    top = float(gamma.max()) if gamma.size else 0.0
+    out = np.zeros(spread.n)
+    if top <= 0.0:
+        return out
+    for k in range(TAYLOR_ORDER + 1):
+        out += h ** (k + 1) / math.factorial(k + 1) * m
+        if k < TAYLOR_ORDER:
+            m = q * spread(m)
+    k2 = TAYLOR_ORDER + 2
+    out[spread.und] += h**k2 / math.factorial(k2) * q ** (k2 - 1) * top
+    return out
 
 
 def _evolve(gen: _Generator, sel, w: np.ndarray, h: float, delta: float):
@@ -331,6 +376,187 @@ def _evolve(gen: _Generator, sel, w: np.ndarray, h: float, delta: float):
     return out, tail, weights.size - 1
 
 
+def _reach(spread: _Spread, b: np.ndarray, h: float, q: float) -> np.ndarray:
+    """d >= b1(u) for all u in [0, h], b1' = max_a Q_a b1, b1(0) = b >= 0.
+
+    d(u) = sum_n Poisson(q u; n) N^n(b) solves d' >= q (N(d) - d) >= max_a Q_a d (the max of a
+    sum is at most the sum of maxima), so it is a supersolution; it grows with u and n.
+    """
+    weights, tail = poisson_weights(q * h, 1e-12)
+    m = b.copy()
+    acc = weights[0] * m
+    for n in range(1, weights.size):
+        m = spread(m)
+        acc += weights[n] * m
+    return acc + tail * float(b.max())
+
+
+def _propagate(
+    gen: _Generator, b: np.ndarray, h: float, delta: float, allowed: np.ndarray
+) -> tuple[np.ndarray, int]:
+    """An upper bound at h on b' = max_{a allowed} Q_a b (b >= 0, zero on decided states).
+
+    ``allowed`` masks the pairs that may be optimal somewhere in the interval; the others
+    cannot steer the error (see ``_sweep``).
+
+    Uniformised, with the action chosen afresh at every jump knowing how many jumps remain
+    in the interval: such a prophet does at least as well as any scheduler that sees time,
+    so sum_n Poisson(n) (max_a P_a)^n b bounds the optimum; the tail adds ||b||.
+    """
+    ch = gen.ch
+    und = ch.und
+    weights, tail = poisson_weights(gen.q * h, delta)
+    u = b.copy()
+    acc = weights[0] * u[und]
+    scaled = gen.gen / gen.q
+    block = np.where(allowed, 0.0, -np.inf)
+    for n in range(1, weights.size):
+        u[und] = ch.opt_max(u[ch.src] + scaled @ u + block)
+        acc += weights[n] * u[und]
+    out = np.zeros_like(b)
+    out[und] = acc + tail * float(b.max())
+    return out, weights.size - 1
+
+
+@dataclass(eq=False)
+class _Sweep:
+    """One backward pass: the policy's value x, the per-state bound B and the decisions."""
+
+    x: np.ndarray
+    bound: np.ndarray
+    breaks: list[float]
+    best: list[np.ndarray]
+    steps: int
+    predicted: float = 0.0
+
+
+def _carry(
+    gen: _Generator,
+    spread: _Spread,
+    bound: np.ndarray,
+    local: np.ndarray,
+    at_h: np.ndarray,
+    best: np.ndarray,
+    h: float,
+    delta: float,
+    out: _Sweep,
+) -> np.ndarray:
+    """The old bound carried over the interval, steered only by actions that may be optimal.
+
+    An action a can be optimal at s during the interval only if (Q_a - Q_pi) v* >= 0 there;
+    with v* = x +- e that needs at_h(a) + (E_a + E_pi) max_{s and successors} e >= 0, and
+    e <= ebar on [0, h]. Everywhere else the error propagates under the policy's own action,
+    so the bound follows the controlled process instead of an adversary's.
+    """
+    if not bound.any():
+        return np.zeros_like(bound)
+    ch = gen.ch
+    ebar = _reach(spread, bound, h, gen.q) + local
+    slack = (ch.exit + ch.exit[best][gen.row]) * spread(ebar)[ch.src]
+    allowed = at_h + slack >= 0.0
+    allowed[best] = True
+    carried, n = _propagate(gen, bound, h, delta, allowed)
+    out.steps += n
+    return carried
+
+
+def _sweep(
+    model: CTMDP,
+    ch: _Choices,
+    gen: _Generator,
+    goal: np.ndarray,
+    t: float,
+    *,
+    epsilon: float,
+    maximise: bool,
+    weight=None,
+) -> _Sweep:
+    """Backwards over remaining time with step control; ``weight(tau)`` (or None) see below.
+
+    Without ``weight`` an interval is accepted while max_s B(s) <= epsilon * elapsed / t.
+    With it, while the interval losses weighted by the occupation measure weight(tau) of the
+    focus state (how likely the controlled process is in each state at remaining time tau)
+    add up to at most that budget - a prediction of B(focus), checked exactly afterwards.
+    """
+    spread = _Spread(gen, model.n_states)
+    sign = 1.0 if maximise else -1.0
+    q = gen.q
+    x = goal.astype(np.float64)
+    bound = np.zeros(model.n_states)
+    out = _Sweep(x=x, bound=bound, breaks=[0.0], best=[], steps=0)
+    tau, prev = 0.0, 0.0
+    h = min(t, 1.0 / q)
+    h_min = t * 1e-9
+    while tau < t * (1 - 1e-12):
+        h = min(h, t - tau)
+        qw = gen.all_pairs(x)
+        best, sel, n = _choose(gen, qw, x, sign)
+        gamma, at_h, n2 = _loss_rates(gen, qw, x, best, sel, h, sign)
+        out.steps += 1 + n + n2
+        delta = 1e-3 * epsilon * h / t
+        local = _local_loss(spread, gamma, h, q)
+        budget = epsilon * (tau + h) / t
+
+        if weight is None:
+            new_b = local + _carry(gen, spread, bound, local, at_h, best, h, delta, out)
+            worst = float(new_b[ch.und].max()) + delta
+            inc = worst - prev
+        else:
+            inc = float(weight(tau + h) @ local) + delta
+            worst = out.predicted + inc
+        if worst <= budget or h <= h_min:
+            if weight is not None:
+                new_b = local + _carry(gen, spread, bound, local, at_h, best, h, delta, out)
+                out.predicted = worst
+            nxt, tail, n = _evolve(gen, sel, x, h, delta)
+            out.steps += n
+            if not maximise:
+                nxt[ch.und] += tail  # the policy's value is an upper bound for min
+            new_b[ch.und] += tail
+            x, bound = nxt, new_b
+            tau += h
+            out.breaks.append(tau)
+            out.best.append(best)
+            if inc <= 0.25 * epsilon * h / t:  # this interval used under a quarter of its slice
+                h *= 2.0
+            prev = worst
+        else:
+            h *= 0.5
+    out.x, out.bound = x, bound
+    return out
+
+
+def _occupation(
+    model: CTMDP, gen: _Generator, breaks: list[float], best: list[np.ndarray], start: int
+) -> list[np.ndarray]:
+    """The distribution of the process from ``start`` under a piecewise policy, at each
+    breakpoint of remaining time (forward in time: from remaining t down to 0)."""
+    und = gen.ch.und
+    mu = np.zeros(model.n_states)
+    mu[start] = 1.0
+    out = [mu] * len(breaks)
+    for k in range(len(best) - 1, -1, -1):
+        w, _ = poisson_weights(gen.q * (breaks[k + 1] - breaks[k]), 1e-12)
+        step = sp.csr_matrix(gen.select(best[k]).T / gen.q)
+        y = mu.copy()
+        acc = w[0] * y
+        for j in range(1, w.size):
+            y = y + step @ y[und]
+            acc += w[j] * y
+        mu = acc
+        out[k] = mu
+    return out
+
+
+def _lookup(breaks: list[float], table: list[np.ndarray]):
+    b = np.asarray(breaks)
+
+    def weight(tau: float) -> np.ndarray:
+        return table[min(int(np.searchsorted(b, tau - 1e-12 * b[-1])), len(table) - 1)]
+
+    return weight
+
+
 def until_uniformised(
     model: CTMDP,
     safe: np.ndarray,
@@ -339,66 +565,79 @@ def until_uniformised(
     *,
     epsilon: float,
     maximise: bool,
+    focus: int | None = None,
 ) -> BoundedResult:
     """P_opt[safe U<=t goal] with a proven error bound, by uniformisation over adaptive intervals.
 
     Backwards over remaining time. On each interval the policy pi is fixed (the derivative
     greedy, ties broken lexicographically - Miller's optimal switching rule, as in Buchholz
-    and Schulz 2011); its exact value over the interval comes from uniformisation with
-    Poisson weights (about q h + O(sqrt(q h)) products). That value is achieved by the
-    returned policy, so it bounds the optimum from one side; a Taylor bound on how much any
-    other action could gain along the way (the comparison principle for Miller's equation)
-    bounds it from the other. The bounds' gap adds up over intervals; an interval is accepted
-    while the gap stays within epsilon * elapsed / t, and shortened otherwise. Where the
-    optimal policy does not switch the gain is exactly zero and intervals grow, so the work
-    is close to q t products. Works for any CTMDP: policies may switch at any time (late),
+    and Schulz 2011) and its value x is evolved exactly by uniformisation (about q h products;
+    the Poisson tail is dropped on the safe side). x is achieved by the returned policy. The
+    distance to the optimum is bounded *per state* by a vector B: by the comparison principle
+    for Miller's equation, e = v* - x (max; x - v* for min) obeys e' <= g + max_a Q_a e with
+    g the most any other action could gain over pi, so B carries forward under the adversarial
+    propagation (``_propagate``) plus the local loss of the interval (``_local_loss``), which
+    is exactly zero where no other action can overtake pi.
+
+    ``focus=None``: intervals are accepted while B <= epsilon * elapsed / t at every undecided
+    state. ``focus=s``: only B(s) <= epsilon is required (the value a query reports). Losses
+    far from where the process from s goes then barely matter, so a first pass with coarse
+    fixed steps gives a policy, its occupation measure from s weights the losses of the
+    second pass, and B(s) - computed exactly as above, not predicted - is checked at the end;
+    if it exceeds epsilon the pass is repeated with the new occupation and a smaller budget,
+    and as a last resort the all-states pass is run. Other states keep their own (looser)
+    brackets in lower/upper. Works for any CTMDP: policies may switch at any time (late),
     Miller's semantics, equal to the seed's late policies on locally uniform models.
     """
     goal, undecided = _masks(model, safe, goal)
     ch = _Choices(model, undecided, maximise)
     sign = 1.0 if maximise else -1.0
-    w = goal.astype(np.float64)
-    breaks: list[float] = [0.0]
-    decisions: list[np.ndarray] = []
-    steps = 0
-    gap = 0.0
-    if ch.und.size and t > 0:
+    if not (ch.und.size and t > 0):
+        res = _Sweep(
+            x=goal.astype(np.float64),
+            bound=np.zeros(model.n_states),
+            breaks=[0.0],
+            best=[],
+            steps=0,
+        )
+    else:
         gen = _Generator(ch, model.n_states)
-        q = gen.q
-        tau = 0.0
-        h = min(t, 1.0 / q)
-        h_min = t * 1e-9
-        qw = gen.all_pairs(w)
-        best, sel, n = _choose(gen, qw, w, sign)
-        steps += 1 + n
-        while tau < t * (1 - 1e-12):
-            h = min(h, t - tau)
-            budget = epsilon * (tau + h) / t - gap
-            loss, n = _loss_bound(gen, qw, w, best, sel, h, sign)
-            steps += n
-            delta = 1e-3 * epsilon * h / t
-            if loss + delta <= budget or h <= h_min:
-                nxt, tail, n = _evolve(gen, sel, w, h, delta)
-                steps += n
-                if not maximise:
-                    nxt[ch.und] += tail  # the policy's value is an upper bound for min
-                tau += h
-                gap += loss + tail
-                w = nxt
-                breaks.append(tau)
-                decisions.append(_global(model, ch, best))
-                h = 2.0 * h if loss <= 0.25 * budget else h
-                qw = gen.all_pairs(w)
-                best, sel, n = _choose(gen, qw, w, sign)
-                steps += 1 + n
-            else:
-                # the loss grows at least quadratically in h near a switch
-                ratio = budget / loss if loss > 0 else 0.25
-                h *= min(0.5, max(0.1, 0.9 * math.sqrt(max(ratio, 0.0))))
-    achieved = w
-    other = np.clip(achieved + sign * gap * undecided, 0.0, 1.0)
-    lower, upper = (achieved, other) if maximise else (other, achieved)
-    bp, dec = _compress(breaks, decisions, model.n_states)
+        res = None
+        if focus is not None and undecided[focus]:
+            steps = 0
+            guide = _rough(model, ch, gen, goal, t, sign)
+            steps += guide.steps
+            scale = 0.5
+            for _ in range(3):
+                table = _occupation(model, gen, guide.breaks, guide.best, focus)
+                steps += sum(1 for _ in guide.best) * 4
+                run = _sweep(
+                    model,
+                    ch,
+                    gen,
+                    goal,
+                    t,
+                    epsilon=epsilon * scale,
+                    maximise=maximise,
+                    weight=_lookup(guide.breaks, table),
+                )
+                steps += run.steps
+                if run.bound[focus] <= epsilon:
+                    run.steps = steps
+                    res = run
+                    break
+                guide, scale = run, scale * 0.25
+        if res is None:
+            res = _sweep(model, ch, gen, goal, t, epsilon=epsilon, maximise=maximise)
+    x, bound = res.x, res.bound
+    if focus is None:
+        gap = float(bound[ch.und].max()) if ch.und.size else 0.0
+    else:
+        gap = float(bound[focus])
+    other = np.clip(x + sign * bound, 0.0, 1.0)
+    lower, upper = (x, other) if maximise else (other, x)
+    decisions = [_global(model, ch, b) for b in res.best]
+    bp, dec = _compress(res.breaks, decisions, model.n_states)
     return BoundedResult(
         values=0.5 * (lower + upper),
         lower=lower,
@@ -406,9 +645,25 @@ def until_uniformised(
         breakpoints=bp,
         decisions=dec,
         error_bound=0.5 * gap,
-        steps=steps,
+        steps=res.steps,
         method="unif",
     )
+
+
+def _rough(model: CTMDP, ch: _Choices, gen: _Generator, goal: np.ndarray, t: float, sign: float):
+    """A guide policy: the derivative greedy on fixed steps of q h = 1, no bounds (cheap)."""
+    k = max(1, math.ceil(gen.q * t))
+    h = t / k
+    x = goal.astype(np.float64)
+    out = _Sweep(x=x, bound=np.zeros(model.n_states), breaks=[0.0], best=[], steps=0)
+    for i in range(k):
+        best, sel, n = _choose(gen, gen.all_pairs(x), x, sign)
+        x, _, n2 = _evolve(gen, sel, x, h, 1e-12)
+        out.steps += 1 + n + n2
+        out.breaks.append((i + 1) * h)
+        out.best.append(best)
+    out.x = x
+    return out
 
 
 def until_bounded(
@@ -420,14 +675,21 @@ def until_bounded(
     epsilon: float,
     maximise: bool,
     method: str = "unif",
+    focus: int | None = None,
 ) -> BoundedResult:
-    """Dispatch U<=t to 'unif' (default, fast, any CTMDP) or 'discretise' (the seed's)."""
+    """Dispatch U<=t to 'unif' (default, fast, any CTMDP) or 'discretise' (the seed's).
+
+    ``focus``: the state whose value must be within epsilon (None: every state). The seed's
+    discretisation bounds every state at once and ignores it.
+    """
     if not (epsilon > 0 and math.isfinite(epsilon)):
         raise CTMDPError(f"epsilon must be a positive number, got {epsilon!r}")
     if not t >= 0:
         raise CTMDPError(f"time bound must be non-negative, got {t!r}")
     if method == "unif":
-        return until_uniformised(model, safe, goal, t, epsilon=epsilon, maximise=maximise)
+        return until_uniformised(
+            model, safe, goal, t, epsilon=epsilon, maximise=maximise, focus=focus
+        )
     if method == "discretise":
         return until_discretised(model, safe, goal, t, epsilon=epsilon, maximise=maximise)
     raise CTMDPError(f"unknown method {method!r} for U<=t; expected 'unif' or 'discretise'")
