@@ -8,6 +8,7 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
+from agents.planning import ctmdp_longrun as longrun
 from agents.planning.ctmdp import CTMDP
 from agents.planning.ctmdp_longrun import (
     LP_MAX_PAIRS,
@@ -164,3 +165,49 @@ def test_dice_five_doors_iterated_gain_is_the_exact_gain_of_its_policy():
     b[0] = 1.0
     pi = sla.spsolve(a.tocsc(), b)
     assert pi @ target == pytest.approx(fast.values[m.initial], abs=2 * fast.error_bound + 1e-12)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_policy_checks_inside_the_iteration_keep_values(seed, monkeypatch):
+    # check the greedy policy's closed classes from the first steps on: the exact class
+    # gains, the steering into the class and the restart from the policy's bias must not
+    # change the values, and the returned policy must still achieve them
+    monkeypatch.setattr(longrun, "CLASS_FIRST_CHECK", 1)
+    m = _clustered_model(np.random.default_rng(700 + seed), 24)
+    target = m.label("a")
+    for maximise in (True, False):
+        old = long_run_average(m, target, maximise=maximise, method="lp")
+        fast = long_run_average(m, target, maximise=maximise, method="iterate")
+        assert fast.values == pytest.approx(old.values, abs=1e-8)
+        assert _exact_fraction(m, fast.choice, target) == pytest.approx(fast.values, abs=1e-8)
+
+
+def _slippery_grid(side, rng):
+    """Moves N/E/S/W succeed with 0.8 and slip to each other direction with 0.2 / 3; walls
+    bounce back; exit rates U[2, 6]; 10% of the cells are labelled bad."""
+    n = side * side
+    moves = {"N": (-1, 0), "E": (0, 1), "S": (1, 0), "W": (0, -1)}
+    e = rng.uniform(2.0, 6.0, n)
+    trans = []
+    for s in range(n):
+        r, c = divmod(s, side)
+        for a in moves:
+            for b, (dr, dc) in moves.items():
+                dst = min(max(r + dr, 0), side - 1) * side + min(max(c + dc, 0), side - 1)
+                trans.append((s, a, dst, float(e[s] * (0.8 if a == b else 0.2 / 3))))
+    merged: dict = {}
+    for s, a, d, rate in trans:  # walls make several slips land on the same cell
+        merged[(s, a, d)] = merged.get((s, a, d), 0.0) + rate
+    bad = [s for s in range(n) if rng.random() < 0.1]
+    return _model(n, [(s, a, d, x) for (s, a, d), x in merged.items()], {"bad": bad})
+
+
+def test_slippery_grid_near_ties_converge_through_policy_checks():
+    # Smax of the good cells: the best places differ by ~1e-10, so plain value iteration
+    # needs ~40k steps; the checks of the greedy policy finish it
+    m = _slippery_grid(20, np.random.default_rng(5))
+    good = ~m.label("bad")
+    fast = long_run_average(m, good, maximise=True)
+    old = long_run_average(m, good, maximise=True, method="lp")
+    assert fast.values == pytest.approx(old.values, abs=1e-8)
+    assert _exact_fraction(m, fast.choice, good) == pytest.approx(fast.values, abs=1e-8)
