@@ -188,7 +188,15 @@ def _new_readings(knowledge: Knowledge, readings) -> tuple[Reading, ...]:
     if not readings:
         return ()
     known, free, labels = knowledge.known.item, knowledge.free.item, knowledge.labels.item
-    return tuple(r for r in readings if _is_news(known, free, labels, r))
+    # _is_news written out: this runs on every reading of every tick.
+    new = [
+        r
+        for r in readings
+        if not known(c := r.cell)
+        or free(c) != r.free
+        or (r.free and labels(c) != frozenset(r.labels))
+    ]
+    return tuple(new) if new else ()
 
 
 def _follow(state: RobotState, cell: Cell) -> tuple[Cell, ...] | None:
