@@ -460,6 +460,27 @@ def _carry(
     return carried
 
 
+def _prophet(gen: _Generator, v: np.ndarray, h: float, delta: float, maximise: bool):
+    """A bound on the optimum at h from the bound v at 0 (upper for max, lower for min).
+
+    The action is chosen afresh at every uniformisation jump knowing how many jumps remain
+    in the interval (see ``_propagate``); values lie in [0, 1], so the Poisson tail adds at
+    most its mass for max and is dropped for min.
+    """
+    ch = gen.ch
+    und = ch.und
+    weights, tail = poisson_weights(gen.q * h, delta)
+    u = v.copy()
+    acc = weights[0] * u[und]
+    scaled = gen.gen / gen.q
+    for n in range(1, weights.size):
+        u[und] = ch.opt(u[ch.src] + scaled @ u)
+        acc += weights[n] * u[und]
+    out = v.copy()
+    out[und] = acc + (tail if maximise else 0.0)
+    return out, weights.size - 1
+
+
 def _sweep(
     model: CTMDP,
     ch: _Choices,
@@ -473,14 +494,20 @@ def _sweep(
 ) -> _Sweep:
     """Backwards over remaining time with step control; ``weight(tau)`` (or None) see below.
 
-    Without ``weight`` an interval is accepted while max_s B(s) <= epsilon * elapsed / t.
-    With it, while the interval losses weighted by the occupation measure weight(tau) of the
-    focus state (how likely the controlled process is in each state at remaining time tau)
-    add up to at most that budget - a prediction of B(focus), checked exactly afterwards.
+    Two bounds on the distance e of the policy's value x to the optimum are kept and
+    intersected after every interval: B (``_local_loss`` + ``_carry``: exactly zero where no
+    action can overtake the policy, tight at small epsilon) and the prophet's bound
+    (``_prophet``, which needs no Taylor bound and allows long intervals at loose epsilon).
+    Without ``weight`` an interval is accepted while max_s e(s) <= epsilon * elapsed / t.
+    With it, while the interval's increments weighted by the occupation measure weight(tau)
+    of the focus state (how likely the controlled process is in each state at remaining
+    time tau) add up to at most that budget - a prediction of e(focus), checked exactly
+    afterwards.
     """
     spread = _Spread(gen, model.n_states)
     sign = 1.0 if maximise else -1.0
     q = gen.q
+    und = ch.und
     x = goal.astype(np.float64)
     bound = np.zeros(model.n_states)
     out = _Sweep(x=x, bound=bound, breaks=[0.0], best=[], steps=0)
@@ -496,24 +523,31 @@ def _sweep(
         delta = 1e-3 * epsilon * h / t
         local = _local_loss(spread, gamma, h, q)
         budget = epsilon * (tau + h) / t
-
+        edge = x + sign * bound  # the current bound on the optimum
+        proph, n = _prophet(gen, edge, h, delta, maximise)
+        out.steps += n
         if weight is None:
             new_b = local + _carry(gen, spread, bound, local, at_h, best, h, delta, out)
-            worst = float(new_b[ch.und].max()) + delta
-            inc = worst - prev
         else:
-            inc = float(weight(tau + h) @ local) + delta
+            mu = weight(tau + h)
+            mine, _, n = _evolve(gen, sel, edge, h, delta)
+            out.steps += n
+            inc = min(float(mu @ local), float(mu @ (sign * (proph - mine)))) + delta
             worst = out.predicted + inc
+        nxt, tail, n = _evolve(gen, sel, x, h, delta)
+        out.steps += n
+        if not maximise:
+            nxt[und] += tail  # the policy's value is an upper bound for min
+        if weight is None:
+            combined = np.minimum(new_b + tail, np.maximum(sign * (proph - nxt), 0.0))
+            worst = float(combined[und].max()) + delta
+            inc = worst - prev
         if worst <= budget or h <= h_min:
             if weight is not None:
                 new_b = local + _carry(gen, spread, bound, local, at_h, best, h, delta, out)
+                combined = np.minimum(new_b + tail, np.maximum(sign * (proph - nxt), 0.0))
                 out.predicted = worst
-            nxt, tail, n = _evolve(gen, sel, x, h, delta)
-            out.steps += n
-            if not maximise:
-                nxt[ch.und] += tail  # the policy's value is an upper bound for min
-            new_b[ch.und] += tail
-            x, bound = nxt, new_b
+            x, bound = nxt, combined
             tau += h
             out.breaks.append(tau)
             out.best.append(best)
@@ -651,8 +685,8 @@ def until_uniformised(
 
 
 def _rough(model: CTMDP, ch: _Choices, gen: _Generator, goal: np.ndarray, t: float, sign: float):
-    """A guide policy: the derivative greedy on fixed steps of q h = 1, no bounds (cheap)."""
-    k = max(1, math.ceil(gen.q * t))
+    """A guide policy: the derivative greedy on fixed steps of q h = 4, no bounds (cheap)."""
+    k = max(1, math.ceil(gen.q * t / 4.0))
     h = t / k
     x = goal.astype(np.float64)
     out = _Sweep(x=x, bound=np.zeros(model.n_states), breaks=[0.0], best=[], steps=0)

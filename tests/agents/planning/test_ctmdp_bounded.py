@@ -236,3 +236,42 @@ def test_poisson_weights_are_accurate_with_a_bounded_tail(lam):
     n = np.arange(w.size)
     assert np.allclose(w, poisson.pmf(n, lam), rtol=1e-9, atol=1e-300)
     assert tail <= 1e-12 and abs(1.0 - w.sum() - tail) < 1e-10  # float summation
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_focus_bounds_the_focus_state_and_brackets_every_state(seed):
+    """focus=s: epsilon holds at s (value and the policy's achieved value there); every
+    state's [lower, upper] still contains the optimum (the bound is valid, only looser)."""
+    rng = np.random.default_rng(100 + seed)
+    m = _random_model(rng, 7, uniform=seed % 3 != 0)
+    safe, goal = m.label("safe"), m.label("goal")
+    t = float(rng.uniform(0.5, 4.0))
+    focus = int(rng.integers(0, m.n_states))
+    for maximise in (True, False):
+        exact = _miller(m, safe, goal, t, maximise)
+        eps = 1e-5
+        r = until_bounded(m, safe, goal, t, epsilon=eps, maximise=maximise, focus=focus)
+        assert r.error_bound <= eps / 2
+        assert abs(r.values[focus] - exact[focus]) <= eps
+        assert np.all(r.lower <= exact + 1e-9) and np.all(exact <= r.upper + 1e-9)
+        achieved = _evaluate(m, safe, goal, r)
+        gap = (exact - achieved) if maximise else (achieved - exact)
+        assert np.all(gap >= -1e-8) and gap[focus] <= eps
+
+
+def test_focus_is_cheaper_where_far_states_switch():
+    """Two independent parts: the focus state's part never switches, the other part does
+    (a race whose best action changes with remaining time). With focus the far part's
+    losses do not count, so fewer intervals are needed for the same epsilon."""
+    # part A (states 0-1): 0 -> goal 1 at rate 1, a single action
+    # part B (states 2-5): 2 chooses 'fast' (to 3 = goal at rate 3, else to 4 = dead at 2)
+    # or 'slow' (to 3 at rate 1); the best choice switches with the remaining time.
+    trans = [(0, "go", 1, 1.0), (2, "fast", 3, 3.0), (2, "fast", 4, 2.0), (2, "slow", 3, 1.0)]
+    trans += [(2, "slow", 5, 0.2), (5, "back", 2, 5.0)]
+    trans += [(s, "stay", s, 1.0) for s in (1, 3, 4)]  # absorbing
+    m = _model(6, trans, {"goal": [1, 3], "safe": [0, 1, 2, 3, 5]})
+    safe, goal = m.label("safe"), m.label("goal")
+    every = until_bounded(m, safe, goal, 5.0, epsilon=1e-7, maximise=True)
+    focused = until_bounded(m, safe, goal, 5.0, epsilon=1e-7, maximise=True, focus=0)
+    assert focused.values[0] == pytest.approx(1 - math.exp(-5.0), abs=1e-7)
+    assert focused.steps < every.steps
