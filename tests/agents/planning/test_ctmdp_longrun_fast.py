@@ -8,7 +8,7 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
-from agents.planning import ctmdp_longrun as longrun
+from agents.planning import ctmdp_longrun_iter
 from agents.planning.ctmdp import CTMDP
 from agents.planning.ctmdp_longrun import (
     LP_MAX_PAIRS,
@@ -172,7 +172,7 @@ def test_policy_checks_inside_the_iteration_keep_values(seed, monkeypatch):
     # check the greedy policy's closed classes from the first steps on: the exact class
     # gains, the steering into the class and the restart from the policy's bias must not
     # change the values, and the returned policy must still achieve them
-    monkeypatch.setattr(longrun, "CLASS_FIRST_CHECK", 1)
+    monkeypatch.setattr(ctmdp_longrun_iter, "CLASS_FIRST_CHECK", 1)
     m = _clustered_model(np.random.default_rng(700 + seed), 24)
     target = m.label("a")
     for maximise in (True, False):
