@@ -319,7 +319,7 @@ def _markdown(d: dict) -> str:
             "",
             f"Per tick: the original lockstep took {tick_ms:.1f} ms for the whole swarm; a "
             f"replayed tick costs {1000 * prof['total_s'] / steps:.2f} ms, of which the planner "
-            f"step itself is {step_ms:.2f} ms (agents.mind.step, including the validated "
+            f"step itself is {step_ms:.2f} ms (agents.mind.step, including the "
             "construction of its Cmd, Share and Status). The original run's per-tick cost grows "
             "with the swarm (every robot's obs, cmd, share and status cross the bus and the "
             "recorder); a robot's replay grows only with the robots it hears (each heard Share "
@@ -330,8 +330,8 @@ def _markdown(d: dict) -> str:
             f"Bound: the planner set-up and steps alone take {prof[_SETUP] + prof[_STEPS]:.3f} s "
             f"here, so even a replay that cost nothing else would be at most "
             f"{first['original_wall_s'] / (prof[_SETUP] + prof[_STEPS]):.0f}x faster than this "
-            f"{first['robots']}-robot run; the planner step (agents/mind.py, and the validated "
-            "construction of its messages in wire/messages.py) is outside the replay.",
+            f"{first['robots']}-robot run; the planner (agents/mind.py, its set-up mostly the "
+            "task's translation in agents/logic/translate.py) is outside the replay.",
         ]
     lines.append("")
     return "\n".join(lines)
