@@ -2,9 +2,11 @@
 
 Run: .venv/bin/python -m benchmarks.bench_ctmdp [--full] [--storm-cap SECONDS]
 Default: the 10x10 grid at t = 2 and 10, the 20x20 grid at t = 10 (about 2 minutes);
---full adds the 100x100 grid at t = 60. Storm runs in a child process, killed at the cap
-and recorded as a timeout, at its default precision (1e-6 relative; stormpy 2.0 does not
-expose the time-bounded precision), so one Storm run serves both epsilon rows.
+--full adds the 100x100 (10k states) and 316x316 (100k states) grids at t = 60 (Storm is run
+up to 10k states). Values are bounded at the initial state, as `tlswarm csl` does.
+Storm runs in a child process, killed at the cap and recorded as a timeout, at its default
+precision (1e-6 relative; stormpy 2.0 does not expose the time-bounded precision), so one
+Storm run serves both epsilon rows.
 Writes benchmarks/out/bench_ctmdp.json and benchmarks/results/bench_ctmdp.md.
 """
 
@@ -109,6 +111,9 @@ def ours(model: CTMDP, t: float, eps: float, method: str) -> dict:
         epsilon=eps,
         maximise=True,
         method=method,
+        # what `tlswarm csl` does for a query: epsilon at the initial state (the seed's
+        # discretisation bounds every state anyway)
+        focus=model.initial,
     )
     return {
         "seconds": time.perf_counter() - t0,
@@ -181,11 +186,13 @@ def write_outputs(rows: list[dict], cap: float) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--full", action="store_true", help="add the 100x100 grid at t = 60")
+    ap.add_argument(
+        "--full", action="store_true", help="add the 100x100 and 316x316 grids at t = 60"
+    )
     ap.add_argument("--storm-cap", type=float, default=60.0, help="seconds before Storm is cut")
     ap.add_argument("--max-steps", type=int, default=300_000, help="discretisation step cap")
     args = ap.parse_args(argv)
-    cases = [(10, 2.0), (10, 10.0), (20, 10.0)] + ([(100, 60.0)] if args.full else [])
+    cases = [(10, 2.0), (10, 10.0), (20, 10.0)] + ([(100, 60.0), (316, 60.0)] if args.full else [])
     rows = []
     for side, t in cases:
         model = grid_ctmdp(side, np.random.default_rng(side))

@@ -129,7 +129,12 @@ def main(argv: list[str] | None = None) -> int:
         row(dice.REDUCED_DOORS, n, s, args.runs, i, world_runs(n))
         for i, (n, s) in enumerate(zip(names, specs, strict=True))
     ]
-    rows.append(row(dice.DOOR_NAMES, "3.1", specs[0], args.runs, 10, world_runs("3.1")))
+    # The full model (all 8 doors switching) for every spec: the long-run path iterates
+    # with proven bounds where the LPs' factorisations fill in (docs/ctmdp.md).
+    rows += [
+        row(dice.DOOR_NAMES, n, s, args.runs, 10 + i, world_runs(n))
+        for i, (n, s) in enumerate(zip(names, specs, strict=True))
+    ]
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(rows, indent=1) + "\n", encoding="utf-8")
     lines = [
@@ -141,8 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         f"Monte-Carlo: {args.runs} seeded runs of the CTMDP under the synthesised policy; 95% "
         "normal interval. Long-run specs (3.2, 3.3): time fraction over [20, 40] min per run. "
         f"Reduced model: doors {', '.join(dice.REDUCED_DOORS)} switch, the others stay open "
-        "(27 x 16 states); full model: all 8 doors (27 x 256 states), run for the U<=t spec "
-        "only (the long-run LPs are too slow there, see docs/dice.md).",
+        "(27 x 16 states); full model: all 8 doors (27 x 256 states).",
         "",
         "Pymunk world: seeded runs of sim/world.py with the doors of the model (exact "
         "exponential door chains, one-way door walls) and the DICE robot's mind "
