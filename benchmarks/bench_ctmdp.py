@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
+from agents.planning import dice
 from agents.planning.ctmdp import CTMDP, markov_automaton_drn
 from agents.planning.ctmdp_bounded import discretisation_steps, until_bounded
 
@@ -66,6 +67,49 @@ def grid_ctmdp(side: int, rng: np.random.Generator, *, avoid: float = 0.1) -> CT
         pair_state=np.repeat(np.arange(n), len(names)),
         pair_action=np.tile(np.arange(len(names)), n),
         rates=rates,
+    )
+
+
+def locally_uniform(model: CTMDP) -> CTMDP:
+    """Self-loops raise every action of a state to the state's largest exit rate.
+
+    The generators Q_a are unchanged, so our (Miller's) optimum is too, and Storm's *late*
+    Markov-automaton encoding, which needs local uniformity, then applies (local
+    uniformisation preserves late optima: Neuhäußer, Stoelinga and Katoen 2009). DICE's exit
+    rates differ between actions (doors, drift), so this is how Storm gets DICE."""
+    top = np.zeros(model.n_states)
+    np.maximum.at(top, model.pair_state, model.exit_rates)
+    extra = top[model.pair_state] - model.exit_rates
+    loops = sp.csr_matrix(
+        (extra, (np.arange(model.n_pairs), model.pair_state)), shape=model.rates.shape
+    )
+    return CTMDP(
+        n_states=model.n_states,
+        initial=model.initial,
+        labels=model.labels,
+        actions=model.actions,
+        pair_state=model.pair_state,
+        pair_action=model.pair_action,
+        rates=sp.csr_matrix(model.rates + loops),
+    )
+
+
+def dice_case(doors: tuple[str, ...]) -> CTMDP:
+    """DICE with Spec 3.1's until: safe = S or R regions, goal = DA or DB."""
+    m = dice.build_dice(doors)
+    labels = dict(m.labels)
+    labels["safe"] = m.label("S") | m.label("R")
+    labels["goal"] = m.label("DA") | m.label("DB")
+    return locally_uniform(
+        CTMDP(
+            n_states=m.n_states,
+            initial=m.initial,
+            labels=labels,
+            actions=m.actions,
+            pair_state=m.pair_state,
+            pair_action=m.pair_action,
+            rates=m.rates,
+        )
     )
 
 
@@ -159,9 +203,13 @@ def write_outputs(rows: list[dict], cap: float) -> None:
         "= stormpy 2.0 on the Markov-automaton encoding (its default precision, one run per "
         "grid, cut at the cap). Ratios: Storm seconds / unif seconds, discretise / unif.",
         "",
-        "| states | t | epsilon | unif s | unif value | bound | discretise s | Storm s | "
+        "DICE: Spec 3.1's until (`(S | R) U<=3 (DA | DB)`, minutes) on the reduced (432 states) "
+        "and full (6912 states) models, made locally uniform by self-loops for Storm's late "
+        "encoding (the generators, hence our values, are unchanged).",
+        "",
+        "| model | states | t | epsilon | unif s | unif value | bound | discretise s | Storm s | "
         "Storm value | Storm / unif | discretise / unif |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         u, d, s = r["unif"], r["discretise"], r["storm"]
@@ -174,8 +222,8 @@ def write_outputs(rows: list[dict], cap: float) -> None:
         )
         dr = f"{d['seconds'] / u['seconds']:.1f}x" if d["seconds"] else "-"
         lines.append(
-            f"| {r['states']} | {r['t']:g} | {r['epsilon']:g} | {fmt(u['seconds'])} | "
-            f"{u['value']:.7f} | {u['error_bound']:.2g} | {ds} | {ss} | "
+            f"| {r['model']} | {r['states']} | {r['t']:g} | {r['epsilon']:g} | "
+            f"{fmt(u['seconds'])} | {u['value']:.7f} | {u['error_bound']:.2g} | {ds} | {ss} | "
             f"{fmt(s.get('value'), 7)} | {ratio} | {dr} |"
         )
     lines += ["", f"Machine: {platform.node()} (the shared 2-core box), Python {meta['python']}."]
@@ -193,14 +241,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-steps", type=int, default=300_000, help="discretisation step cap")
     args = ap.parse_args(argv)
     cases = [(10, 2.0), (10, 10.0), (20, 10.0)] + ([(100, 60.0), (316, 60.0)] if args.full else [])
+    models = [
+        (f"grid {side}x{side}", t, lambda side=side: grid_ctmdp(side, np.random.default_rng(side)))
+        for side, t in cases
+    ]
+    models += [
+        ("DICE reduced", 3.0, lambda: dice_case(dice.REDUCED_DOORS)),
+        ("DICE full", 3.0, lambda: dice_case(dice.DOOR_NAMES)),
+    ]
     rows = []
-    for side, t in cases:
-        model = grid_ctmdp(side, np.random.default_rng(side))
-        st = storm(model, t, args.storm_cap) if side * side <= 10_000 else {"status": "not run"}
+    for name, t, build in models:
+        model = build()
+        small = model.n_states <= 10_000
+        st = storm(model, t, args.storm_cap) if small else {"status": "not run"}
         for eps in (1e-3, 1e-6):
             u = ours(model, t, eps, "unif")
             d = discretise(model, t, eps, args.max_steps)
             row = {
+                "model": name,
                 "states": model.n_states,
                 "t": t,
                 "epsilon": eps,

@@ -36,6 +36,16 @@ class BoundedResult:
     method: str
 
 
+def _rows(g: np.ndarray, op) -> np.ndarray:
+    """Row-wise max/min of a (states x actions) table, column by column: numpy's reduction
+    along a short axis is ~30x slower than a few elementwise passes, and it is the inner loop
+    of every uniformisation step."""
+    out = g[:, 0].copy()
+    for j in range(1, g.shape[1]):
+        op(out, g[:, j], out=out)
+    return out
+
+
 class _Choices:
     """The undecided states' pairs as a sparse operator plus vectorised per-state max/min."""
 
@@ -66,13 +76,12 @@ class _Choices:
         return np.append(q, self.fill)[self.table]
 
     def opt(self, q: np.ndarray) -> np.ndarray:
-        g = self.grid(q)
-        return g.max(axis=1) if self.maximise else g.min(axis=1)
+        return _rows(self.grid(q), np.maximum if self.maximise else np.minimum)
 
     def opt_max(self, q: np.ndarray) -> np.ndarray:
         """Per-state maximum whatever the objective (error bounds propagate adversarially)."""
         g = q.reshape(self.und.size, -1) if self.dense else np.append(q, -np.inf)[self.table]
-        return g.max(axis=1)
+        return _rows(g, np.maximum)
 
     def argopt(self, q: np.ndarray) -> np.ndarray:
         """Local pair index of the best action per undecided state (first on ties)."""
@@ -236,6 +245,7 @@ class _Generator:
         m = ch.pairs.size
         diag = sp.csr_matrix((-ch.exit, (np.arange(m), ch.src)), shape=(m, n_states))
         self.gen = sp.csr_matrix(ch.rates + diag)
+        self.scaled = sp.csr_matrix(self.gen / self.q)  # the uniformised jump part, P_a - I
         row = np.empty(m, dtype=np.int64)
         valid = ch.table < m
         row[ch.table[valid]] = np.nonzero(valid)[0]
@@ -327,14 +337,21 @@ class _Spread:
         )
         adj = sp.csr_matrix(adj)
         adj.sum_duplicates()
-        self.indices = adj.indices
-        self.starts = adj.indptr[:-1]
+        # A padded (undecided x max degree) table of successors; pads point at an extra
+        # zero entry (m >= 0), so N is a gather and a few column maxima.
+        count = np.diff(adj.indptr)
+        width = int(count.max()) if count.size else 1
+        table = np.full((ch.und.size, width), n_states, dtype=np.int64)
+        rows_of = np.repeat(np.arange(ch.und.size), count)
+        slot = np.arange(adj.indices.size) - adj.indptr[:-1][rows_of]
+        table[rows_of, slot] = adj.indices
+        self.table = table
         self.und = ch.und
         self.n = n_states
 
     def __call__(self, m: np.ndarray) -> np.ndarray:
         out = np.zeros(self.n)
-        out[self.und] = np.maximum.reduceat(m[self.indices], self.starts)
+        out[self.und] = _rows(np.append(m, 0.0)[self.table], np.maximum)
         return out
 
 
@@ -408,7 +425,7 @@ def _propagate(
     weights, tail = poisson_weights(gen.q * h, delta)
     u = b.copy()
     acc = weights[0] * u[und]
-    scaled = gen.gen / gen.q
+    scaled = gen.scaled
     block = np.where(allowed, 0.0, -np.inf)
     for n in range(1, weights.size):
         u[und] = ch.opt_max(u[ch.src] + scaled @ u + block)
@@ -472,7 +489,7 @@ def _prophet(gen: _Generator, v: np.ndarray, h: float, delta: float, maximise: b
     weights, tail = poisson_weights(gen.q * h, delta)
     u = v.copy()
     acc = weights[0] * u[und]
-    scaled = gen.gen / gen.q
+    scaled = gen.scaled
     for n in range(1, weights.size):
         u[und] = ch.opt(u[ch.src] + scaled @ u)
         acc += weights[n] * u[und]
