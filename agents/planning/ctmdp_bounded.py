@@ -228,6 +228,9 @@ def poisson_weights(lam: float, delta: float) -> tuple[np.ndarray, float]:
     return poisson.pmf(np.arange(r + 1), lam), float(poisson.sf(r, lam))
 
 
+# Models with at most this many (pairs x states) entries use dense products.
+DENSE_LIMIT = 200_000
+
 # Order of the Taylor bound on the policy's loss within one interval.
 TAYLOR_ORDER = 3
 
@@ -235,8 +238,9 @@ TAYLOR_ORDER = 3
 class _Generator:
     """Q_a z for all undecided pairs, and Q_pi z for one choice per undecided state.
 
-    One sparse matrix holds the generator rows R(s, a, .) - E(s, a) [s = .] of every pair, so
-    each product is a single sparse matrix-vector multiply.
+    One matrix holds the generator rows R(s, a, .) - E(s, a) [s = .] of every pair, so each
+    product is a single matrix-vector multiply. Small models keep it dense: scipy's sparse
+    product costs ~15 us of dispatch, more than the arithmetic below DENSE_LIMIT entries.
     """
 
     def __init__(self, ch: _Choices, n_states: int):
@@ -244,8 +248,12 @@ class _Generator:
         self.q = float(ch.exit.max())
         m = ch.pairs.size
         diag = sp.csr_matrix((-ch.exit, (np.arange(m), ch.src)), shape=(m, n_states))
-        self.gen = sp.csr_matrix(ch.rates + diag)
-        self.scaled = sp.csr_matrix(self.gen / self.q)  # the uniformised jump part, P_a - I
+        gen = sp.csr_matrix(ch.rates + diag)
+        scaled = sp.csr_matrix(gen / self.q)  # the uniformised jump part, P_a - I
+        if m * n_states <= DENSE_LIMIT:
+            self.gen, self.scaled = gen.toarray(), scaled.toarray()
+        else:
+            self.gen, self.scaled = gen, scaled
         row = np.empty(m, dtype=np.int64)
         valid = ch.table < m
         row[ch.table[valid]] = np.nonzero(valid)[0]
@@ -254,7 +262,7 @@ class _Generator:
     def all_pairs(self, z: np.ndarray) -> np.ndarray:
         return self.gen @ z
 
-    def select(self, best: np.ndarray) -> sp.csr_matrix:
+    def select(self, best: np.ndarray):
         return self.gen[best]
 
 
@@ -529,6 +537,7 @@ def _sweep(
     bound = np.zeros(model.n_states)
     out = _Sweep(x=x, bound=bound, breaks=[0.0], best=[], steps=0)
     tau, prev = 0.0, 0.0
+    skip, idle = 0, 0
     h = min(t, 1.0 / q)
     h_min = t * 1e-9
     while tau < t * (1 - 1e-12):
@@ -541,28 +550,49 @@ def _sweep(
         local = _local_loss(spread, gamma, h, q)
         budget = epsilon * (tau + h) / t
         edge = x + sign * bound  # the current bound on the optimum
-        proph, n = _prophet(gen, edge, h, delta, maximise)
-        out.steps += n
+        # The prophet's chain costs as much as the rest; in the weighted mode it is skipped
+        # for a while after it has not been the tighter bound several times running.
+        use_p = weight is None or skip == 0
+        if use_p:
+            proph, n = _prophet(gen, edge, h, delta, maximise)
+            out.steps += n
+        else:
+            skip -= 1
         if weight is None:
             new_b = local + _carry(gen, spread, bound, local, at_h, best, h, delta, out)
+            nxt, tail, n = _evolve(gen, sel, x, h, delta)
+            out.steps += n
         else:
             mu = weight(tau + h)
-            mine, _, n = _evolve(gen, sel, edge, h, delta)
+            inc = float(mu @ local)
+            if use_p:
+                # the policy's evolution of x and of the bound together (one matrix product)
+                both, tail, n = _evolve(gen, sel, np.column_stack((x, edge)), h, delta)
+                nxt, mine = both[:, 0].copy(), both[:, 1]
+                inc_p = float(mu @ (sign * (proph - mine)))
+                idle = idle + 1 if inc_p >= inc else 0
+                if idle >= 4:
+                    skip, idle = 16, 0
+                inc = min(inc, inc_p)
+            else:
+                nxt, tail, n = _evolve(gen, sel, x, h, delta)
             out.steps += n
-            inc = min(float(mu @ local), float(mu @ (sign * (proph - mine)))) + delta
+            inc += delta
             worst = out.predicted + inc
-        nxt, tail, n = _evolve(gen, sel, x, h, delta)
-        out.steps += n
         if not maximise:
             nxt[und] += tail  # the policy's value is an upper bound for min
         if weight is None:
-            combined = np.minimum(new_b + tail, np.maximum(sign * (proph - nxt), 0.0))
+            new_b[und] += tail
+            combined = np.minimum(new_b, np.maximum(sign * (proph - nxt), 0.0))
             worst = float(combined[und].max()) + delta
             inc = worst - prev
         if worst <= budget or h <= h_min:
             if weight is not None:
                 new_b = local + _carry(gen, spread, bound, local, at_h, best, h, delta, out)
-                combined = np.minimum(new_b + tail, np.maximum(sign * (proph - nxt), 0.0))
+                new_b[und] += tail  # decided states stay exact
+                combined = new_b
+                if use_p:
+                    combined = np.minimum(combined, np.maximum(sign * (proph - nxt), 0.0))
                 out.predicted = worst
             x, bound = nxt, combined
             tau += h
@@ -572,7 +602,10 @@ def _sweep(
                 h *= 2.0
             prev = worst
         else:
-            h *= 0.5
+            # the loss grows at least quadratically in h near a switch
+            room = budget - (out.predicted if weight is not None else prev)
+            ratio = room / inc if inc > 0 and room > 0 else 0.0
+            h *= min(0.5, max(0.1, 0.9 * math.sqrt(ratio)))
     out.x, out.bound = x, bound
     return out
 
