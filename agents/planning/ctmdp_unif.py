@@ -1,0 +1,289 @@
+"""U<=t by uniformisation over adaptive intervals, with a proven per-state error bound."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from agents.planning.ctmdp import CTMDP
+from agents.planning.ctmdp_choices import (
+    BoundedResult,
+    Choices,
+    compress,
+    decisions_of,
+    poisson_weights,
+    split_masks,
+)
+from agents.planning.ctmdp_unif_bounds import (
+    Generator,
+    Spread,
+    carry,
+    choose,
+    evolve,
+    local_loss,
+    loss_rates,
+    prophet,
+)
+
+
+@dataclass(eq=False)
+class _Sweep:
+    """One backward pass: the policy's value x, the per-state bound B and the decisions."""
+
+    x: np.ndarray
+    bound: np.ndarray
+    breaks: list[float]
+    best: list[np.ndarray]
+    steps: int
+    predicted: float = 0.0
+
+
+def _sweep(
+    model: CTMDP,
+    ch: Choices,
+    gen: Generator,
+    goal: np.ndarray,
+    t: float,
+    *,
+    epsilon: float,
+    maximise: bool,
+    weight=None,
+) -> _Sweep:
+    """Backwards over remaining time with step control; ``weight(tau)`` (or None) see below.
+
+    Two bounds on the distance e of the policy's value x to the optimum are kept and
+    intersected after every interval: B (``local_loss`` + ``carry``: exactly zero where no
+    action can overtake the policy, tight at small epsilon) and the prophet's bound
+    (``prophet``, which needs no Taylor bound and allows long intervals at loose epsilon).
+    Without ``weight`` an interval is accepted while max_s e(s) <= epsilon * elapsed / t.
+    With it, while the interval's increments weighted by the occupation measure weight(tau)
+    of the focus state (how likely the controlled process is in each state at remaining
+    time tau) add up to at most that budget - a prediction of e(focus), checked exactly
+    afterwards.
+    """
+    spread = Spread(gen, model.n_states)
+    sign = 1.0 if maximise else -1.0
+    q = gen.q
+    und = ch.und
+    x = goal.astype(np.float64)
+    bound = np.zeros(model.n_states)
+    out = _Sweep(x=x, bound=bound, breaks=[0.0], best=[], steps=0)
+    tau, prev = 0.0, 0.0
+    skip, idle = 0, 0
+    h = min(t, 1.0 / q)
+    h_min = t * 1e-9
+    while tau < t * (1 - 1e-12):
+        h = min(h, t - tau)
+        qw = gen.all_pairs(x)
+        best, sel, n = choose(gen, qw, x, sign)
+        gamma, at_h, n2 = loss_rates(gen, qw, x, best, sel, h, sign)
+        out.steps += 1 + n + n2
+        delta = 1e-3 * epsilon * h / t
+        local = local_loss(spread, gamma, h, q)
+        budget = epsilon * (tau + h) / t
+        edge = x + sign * bound  # the current bound on the optimum
+        # The prophet's chain costs as much as the rest; in the weighted mode it is skipped
+        # for a while after it has not been the tighter bound several times running.
+        use_p = weight is None or skip == 0
+        if use_p:
+            proph, n = prophet(gen, edge, h, delta, maximise)
+            out.steps += n
+        else:
+            skip -= 1
+        if weight is None:
+            carried, n = carry(gen, spread, bound, local, at_h, best, h, delta)
+            new_b = local + carried
+            out.steps += n
+            nxt, tail, n = evolve(gen, sel, x, h, delta)
+            out.steps += n
+        else:
+            mu = weight(tau + h)
+            inc = float(mu @ local)
+            if use_p:
+                # the policy's evolution of x and of the bound together (one matrix product)
+                both, tail, n = evolve(gen, sel, np.column_stack((x, edge)), h, delta)
+                nxt, mine = both[:, 0].copy(), both[:, 1]
+                inc_p = float(mu @ (sign * (proph - mine)))
+                idle = idle + 1 if inc_p >= inc else 0
+                if idle >= 4:
+                    skip, idle = 16, 0
+                inc = min(inc, inc_p)
+            else:
+                nxt, tail, n = evolve(gen, sel, x, h, delta)
+            out.steps += n
+            inc += delta
+            worst = out.predicted + inc
+        if not maximise:
+            nxt[und] += tail  # the policy's value is an upper bound for min
+        if weight is None:
+            new_b[und] += tail
+            combined = np.minimum(new_b, np.maximum(sign * (proph - nxt), 0.0))
+            worst = float(combined[und].max()) + delta
+            inc = worst - prev
+        if worst <= budget or h <= h_min:
+            if weight is not None:
+                carried, n = carry(gen, spread, bound, local, at_h, best, h, delta)
+                new_b = local + carried
+                out.steps += n
+                new_b[und] += tail  # decided states stay exact
+                combined = new_b
+                if use_p:
+                    combined = np.minimum(combined, np.maximum(sign * (proph - nxt), 0.0))
+                out.predicted = worst
+            x, bound = nxt, combined
+            tau += h
+            out.breaks.append(tau)
+            out.best.append(best)
+            if inc <= 0.25 * epsilon * h / t:  # this interval used under a quarter of its slice
+                h *= 2.0
+            prev = worst
+        else:
+            # the loss grows at least quadratically in h near a switch
+            room = budget - (out.predicted if weight is not None else prev)
+            ratio = room / inc if inc > 0 and room > 0 else 0.0
+            h *= min(0.5, max(0.1, 0.9 * math.sqrt(ratio)))
+    out.x, out.bound = x, bound
+    return out
+
+
+def _occupation(
+    model: CTMDP, gen: Generator, breaks: list[float], best: list[np.ndarray], start: int
+) -> list[np.ndarray]:
+    """The distribution of the process from ``start`` under a piecewise policy, at each
+    breakpoint of remaining time (forward in time: from remaining t down to 0)."""
+    und = gen.ch.und
+    mu = np.zeros(model.n_states)
+    mu[start] = 1.0
+    out = [mu] * len(breaks)
+    for k in range(len(best) - 1, -1, -1):
+        w, _ = poisson_weights(gen.q * (breaks[k + 1] - breaks[k]), 1e-12)
+        step = sp.csr_matrix(gen.select(best[k]).T / gen.q)
+        y = mu.copy()
+        acc = w[0] * y
+        for j in range(1, w.size):
+            y = y + step @ y[und]
+            acc += w[j] * y
+        mu = acc
+        out[k] = mu
+    return out
+
+
+def _lookup(breaks: list[float], table: list[np.ndarray]):
+    b = np.asarray(breaks)
+
+    def weight(tau: float) -> np.ndarray:
+        return table[min(int(np.searchsorted(b, tau - 1e-12 * b[-1])), len(table) - 1)]
+
+    return weight
+
+
+def until_uniformised(
+    model: CTMDP,
+    safe: np.ndarray,
+    goal: np.ndarray,
+    t: float,
+    *,
+    epsilon: float,
+    maximise: bool,
+    focus: int | None = None,
+) -> BoundedResult:
+    """P_opt[safe U<=t goal] with a proven error bound, by uniformisation over adaptive intervals.
+
+    Backwards over remaining time. On each interval the policy pi is fixed (the derivative
+    greedy, ties broken lexicographically - Miller's optimal switching rule, as in Buchholz
+    and Schulz 2011) and its value x is evolved exactly by uniformisation (about q h products;
+    the Poisson tail is dropped on the safe side). x is achieved by the returned policy. The
+    distance to the optimum is bounded *per state* by a vector B: by the comparison principle
+    for Miller's equation, e = v* - x (max; x - v* for min) obeys e' <= g + max_a Q_a e with
+    g the most any other action could gain over pi, so B carries forward under the adversarial
+    propagation (``propagate``) plus the local loss of the interval (``local_loss``), which
+    is exactly zero where no other action can overtake pi.
+
+    ``focus=None``: intervals are accepted while B <= epsilon * elapsed / t at every undecided
+    state. ``focus=s``: only B(s) <= epsilon is required (the value a query reports). Losses
+    far from where the process from s goes then barely matter, so a first pass with coarse
+    fixed steps gives a policy, its occupation measure from s weights the losses of the
+    second pass, and B(s) - computed exactly as above, not predicted - is checked at the end;
+    if it exceeds epsilon the pass is repeated with the new occupation and a smaller budget,
+    and as a last resort the all-states pass is run. Other states keep their own (looser)
+    brackets in lower/upper. Works for any CTMDP: policies may switch at any time (late),
+    Miller's semantics, equal to the seed's late policies on locally uniform models.
+    """
+    goal, undecided = split_masks(model, safe, goal)
+    ch = Choices(model, undecided, maximise)
+    sign = 1.0 if maximise else -1.0
+    if not (ch.und.size and t > 0):
+        res = _Sweep(
+            x=goal.astype(np.float64),
+            bound=np.zeros(model.n_states),
+            breaks=[0.0],
+            best=[],
+            steps=0,
+        )
+    else:
+        gen = Generator(ch, model.n_states)
+        res = None
+        if focus is not None and undecided[focus]:
+            steps = 0
+            guide = _rough(model, ch, gen, goal, t, sign)
+            steps += guide.steps
+            scale = 0.5
+            for _ in range(3):
+                table = _occupation(model, gen, guide.breaks, guide.best, focus)
+                steps += sum(1 for _ in guide.best) * 4
+                run = _sweep(
+                    model,
+                    ch,
+                    gen,
+                    goal,
+                    t,
+                    epsilon=epsilon * scale,
+                    maximise=maximise,
+                    weight=_lookup(guide.breaks, table),
+                )
+                steps += run.steps
+                if run.bound[focus] <= epsilon:
+                    run.steps = steps
+                    res = run
+                    break
+                guide, scale = run, scale * 0.25
+        if res is None:
+            res = _sweep(model, ch, gen, goal, t, epsilon=epsilon, maximise=maximise)
+    x, bound = res.x, res.bound
+    if focus is None:
+        gap = float(bound[ch.und].max()) if ch.und.size else 0.0
+    else:
+        gap = float(bound[focus])
+    other = np.clip(x + sign * bound, 0.0, 1.0)
+    lower, upper = (x, other) if maximise else (other, x)
+    decisions = [decisions_of(model, ch, b) for b in res.best]
+    bp, dec = compress(res.breaks, decisions, model.n_states)
+    return BoundedResult(
+        values=0.5 * (lower + upper),
+        lower=lower,
+        upper=upper,
+        breakpoints=bp,
+        decisions=dec,
+        error_bound=0.5 * gap,
+        steps=res.steps,
+        method="unif",
+    )
+
+
+def _rough(model: CTMDP, ch: Choices, gen: Generator, goal: np.ndarray, t: float, sign: float):
+    """A guide policy: the derivative greedy on fixed steps of q h = 4, no bounds (cheap)."""
+    k = max(1, math.ceil(gen.q * t / 4.0))
+    h = t / k
+    x = goal.astype(np.float64)
+    out = _Sweep(x=x, bound=np.zeros(model.n_states), breaks=[0.0], best=[], steps=0)
+    for i in range(k):
+        best, sel, n = choose(gen, gen.all_pairs(x), x, sign)
+        x, _, n2 = evolve(gen, sel, x, h, 1e-12)
+        out.steps += 1 + n + n2
+        out.breaks.append((i + 1) * h)
+        out.best.append(best)
+    out.x = x
+    return out
