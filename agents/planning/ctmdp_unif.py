@@ -79,7 +79,7 @@ def _sweep(
         h = min(h, t - tau)
         qw = gen.all_pairs(x)
         best, sel, n = choose(gen, qw, x, sign)
-        gamma, at_h, n2 = loss_rates(gen, qw, x, best, sel, h, sign)
+        gamma, at_h, n2 = loss_rates(gen, spread, qw, x, best, sel, h, sign)
         out.steps += 1 + n + n2
         delta = 1e-3 * epsilon * h / t
         local = local_loss(spread, gamma, h, q)

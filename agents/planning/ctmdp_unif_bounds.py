@@ -75,14 +75,23 @@ def und_mask(ch: Choices, n: int) -> np.ndarray:
 
 
 def loss_rates(
-    gen: Generator, qw: np.ndarray, w: np.ndarray, best: np.ndarray, sel, h: float, sign: float
+    gen: Generator,
+    spread: Spread,
+    qw: np.ndarray,
+    w: np.ndarray,
+    best: np.ndarray,
+    sel,
+    h: float,
+    sign: float,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """gamma(s) >= max_a sign (Q_a - Q_pi) x(u)(s) for all u in [0, h], x(u) = e^{Q_pi u} w.
 
     Also returns the per-pair bound (``at_h``) that gamma is the per-state maximum of.
 
     Per pair, g(u) = sign (Q_a - Q_pi) x(u) has Taylor coefficients c_k = sign (Q_a - Q_pi)
-    Q_pi^k w and a remainder bounded through ||e^{Q_pi u} y|| <= ||y||; the bound
+    Q_pi^k w and a remainder through y = Q_pi^{K+1} w: |e^{Q_pi u} y| <= ``reach``(|y|) per
+    state (local: where x is flat, y and the remainder vanish), and |(Q_a z)(s)| <=
+    2 E_a N(|z|)(s); the bound
     c_0 + sum_k c_k^+ u^k / k! + rem u^{K+1} is non-decreasing in u, so its value at h bounds
     g on the whole interval. gamma is zero wherever no other action can overtake the policy's
     within the interval, which is most states most of the time.
@@ -99,9 +108,9 @@ def loss_rates(
             q_all = gen.all_pairs(z)
         coeffs[k] = sign * (q_all - qz[ch.src])
         z = qz
-    m_next = float(np.max(np.abs(z[und]))) if und.size else 0.0  # ||Q_pi^{K+1} w||
     k1 = TAYLOR_ORDER + 1
-    rem = 2.0 * (ch.exit + ch.exit[best][gen.row]) * (m_next / math.factorial(k1))
+    local = spread(reach(spread, np.abs(z), h, gen.q))[ch.src]  # bounds |e^{Q_pi u} y| nearby
+    rem = 2.0 * (ch.exit + ch.exit[best][gen.row]) * (local / math.factorial(k1))
     plus = np.maximum(coeffs[1:], 0.0)
     at_h = coeffs[0] + np.array([h**k / math.factorial(k) for k in range(1, k1)]) @ plus
     at_h += rem * h**k1
