@@ -30,6 +30,8 @@ ROOT = Path(__file__).resolve().parent.parent
 TARGET = 50.0  # per-robot replay at least this many times faster than the original run
 REPEATS = 3  # each per-robot replay is timed this many times; the best counts
 _SETUP = "planner set-up (scenario, agent_for: task -> DFA)"
+_DECODE = "decoding logged obs and heard shares (wire.codec.decode_fast, with a memo)"
+_COMPARE = "comparing share, status and cmd with the log (as bytes, plan texts remembered)"
 _STEPS = "planner steps (agent.step with the heard shares, every tick)"
 
 
@@ -68,6 +70,19 @@ def _best(fn, repeats: int = REPEATS) -> tuple[float, object]:
     return best, result
 
 
+def _forget_parses() -> None:
+    """Empty agents.logic.translate's formula memo, so a timed replay pays its parse as a
+    fresh process would (the memo saves the repeated parses within one replay only)."""
+    from agents.logic import translate
+
+    translate._PARSED.clear()
+
+
+def _cold_replay(log, robot: int):
+    _forget_parses()
+    return replay_robot(log, robot)
+
+
 def _phases(log, robot: int) -> dict[str, float]:
     """The per-robot replay's parts, each timed alone, best of REPEATS (seconds)."""
     from agents.team import agent_for
@@ -76,8 +91,13 @@ def _phases(log, robot: int) -> dict[str, float]:
     from wire.messages import Obs, Share
     from wire.scenario import parse_scenario
 
-    total, _ = _best(lambda: replay_robot(log, robot))
-    setup, agent = _best(lambda: agent_for(parse_scenario(log.scenario), robot))
+    total, _ = _best(lambda: _cold_replay(log, robot))
+
+    def set_up():
+        _forget_parses()
+        return agent_for(parse_scenario(log.scenario), robot)
+
+    setup, agent = _best(set_up)
 
     obs_topic = log.topics("obs", robot)[0]
     share_topics = set(log.topics("share"))
@@ -93,10 +113,11 @@ def _phases(log, robot: int) -> dict[str, float]:
     obs_data = [r.data for r in log.records if r.topic == obs_topic]
 
     def decode_all():
-        observations = [decode_fast(Obs, data) for data in obs_data]
+        memo: dict = {}  # a fresh memo per call, as replay_robot keeps one per replay
+        observations = [decode_fast(Obs, data, memo) for data in obs_data]
         inboxes = [
             tuple(
-                decode_fast(Share, shares[(o.tick - 1, j)])
+                decode_fast(Share, shares[(o.tick - 1, j)], memo)
                 for j in o.neighbours
                 if j != robot and (o.tick - 1, j) in shares
             )
@@ -116,14 +137,19 @@ def _phases(log, robot: int) -> dict[str, float]:
         return produced
 
     stepping, produced = _best(step_all)
-    comparing, same = _best(lambda: all(_same_bytes(v, logged) for v, logged in produced))
+
+    def compare_all():
+        plans: dict = {}  # fresh per call, as in replay_robot
+        return all(_same_bytes(v, logged, plans) for v, logged in produced)
+
+    comparing, same = _best(compare_all)
     assert same
     return {
         "total_s": total,
         _SETUP: setup,
         _STEPS: stepping,
-        "decoding logged obs and heard shares (wire.codec.decode_fast)": decoding,
-        "comparing share, status and cmd with the log (as bytes)": comparing,
+        _DECODE: decoding,
+        _COMPARE: comparing,
         "the rest: reading the records, the loop": max(
             0.0, total - setup - stepping - decoding - comparing
         ),
@@ -181,6 +207,7 @@ def measure(robots: int, ticks: int, *, whole: bool, profile: bool) -> dict:
             # is far more exposed to a neighbour's burst than the run's tens of seconds.
             best = best_cpu = float("inf")
             for _ in range(REPEATS):
+                _forget_parses()
                 started, cpu = time.perf_counter(), time.process_time()
                 r = replay_robot(log, robot)
                 best = min(best, time.perf_counter() - started)
@@ -283,9 +310,11 @@ def _markdown(d: dict) -> str:
         f"Every run is {d['rows'][0]['ticks']} ticks. Load: the box's 1-minute load average "
         "before the row (2 cores; above 2 other jobs were competing). The per-robot replay is "
         "`logs.robot_replay.replay_robot` on a log already open, every robot of the swarm, each "
-        f"the best of {d.get('repeats', REPEATS)} timings; the original run is timed once (it "
-        "takes tens of seconds). The command a user types also starts Python, imports the "
-        "package and reads the whole log:",
+        f"the best of {d.get('repeats', REPEATS)} timings, each started with an empty formula "
+        "memo (`agents.logic.translate.parse_memo`), so it parses the task as a fresh process "
+        "would; the decode memo and the plan texts are kept per replay, never across replays. "
+        "The original run is timed once (it takes tens of seconds). The command a user types "
+        "also starts Python, imports the package and reads the whole log:",
         "",
         "| robots | log records | reading the log (`open_log`, s) | `tlswarm replay LOG --robot 0`"
         " (s) | speed-up of the command |",

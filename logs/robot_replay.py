@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import marshal
 import re
 import time
+import typing
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
@@ -16,7 +18,7 @@ from agents.team import Agent, agent_for
 from logs.reader import RunLog
 from logs.replay import NOTHING, Divergence, ReplayError, channel_of, payload_difference
 from wire.codec import WALL_FIELDS, decode_fast, strip_wall
-from wire.messages import Cmd, Obs, Reading, Share, Status, WireError, to_dict
+from wire.messages import Cell, Cmd, Obs, Reading, Share, Status, WireError, to_dict
 from wire.scenario import parse_scenario
 
 StepFn = Callable[[Any, Any, Obs, tuple[Share, ...]], tuple[Any, Cmd, Share, Status]]
@@ -175,6 +177,25 @@ _ENCODER = json.JSONEncoder(
 )
 
 
+try:  # the C encoder made once: JSONEncoder.encode builds a new one on every call (~3 us)
+    from json.encoder import c_make_encoder as _c_make_encoder
+    from json.encoder import encode_basestring_ascii as _ascii
+except ImportError:  # pragma: no cover - CPython always has it
+    _c_make_encoder = None
+_C_ENCODE = (
+    None
+    if _c_make_encoder is None
+    else _c_make_encoder(None, _fields, _ascii, None, ":", ",", True, False, False)
+)
+
+
+def _encode(data: Any) -> str:
+    """``_ENCODER.encode(data)`` (the same text; ValueError for a NaN or infinity)."""
+    if _C_ENCODE is None:  # pragma: no cover
+        return _ENCODER.encode(data)
+    return "".join(_C_ENCODE(data, 0))
+
+
 def _number_of(field: str) -> re.Pattern[bytes]:
     # In canonical JSON a key is `"name":` and no string value can contain that sequence
     # (a quote inside a string is escaped), so this finds the field's value and only it.
@@ -194,57 +215,125 @@ def _cells_text(cells: tuple[tuple[int, int], ...]) -> str | None:
     """The JSON of a tuple of cells (a plan), from cached cell texts; None if not all cells.
 
     The C encoder spends most of a Status on its plan (dozens of two-int lists); the cells of a
-    run are few and recur, so their texts are made once.
+    run are few and recur, so their texts are made once. Types are checked before the lookup:
+    ``(1.0, 2)`` and ``(True, 2)`` equal ``(1, 2)`` as keys but are written differently.
     """
     texts = _CELL_TEXT
     out = []
     for cell in cells:
+        if type(cell) is not tuple or len(cell) != 2:
+            return None
+        r, c = cell
+        if type(r) is not int or type(c) is not int:
+            return None
         text = texts.get(cell)
         if text is None:
-            if type(cell) is not tuple or len(cell) != 2 or any(type(x) is not int for x in cell):
-                return None
-            text = texts[cell] = f"[{cell[0]},{cell[1]}]"
+            text = texts[cell] = f"[{r},{c}]"
         out.append(text)
     return "[" + ",".join(out) + "]"
+
+
+_PLANS_LIMIT = 4096
+
+
+def _plan_text(cells: tuple, plans: dict[bytes, str] | None) -> str | None:
+    """``_cells_text(cells)``, remembered in ``plans`` (one replay's plans recur tick after tick).
+
+    The key is the plan's ``marshal`` bytes (version 2, no back-references), which tell ints,
+    bools and floats apart, refuse subclasses and depend on values only, so equal keys are
+    plans written the same way; hashing a tuple alone would take ``(1.0, 2)`` for ``(1, 2)``.
+    """
+    if plans is None:
+        return _cells_text(cells)
+    try:
+        key = marshal.dumps(cells, 2)
+    except ValueError:  # an unmarshallable value (a subclass): no memo
+        return _cells_text(cells)
+    text = plans.get(key)
+    if text is None:
+        text = _cells_text(cells)
+        if text is None:
+            return None
+        if len(plans) >= _PLANS_LIMIT:
+            plans.clear()
+        plans[key] = text
+    return text
 
 
 _LONG = 8  # tuples of cells longer than this are written from cached cell texts
 
 
-def _same_bytes(value: Any, logged: bytes) -> bool:
-    """Whether ``value`` encodes to the ``logged`` bytes, its wall fields taken from the log."""
-    data = _fields(value)
-    for field, pattern in _WALL_NUMBERS.get(type(value).__name__, ()):
+@dataclass(frozen=True)
+class _Shape:
+    """Per wire type: its field names, wall fields (with their patterns) and cell-tuple fields."""
+
+    names: tuple[str, ...]
+    walls: tuple[tuple[str, re.Pattern[bytes]], ...]
+    cell_tuples: tuple[str, ...]
+
+
+_SHAPES: dict[type, _Shape] = {}
+
+
+def _shape(cls: type) -> _Shape:
+    names = _NAMES.get(cls)
+    if names is None:
+        names = _NAMES[cls] = tuple(f.name for f in dataclasses.fields(cls))
+    hints = typing.get_type_hints(cls)
+    shape = _SHAPES[cls] = _Shape(
+        names=names,
+        walls=_WALL_NUMBERS.get(cls.__name__, ()),
+        cell_tuples=tuple(n for n in names if hints.get(n) == tuple[Cell, ...]),
+    )
+    return shape
+
+
+def _same_bytes(value: Any, logged: bytes, plans: dict[bytes, str] | None = None) -> bool:
+    """Whether ``value`` encodes to the ``logged`` bytes, its wall fields taken from the log.
+
+    ``plans``: a dict kept for one replay, where the texts of its plans are remembered.
+    """
+    cls = type(value)
+    shape = _SHAPES.get(cls)
+    if shape is None:
+        if not dataclasses.is_dataclass(value):
+            raise TypeError(f"not a wire record: {cls.__name__}")
+        shape = _shape(cls)
+    data = {name: getattr(value, name) for name in shape.names}
+    for field, pattern in shape.walls:
         found = pattern.search(logged)
         if found is None:
             return False  # not the codec's shape: the slow comparison decides
         text = found.group(1)
         data[field] = float(text) if any(c in text for c in b".eE") else int(text)
-    plain = dict(data)
     spliced = []
-    for field, v in plain.items():
-        if type(v) is tuple and len(v) > _LONG and type(v[0]) is tuple:
-            cells = _cells_text(v)
+    plain = data
+    for field in shape.cell_tuples:
+        v = data[field]
+        if type(v) is tuple and len(v) > _LONG:
+            cells = _plan_text(v, plans)
             if cells is not None:
+                if plain is data:
+                    plain = dict(data)
                 data[field] = ()
                 spliced.append((f'"{field}":[]', f'"{field}":{cells}'))
     try:
-        text = _ENCODER.encode(data)
+        text = _encode(data)
     except ValueError:
         return False
     for empty, full in spliced:
         # A key is `"name":` and no string value can contain that sequence (quotes inside
         # strings are escaped), so a single match is the field itself; otherwise re-encode.
         if text.count(empty) != 1:
-            return _ENCODER.encode(plain).encode() == logged
+            return _encode(plain).encode() == logged
         text = text.replace(empty, full)
     return text.encode() == logged
 
 
-def _decode(log: RunLog, cls: type, data: bytes, what: str) -> Any:
+def _decode(log: RunLog, cls: type, data: bytes, what: str, memo: dict) -> Any:
     """A logged input, decoded; a payload that does not fit its type is a damaged log."""
     try:
-        return decode_fast(cls, data)
+        return decode_fast(cls, data, memo)
     except WireError as error:
         raise ReplayError(f"{log.path}: {what} does not fit its type: {error}") from None
 
@@ -309,6 +398,8 @@ def replay_robot(
         for name, ts in out_topics.items()
     }
     decoded_shares: dict[tuple[int, int], Share] = {}
+    memo: dict = {}  # wire.codec.decode_fast's memo for this log's payloads
+    plans: dict[bytes, str] = {}  # _same_bytes's texts of this replay's plans
     steps = compared = 0
     divergence: Divergence | None = None
     for tick in range(last_out + 1):
@@ -318,7 +409,7 @@ def replay_robot(
                 f"{log.path}: robot {robot}'s obs of tick {tick} is missing from the log, "
                 "but the robot answered later ticks; the log is damaged"
             )
-        obs = _decode(log, Obs, data, f"robot {robot}'s obs of tick {tick}")
+        obs = _decode(log, Obs, data, f"robot {robot}'s obs of tick {tick}", memo)
         inbox = []
         if tick > 0:
             for j in obs.neighbours:
@@ -328,7 +419,7 @@ def replay_robot(
                 heard = decoded_shares.get(key)
                 if heard is None and key in shares:
                     heard = decoded_shares[key] = _decode(
-                        log, Share, shares[key], f"robot {j}'s share of tick {tick - 1}"
+                        log, Share, shares[key], f"robot {j}'s share of tick {tick - 1}", memo
                     )
                 if heard is not None:
                     inbox.append(heard)
@@ -348,7 +439,7 @@ def replay_robot(
                 )
                 break
             compared += 1
-            if _same_bytes(value, logged):
+            if _same_bytes(value, logged, plans):
                 continue
             divergence = payload_difference(channels[name], tick, logged, to_dict(value))
             if divergence is not None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 import types
 import typing
 from typing import Any, TypeVar
@@ -194,21 +195,172 @@ class _FastCompiler:
             ]
         return ["raise _Slow"]  # anything else (free-form dicts): the strict decode
 
+    def items(self, tp: Any) -> Any:
+        """A generated function that checks and normalises one value of type ``tp``."""
+        fn = self.name("_fast_value")
+        lines = [f"def {fn}(v):", *("    " + x for x in self.check(tp, "v")), "    return v"]
+        exec("\n".join(lines), self.env)  # generated from the annotation, as in record()
+        return self.env[fn]
+
 
 _FAST = _FastCompiler()
 _FAST_BUILDERS: dict[type, Any] = {}
 
 
-def decode_fast(cls: type[T], data: bytes | bytearray | memoryview | str) -> T:
+# --- a memo for the payloads of one log --------------------------------------------------------
+# In a log, most of a message recurs: a robot's obs at the same place differs from the last one
+# there only in its tick, and its readings list recurs even where the pose does not. With a
+# memo, decode_fast looks up the bytes with the tick's number cut out (the whole message, seen
+# before with another tick), then, for Obs and Share, the bytes of the long list alone.
+# Why the cuts are safe. In JSON, `"name":` can only end a key (a quote inside a string is
+# escaped). A memo entry is stored only for a payload the exact builder took, which rejects any
+# key that is not a field (at any depth), so there `"tick":` occurs once, at the message's own
+# tick; a payload equal to it but for a canonical int token at that place is the same message
+# with that tick. For a list: where `"name":[` occurs exactly once and the rest (with `[]`
+# in the list's place) parses into exactly the message's shape, it is the message's own field;
+# a list text that parses on its own is the whole value starting at that `[` (brackets match);
+# and putting one JSON value for another at a value position gives the same tree. Any doubt
+# (a key twice, no marker, bad JSON, a wrong type) takes the path without the memo.
+
+_TICK = b'"tick":'
+_INT = re.compile(rb"-?(?:0|[1-9][0-9]*)")
+_SPLICED = {"Obs": "readings", "Share": "cells"}
+MEMO_LIMIT = 4096
+"""Entries of each kind a memo holds before it starts over (bounds its memory)."""
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class _Memoised:
+    retick: Any  # (record, tick) -> a copy of the record with that tick
+    field: str | None  # the spliced list field, if any
+    key: bytes = b""  # b'"readings":['
+    end: bytes = b""  # b'],"robot":' (the next field in sorted order follows the list)
+    items: Any = None  # the generated check of the list's value
+
+
+def _memoised(cls: type) -> _Memoised | None:
+    if MESSAGE_TYPES.get(cls.__name__) is not cls:
+        return None
+    hints = typing.get_type_hints(cls)
+    if hints.get("tick") is not int:
+        return None
+    names = [f.name for f in dataclasses.fields(cls)]
+    fn = _FAST.name("_retick")
+    env_cls = _FAST.name("_cls")
+    _FAST.env[env_cls] = cls
+    lines = [f"def {fn}(t, tick):", f"    o = _new({env_cls})"]
+    for name in names:
+        value = "tick" if name == "tick" else f"t.{name}"
+        lines.append(f"    _set(o, {name!r}, {value})")
+    lines.append("    return o")
+    exec("\n".join(lines), _FAST.env)  # generated from the fields, as in _FastCompiler
+    retick = _FAST.env[fn]
+    field = _SPLICED.get(cls.__name__)
+    ordered = sorted(names)
+    if field is None or ordered.index(field) + 1 == len(ordered):
+        return _Memoised(retick=retick, field=None)  # a last field has no marker after it
+    return _Memoised(
+        retick=retick,
+        field=field,
+        key=f'"{field}":['.encode(),
+        end=f'],"{ordered[ordered.index(field) + 1]}":'.encode(),
+        items=_FAST.items(hints[field]),
+    )
+
+
+_MEMOISED: dict[type, _Memoised | None] = {}
+
+
+def _remember(cache: dict, key: bytes, value: Any) -> None:
+    if len(cache) >= MEMO_LIMIT:
+        cache.clear()
+    cache[key] = value
+
+
+def _spliced(cls: type, build: Any, how: _Memoised, data: bytes, items_memo: dict) -> Any:
+    """The message with its list from the memo, or None where the plain path must decide."""
+    start = data.find(how.key)
+    if start < 0:
+        return None
+    lo = start + len(how.key) - 1  # the list's `[`
+    if data[lo + 1 : lo + 2] == b"]":
+        return None  # an empty list: nothing to save
+    end = data.find(how.end, lo)
+    if end < 0 or data.find(how.key, end) >= 0:
+        return None  # no marker, or the key twice (a duplicate key: json keeps the last)
+    hi = end + 1  # just past the list's `]`
+    text = data[lo:hi]
+    items = items_memo.get(text)
+    if items is None:
+        try:
+            items = how.items(json.loads(text.decode("utf-8")))
+        except (ValueError, _Slow, KeyError, TypeError):
+            return None
+        _remember(items_memo, text, items)
+    try:
+        out = build(json.loads((data[:lo] + b"[]" + data[hi:]).decode("utf-8")))
+    except (ValueError, _Slow, KeyError, TypeError):
+        return None
+    if getattr(out, how.field) != ():
+        return None
+    _set_field(out, how.field, items)  # a frozen record, still being built here
+    return out
+
+
+_set_field = object.__setattr__
+
+
+def _decode_memo(cls: type, build: Any, data: bytes, memo: dict) -> Any:
+    """The message via the memo (and recorded in it), or None for the plain path."""
+    how = _MEMOISED.get(cls, _MEMOISED)
+    if how is _MEMOISED:
+        how = _MEMOISED[cls] = _memoised(cls)
+    if how is None:
+        return None
+    at = data.find(_TICK)
+    if at < 0 or data.find(_TICK, at + len(_TICK)) >= 0:
+        return None
+    number = _INT.match(data, at + len(_TICK))
+    if number is None or number.end() - number.start() > 18:
+        return None  # not an int token, or a long one (int() limits digits, as json does)
+    key = data[: number.start()] + data[number.end() :]
+    caches = memo.get(cls)
+    if caches is None:
+        caches = memo[cls] = ({}, {})
+    whole, items = caches
+    seen = whole.get(key)
+    if seen is not None:
+        return how.retick(seen, int(number.group()))
+    out = None if how.field is None else _spliced(cls, build, how, data, items)
+    if out is None:
+        try:
+            out = build(json.loads(data.decode("utf-8")))
+        except (ValueError, _Slow, KeyError, TypeError):
+            return None
+    _remember(whole, key, out)
+    return out
+
+
+def decode_fast(
+    cls: type[T], data: bytes | bytearray | memoryview | str, memo: dict | None = None
+) -> T:
     """``decode(cls, data)``, faster on the codec's own output (logs, the bus).
 
     Payloads in exactly the shape :func:`encode` writes are built with exact-type checks only;
     anything else (wrong types, ints for floats, missing or extra fields, bad JSON) goes through
     the strict :func:`decode`, so the result and every error message are the same as its.
+    ``memo``: an empty dict the caller keeps across the payloads of one log (say): a payload
+    seen before but for its tick, and an Obs's readings or a Share's cells seen before, are
+    then not decoded again (records are immutable, so sharing their parts is safe). Values
+    and errors are the same with or without it.
     """
     build = _FAST_BUILDERS.get(cls)
     if build is None:
         build = _FAST_BUILDERS[cls] = _FAST.env[_FAST.record(cls)]
+    if memo is not None and type(data) is bytes:
+        out = _decode_memo(cls, build, data, memo)
+        if out is not None:
+            return out
     try:
         # UTF-8 first, as decode_json does: json.loads alone would also take UTF-16 bytes.
         parsed = json.loads(data if isinstance(data, str) else bytes(data).decode("utf-8"))

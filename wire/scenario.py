@@ -394,10 +394,11 @@ class _Builder:
         return "map", mask, belief
 
     def formula(self, table: str, key: str, text: str, index: int | None = None) -> None:
-        from agents.logic.parser import FormulaError, parse
+        from agents.logic.parser import FormulaError
+        from agents.logic.translate import parse_memo  # each task parsed once per text
 
         try:
-            parse(text)
+            parse_memo(text)
         except FormulaError as error:
             # One line: the formula's column and reason (the caret drawing is for the CLI).
             reason = f"column {error.column}: {error.reason}"
@@ -405,10 +406,10 @@ class _Builder:
 
     @staticmethod
     def formula_props(text: str) -> tuple[str, ...]:
-        from agents.logic.parser import parse
         from agents.logic.syntax import propositions
+        from agents.logic.translate import parse_memo
 
-        return propositions(parse(text))
+        return propositions(parse_memo(text))
 
     def team_services(
         self, robots: tuple[RobotSpec, ...], request_types: set[str], labels: dict[str, str]

@@ -497,6 +497,23 @@ def _minimise(delta: np.ndarray, accepting: np.ndarray) -> tuple[np.ndarray, lis
     return new_delta, accepting_blocks
 
 
+_PARSED: dict[str, Formula] = {}
+"""Formula text -> its parse: a scenario's robots often share one task, and the scenario check
+and the translation both parse it (a 60-step task takes about 4 ms). Formulas are frozen."""
+_PARSED_LIMIT = 256
+
+
+def parse_memo(text: str) -> Formula:
+    """``parser.parse(text)``, remembered by text (errors are raised again, not remembered)."""
+    f = _PARSED.get(text)
+    if f is None:
+        f = parse(text)
+        if len(_PARSED) >= _PARSED_LIMIT:
+            _PARSED.clear()
+        _PARSED[text] = f
+    return f
+
+
 def to_dfa(
     formula: Formula | str,
     propositions: Sequence[str] | None = None,
@@ -510,7 +527,7 @@ def to_dfa(
     the good sink; ``DFA.rejecting`` holds the bad states (no good prefix reachable). States
     are numbered breadth-first from the initial state 0, so ``to_dfa(f) == to_dfa(f).minimize()``.
     """
-    f = parse(formula) if isinstance(formula, str) else formula
+    f = parse_memo(formula) if isinstance(formula, str) else formula
     if not isinstance(f, Formula):
         raise TypeError(f"to_dfa() needs a formula or its text, got {type(formula).__name__}")
     extra = tuple(propositions or ())
