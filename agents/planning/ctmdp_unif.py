@@ -79,11 +79,35 @@ def _sweep(
         h = min(h, t - tau)
         qw = gen.all_pairs(x)
         best, sel, n = choose(gen, qw, x, sign)
-        gamma, at_h, n2 = loss_rates(gen, spread, qw, x, best, sel, h, sign)
+        gamma, at_h, pb, n2 = loss_rates(gen, spread, qw, x, best, sel, h, sign)
         out.steps += 1 + n + n2
+        budget = epsilon * (tau + h) / t
+        mu = weight(tau + h) if weight is not None else None
+        # Switch location: where another action overtakes the policy inside the interval
+        # (in a state that matters), end the interval just before it, or switch at once if
+        # it overtakes immediately; then that pair's loss is zero instead of shrinking h
+        # until the loss of a late switch fits the budget.
+        room = budget - (out.predicted if weight is not None else prev)
+        for _ in range(2):
+            hot = _hot_pairs(ch, gen, at_h, gamma, mu, h, room)
+            if hot.size == 0:
+                break
+            cross = pb.crossing(hot, h)
+            now = hot[cross < 0.05 * h]
+            if now.size:
+                # overtaking at once: the overtaking action is the better one to start with
+                best = best.copy()
+                best[gen.row[now]] = now
+                sel = gen.select(best)
+            else:
+                h = float(cross.min())
+            gamma, at_h, pb, n2 = loss_rates(gen, spread, qw, x, best, sel, h, sign)
+            out.steps += n2
+            budget = epsilon * (tau + h) / t
+            mu = weight(tau + h) if weight is not None else None
+            room = budget - (out.predicted if weight is not None else prev)
         delta = 1e-3 * epsilon * h / t
         local = local_loss(spread, gamma, h, q)
-        budget = epsilon * (tau + h) / t
         edge = x + sign * bound  # the current bound on the optimum
         # The prophet's chain costs as much as the rest; in the weighted mode it is skipped
         # for a while after it has not been the tighter bound several times running.
@@ -100,7 +124,6 @@ def _sweep(
             nxt, tail, n = evolve(gen, sel, x, h, delta)
             out.steps += n
         else:
-            mu = weight(tau + h)
             inc = float(mu @ local)
             if use_p:
                 # the policy's evolution of x and of the bound together (one matrix product)
@@ -147,6 +170,25 @@ def _sweep(
             h *= min(0.5, max(0.1, 0.9 * math.sqrt(ratio)))
     out.x, out.bound = x, bound
     return out
+
+
+def _hot_pairs(
+    ch: Choices,
+    gen: Generator,
+    at_h: np.ndarray,
+    gamma: np.ndarray,
+    mu: np.ndarray | None,
+    h: float,
+    room: float,
+) -> np.ndarray:
+    """Local pairs whose possible gain would take a noticeable share of the room left
+    (weighted by the occupation mu in the focus mode)."""
+    if not gamma.any():
+        return np.zeros(0, dtype=np.int64)
+    cand = np.flatnonzero(at_h > 0.0)
+    weight = mu[ch.und][gen.row[cand]] if mu is not None else 1.0
+    share = weight * at_h[cand] * h
+    return cand[share > 0.25 * max(room, 0.0)]
 
 
 def _occupation(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
@@ -83,10 +84,11 @@ def loss_rates(
     sel,
     h: float,
     sign: float,
-) -> tuple[np.ndarray, np.ndarray, int]:
+) -> tuple[np.ndarray, np.ndarray, PairBound, int]:
     """gamma(s) >= max_a sign (Q_a - Q_pi) x(u)(s) for all u in [0, h], x(u) = e^{Q_pi u} w.
 
-    Also returns the per-pair bound (``at_h``) that gamma is the per-state maximum of.
+    Also returns the per-pair bound at h (``at_h``) that gamma is the per-state maximum of,
+    and the bound itself as a function of time (for locating switches).
 
     Per pair, g(u) = sign (Q_a - Q_pi) x(u) has Taylor coefficients c_k = sign (Q_a - Q_pi)
     Q_pi^k w and a remainder through y = Q_pi^{K+1} w: |e^{Q_pi u} y| <= ``reach``(|y|) per
@@ -112,10 +114,33 @@ def loss_rates(
     local = spread(reach(spread, np.abs(z), h, gen.q))[ch.src]  # bounds |e^{Q_pi u} y| nearby
     rem = 2.0 * (ch.exit + ch.exit[best][gen.row]) * (local / math.factorial(k1))
     plus = np.maximum(coeffs[1:], 0.0)
-    at_h = coeffs[0] + np.array([h**k / math.factorial(k) for k in range(1, k1)]) @ plus
-    at_h += rem * h**k1
+    bound = PairBound(base=coeffs[0], plus=plus, rem=rem)
+    at_h = bound.at(h)
     at_h[best] = 0.0  # g = 0 exactly for the policy's own action
-    return np.maximum(ch.opt_max(at_h), 0.0), at_h, 2 * k1 - 1
+    return np.maximum(ch.opt_max(at_h), 0.0), at_h, bound, 2 * k1 - 1
+
+
+@dataclass(frozen=True, eq=False)
+class PairBound:
+    """The non-decreasing per-pair bound c_0 + sum_k c_k^+ u^k / k! + rem u^{K+1} on g(u)."""
+
+    base: np.ndarray
+    plus: np.ndarray
+    rem: np.ndarray
+
+    def at(self, u: float, pairs: np.ndarray | slice = slice(None)) -> np.ndarray:
+        k1 = self.plus.shape[0] + 1
+        powers = np.array([u**k / math.factorial(k) for k in range(1, k1)])
+        return self.base[pairs] + powers @ self.plus[:, pairs] + self.rem[pairs] * u**k1
+
+    def crossing(self, pairs: np.ndarray, h: float, points: int = 64) -> np.ndarray:
+        """Per pair, the largest grid time in [0, h] where the bound is still <= 0 (until
+        then the pair gains nothing over the policy); 0 where it is positive at once."""
+        grid = h * np.arange(1, points + 1) / points
+        vals = np.array([self.at(u, pairs) for u in grid])  # points x pairs, rows increase
+        ok = vals <= 0.0
+        last = ok.sum(axis=0)  # non-decreasing bound: the first `last` points are <= 0
+        return np.where(last > 0, grid[np.maximum(last - 1, 0)], 0.0)
 
 
 class Spread:
