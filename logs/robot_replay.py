@@ -305,7 +305,10 @@ def _same_bytes(value: Any, logged: bytes, plans: dict[bytes, str] | None = None
         if found is None:
             return False  # not the codec's shape: the slow comparison decides
         text = found.group(1)
-        data[field] = float(text) if any(c in text for c in b".eE") else int(text)
+        try:
+            data[field] = float(text) if any(c in text for c in b".eE") else int(text)
+        except ValueError:  # not a number (`1-2`) or too long: the slow comparison decides
+            return False
     spliced = []
     plain = data
     for field in shape.cell_tuples:

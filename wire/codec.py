@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
+import sys
 import types
 import typing
 from typing import Any, TypeVar
@@ -63,6 +64,10 @@ def decode_json(data: bytes | bytearray | memoryview | str, what: str = "message
     except json.JSONDecodeError as error:
         raise WireError(
             f"{what}: payload is not JSON ({error.msg} at line {error.lineno} col {error.colno})"
+        ) from None
+    except ValueError:  # json's int conversion refuses very long digit strings
+        raise WireError(
+            f"{what}: payload has an integer of more than {sys.get_int_max_str_digits()} digits"
         ) from None
 
 

@@ -56,3 +56,10 @@ def test_floats_or_bools_equal_to_a_remembered_plan_are_not_the_same_bytes() -> 
         assert not _same_bytes(changed, logged, plans)
         assert not _same_bytes(changed, logged)
     assert _same_bytes(status, logged, plans)
+
+
+def test_a_logged_wall_field_that_is_not_a_number_is_not_the_same_bytes() -> None:
+    status = Status(tick=3, robot=0, dfa_state=1, verdict="good", outcome="running", mode="plan")
+    logged = encode(status).replace(b'"wall_planning_ms":0.0', b'"wall_planning_ms":1-2')
+    assert logged != encode(status)
+    assert not _same_bytes(status, logged) and not _same_bytes(status, logged, {})

@@ -155,3 +155,10 @@ def test_payloads_that_are_not_json_are_the_strict_error_with_a_memo() -> None:
     cut = encode(obs())[:-1]
     assert outcome(with_memo(memo), Obs, cut) == outcome(decode, Obs, cut)
     assert json.loads(encode(obs()))  # the base case is valid JSON
+
+
+def test_an_integer_too_long_to_read_is_one_clear_error() -> None:
+    raw = encode(obs()).replace(b'"tick":5', b'"tick":' + b"7" * 5000)
+    for fn in (decode, decode_fast, with_memo({})):
+        result = outcome(fn, Obs, raw)
+        assert result[0] == "error" and "more than" in result[1] and "digits" in result[1]
