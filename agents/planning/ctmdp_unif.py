@@ -88,7 +88,9 @@ def _sweep(
         # it overtakes immediately; then that pair's loss is zero instead of shrinking h
         # until the loss of a late switch fits the budget.
         room = budget - (out.predicted if weight is not None else prev)
-        for _ in range(2):
+        # (only while the prophet's bound is idle: at loose epsilon it covers such switches
+        # with long intervals, and cutting would only shorten them)
+        for _ in range(2 if skip > 0 else 0):
             hot = _hot_pairs(ch, gen, at_h, gamma, mu, h, room)
             if hot.size == 0:
                 break
@@ -272,7 +274,7 @@ def until_uniformised(
             steps = 0
             guide = _rough(model, ch, gen, goal, t, sign)
             steps += guide.steps
-            scale = 0.5
+            scale = 0.4
             for _ in range(3):
                 table = _occupation(model, gen, guide.breaks, guide.best, focus)
                 steps += sum(1 for _ in guide.best) * 4
