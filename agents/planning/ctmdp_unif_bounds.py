@@ -111,7 +111,7 @@ def loss_rates(
         coeffs[k] = sign * (q_all - qz[ch.src])
         z = qz
     k1 = TAYLOR_ORDER + 1
-    local = spread(reach(spread, np.abs(z), h, gen.q))[ch.src]  # bounds |e^{Q_pi u} y| nearby
+    local = spread(_near(spread, np.abs(z), h, gen.q))[ch.src]  # bounds |e^{Q_pi u} y| nearby
     rem = 2.0 * (ch.exit + ch.exit[best][gen.row]) * (local / math.factorial(k1))
     plus = np.maximum(coeffs[1:], 0.0)
     bound = PairBound(base=coeffs[0], plus=plus, rem=rem)
@@ -200,6 +200,17 @@ def local_loss(spread: Spread, gamma: np.ndarray, h: float, q: float) -> np.ndar
     k2 = TAYLOR_ORDER + 2
     out[spread.und] += h**k2 / math.factorial(k2) * q ** (k2 - 1) * top
     return out
+
+
+def _near(spread: Spread, b: np.ndarray, h: float, q: float, hops: int = 3) -> np.ndarray:
+    """A cheaper ``reach``: the first ``hops`` Poisson terms by N^hops(b) (N^n grows with n),
+    the rest by their mass times ||b|| - enough for a remainder term."""
+    m = b
+    for _ in range(hops):
+        m = spread(m)
+    weights, tail = poisson_weights(q * h, 1e-12)
+    rest = float(weights[hops + 1 :].sum()) + tail if weights.size > hops + 1 else tail
+    return m + rest * float(b.max())
 
 
 def poisson_sum(und: np.ndarray, v: np.ndarray, jump, weights: np.ndarray) -> np.ndarray:
