@@ -120,7 +120,7 @@ def _sweep(
         else:
             skip -= 1
         if weight is None:
-            carried, n = carry(gen, spread, bound, local, at_h, best, h, delta)
+            carried, n = carry(gen, spread, bound, local, at_h, best, h, delta, sel)
             new_b = local + carried
             out.steps += n
             nxt, tail, n = evolve(gen, sel, x, h, delta)
@@ -150,7 +150,7 @@ def _sweep(
             inc = worst - prev
         if worst <= budget or h <= h_min:
             if weight is not None:
-                carried, n = carry(gen, spread, bound, local, at_h, best, h, delta)
+                carried, n = carry(gen, spread, bound, local, at_h, best, h, delta, sel)
                 new_b = local + carried
                 out.steps += n
                 new_b[und] += tail  # decided states stay exact

@@ -280,6 +280,7 @@ def carry(
     best: np.ndarray,
     h: float,
     delta: float,
+    sel,
 ) -> tuple[np.ndarray, int]:
     """The old bound carried over the interval, steered only by actions that may be optimal.
 
@@ -295,6 +296,11 @@ def carry(
     slack = (ch.exit + ch.exit[best][gen.row]) * spread(ebar)[ch.src]
     allowed = at_h + slack >= 0.0
     allowed[best] = True
+    if np.count_nonzero(allowed) == ch.und.size:
+        # only the policy's actions may be optimal: the error moves with the policy
+        out, tail, n = evolve(gen, sel, bound, h, delta)
+        out[ch.und] += tail * float(bound.max())
+        return out, n
     return propagate(gen, bound, h, delta, allowed)
 
 
