@@ -120,7 +120,8 @@ ma = stormpy.build_model_from_drn(path)
 t0 = time.perf_counter()
 prop = stormpy.parse_properties('Pmax=? ["safe" U<=' + t + ' "goal"]')[0]
 res = stormpy.model_checking(ma, prop, only_initial_states=True)
-print(json.dumps({"seconds": time.perf_counter() - t0, "value": res.get_value(ma.initial_states[0])}))
+value = res.get_value(ma.initial_states[0])
+print(json.dumps({"seconds": time.perf_counter() - t0, "value": value}))
 """
 
 
