@@ -65,18 +65,19 @@ class Choices:
         )
         self.fill = -np.inf if maximise else np.inf
 
-    def grid(self, q: np.ndarray) -> np.ndarray:
+    def grid(self, q: np.ndarray, fill: float | None = None) -> np.ndarray:
+        """q per (undecided state, action); missing actions padded with ``fill`` (default:
+        the objective's worst value)."""
         if self.dense:
             return q.reshape(self.und.size, -1)
-        return np.append(q, self.fill)[self.table]
+        return np.append(q, self.fill if fill is None else fill)[self.table]
 
     def opt(self, q: np.ndarray) -> np.ndarray:
         return row_opt(self.grid(q), np.maximum if self.maximise else np.minimum)
 
     def opt_max(self, q: np.ndarray) -> np.ndarray:
         """Per-state maximum whatever the objective (error bounds propagate adversarially)."""
-        g = q.reshape(self.und.size, -1) if self.dense else np.append(q, -np.inf)[self.table]
-        return row_opt(g, np.maximum)
+        return row_opt(self.grid(q, -np.inf), np.maximum)
 
     def argopt(self, q: np.ndarray) -> np.ndarray:
         """Local pair index of the best action per undecided state (first on ties)."""

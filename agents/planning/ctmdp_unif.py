@@ -87,11 +87,10 @@ def _sweep(
         # (in a state that matters), end the interval just before it, or switch at once if
         # it overtakes immediately; then that pair's loss is zero instead of shrinking h
         # until the loss of a late switch fits the budget.
-        room = budget - (out.predicted if weight is not None else prev)
-        # (only while the prophet's bound is idle: at loose epsilon it covers such switches
-        # with long intervals, and cutting would only shorten them)
+        # (only in the weighted mode while the prophet's bound is idle: at loose epsilon it
+        # covers such switches with long intervals, and cutting would only shorten them)
         for _ in range(2 if skip > 0 else 0):
-            hot = _hot_pairs(ch, gen, at_h, gamma, mu, h, room)
+            hot = _hot_pairs(ch, gen, at_h, gamma, mu, h, budget - out.predicted)
             if hot.size == 0:
                 break
             cross = pb.crossing(hot, h)
@@ -106,8 +105,7 @@ def _sweep(
             gamma, at_h, pb, n2 = loss_rates(gen, spread, qw, x, best, sel, h, sign)
             out.steps += n2
             budget = epsilon * (tau + h) / t
-            mu = weight(tau + h) if weight is not None else None
-            room = budget - (out.predicted if weight is not None else prev)
+            mu = weight(tau + h)
         delta = 1e-3 * epsilon * h / t
         local = local_loss(spread, gamma, h, q)
         edge = x + sign * bound  # the current bound on the optimum
@@ -120,9 +118,6 @@ def _sweep(
         else:
             skip -= 1
         if weight is None:
-            carried, n = carry(gen, spread, bound, local, at_h, best, h, delta, sel)
-            new_b = local + carried
-            out.steps += n
             nxt, tail, n = evolve(gen, sel, x, h, delta)
             out.steps += n
         else:
@@ -143,20 +138,19 @@ def _sweep(
             worst = out.predicted + inc
         if not maximise:
             nxt[und] += tail  # the policy's value is an upper bound for min
+
         if weight is None:
-            new_b[und] += tail
-            combined = np.minimum(new_b, np.maximum(sign * (proph - nxt), 0.0))
+            carried, n = carry(gen, spread, bound, local, at_h, best, h, delta, sel)
+            out.steps += n
+            combined = _tighten(local + carried, tail, und, proph, nxt, sign)
             worst = float(combined[und].max()) + delta
             inc = worst - prev
         if worst <= budget or h <= h_min:
             if weight is not None:
+                # in the weighted mode only an accepted interval pays for carrying B
                 carried, n = carry(gen, spread, bound, local, at_h, best, h, delta, sel)
-                new_b = local + carried
                 out.steps += n
-                new_b[und] += tail  # decided states stay exact
-                combined = new_b
-                if use_p:
-                    combined = np.minimum(combined, np.maximum(sign * (proph - nxt), 0.0))
+                combined = _tighten(local + carried, tail, und, proph if use_p else None, nxt, sign)
                 out.predicted = worst
             x, bound = nxt, combined
             tau += h
@@ -174,22 +168,37 @@ def _sweep(
     return out
 
 
+def _tighten(
+    new_b: np.ndarray,
+    tail: float,
+    und: np.ndarray,
+    proph: np.ndarray | None,
+    nxt: np.ndarray,
+    sign: float,
+) -> np.ndarray:
+    """The new bound: B (carried plus local loss) plus the Poisson tail on undecided states
+    (decided ones stay exact), intersected with the prophet's bound where it ran."""
+    new_b[und] += tail
+    if proph is None:
+        return new_b
+    return np.minimum(new_b, np.maximum(sign * (proph - nxt), 0.0))
+
+
 def _hot_pairs(
     ch: Choices,
     gen: Generator,
     at_h: np.ndarray,
     gamma: np.ndarray,
-    mu: np.ndarray | None,
+    mu: np.ndarray,
     h: float,
     room: float,
 ) -> np.ndarray:
-    """Local pairs whose possible gain would take a noticeable share of the room left
-    (weighted by the occupation mu in the focus mode)."""
+    """Local pairs whose possible gain, weighted by the occupation mu, would take a
+    noticeable share of the room left."""
     if not gamma.any():
         return np.zeros(0, dtype=np.int64)
     cand = np.flatnonzero(at_h > 0.0)
-    weight = mu[ch.und][gen.row[cand]] if mu is not None else 1.0
-    share = weight * at_h[cand] * h
+    share = mu[ch.und][gen.row[cand]] * at_h[cand] * h
     return cand[share > 0.25 * max(room, 0.0)]
 
 
@@ -277,7 +286,7 @@ def until_uniformised(
             scale = 0.4
             for _ in range(3):
                 table = _occupation(model, gen, guide.breaks, guide.best, focus)
-                steps += sum(1 for _ in guide.best) * 4
+                steps += 4 * len(guide.best)
                 run = _sweep(
                     model,
                     ch,

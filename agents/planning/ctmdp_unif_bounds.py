@@ -54,25 +54,17 @@ def choose(gen: Generator, qw: np.ndarray, w: np.ndarray, sign: float):
     derivative (Miller's lexicographic rule). Returns (local pairs, selected rows, products)."""
     ch = gen.ch
     score = sign * qw
-    grid = ch.grid(score) if sign > 0 else -ch.grid(qw)  # pads are -inf either way
-    top = grid.max(axis=1)
+    grid = ch.grid(score, -np.inf)
+    top = row_opt(grid, np.maximum)
     best = ch.table[np.arange(ch.und.size), grid.argmax(axis=1)]
     tie = score >= top[gen.row] - 1e-12 * (1.0 + np.abs(top[gen.row]))
     if np.bincount(gen.row, weights=tie, minlength=ch.und.size).max() <= 1:
         return best, gen.select(best), 0
-    z = w.copy()
+    z = np.zeros_like(w)
     z[ch.und] = gen.select(best) @ w  # Q_pi w, zero where nothing moves
-    z[~und_mask(ch, w.size)] = 0.0
-    second = np.where(tie, sign * gen.all_pairs(z), -np.inf)
-    g2 = np.append(second, -np.inf)[ch.table] if not ch.dense else second.reshape(-1, grid.shape[1])
-    best = ch.table[np.arange(ch.und.size), g2.argmax(axis=1)]
+    second = ch.grid(np.where(tie, sign * gen.all_pairs(z), -np.inf), -np.inf)
+    best = ch.table[np.arange(ch.und.size), second.argmax(axis=1)]
     return best, gen.select(best), 2
-
-
-def und_mask(ch: Choices, n: int) -> np.ndarray:
-    m = np.zeros(n, dtype=bool)
-    m[ch.und] = True
-    return m
 
 
 def loss_rates(
