@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.planning.grid import Cell, Grid
+from sim.streams import sim_stream
 
 # Door chains draw from SeedSequence(seed, spawn_key=(SIM_STREAM, DOORS_KEY, k)) for door k (in
 # name order). Robot i's streams are (SIM_STREAM, i, source); robot ids are [[robot]] indices,
@@ -50,10 +51,7 @@ class DoorSpec:
 
 def door_generator(seed: int, index: int) -> np.random.Generator:
     """The generator of the ``index``-th door (name order) of a run with ``seed``."""
-    from sim.world import SIM_STREAM  # the one root child the simulator owns
-
-    seq = np.random.SeedSequence(seed, spawn_key=(SIM_STREAM, DOORS_KEY, index))
-    return np.random.Generator(np.random.PCG64(seq))
+    return sim_stream(seed, DOORS_KEY, index)
 
 
 class DoorChain:

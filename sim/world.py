@@ -12,6 +12,7 @@ import pymunk
 from agents.planning.grid import MOVES, Cell, Grid
 from sim.doors import SECONDS_PER_MINUTE, DoorChain, DoorSpec, door_edges, overlaps
 from sim.sensing import SensingSpec, Sensor, neighbours, unchecked
+from sim.streams import MOTION_STREAM, SENSING_STREAM, sim_stream
 from wire.messages import Door, Obs
 
 Pose = tuple[float, float, float]
@@ -21,12 +22,6 @@ Pose = tuple[float, float, float]
 HEADINGS: dict[str, float] = {"E": 0.0, "S": math.pi / 2, "W": math.pi, "N": -math.pi / 2}
 ACTIONS = ("stay", "N", "S", "E", "W", "serve")
 
-# Spawn tree under SeedSequence(seed): child 0 is the simulator; under it child `robot id`;
-# under that child 0 = motion (slip), child 1 = sensing (label noise). Robots spawn their own
-# streams under other children of the root (1, 2, ...), never under 0.
-SIM_STREAM = 0
-MOTION_STREAM = 0
-SENSING_STREAM = 1
 POSE_DIGITS = 6  # poses on the wire are rounded to the micrometre (cell_size 1 = 1 m)
 # pymunk collision types, set only in worlds with doors (a world without doors is unchanged)
 ROBOT_TYPE = 1
@@ -42,21 +37,18 @@ class RobotNoise:
 
 
 def make_noise(seed: int, robot_ids: Iterable[int]) -> dict[int, RobotNoise]:
-    """One generator per robot and noise source, from ``SeedSequence(seed)`` (see SIM_STREAM).
+    """One generator per robot and noise source, from ``SeedSequence(seed)`` (sim/streams.py).
 
     The key of robot ``i``'s source ``s`` is ``spawn_key=(SIM_STREAM, i, s)``, which is what
     ``SeedSequence(seed).spawn(..)[SIM_STREAM].spawn(..)[i].spawn(2)[s]`` gives; spelling the
     key out makes a robot's streams independent of how many robots the run has.
     """
-    out = {}
-    for i in sorted(robot_ids):
-
-        def gen(source: int, robot: int = i) -> np.random.Generator:
-            seq = np.random.SeedSequence(seed, spawn_key=(SIM_STREAM, robot, source))
-            return np.random.Generator(np.random.PCG64(seq))
-
-        out[i] = RobotNoise(motion=gen(MOTION_STREAM), sensing=gen(SENSING_STREAM))
-    return out
+    return {
+        i: RobotNoise(
+            motion=sim_stream(seed, i, MOTION_STREAM), sensing=sim_stream(seed, i, SENSING_STREAM)
+        )
+        for i in sorted(robot_ids)
+    }
 
 
 @dataclass(frozen=True, kw_only=True)
