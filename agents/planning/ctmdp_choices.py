@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.stats import poisson
@@ -115,6 +116,22 @@ def decisions_of(model: CTMDP, ch: Choices, local_best: np.ndarray) -> np.ndarra
 
 
 def poisson_weights(lam: float, delta: float) -> tuple[np.ndarray, float]:
+    """Poisson(lam) probabilities of 0..R and the tail P(N > R) <= delta (read-only array).
+
+    Remembered: one interval of the uniformisation method asks for the same weights for
+    the policy's evolution, the prophet and the carried bound.
+    """
+    return _poisson_weights(float(lam), float(delta))
+
+
+@lru_cache(maxsize=64)
+def _poisson_weights(lam: float, delta: float) -> tuple[np.ndarray, float]:
+    w, tail = _poisson_table(lam, delta)
+    w.flags.writeable = False
+    return w, tail
+
+
+def _poisson_table(lam: float, delta: float) -> tuple[np.ndarray, float]:
     """Poisson(lam) probabilities of 0..R and the tail P(N > R) <= delta.
 
     Small lam: the product recurrence w_n = w_{n-1} lam / n from e^{-lam}, with the tail

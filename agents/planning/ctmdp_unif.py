@@ -6,7 +6,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
 from agents.planning.ctmdp import CTMDP
 from agents.planning.ctmdp_choices import (
@@ -25,6 +24,7 @@ from agents.planning.ctmdp_unif_bounds import (
     evolve,
     local_loss,
     loss_rates,
+    poisson_sum,
     prophet,
 )
 
@@ -45,7 +45,6 @@ def _sweep(
     model: CTMDP,
     ch: Choices,
     gen: Generator,
-    goal: np.ndarray,
     t: float,
     *,
     epsilon: float,
@@ -64,12 +63,11 @@ def _sweep(
     time tau) add up to at most that budget - a prediction of e(focus), checked exactly
     afterwards.
     """
-    spread = Spread(gen, model.n_states)
+    spread = Spread(gen)
     sign = 1.0 if maximise else -1.0
     q = gen.q
-    und = ch.und
-    x = goal.astype(np.float64)
-    bound = np.zeros(model.n_states)
+    x = np.zeros(ch.und.size)  # on the undecided states (see Generator)
+    bound = np.zeros(ch.und.size)
     out = _Sweep(x=x, bound=bound, breaks=[0.0], best=[], steps=0)
     tau, prev = 0.0, 0.0
     skip, idle = 0, 0
@@ -77,9 +75,9 @@ def _sweep(
     h_min = t * 1e-9
     while tau < t * (1 - 1e-12):
         h = min(h, t - tau)
-        qw = gen.all_pairs(x)
-        best, sel, n = choose(gen, qw, x, sign)
-        gamma, at_h, pb, n2 = loss_rates(gen, spread, qw, x, best, sel, h, sign)
+        qw = gen.values(x)
+        best, pol, n = choose(gen, qw, x, sign)
+        gamma, at_h, pb, n2 = loss_rates(gen, spread, qw, best, h, sign)
         out.steps += 1 + n + n2
         budget = epsilon * (tau + h) / t
         mu = weight(tau + h) if weight is not None else None
@@ -90,7 +88,7 @@ def _sweep(
         # (only in the weighted mode while the prophet's bound is idle: at loose epsilon it
         # covers such switches with long intervals, and cutting would only shorten them)
         for _ in range(2 if skip > 0 else 0):
-            hot = _hot_pairs(ch, gen, at_h, gamma, mu, h, budget - out.predicted)
+            hot = _hot_pairs(gen, at_h, gamma, mu, h, budget - out.predicted)
             if hot.size == 0:
                 break
             cross = pb.crossing(hot, h)
@@ -99,10 +97,10 @@ def _sweep(
                 # overtaking at once: the overtaking action is the better one to start with
                 best = best.copy()
                 best[gen.row[now]] = now
-                sel = gen.select(best)
+                pol = gen.select(best)
             else:
                 h = float(cross.min())
-            gamma, at_h, pb, n2 = loss_rates(gen, spread, qw, x, best, sel, h, sign)
+            gamma, at_h, pb, n2 = loss_rates(gen, spread, qw, best, h, sign)
             out.steps += n2
             budget = epsilon * (tau + h) / t
             mu = weight(tau + h)
@@ -118,13 +116,13 @@ def _sweep(
         else:
             skip -= 1
         if weight is None:
-            nxt, tail, n = evolve(gen, sel, x, h, delta)
+            nxt, tail, n = evolve(pol, q, x, h, delta, value=True)
             out.steps += n
         else:
             inc = float(mu @ local)
             if use_p:
                 # the policy's evolution of x and of the bound together (one matrix product)
-                both, tail, n = evolve(gen, sel, np.column_stack((x, edge)), h, delta)
+                both, tail, n = evolve(pol, q, np.column_stack((x, edge)), h, delta, value=True)
                 nxt, mine = both[:, 0].copy(), both[:, 1]
                 inc_p = float(mu @ (sign * (proph - mine)))
                 idle = idle + 1 if inc_p >= inc else 0
@@ -132,25 +130,25 @@ def _sweep(
                     skip, idle = 16, 0
                 inc = min(inc, inc_p)
             else:
-                nxt, tail, n = evolve(gen, sel, x, h, delta)
+                nxt, tail, n = evolve(pol, q, x, h, delta, value=True)
             out.steps += n
             inc += delta
             worst = out.predicted + inc
         if not maximise:
-            nxt[und] += tail  # the policy's value is an upper bound for min
+            nxt += tail  # the policy's value is an upper bound for min
 
         if weight is None:
-            carried, n = carry(gen, spread, bound, local, at_h, best, h, delta, sel)
+            carried, n = carry(gen, spread, bound, local, at_h, best, h, delta, pol)
             out.steps += n
-            combined = _tighten(local + carried, tail, und, proph, nxt, sign)
-            worst = float(combined[und].max()) + delta
+            combined = _tighten(local + carried, tail, proph, nxt, sign)
+            worst = float(combined.max()) + delta
             inc = worst - prev
         if worst <= budget or h <= h_min:
             if weight is not None:
                 # in the weighted mode only an accepted interval pays for carrying B
-                carried, n = carry(gen, spread, bound, local, at_h, best, h, delta, sel)
+                carried, n = carry(gen, spread, bound, local, at_h, best, h, delta, pol)
                 out.steps += n
-                combined = _tighten(local + carried, tail, und, proph if use_p else None, nxt, sign)
+                combined = _tighten(local + carried, tail, proph if use_p else None, nxt, sign)
                 out.predicted = worst
             x, bound = nxt, combined
             tau += h
@@ -171,21 +169,19 @@ def _sweep(
 def _tighten(
     new_b: np.ndarray,
     tail: float,
-    und: np.ndarray,
     proph: np.ndarray | None,
     nxt: np.ndarray,
     sign: float,
 ) -> np.ndarray:
     """The new bound: B (carried plus local loss) plus the Poisson tail on undecided states
     (decided ones stay exact), intersected with the prophet's bound where it ran."""
-    new_b[und] += tail
+    new_b += tail
     if proph is None:
         return new_b
     return np.minimum(new_b, np.maximum(sign * (proph - nxt), 0.0))
 
 
 def _hot_pairs(
-    ch: Choices,
     gen: Generator,
     at_h: np.ndarray,
     gamma: np.ndarray,
@@ -198,28 +194,22 @@ def _hot_pairs(
     if not gamma.any():
         return np.zeros(0, dtype=np.int64)
     cand = np.flatnonzero(at_h > 0.0)
-    share = mu[ch.und][gen.row[cand]] * at_h[cand] * h
+    share = mu[gen.row[cand]] * at_h[cand] * h
     return cand[share > 0.25 * max(room, 0.0)]
 
 
 def _occupation(
-    model: CTMDP, gen: Generator, breaks: list[float], best: list[np.ndarray], start: int
+    gen: Generator, breaks: list[float], best: list[np.ndarray], start: int
 ) -> list[np.ndarray]:
-    """The distribution of the process from ``start`` under a piecewise policy, at each
-    breakpoint of remaining time (forward in time: from remaining t down to 0)."""
-    und = gen.ch.und
-    mu = np.zeros(model.n_states)
+    """The distribution of the process from undecided state ``start`` (its index) under a
+    piecewise policy, on the undecided states, at each breakpoint of remaining time (forward
+    in time: from remaining t down to 0). Mass that reaches a decided state stays there."""
+    mu = np.zeros(gen.ch.und.size)
     mu[start] = 1.0
     out = [mu] * len(breaks)
     for k in range(len(best) - 1, -1, -1):
         w, _ = poisson_weights(gen.q * (breaks[k + 1] - breaks[k]), 1e-12)
-        step = sp.csr_matrix(gen.select(best[k]).T / gen.q)
-        y = mu.copy()
-        acc = w[0] * y
-        for j in range(1, w.size):
-            y = y + step @ y[und]
-            acc += w[j] * y
-        mu = acc
+        mu = poisson_sum(mu, gen.select(best[k]).jump.transpose().__matmul__, w)
         out[k] = mu
     return out
 
@@ -268,48 +258,47 @@ def until_uniformised(
     goal, undecided = split_masks(model, safe, goal)
     ch = Choices(model, undecided, maximise)
     sign = 1.0 if maximise else -1.0
-    if not (ch.und.size and t > 0):
-        res = _Sweep(
-            x=goal.astype(np.float64),
-            bound=np.zeros(model.n_states),
-            breaks=[0.0],
-            best=[],
-            steps=0,
-        )
-    else:
-        gen = Generator(ch, model.n_states)
-        res = None
-        if focus is not None and undecided[focus]:
+    nu = ch.und.size
+    res = _Sweep(x=np.zeros(nu), bound=np.zeros(nu), breaks=[0.0], best=[], steps=0)
+    spot = int(np.searchsorted(ch.und, focus)) if focus is not None and undecided[focus] else None
+    if nu and t > 0:
+        gen = Generator(ch, goal)
+        done = False
+        if spot is not None:
             steps = 0
-            guide = _rough(model, ch, gen, goal, t, sign)
+            guide = _rough(ch, gen, t, sign)
             steps += guide.steps
             scale = 0.4
             for _ in range(3):
-                table = _occupation(model, gen, guide.breaks, guide.best, focus)
+                table = _occupation(gen, guide.breaks, guide.best, spot)
                 steps += 4 * len(guide.best)
                 run = _sweep(
                     model,
                     ch,
                     gen,
-                    goal,
                     t,
                     epsilon=epsilon * scale,
                     maximise=maximise,
                     weight=_lookup(guide.breaks, table),
                 )
                 steps += run.steps
-                if run.bound[focus] <= epsilon:
+                if run.bound[spot] <= epsilon:
                     run.steps = steps
-                    res = run
+                    res, done = run, True
                     break
                 guide, scale = run, scale * 0.25
-        if res is None:
-            res = _sweep(model, ch, gen, goal, t, epsilon=epsilon, maximise=maximise)
-    x, bound = res.x, res.bound
-    if focus is None:
-        gap = float(bound[ch.und].max()) if ch.und.size else 0.0
+        if not done:
+            res = _sweep(model, ch, gen, t, epsilon=epsilon, maximise=maximise)
+    x = goal.astype(np.float64)
+    x[ch.und] = res.x
+    bound = np.zeros(model.n_states)
+    bound[ch.und] = res.bound
+    if spot is not None:
+        gap = float(res.bound[spot])
+    elif focus is not None:
+        gap = 0.0  # a decided focus state's value is exact
     else:
-        gap = float(bound[focus])
+        gap = float(res.bound.max(initial=0.0))
     other = np.clip(x + sign * bound, 0.0, 1.0)
     lower, upper = (x, other) if maximise else (other, x)
     decisions = [decisions_of(model, ch, b) for b in res.best]
@@ -326,15 +315,15 @@ def until_uniformised(
     )
 
 
-def _rough(model: CTMDP, ch: Choices, gen: Generator, goal: np.ndarray, t: float, sign: float):
+def _rough(ch: Choices, gen: Generator, t: float, sign: float) -> _Sweep:
     """A guide policy: the derivative greedy on fixed steps of q h = 4, no bounds (cheap)."""
     k = max(1, math.ceil(gen.q * t / 4.0))
     h = t / k
-    x = goal.astype(np.float64)
-    out = _Sweep(x=x, bound=np.zeros(model.n_states), breaks=[0.0], best=[], steps=0)
+    x = np.zeros(ch.und.size)
+    out = _Sweep(x=x, bound=np.zeros_like(x), breaks=[0.0], best=[], steps=0)
     for i in range(k):
-        best, sel, n = choose(gen, gen.all_pairs(x), x, sign)
-        x, _, n2 = evolve(gen, sel, x, h, 1e-12)
+        best, pol, n = choose(gen, gen.values(x), x, sign)
+        x, _, n2 = evolve(pol, gen.q, x, h, 1e-12, value=True)
         out.steps += 1 + n + n2
         out.breaks.append((i + 1) * h)
         out.best.append(best)

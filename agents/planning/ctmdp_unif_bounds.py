@@ -9,49 +9,83 @@ import numpy as np
 import scipy.sparse as sp
 
 from agents.planning.ctmdp_choices import Choices, poisson_weights, row_opt
-
-# Models with at most this many (pairs x states) entries use dense products.
-DENSE_LIMIT = 200_000
-
+from agents.planning.sparse_rows import Csr
 
 # Order of the Taylor bound on the policy's loss within one interval.
 TAYLOR_ORDER = 3
 
 
 class Generator:
-    """Q_a z for all undecided pairs, and Q_pi z for one choice per undecided state.
+    """Q_a z for all undecided pairs, and the rows of one choice per undecided state.
 
-    One matrix holds the generator rows R(s, a, .) - E(s, a) [s = .] of every pair, so each
-    product is a single matrix-vector multiply. Small models keep it dense: scipy's sparse
-    product costs ~15 us of dispatch, more than the arithmetic below DENSE_LIMIT entries.
+    Every vector here lives on the undecided states only (entry i is state ``ch.und[i]``):
+    decided states never change (goal 1, failed 0), so a value's products add a constant
+    per pair - the rate into the goal - and error bounds, zero there, add nothing. That keeps
+    the hot loops free of scatter and gather. ``gen`` holds the rows R(s, a, .) - E(s, a) [s = .]
+    and ``jump`` the uniformised rows P_a = I + Q_a / q, each product one kernel call.
     """
 
-    def __init__(self, ch: Choices, n_states: int):
+    def __init__(self, ch: Choices, goal: np.ndarray):
         self.ch = ch
         self.q = float(ch.exit.max())
-        m = ch.pairs.size
-        diag = sp.csr_matrix((-ch.exit, (np.arange(m), ch.src)), shape=(m, n_states))
-        gen = sp.csr_matrix(ch.rates + diag)
-        scaled = sp.csr_matrix(gen / self.q)  # the uniformised jump part, P_a - I
-        if m * n_states <= DENSE_LIMIT:
-            self.gen, self.scaled = gen.toarray(), scaled.toarray()
-        else:
-            self.gen, self.scaled = gen, scaled
+        m, nu = ch.pairs.size, ch.und.size
         row = np.empty(m, dtype=np.int64)
         valid = ch.table < m
         row[ch.table[valid]] = np.nonzero(valid)[0]
         self.row = row  # undecided-state index of each local pair
+        rates = sp.csr_matrix(ch.rates)
+        own = sp.csr_matrix((np.ones(m), (np.arange(m), row)), shape=(m, nu))
+        into = rates[:, ch.und]
+        gen = sp.csr_matrix(into - own.multiply(ch.exit[:, None]))
+        self.gen = Csr(gen)
+        self.jump = Csr(sp.csr_matrix(own + gen / self.q))
+        self.into_goal = np.asarray(rates[:, np.flatnonzero(goal)].sum(axis=1)).ravel()
+        self.jump_goal = self.into_goal / self.q
+        self._last: tuple[np.ndarray, Policy] | None = None
 
-    def all_pairs(self, z: np.ndarray) -> np.ndarray:
-        return self.gen @ z
+    def values(self, x: np.ndarray) -> np.ndarray:
+        """Q_a x per pair for a value x (goal states at 1)."""
+        return self.gen @ x + self.into_goal
 
-    def select(self, best: np.ndarray):
-        return self.gen[best]
+    def apply(self, b: np.ndarray) -> np.ndarray:
+        """Q_a b per pair for a vector that is zero on decided states (derivatives, bounds)."""
+        return self.gen @ b
+
+    def select(self, best: np.ndarray) -> Policy:
+        """The rows of one pair per undecided state (the last choice is remembered: policies
+        repeat over most consecutive intervals)."""
+        if self._last is not None and np.array_equal(self._last[0], best):
+            return self._last[1]
+        pol = Policy(
+            gen=self.gen.rows(best),
+            jump=self.jump.rows(best),
+            into_goal=self.into_goal[best],
+            jump_goal=self.jump_goal[best],
+        )
+        self._last = (best.copy(), pol)
+        return pol
+
+
+@dataclass(frozen=True, eq=False)
+class Policy:
+    """One pair per undecided state: its generator rows and its uniformised jump rows."""
+
+    gen: Csr
+    jump: Csr
+    into_goal: np.ndarray
+    jump_goal: np.ndarray
+
+    def step(self, u: np.ndarray, value: bool) -> np.ndarray:
+        """P_pi u: one uniformised jump under the policy (u one vector or columns)."""
+        out = self.jump @ u
+        if value:
+            out += self.jump_goal if u.ndim == 1 else self.jump_goal[:, None]
+        return out
 
 
 def choose(gen: Generator, qw: np.ndarray, w: np.ndarray, sign: float):
     """The next interval's policy: greedy on the derivative Q_a w, ties broken by the second
-    derivative (Miller's lexicographic rule). Returns (local pairs, selected rows, products)."""
+    derivative (Miller's lexicographic rule). Returns (local pairs, policy rows, products)."""
     ch = gen.ch
     score = sign * qw
     grid = ch.grid(score, -np.inf)
@@ -60,20 +94,17 @@ def choose(gen: Generator, qw: np.ndarray, w: np.ndarray, sign: float):
     tie = score >= top[gen.row] - 1e-12 * (1.0 + np.abs(top[gen.row]))
     if np.bincount(gen.row, weights=tie, minlength=ch.und.size).max() <= 1:
         return best, gen.select(best), 0
-    z = np.zeros_like(w)
-    z[ch.und] = gen.select(best) @ w  # Q_pi w, zero where nothing moves
-    second = ch.grid(np.where(tie, sign * gen.all_pairs(z), -np.inf), -np.inf)
+    z = qw[best]  # Q_pi w
+    second = ch.grid(np.where(tie, sign * gen.apply(z), -np.inf), -np.inf)
     best = ch.table[np.arange(ch.und.size), second.argmax(axis=1)]
-    return best, gen.select(best), 2
+    return best, gen.select(best), 1
 
 
 def loss_rates(
     gen: Generator,
     spread: Spread,
     qw: np.ndarray,
-    w: np.ndarray,
     best: np.ndarray,
-    sel,
     h: float,
     sign: float,
 ) -> tuple[np.ndarray, np.ndarray, PairBound, int]:
@@ -88,28 +119,33 @@ def loss_rates(
     2 E_a N(|z|)(s); the bound
     c_0 + sum_k c_k^+ u^k / k! + rem u^{K+1} is non-decreasing in u, so its value at h bounds
     g on the whole interval. gamma is zero wherever no other action can overtake the policy's
-    within the interval, which is most states most of the time.
+    within the interval, which is most states most of the time. (Q_pi z is the policy's rows
+    of Q_a z, so each order costs one product over all pairs; ``qw`` = Q_a w is given.)
     """
     ch = gen.ch
-    und = ch.und
-    z = w
+    row = gen.row
     coeffs = np.empty((TAYLOR_ORDER + 1, ch.pairs.size))
     q_all = qw
+    z = qw[best]  # Q_pi^{k+1} w after order k
     for k in range(TAYLOR_ORDER + 1):
-        qz = np.zeros_like(z)
-        qz[und] = sel @ z
         if k > 0:
-            q_all = gen.all_pairs(z)
-        coeffs[k] = sign * (q_all - qz[ch.src])
-        z = qz
+            q_all = gen.apply(z)
+            z = q_all[best]
+        coeffs[k] = sign * (q_all - z[row])
     k1 = TAYLOR_ORDER + 1
-    local = spread(_near(spread, np.abs(z), h, gen.q))[ch.src]  # bounds |e^{Q_pi u} y| nearby
-    rem = 2.0 * (ch.exit + ch.exit[best][gen.row]) * (local / math.factorial(k1))
+    local = spread(_near(spread, np.abs(z), h, gen.q))[row]  # bounds |e^{Q_pi u} y| nearby
+    rem = 2.0 * (ch.exit + ch.exit[best][row]) * (local / math.factorial(k1))
     plus = np.maximum(coeffs[1:], 0.0)
     bound = PairBound(base=coeffs[0], plus=plus, rem=rem)
     at_h = bound.at(h)
     at_h[best] = 0.0  # g = 0 exactly for the policy's own action
-    return np.maximum(ch.opt_max(at_h), 0.0), at_h, bound, 2 * k1 - 1
+    return np.maximum(ch.opt_max(at_h), 0.0), at_h, bound, TAYLOR_ORDER
+
+
+def _powers(u: np.ndarray, k1: int) -> np.ndarray:
+    """u^k / k! for k = 1 .. k1 - 1, one row per entry of u."""
+    k = np.arange(1, k1)
+    return u[:, None] ** k / np.array([math.factorial(int(j)) for j in k])
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,55 +156,59 @@ class PairBound:
     plus: np.ndarray
     rem: np.ndarray
 
-    def at(self, u: float, pairs: np.ndarray | slice = slice(None)) -> np.ndarray:
+    def at(self, u: float) -> np.ndarray:
         k1 = self.plus.shape[0] + 1
-        powers = np.array([u**k / math.factorial(k) for k in range(1, k1)])
-        return self.base[pairs] + powers @ self.plus[:, pairs] + self.rem[pairs] * u**k1
+        return self.base + _powers(np.array([u]), k1)[0] @ self.plus + self.rem * u**k1
 
     def crossing(self, pairs: np.ndarray, h: float, points: int = 64) -> np.ndarray:
         """Per pair, the largest grid time in [0, h] where the bound is still <= 0 (until
         then the pair gains nothing over the policy); 0 where it is positive at once."""
+        k1 = self.plus.shape[0] + 1
         grid = h * np.arange(1, points + 1) / points
-        vals = np.array([self.at(u, pairs) for u in grid])  # points x pairs, rows increase
-        ok = vals <= 0.0
-        last = ok.sum(axis=0)  # non-decreasing bound: the first `last` points are <= 0
+        vals = (  # points x pairs, rows increase
+            self.base[pairs]
+            + _powers(grid, k1) @ self.plus[:, pairs]
+            + (grid**k1)[:, None] * self.rem[pairs]
+        )
+        last = (vals <= 0.0).sum(axis=0)  # non-decreasing bound: the first `last` are <= 0
         return np.where(last > 0, grid[np.maximum(last - 1, 0)], 0.0)
 
 
 class Spread:
-    """N(m)(s) = max of m over s and its successors under any action (undecided rows only).
+    """N(m)(s) = max of m over s and its undecided successors under any action.
 
-    (Q_a m)(s) <= q N(m)(s) for m >= 0, which is what the local loss bound needs.
+    (Q_a m)(s) <= q N(m)(s) for m >= 0 that is zero on decided states, which is what the
+    local loss bound needs.
     """
 
-    def __init__(self, gen: Generator, n_states: int):
+    def __init__(self, gen: Generator):
         ch = gen.ch
-        rows = gen.row
-        cols = ch.rates.tocoo()
+        nu = ch.und.size
+        pos = np.full(ch.rates.shape[1], nu, dtype=np.int64)
+        pos[ch.und] = np.arange(nu)
+        coo = ch.rates.tocoo()
+        col = pos[coo.col]
+        keep = col < nu
         adj = sp.csr_matrix(
-            (np.ones(cols.nnz), (rows[cols.row], cols.col)), shape=(ch.und.size, n_states)
+            (np.ones(int(keep.sum())), (gen.row[coo.row[keep]], col[keep])), shape=(nu, nu)
         )
-        adj = adj + sp.csr_matrix(
-            (np.ones(ch.und.size), (np.arange(ch.und.size), ch.und)), shape=adj.shape
-        )
-        adj = sp.csr_matrix(adj)
+        adj = sp.csr_matrix(adj + sp.identity(nu, format="csr"))
         adj.sum_duplicates()
         # A padded (undecided x max degree) table of successors; pads point at an extra
         # zero entry (m >= 0), so N is a gather and a few column maxima.
         count = np.diff(adj.indptr)
         width = int(count.max()) if count.size else 1
-        table = np.full((ch.und.size, width), n_states, dtype=np.int64)
-        rows_of = np.repeat(np.arange(ch.und.size), count)
+        table = np.full((nu, width), nu, dtype=np.int64)
+        rows_of = np.repeat(np.arange(nu), count)
         slot = np.arange(adj.indices.size) - adj.indptr[:-1][rows_of]
         table[rows_of, slot] = adj.indices
         self.table = table
-        self.und = ch.und
-        self.n = n_states
+        self._buf = np.zeros(nu + 1)
 
     def __call__(self, m: np.ndarray) -> np.ndarray:
-        out = np.zeros(self.n)
-        out[self.und] = row_opt(np.append(m, 0.0)[self.table], np.maximum)
-        return out
+        buf = self._buf
+        buf[:-1] = m
+        return row_opt(buf[self.table], np.maximum)
 
 
 def local_loss(spread: Spread, gamma: np.ndarray, h: float, q: float) -> np.ndarray:
@@ -179,18 +219,16 @@ def local_loss(spread: Spread, gamma: np.ndarray, h: float, q: float) -> np.ndar
     TAYLOR_ORDER terms with the rest bounded by q^{K+1} ||gamma|| (Q_a 1 <= 0 closes it).
     The loss therefore stays where it arises, spreading one neighbourhood per order.
     """
-    m = np.zeros(spread.n)
-    m[spread.und] = gamma
     top = float(gamma.max()) if gamma.size else 0.0
-    out = np.zeros(spread.n)
     if top <= 0.0:
-        return out
-    for k in range(TAYLOR_ORDER + 1):
+        return np.zeros_like(gamma)
+    m = gamma
+    out = h * gamma
+    for k in range(1, TAYLOR_ORDER + 1):
+        m = q * spread(m)
         out += h ** (k + 1) / math.factorial(k + 1) * m
-        if k < TAYLOR_ORDER:
-            m = q * spread(m)
     k2 = TAYLOR_ORDER + 2
-    out[spread.und] += h**k2 / math.factorial(k2) * q ** (k2 - 1) * top
+    out += h**k2 / math.factorial(k2) * q ** (k2 - 1) * top
     return out
 
 
@@ -205,24 +243,22 @@ def _near(spread: Spread, b: np.ndarray, h: float, q: float, hops: int = 3) -> n
     return m + rest * float(b.max())
 
 
-def poisson_sum(und: np.ndarray, v: np.ndarray, jump, weights: np.ndarray) -> np.ndarray:
-    """sum_n weights[n] u_n[und] with u_0 = v and u_n[und] = jump(u_{n-1}) (one uniformised
-    jump of whichever scheduler), the other entries of u kept fixed."""
-    u = v.copy()
-    acc = weights[0] * u[und]
+def poisson_sum(v: np.ndarray, jump, weights: np.ndarray) -> np.ndarray:
+    """sum_n weights[n] u_n with u_0 = v and u_n = jump(u_{n-1}) (one uniformised jump of
+    whichever scheduler)."""
+    u = v
+    acc = weights[0] * u
     for n in range(1, weights.size):
-        u[und] = jump(u)
-        acc += weights[n] * u[und]
+        u = jump(u)
+        acc += weights[n] * u
     return acc
 
 
-def evolve(gen: Generator, sel, w: np.ndarray, h: float, delta: float):
-    """e^{Q_pi h} w by uniformisation; returns (vector without tail, tail mass, products)."""
-    und = gen.ch.und
-    scaled = sel / gen.q
-    weights, tail = poisson_weights(gen.q * h, delta)
-    out = w.copy()
-    out[und] = poisson_sum(und, w, lambda u: u[und] + scaled @ u, weights)
+def evolve(pol: Policy, q: float, w: np.ndarray, h: float, delta: float, *, value: bool):
+    """e^{Q_pi h} w by uniformisation; returns (vector without tail, tail mass, products).
+    ``value``: w is a value (goal states at 1), else zero on decided states."""
+    weights, tail = poisson_weights(q * h, delta)
+    out = poisson_sum(w, lambda u: pol.step(u, value), weights)
     return out, tail, weights.size - 1
 
 
@@ -233,12 +269,7 @@ def reach(spread: Spread, b: np.ndarray, h: float, q: float) -> np.ndarray:
     sum is at most the sum of maxima), so it is a supersolution; it grows with u and n.
     """
     weights, tail = poisson_weights(q * h, 1e-12)
-    m = b.copy()
-    acc = weights[0] * m
-    for n in range(1, weights.size):
-        m = spread(m)
-        acc += weights[n] * m
-    return acc + tail * float(b.max())
+    return poisson_sum(b, spread, weights) + tail * float(b.max())
 
 
 def propagate(
@@ -247,7 +278,7 @@ def propagate(
     """An upper bound at h on b' = max_{a allowed} Q_a b (b >= 0, zero on decided states).
 
     ``allowed`` masks the pairs that may be optimal somewhere in the interval; the others
-    cannot steer the error (see ``_sweep``).
+    cannot steer the error (see ``carry``).
 
     Uniformised, with the action chosen afresh at every jump knowing how many jumps remain
     in the interval: such a prophet does at least as well as any scheduler that sees time,
@@ -255,12 +286,9 @@ def propagate(
     """
     ch = gen.ch
     weights, tail = poisson_weights(gen.q * h, delta)
-    scaled = gen.scaled
     block = np.where(allowed, 0.0, -np.inf)
-    out = np.zeros_like(b)
-    acc = poisson_sum(ch.und, b, lambda u: ch.opt_max(u[ch.src] + scaled @ u + block), weights)
-    out[ch.und] = acc + tail * float(b.max())
-    return out, weights.size - 1
+    acc = poisson_sum(b, lambda u: ch.opt_max(gen.jump @ u + block), weights)
+    return acc + tail * float(b.max()), weights.size - 1
 
 
 def carry(
@@ -272,7 +300,7 @@ def carry(
     best: np.ndarray,
     h: float,
     delta: float,
-    sel,
+    pol: Policy,
 ) -> tuple[np.ndarray, int]:
     """The old bound carried over the interval, steered only by actions that may be optimal.
 
@@ -285,13 +313,13 @@ def carry(
         return np.zeros_like(bound), 0
     ch = gen.ch
     ebar = reach(spread, bound, h, gen.q) + local
-    slack = (ch.exit + ch.exit[best][gen.row]) * spread(ebar)[ch.src]
+    slack = (ch.exit + ch.exit[best][gen.row]) * spread(ebar)[gen.row]
     allowed = at_h + slack >= 0.0
     allowed[best] = True
     if np.count_nonzero(allowed) == ch.und.size:
         # only the policy's actions may be optimal: the error moves with the policy
-        out, tail, n = evolve(gen, sel, bound, h, delta)
-        out[ch.und] += tail * float(bound.max())
+        out, tail, n = evolve(pol, gen.q, bound, h, delta, value=False)
+        out += tail * float(bound.max())
         return out, n
     return propagate(gen, bound, h, delta, allowed)
 
@@ -305,8 +333,5 @@ def prophet(gen: Generator, v: np.ndarray, h: float, delta: float, maximise: boo
     """
     ch = gen.ch
     weights, tail = poisson_weights(gen.q * h, delta)
-    scaled = gen.scaled
-    out = v.copy()
-    acc = poisson_sum(ch.und, v, lambda u: ch.opt(u[ch.src] + scaled @ u), weights)
-    out[ch.und] = acc + (tail if maximise else 0.0)
-    return out, weights.size - 1
+    acc = poisson_sum(v, lambda u: ch.opt(gen.jump @ u + gen.jump_goal), weights)
+    return acc + (tail if maximise else 0.0), weights.size - 1
