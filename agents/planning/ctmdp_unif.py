@@ -77,7 +77,7 @@ def _sweep(
         h = min(h, t - tau)
         qw = gen.values(x)
         best, pol, n = choose(gen, qw, x, sign)
-        gamma, at_h, pb, n2 = loss_rates(gen, spread, qw, best, h, sign)
+        gamma, at_h, pb, n2 = loss_rates(gen, spread, qw, best, h, sign, 1e-3 * epsilon * h / t)
         out.steps += 1 + n + n2
         budget = epsilon * (tau + h) / t
         mu = weight(tau + h) if weight is not None else None
@@ -100,12 +100,12 @@ def _sweep(
                 pol = gen.select(best)
             else:
                 h = float(cross.min())
-            gamma, at_h, pb, n2 = loss_rates(gen, spread, qw, best, h, sign)
+            gamma, at_h, pb, n2 = loss_rates(gen, spread, qw, best, h, sign, 1e-3 * epsilon * h / t)
             out.steps += n2
             budget = epsilon * (tau + h) / t
             mu = weight(tau + h)
         delta = 1e-3 * epsilon * h / t
-        local = local_loss(spread, gamma, h, q)
+        local = local_loss(spread, gamma, h, q, delta)
         edge = x + sign * bound  # the current bound on the optimum
         # The prophet's chain costs as much as the rest; in the weighted mode it is skipped
         # for a while after it has not been the tighter bound several times running.

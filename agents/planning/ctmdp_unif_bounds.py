@@ -56,23 +56,16 @@ class Generator:
         repeat over most consecutive intervals)."""
         if self._last is not None and np.array_equal(self._last[0], best):
             return self._last[1]
-        pol = Policy(
-            gen=self.gen.rows(best),
-            jump=self.jump.rows(best),
-            into_goal=self.into_goal[best],
-            jump_goal=self.jump_goal[best],
-        )
+        pol = Policy(jump=self.jump.rows(best), jump_goal=self.jump_goal[best])
         self._last = (best.copy(), pol)
         return pol
 
 
 @dataclass(frozen=True, eq=False)
 class Policy:
-    """One pair per undecided state: its generator rows and its uniformised jump rows."""
+    """One pair per undecided state: its uniformised jump rows and their rates into the goal."""
 
-    gen: Csr
     jump: Csr
-    into_goal: np.ndarray
     jump_goal: np.ndarray
 
     def step(self, u: np.ndarray, value: bool) -> np.ndarray:
@@ -107,6 +100,7 @@ def loss_rates(
     best: np.ndarray,
     h: float,
     sign: float,
+    delta: float,
 ) -> tuple[np.ndarray, np.ndarray, PairBound, int]:
     """gamma(s) >= max_a sign (Q_a - Q_pi) x(u)(s) for all u in [0, h], x(u) = e^{Q_pi u} w.
 
@@ -133,7 +127,9 @@ def loss_rates(
             z = q_all[best]
         coeffs[k] = sign * (q_all - z[row])
     k1 = TAYLOR_ORDER + 1
-    local = spread(_near(spread, np.abs(z), h, gen.q))[row]  # bounds |e^{Q_pi u} y| nearby
+    # |e^{Q_pi u} y| nearby, its global part small against delta / h once multiplied out
+    scale = 4.0 * gen.q * h**k1 / math.factorial(k1)
+    local = spread(reach(spread, np.abs(z), h, gen.q, delta / (h * scale)))[row]
     rem = 2.0 * (ch.exit + ch.exit[best][row]) * (local / math.factorial(k1))
     plus = np.maximum(coeffs[1:], 0.0)
     bound = PairBound(base=coeffs[0], plus=plus, rem=rem)
@@ -211,36 +207,91 @@ class Spread:
         return row_opt(buf[self.table], np.maximum)
 
 
-def local_loss(spread: Spread, gamma: np.ndarray, h: float, q: float) -> np.ndarray:
+def loss_integral(
+    gen: Generator, bound: PairBound, at_h: np.ndarray, h: float, points: int = 4
+) -> np.ndarray:
+    """Per state, >= the integral over [0, h] of max_a of the pair bound's positive part.
+
+    That maximum is non-decreasing in u, so the right Riemann sum bounds its integral; only
+    pairs positive at h contribute. A pair that starts gaining at u* loses about
+    (h - u*)^2 / 2 instead of the (h - u*) h of the maximum times h.
+    """
+    out = np.zeros(gen.ch.und.size)
+    cand = np.flatnonzero(at_h > 0.0)
+    if cand.size == 0:
+        return out
+    grid = h * np.arange(1, points + 1) / points
+    k1 = bound.plus.shape[0] + 1
+    vals = (
+        bound.base[cand]
+        + _powers(grid, k1) @ bound.plus[:, cand]
+        + (grid**k1)[:, None] * bound.rem[cand]
+    )
+    area = (h / points) * np.maximum(vals, 0.0)  # points x candidates
+    owner = gen.row[cand]
+    for i in range(points):
+        top = np.zeros_like(out)
+        np.maximum.at(top, owner, area[i])
+        out += top
+    return out
+
+
+def local_loss(
+    spread: Spread,
+    gamma: np.ndarray,
+    h: float,
+    q: float,
+    tol: float,
+    first: np.ndarray | None = None,
+) -> np.ndarray:
     """b(h) for b' = g + max_a Q_a b, b(0) = 0, g <= gamma on [0, h] (a supersolution).
 
     c(u) = sum_k u^{k+1}/(k+1)! m_k with m_0 = gamma, m_{k+1} = q N(m_k) satisfies
     c' = gamma + sum_k u^{k+1}/(k+1)! m_{k+1} >= g + max_a Q_a c; the series is cut after
-    TAYLOR_ORDER terms with the rest bounded by q^{K+1} ||gamma|| (Q_a 1 <= 0 closes it).
-    The loss therefore stays where it arises, spreading one neighbourhood per order.
+    order K with the rest bounded by u^{K+2}/(K+2)! q^{K+1} ||gamma|| on every state
+    (Q_a 1 <= 0 closes it). That rest is global - a switch anywhere would weigh on every
+    state - so the series goes on (one neighbourhood per order) until it is below ``tol``;
+    the loss therefore stays where it arises. ``first`` may replace the order-0 term
+    h gamma by a smaller bound on the integral of g.
     """
     top = float(gamma.max()) if gamma.size else 0.0
     if top <= 0.0:
         return np.zeros_like(gamma)
     m = gamma
-    out = h * gamma
-    for k in range(1, TAYLOR_ORDER + 1):
+    out = h * gamma if first is None else first.copy()
+    k, coef = 0, h  # coef = h^{k+1} / (k+1)!
+    while True:
+        rest = coef * h / (k + 2) * q ** (k + 1) * top  # the cut after order k
+        if k >= 1 and (rest <= tol or k >= _MAX_ORDER):
+            break
+        k += 1
+        coef *= h / (k + 1)
         m = q * spread(m)
-        out += h ** (k + 1) / math.factorial(k + 1) * m
-    k2 = TAYLOR_ORDER + 2
-    out += h**k2 / math.factorial(k2) * q ** (k2 - 1) * top
+        out += coef * m
+    out += rest
     return out
 
 
-def _near(spread: Spread, b: np.ndarray, h: float, q: float, hops: int = 3) -> np.ndarray:
-    """A cheaper ``reach``: the first ``hops`` Poisson terms by N^hops(b) (N^n grows with n),
-    the rest by their mass times ||b|| - enough for a remainder term."""
-    m = b
-    for _ in range(hops):
-        m = spread(m)
+# Orders of the local loss series at most (each one Spread); q h <= 4 keeps the rest tiny.
+_MAX_ORDER = 24
+
+
+def reach(spread: Spread, b: np.ndarray, h: float, q: float, tol: float) -> np.ndarray:
+    """d >= b1(u) for all u in [0, h], b1' = max_a Q_a b1, b1(0) = b >= 0.
+
+    d(u) = sum_n Poisson(q u; n) N^n(b) solves d' >= q (N(d) - d) >= max_a Q_a d (the max of a
+    sum is at most the sum of maxima), so it is a supersolution; it grows with u and n. The
+    first n terms are bounded by N^n(b) (N^j grows with j), the rest by their mass times
+    ||b||, with n the first count where that global rest is <= ``tol``.
+    """
+    top = float(b.max()) if b.size else 0.0
     weights, tail = poisson_weights(q * h, 1e-12)
-    rest = float(weights[hops + 1 :].sum()) + tail if weights.size > hops + 1 else tail
-    return m + rest * float(b.max())
+    rest = np.cumsum(weights[::-1])[::-1] + tail  # rest[n] = mass of terms n.. plus tail
+    m, n = b, 0
+    while n + 1 < rest.size and rest[n + 1] * top > tol and n < _MAX_ORDER:
+        m = spread(m)
+        n += 1
+    return m + (rest[n + 1] if n + 1 < rest.size else tail) * top
 
 
 def poisson_sum(v: np.ndarray, jump, weights: np.ndarray) -> np.ndarray:
@@ -262,32 +313,34 @@ def evolve(pol: Policy, q: float, w: np.ndarray, h: float, delta: float, *, valu
     return out, tail, weights.size - 1
 
 
-def reach(spread: Spread, b: np.ndarray, h: float, q: float) -> np.ndarray:
-    """d >= b1(u) for all u in [0, h], b1' = max_a Q_a b1, b1(0) = b >= 0.
-
-    d(u) = sum_n Poisson(q u; n) N^n(b) solves d' >= q (N(d) - d) >= max_a Q_a d (the max of a
-    sum is at most the sum of maxima), so it is a supersolution; it grows with u and n.
-    """
-    weights, tail = poisson_weights(q * h, 1e-12)
-    return poisson_sum(b, spread, weights) + tail * float(b.max())
-
-
 def propagate(
-    gen: Generator, b: np.ndarray, h: float, delta: float, allowed: np.ndarray
+    gen: Generator, pol: Policy, b: np.ndarray, h: float, delta: float, extra: np.ndarray
 ) -> tuple[np.ndarray, int]:
     """An upper bound at h on b' = max_{a allowed} Q_a b (b >= 0, zero on decided states).
 
-    ``allowed`` masks the pairs that may be optimal somewhere in the interval; the others
-    cannot steer the error (see ``carry``).
+    The allowed actions are the policy's and the local pairs ``extra``: those that may be
+    optimal somewhere in the interval; the others cannot steer the error (see ``carry``).
+    So each jump is the policy's rows plus a maximum over the few extra rows, not a product
+    over every pair.
 
     Uniformised, with the action chosen afresh at every jump knowing how many jumps remain
     in the interval: such a prophet does at least as well as any scheduler that sees time,
     so sum_n Poisson(n) (max_a P_a)^n b bounds the optimum; the tail adds ||b||.
     """
-    ch = gen.ch
     weights, tail = poisson_weights(gen.q * h, delta)
-    block = np.where(allowed, 0.0, -np.inf)
-    acc = poisson_sum(b, lambda u: ch.opt_max(gen.jump @ u + block), weights)
+    if extra.size:
+        rows, owner = gen.jump.rows(extra), gen.row[extra]
+
+        def jump(u: np.ndarray) -> np.ndarray:
+            out = pol.jump @ u
+            np.maximum.at(out, owner, rows @ u)
+            return out
+    else:
+
+        def jump(u: np.ndarray) -> np.ndarray:
+            return pol.jump @ u
+
+    acc = poisson_sum(b, jump, weights)
     return acc + tail * float(b.max()), weights.size - 1
 
 
@@ -306,22 +359,17 @@ def carry(
 
     An action a can be optimal at s during the interval only if (Q_a - Q_pi) v* >= 0 there;
     with v* = x +- e that needs at_h(a) + (E_a + E_pi) max_{s and successors} e >= 0, and
-    e <= ebar on [0, h]. Everywhere else the error propagates under the policy's own action,
-    so the bound follows the controlled process instead of an adversary's.
+    e <= ebar on [0, h] (``reach``). Everywhere else the error propagates under the policy's
+    own action, so the bound follows the controlled process instead of an adversary's.
     """
     if not bound.any():
         return np.zeros_like(bound), 0
     ch = gen.ch
-    ebar = reach(spread, bound, h, gen.q) + local
+    ebar = reach(spread, bound, h, gen.q, 1e-3 * float(bound.max())) + local
     slack = (ch.exit + ch.exit[best][gen.row]) * spread(ebar)[gen.row]
     allowed = at_h + slack >= 0.0
-    allowed[best] = True
-    if np.count_nonzero(allowed) == ch.und.size:
-        # only the policy's actions may be optimal: the error moves with the policy
-        out, tail, n = evolve(pol, gen.q, bound, h, delta, value=False)
-        out += tail * float(bound.max())
-        return out, n
-    return propagate(gen, bound, h, delta, allowed)
+    allowed[best] = False
+    return propagate(gen, pol, bound, h, delta, np.flatnonzero(allowed))
 
 
 def prophet(gen: Generator, v: np.ndarray, h: float, delta: float, maximise: bool):

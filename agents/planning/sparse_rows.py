@@ -6,9 +6,9 @@ import numpy as np
 import scipy.sparse as sp
 
 try:  # scipy's own kernels: the operator adds ~3-10 us of checks per product
-    from scipy.sparse._sparsetools import csr_matvec, csr_matvecs
+    from scipy.sparse._sparsetools import csr_matvec, csr_row_index
 except ImportError:  # pragma: no cover - a scipy without them uses the operator
-    csr_matvec = csr_matvecs = None
+    csr_matvec = csr_row_index = None
 
 
 class Csr:
@@ -31,30 +31,39 @@ class Csr:
         return sp.csr_matrix((self.data, self.indices, self.indptr), shape=self.shape)
 
     def __matmul__(self, z: np.ndarray) -> np.ndarray:
-        z = np.ascontiguousarray(z, dtype=np.float64)
         rows, cols = self.shape
         if csr_matvec is None:
             return self.to_scipy() @ z
         if z.ndim == 1:
             out = np.zeros(rows)
-            csr_matvec(rows, cols, self.indptr, self.indices, self.data, z, out)
+            csr_matvec(rows, cols, self.indptr, self.indices, self.data, _dense(z), out)
             return out
-        out = np.zeros((rows, z.shape[1]))
-        csr_matvecs(
-            rows, cols, z.shape[1], self.indptr, self.indices, self.data, z.ravel(), out.ravel()
-        )
+        # column by column: scipy's multi-vector kernel is ~1.3x slower than two products
+        out = np.zeros((rows, z.shape[1]), order="F")
+        for j in range(z.shape[1]):
+            csr_matvec(rows, cols, self.indptr, self.indices, self.data, _dense(z[:, j]), out[:, j])
         return out
 
     def rows(self, idx: np.ndarray) -> Csr:
         """The submatrix of rows ``idx`` (in that order)."""
+        idx = np.asarray(idx, dtype=self.indptr.dtype)
         start = self.indptr[idx]
-        count = self.indptr[idx + 1] - start
         indptr = np.zeros(idx.size + 1, dtype=self.indptr.dtype)
-        np.cumsum(count, out=indptr[1:])
-        take = np.repeat(start - indptr[:-1], count) + np.arange(int(indptr[-1]))
-        return Csr(
-            parts=(indptr, self.indices[take], self.data[take]), shape=(idx.size, self.shape[1])
-        )
+        np.cumsum(self.indptr[idx + 1] - start, out=indptr[1:])
+        nnz = int(indptr[-1])
+        if csr_row_index is None:
+            count = np.diff(indptr)
+            take = np.repeat(start - indptr[:-1], count) + np.arange(nnz)
+            parts = (indptr, self.indices[take], self.data[take])
+        else:
+            indices, data = np.empty(nnz, dtype=self.indices.dtype), np.empty(nnz)
+            csr_row_index(idx.size, idx, self.indptr, self.indices, self.data, indices, data)
+            parts = (indptr, indices, data)
+        return Csr(parts=parts, shape=(idx.size, self.shape[1]))
 
     def transpose(self) -> Csr:
         return Csr(self.to_scipy().T.tocsr())
+
+
+def _dense(z: np.ndarray) -> np.ndarray:
+    return z if z.flags.c_contiguous and z.dtype == np.float64 else np.ascontiguousarray(z, float)
