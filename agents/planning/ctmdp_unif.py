@@ -28,6 +28,12 @@ from agents.planning.ctmdp_unif_bounds import (
     prophet,
 )
 
+# The focus mode's first budget, as a share of epsilon: its prediction of the focus state's
+# bound came within 0.8-1.1x of the computed bound on the benchmark models.
+FOCUS_SCALE = 0.8
+# The guide and its occupation measure only steer the step control: a loose Poisson tail.
+GUIDE_TAIL = 1e-6
+
 
 @dataclass(eq=False)
 class _Sweep:
@@ -105,7 +111,8 @@ def _sweep(
             budget = epsilon * (tau + h) / t
             mu = weight(tau + h)
         delta = 1e-3 * epsilon * h / t
-        local = local_loss(spread, gamma, h, q, delta)
+        local, n = local_loss(gen, gamma, h, delta)
+        out.steps += n
         edge = x + sign * bound  # the current bound on the optimum
         # The prophet's chain costs as much as the rest; in the weighted mode it is skipped
         # for a while after it has not been the tighter bound several times running.
@@ -200,18 +207,20 @@ def _hot_pairs(
 
 def _occupation(
     gen: Generator, breaks: list[float], best: list[np.ndarray], start: int
-) -> list[np.ndarray]:
+) -> tuple[list[np.ndarray], int]:
     """The distribution of the process from undecided state ``start`` (its index) under a
     piecewise policy, on the undecided states, at each breakpoint of remaining time (forward
     in time: from remaining t down to 0). Mass that reaches a decided state stays there."""
     mu = np.zeros(gen.ch.und.size)
     mu[start] = 1.0
     out = [mu] * len(breaks)
+    steps = 0
     for k in range(len(best) - 1, -1, -1):
-        w, _ = poisson_weights(gen.q * (breaks[k + 1] - breaks[k]), 1e-12)
+        w, _ = poisson_weights(gen.q * (breaks[k + 1] - breaks[k]), GUIDE_TAIL)
         mu = poisson_sum(mu, gen.select(best[k]).jump.transpose().__matmul__, w)
         out[k] = mu
-    return out
+        steps += w.size - 1
+    return out, steps
 
 
 def _lookup(breaks: list[float], table: list[np.ndarray]):
@@ -247,11 +256,12 @@ def until_uniformised(
 
     ``focus=None``: intervals are accepted while B <= epsilon * elapsed / t at every undecided
     state. ``focus=s``: only B(s) <= epsilon is required (the value a query reports). Losses
-    far from where the process from s goes then barely matter, so a first pass with coarse
-    fixed steps gives a policy, its occupation measure from s weights the losses of the
-    second pass, and B(s) - computed exactly as above, not predicted - is checked at the end;
-    if it exceeds epsilon the pass is repeated with the new occupation and a smaller budget,
-    and as a last resort the all-states pass is run. Other states keep their own (looser)
+    far from where the process from s goes then barely matter, so a guide pass with fixed
+    steps (q h = 1, no bounds) gives a policy, its occupation measure from s weights the
+    losses of the bounded pass (budget FOCUS_SCALE * epsilon), and B(s) - computed exactly
+    as above, not predicted - is checked at the end; if it exceeds epsilon the pass is
+    repeated, guided by its own policy, with the budget cut by the miss, and as a last
+    resort the all-states pass is run. Other states keep their own (looser)
     brackets in lower/upper. Works for any CTMDP: policies may switch at any time (late),
     Miller's semantics, equal to the seed's late policies on locally uniform models.
     """
@@ -268,10 +278,10 @@ def until_uniformised(
             steps = 0
             guide = _rough(ch, gen, t, sign)
             steps += guide.steps
-            scale = 0.4
+            scale = FOCUS_SCALE
             for _ in range(3):
-                table = _occupation(gen, guide.breaks, guide.best, spot)
-                steps += 4 * len(guide.best)
+                table, n = _occupation(gen, guide.breaks, guide.best, spot)
+                steps += n
                 run = _sweep(
                     model,
                     ch,
@@ -286,7 +296,10 @@ def until_uniformised(
                     run.steps = steps
                     res, done = run, True
                     break
-                guide, scale = run, scale * 0.25
+                # the run's own policy guides the next pass, whose prediction is then close
+                # (within ~10% on the benchmark models); the budget is cut by the miss
+                ratio = float(run.bound[spot]) / (epsilon * scale)
+                guide, scale = run, max(0.05, min(0.8, 0.9 / ratio)) * scale
         if not done:
             res = _sweep(model, ch, gen, t, epsilon=epsilon, maximise=maximise)
     x = goal.astype(np.float64)
@@ -316,14 +329,17 @@ def until_uniformised(
 
 
 def _rough(ch: Choices, gen: Generator, t: float, sign: float) -> _Sweep:
-    """A guide policy: the derivative greedy on fixed steps of q h = 4, no bounds (cheap)."""
-    k = max(1, math.ceil(gen.q * t / 4.0))
+    """A guide policy: the derivative greedy on fixed steps of q h = 1, no bounds (cheap).
+
+    Coarser steps (q h = 4) misplace the switches enough that the weighted prediction of
+    the focus state's bound was 3-7x short at epsilon 1e-6, failing the check."""
+    k = max(1, math.ceil(gen.q * t))
     h = t / k
     x = np.zeros(ch.und.size)
     out = _Sweep(x=x, bound=np.zeros_like(x), breaks=[0.0], best=[], steps=0)
     for i in range(k):
         best, pol, n = choose(gen, gen.values(x), x, sign)
-        x, _, n2 = evolve(pol, gen.q, x, h, 1e-12, value=True)
+        x, _, n2 = evolve(pol, gen.q, x, h, GUIDE_TAIL, value=True)
         out.steps += 1 + n + n2
         out.breaks.append((i + 1) * h)
         out.best.append(best)

@@ -207,72 +207,35 @@ class Spread:
         return row_opt(buf[self.table], np.maximum)
 
 
-def loss_integral(
-    gen: Generator, bound: PairBound, at_h: np.ndarray, h: float, points: int = 4
-) -> np.ndarray:
-    """Per state, >= the integral over [0, h] of max_a of the pair bound's positive part.
-
-    That maximum is non-decreasing in u, so the right Riemann sum bounds its integral; only
-    pairs positive at h contribute. A pair that starts gaining at u* loses about
-    (h - u*)^2 / 2 instead of the (h - u*) h of the maximum times h.
-    """
-    out = np.zeros(gen.ch.und.size)
-    cand = np.flatnonzero(at_h > 0.0)
-    if cand.size == 0:
-        return out
-    grid = h * np.arange(1, points + 1) / points
-    k1 = bound.plus.shape[0] + 1
-    vals = (
-        bound.base[cand]
-        + _powers(grid, k1) @ bound.plus[:, cand]
-        + (grid**k1)[:, None] * bound.rem[cand]
-    )
-    area = (h / points) * np.maximum(vals, 0.0)  # points x candidates
-    owner = gen.row[cand]
-    for i in range(points):
-        top = np.zeros_like(out)
-        np.maximum.at(top, owner, area[i])
-        out += top
-    return out
-
-
-def local_loss(
-    spread: Spread,
-    gamma: np.ndarray,
-    h: float,
-    q: float,
-    tol: float,
-    first: np.ndarray | None = None,
-) -> np.ndarray:
+def local_loss(gen: Generator, gamma: np.ndarray, h: float, tol: float) -> tuple[np.ndarray, int]:
     """b(h) for b' = g + max_a Q_a b, b(0) = 0, g <= gamma on [0, h] (a supersolution).
 
-    c(u) = sum_k u^{k+1}/(k+1)! m_k with m_0 = gamma, m_{k+1} = q N(m_k) satisfies
-    c' = gamma + sum_k u^{k+1}/(k+1)! m_{k+1} >= g + max_a Q_a c; the series is cut after
-    order K with the rest bounded by u^{K+2}/(K+2)! q^{K+1} ||gamma|| on every state
-    (Q_a 1 <= 0 closes it). That rest is global - a switch anywhere would weigh on every
-    state - so the series goes on (one neighbourhood per order) until it is below ``tol``;
-    the loss therefore stays where it arises. ``first`` may replace the order-0 term
-    h gamma by a smaller bound on the integral of g.
+    c(u) = sum_{k<=K} u^{k+1}/(k+1)! m_k + u^{K+2}/(K+2)! M with m_0 = gamma,
+    m_{k+1} = max_a Q_a m_k and the scalar M >= max(m_{K+1}, 0) satisfies
+    c' >= g + max_a Q_a c (the max of a sum is at most the sum of maxima; Q_a 1 <= 0
+    closes the series), so b <= c. Each order moves the loss one jump, weighted by the
+    actual rates and reduced by the rate of leaving; the series goes on until the global
+    rest M is below ``tol``, so the loss stays where it arises. Returns (b(h), products).
     """
     top = float(gamma.max()) if gamma.size else 0.0
     if top <= 0.0:
-        return np.zeros_like(gamma)
+        return np.zeros_like(gamma), 0
+    ch = gen.ch
     m = gamma
-    out = h * gamma if first is None else first.copy()
-    k, coef = 0, h  # coef = h^{k+1} / (k+1)!
-    while True:
-        rest = coef * h / (k + 2) * q ** (k + 1) * top  # the cut after order k
-        if k >= 1 and (rest <= tol or k >= _MAX_ORDER):
-            break
-        k += 1
+    out = h * gamma
+    coef = h  # h^{k+1} / (k+1)! for the order k of m
+    for k in range(1, _MAX_ORDER + 1):
+        m = ch.opt_max(gen.apply(m))
         coef *= h / (k + 1)
-        m = q * spread(m)
+        rest = coef * max(float(m.max()), 0.0)
+        if rest <= tol or k == _MAX_ORDER:
+            out += rest
+            break
         out += coef * m
-    out += rest
-    return out
+    return np.maximum(out, 0.0), k
 
 
-# Orders of the local loss series at most (each one Spread); q h <= 4 keeps the rest tiny.
+# Orders of the loss series and hops of ``reach`` at most; q h <= 4 keeps the rest tiny.
 _MAX_ORDER = 24
 
 
