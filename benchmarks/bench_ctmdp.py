@@ -6,7 +6,7 @@ Default: the 10x10 grid at t = 2 and 10, the 20x20 grid at t = 10 (about 2 minut
 up to 10k states). Values are bounded at the initial state, as `tlswarm csl` does.
 Storm runs in a child process, killed at the cap and recorded as a timeout, at its default
 precision (1e-6 relative; stormpy 2.0 does not expose the time-bounded precision), so one
-Storm run serves both epsilon rows.
+Storm measurement serves both epsilon rows. Times are the best of up to 3 runs on both sides.
 Writes benchmarks/out/bench_ctmdp.json and benchmarks/results/bench_ctmdp.md.
 """
 
@@ -117,11 +117,17 @@ STORM_CHILD = """
 import sys, time, json, stormpy
 path, t = sys.argv[1], sys.argv[2]
 ma = stormpy.build_model_from_drn(path)
-t0 = time.perf_counter()
-prop = stormpy.parse_properties('Pmax=? ["safe" U<=' + t + ' "goal"]')[0]
-res = stormpy.model_checking(ma, prop, only_initial_states=True)
-value = res.get_value(ma.initial_states[0])
-print(json.dumps({"seconds": time.perf_counter() - t0, "value": value}))
+best = None
+for _ in range(3):  # the best of up to 3 runs (each under 10 s), as for ours
+    t0 = time.perf_counter()
+    prop = stormpy.parse_properties('Pmax=? ["safe" U<=' + t + ' "goal"]')[0]
+    res = stormpy.model_checking(ma, prop, only_initial_states=True)
+    value = res.get_value(ma.initial_states[0])
+    took = time.perf_counter() - t0
+    best = took if best is None else min(best, took)
+    if took > 10.0:
+        break
+print(json.dumps({"seconds": best, "value": value}))
 """
 
 
@@ -147,6 +153,19 @@ def storm(model: CTMDP, t: float, cap: float) -> dict:
 
 
 def ours(model: CTMDP, t: float, eps: float, method: str) -> dict:
+    """The best of up to 3 runs (while they take under 10 s): the box is shared and its
+    speed varies by up to 1.7x from one second to the next."""
+    best = None
+    for _ in range(3):
+        row = _ours_once(model, t, eps, method)
+        if best is None or row["seconds"] < best["seconds"]:
+            best = row
+        if row["seconds"] > 10.0:
+            break
+    return best
+
+
+def _ours_once(model: CTMDP, t: float, eps: float, method: str) -> dict:
     t0 = time.perf_counter()
     r = until_bounded(
         model,
@@ -176,7 +195,7 @@ def discretise(model: CTMDP, t: float, eps: float, max_steps: int) -> dict:
         return ours(model, t, eps, "discretise")
     # Estimate from a short probe at the same step length: the per-step cost is constant.
     probe_eps = (model.max_exit_rate * t) ** 2 / (2 * 2000)
-    p = ours(model, t, probe_eps, "discretise")
+    p = _ours_once(model, t, probe_eps, "discretise")
     est = p["seconds"] / p["steps"] * k
     return {
         "seconds": None,
@@ -201,8 +220,11 @@ def write_outputs(rows: list[dict], cap: float) -> None:
         "`Pmax=? [safe U<=t goal]` on side x side grids (exit rates U[2,6] per cell, 4 moves "
         "succeeding with 0.8, 10% cells to avoid, goal in the far corner). `unif` = our "
         "uniformisation method with proven bound; `discretise` = the seed's eq. 3.4-3.5; Storm "
-        "= stormpy 2.0 on the Markov-automaton encoding (its default precision, one run per "
-        "grid, cut at the cap). Ratios: Storm seconds / unif seconds, discretise / unif.",
+        "= stormpy 2.0 on the Markov-automaton encoding (its default precision, one child "
+        "process per model, cut at the cap). Every time is the best of up to 3 runs (fewer "
+        "where a run takes over 10 s), ours and Storm's alike: the shared box's speed varies "
+        "by up to 1.7x between seconds. Ratios: Storm seconds / unif seconds, discretise / "
+        "unif.",
         "",
         "DICE: Spec 3.1's until (`(S | R) U<=3 (DA | DB)`, minutes) on the reduced (432 states) "
         "and full (6912 states) models, made locally uniform by self-loops for Storm's late "
