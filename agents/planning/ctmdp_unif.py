@@ -34,6 +34,15 @@ FOCUS_SCALE = 0.8
 # The guide and its occupation measure only steer the step control: a loose Poisson tail.
 GUIDE_TAIL = 1e-6
 
+# Each interval's Poisson tails (and the loss series' global rests) may take this share of
+# its slice of epsilon.
+TAIL_SHARE = 1e-2
+# In the weighted mode the prophet counts as useful only where it bounds the increment at
+# under PROPHET_USEFUL of B's; after 4 useless runs it is skipped for PROPHET_SKIP intervals
+# (at tight epsilon it rarely helps, and it costs a product over all pairs per jump).
+PROPHET_USEFUL = 0.1
+PROPHET_SKIP = 64
+
 
 @dataclass(eq=False)
 class _Sweep:
@@ -83,7 +92,8 @@ def _sweep(
         h = min(h, t - tau)
         qw = gen.values(x)
         best, pol, n = choose(gen, qw, x, sign)
-        gamma, at_h, pb, n2 = loss_rates(gen, spread, qw, best, h, sign, 1e-3 * epsilon * h / t)
+        delta = TAIL_SHARE * epsilon * h / t
+        gamma, at_h, pb, n2 = loss_rates(gen, spread, qw, best, h, sign, delta)
         out.steps += 1 + n + n2
         budget = epsilon * (tau + h) / t
         mu = weight(tau + h) if weight is not None else None
@@ -106,11 +116,11 @@ def _sweep(
                 pol = gen.select(best)
             else:
                 h = float(cross.min())
-            gamma, at_h, pb, n2 = loss_rates(gen, spread, qw, best, h, sign, 1e-3 * epsilon * h / t)
+                delta = TAIL_SHARE * epsilon * h / t
+            gamma, at_h, pb, n2 = loss_rates(gen, spread, qw, best, h, sign, delta)
             out.steps += n2
             budget = epsilon * (tau + h) / t
             mu = weight(tau + h)
-        delta = 1e-3 * epsilon * h / t
         local, n = local_loss(gen, gamma, h, delta)
         out.steps += n
         edge = x + sign * bound  # the current bound on the optimum
@@ -132,9 +142,9 @@ def _sweep(
                 both, tail, n = evolve(pol, q, np.column_stack((x, edge)), h, delta, value=True)
                 nxt, mine = both[:, 0].copy(), both[:, 1]
                 inc_p = float(mu @ (sign * (proph - mine)))
-                idle = idle + 1 if inc_p >= inc else 0
+                idle = idle + 1 if inc_p >= PROPHET_USEFUL * inc else 0
                 if idle >= 4:
-                    skip, idle = 16, 0
+                    skip, idle = PROPHET_SKIP, 0
                 inc = min(inc, inc_p)
             else:
                 nxt, tail, n = evolve(pol, q, x, h, delta, value=True)

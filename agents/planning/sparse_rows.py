@@ -6,9 +6,13 @@ import numpy as np
 import scipy.sparse as sp
 
 try:  # scipy's own kernels: the operator adds ~3-10 us of checks per product
-    from scipy.sparse._sparsetools import csr_matvec, csr_row_index
+    from scipy.sparse._sparsetools import csr_matvec, csr_matvecs, csr_row_index
 except ImportError:  # pragma: no cover - a scipy without them uses the operator
-    csr_matvec = csr_row_index = None
+    csr_matvec = csr_matvecs = csr_row_index = None
+
+# Up to this many stored entries one multi-vector call beats a product per column (the
+# call overhead dominates); beyond, scipy's multi-vector kernel is the slower one.
+MULTI_LIMIT = 50_000
 
 
 class Csr:
@@ -37,6 +41,13 @@ class Csr:
         if z.ndim == 1:
             out = np.zeros(rows)
             csr_matvec(rows, cols, self.indptr, self.indices, self.data, _dense(z), out)
+            return out
+        if self.data.size <= MULTI_LIMIT:
+            z = np.ascontiguousarray(z, dtype=np.float64)
+            out = np.zeros((rows, z.shape[1]))
+            csr_matvecs(
+                rows, cols, z.shape[1], self.indptr, self.indices, self.data, z.ravel(), out.ravel()
+            )
             return out
         # column by column: scipy's multi-vector kernel is ~1.3x slower than two products
         out = np.zeros((rows, z.shape[1]), order="F")
