@@ -42,6 +42,18 @@ def row_opt(g: np.ndarray, op) -> np.ndarray:
     return out
 
 
+def row_argmax(g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row-wise (max, first index of the max) of a (states x actions) table, column by
+    column like ``row_opt`` (numpy's argmax along the short axis is ~2x slower)."""
+    top = g[:, 0].copy()
+    idx = np.zeros(g.shape[0], dtype=np.int64)
+    for j in range(1, g.shape[1]):
+        col = g[:, j]
+        idx += (col > top) * (j - idx)  # arithmetic: a masked store is ~4x slower
+        np.maximum(top, col, out=top)
+    return top, idx
+
+
 class Choices:
     """The undecided states' pairs as a sparse operator plus vectorised per-state max/min."""
 

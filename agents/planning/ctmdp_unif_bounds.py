@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from agents.planning.ctmdp_choices import Choices, poisson_weights, row_opt
+from agents.planning.ctmdp_choices import Choices, poisson_weights, row_argmax, row_opt
 from agents.planning.sparse_rows import Csr
 
 # Order of the Taylor bound on the policy's loss within one interval.
@@ -80,16 +80,19 @@ def choose(gen: Generator, qw: np.ndarray, w: np.ndarray, sign: float):
     """The next interval's policy: greedy on the derivative Q_a w, ties broken by the second
     derivative (Miller's lexicographic rule). Returns (local pairs, policy rows, products)."""
     ch = gen.ch
-    score = sign * qw
-    grid = ch.grid(score, -np.inf)
-    top = row_opt(grid, np.maximum)
-    best = ch.table[np.arange(ch.und.size), grid.argmax(axis=1)]
-    tie = score >= top[gen.row] - 1e-12 * (1.0 + np.abs(top[gen.row]))
-    if np.bincount(gen.row, weights=tie, minlength=ch.und.size).max() <= 1:
+    states = np.arange(ch.und.size)
+    grid = ch.grid(sign * qw, -np.inf)
+    top, arg = row_argmax(grid)
+    best = ch.table[states, arg]
+    near = grid >= (top - 1e-12 * (1.0 + np.abs(top)))[:, None]
+    tie = near[:, 0].astype(np.int64)
+    for j in range(1, grid.shape[1]):
+        tie += near[:, j]
+    if tie.max(initial=0) <= 1:
         return best, gen.select(best), 0
     z = qw[best]  # Q_pi w
-    second = ch.grid(np.where(tie, sign * gen.apply(z), -np.inf), -np.inf)
-    best = ch.table[np.arange(ch.und.size), second.argmax(axis=1)]
+    second = np.where(near, ch.grid(sign * gen.apply(z), -np.inf), -np.inf)
+    best = ch.table[states, row_argmax(second)[1]]
     return best, gen.select(best), 1
 
 

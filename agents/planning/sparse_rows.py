@@ -12,7 +12,7 @@ except ImportError:  # pragma: no cover - a scipy without them uses the operator
 
 # Up to this many stored entries one multi-vector call beats a product per column (the
 # call overhead dominates); beyond, scipy's multi-vector kernel is the slower one.
-MULTI_LIMIT = 50_000
+MULTI_LIMIT = 20_000
 
 
 class Csr:

@@ -275,3 +275,15 @@ def test_focus_is_cheaper_where_far_states_switch():
     focused = until_bounded(m, safe, goal, 5.0, epsilon=1e-7, maximise=True, focus=0)
     assert focused.values[0] == pytest.approx(1 - math.exp(-5.0), abs=1e-7)
     assert focused.steps < every.steps
+
+
+def test_row_argmax_is_numpys_first_maximum():
+    """The column-by-column argmax used in every policy choice, with ties and padding."""
+    from agents.planning.ctmdp_choices import row_argmax
+
+    rng = np.random.default_rng(7)
+    for _ in range(100):
+        g = rng.integers(0, 3, size=(40, int(rng.integers(1, 6)))).astype(float)
+        g[rng.random(g.shape) < 0.2] = -np.inf
+        top, idx = row_argmax(g)
+        assert np.array_equal(idx, g.argmax(axis=1)) and np.array_equal(top, g.max(axis=1))
