@@ -6,7 +6,8 @@ Default: the 10x10 grid at t = 2 and 10, the 20x20 grid at t = 10 (about 2 minut
 up to 10k states). Values are bounded at the initial state, as `tlswarm csl` does.
 Storm runs in a child process, killed at the cap and recorded as a timeout, at its default
 precision (1e-6 relative; stormpy 2.0 does not expose the time-bounded precision), so one
-Storm measurement serves both epsilon rows. Times are the best of up to 3 runs on both sides.
+Storm measurement serves both epsilon rows. Times are the best of 5 runs on both sides
+(3 where a run takes over 2 s, one over 10 s).
 Writes benchmarks/out/bench_ctmdp.json and benchmarks/results/bench_ctmdp.md.
 """
 
@@ -117,16 +118,15 @@ STORM_CHILD = """
 import sys, time, json, stormpy
 path, t = sys.argv[1], sys.argv[2]
 ma = stormpy.build_model_from_drn(path)
-best = None
-for _ in range(3):  # the best of up to 3 runs (each under 10 s), as for ours
+def once():
     t0 = time.perf_counter()
     prop = stormpy.parse_properties('Pmax=? ["safe" U<=' + t + ' "goal"]')[0]
     res = stormpy.model_checking(ma, prop, only_initial_states=True)
-    value = res.get_value(ma.initial_states[0])
-    took = time.perf_counter() - t0
-    best = took if best is None else min(best, took)
-    if took > 10.0:
-        break
+    return time.perf_counter() - t0, res.get_value(ma.initial_states[0])
+best, value = once()
+# the best of 5 runs under 2 s, of 3 under 10 s, else one - as for ours
+for _ in range(4 if best < 2.0 else 2 if best < 10.0 else 0):
+    best = min(best, once()[0])
 print(json.dumps({"seconds": best, "value": value}))
 """
 
@@ -153,15 +153,15 @@ def storm(model: CTMDP, t: float, cap: float) -> dict:
 
 
 def ours(model: CTMDP, t: float, eps: float, method: str) -> dict:
-    """The best of up to 3 runs (while they take under 10 s): the box is shared and its
-    speed varies by up to 1.7x from one second to the next."""
-    best = None
-    for _ in range(3):
+    """The best of 5 runs under 2 s, of 3 under 10 s, else one (Storm's alike): the box is
+    shared and its speed varies by up to 1.7x from one second to the next."""
+    best = _ours_once(model, t, eps, method)
+    runs = 1
+    while runs < (5 if best["seconds"] < 2.0 else 3 if best["seconds"] < 10.0 else 1):
         row = _ours_once(model, t, eps, method)
-        if best is None or row["seconds"] < best["seconds"]:
+        if row["seconds"] < best["seconds"]:
             best = row
-        if row["seconds"] > 10.0:
-            break
+        runs += 1
     return best
 
 
@@ -221,10 +221,10 @@ def write_outputs(rows: list[dict], cap: float) -> None:
         "succeeding with 0.8, 10% cells to avoid, goal in the far corner). `unif` = our "
         "uniformisation method with proven bound; `discretise` = the seed's eq. 3.4-3.5; Storm "
         "= stormpy 2.0 on the Markov-automaton encoding (its default precision, one child "
-        "process per model, cut at the cap). Every time is the best of up to 3 runs (fewer "
-        "where a run takes over 10 s), ours and Storm's alike: the shared box's speed varies "
-        "by up to 1.7x between seconds. Ratios: Storm seconds / unif seconds, discretise / "
-        "unif.",
+        "process per model, cut at the cap). Every time is the best of 5 runs (3 where a run "
+        "takes over 2 s, one over 10 s), ours and Storm's alike: the shared box's speed "
+        "varies by up to 1.7x between seconds. Ratios: Storm seconds / unif seconds, "
+        "discretise / unif.",
         "",
         "DICE: Spec 3.1's until (`(S | R) U<=3 (DA | DB)`, minutes) on the reduced (432 states) "
         "and full (6912 states) models, made locally uniform by self-loops for Storm's late "
