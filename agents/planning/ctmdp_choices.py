@@ -143,6 +143,26 @@ def _poisson_weights(lam: float, delta: float) -> tuple[np.ndarray, float]:
     return w, tail
 
 
+def _poisson_small(lam: float, delta: float) -> tuple[np.ndarray, float]:
+    """The product recurrence in plain floats until the terms are below 1e-40 (past the
+    mode they fall faster than geometrically): for the short intervals of the uniformisation
+    loop this is ~5x cheaper than a dozen array calls."""
+    terms = [math.exp(-lam)]
+    n = 0
+    while n <= lam or terms[-1] >= 1e-40:
+        n += 1
+        terms.append(terms[-1] * lam / n)
+    tails = [0.0] * (len(terms) + 1)  # tails[k] = P(N >= k), summed from the far end
+    acc = 0.0
+    for k in range(len(terms) - 1, -1, -1):
+        acc += terms[k]
+        tails[k] = acc
+    r = 1
+    while r + 2 < len(terms) and tails[r + 1] > delta:
+        r += 1
+    return np.array(terms[: r + 1]), tails[r + 1]
+
+
 def _poisson_table(lam: float, delta: float) -> tuple[np.ndarray, float]:
     """Poisson(lam) probabilities of 0..R and the tail P(N > R) <= delta.
 
@@ -152,6 +172,8 @@ def _poisson_table(lam: float, delta: float) -> tuple[np.ndarray, float]:
     """
     if lam <= 0.0:
         return np.ones(1), 0.0
+    if lam < 30.0:
+        return _poisson_small(lam, delta)
     if lam < 400.0:
         top = int(lam + 20.0 * math.sqrt(lam) + 60.0)
         w = np.empty(top + 1)

@@ -227,7 +227,7 @@ def _occupation(
     steps = 0
     for k in range(len(best) - 1, -1, -1):
         w, _ = poisson_weights(gen.q * (breaks[k + 1] - breaks[k]), GUIDE_TAIL)
-        mu = poisson_sum(mu, gen.select(best[k]).jump.transpose().__matmul__, w)
+        mu = poisson_sum(mu, gen.select(best[k]).jump.rmatvec, w)
         out[k] = mu
         steps += w.size - 1
     return out, steps

@@ -6,9 +6,9 @@ import numpy as np
 import scipy.sparse as sp
 
 try:  # scipy's own kernels: the operator adds ~3-10 us of checks per product
-    from scipy.sparse._sparsetools import csr_matvec, csr_matvecs, csr_row_index
+    from scipy.sparse._sparsetools import csc_matvec, csr_matvec, csr_matvecs, csr_row_index
 except ImportError:  # pragma: no cover - a scipy without them uses the operator
-    csr_matvec = csr_matvecs = csr_row_index = None
+    csc_matvec = csr_matvec = csr_matvecs = csr_row_index = None
 
 # Up to this many stored entries one multi-vector call beats a product per column (the
 # call overhead dominates); beyond, scipy's multi-vector kernel is the slower one.
@@ -72,8 +72,14 @@ class Csr:
             parts = (indptr, indices, data)
         return Csr(parts=parts, shape=(idx.size, self.shape[1]))
 
-    def transpose(self) -> Csr:
-        return Csr(self.to_scipy().T.tocsr())
+    def rmatvec(self, z: np.ndarray) -> np.ndarray:
+        """A^T z: the CSR arrays of A are the CSC arrays of A^T (no transpose is built)."""
+        rows, cols = self.shape
+        if csc_matvec is None:
+            return self.to_scipy().T @ z
+        out = np.zeros(cols)
+        csc_matvec(cols, rows, self.indptr, self.indices, self.data, _dense(z), out)
+        return out
 
 
 def _dense(z: np.ndarray) -> np.ndarray:
