@@ -291,9 +291,11 @@ def propagate(
 
     Uniformised, with the action chosen afresh at every jump knowing how many jumps remain
     in the interval: such a prophet does at least as well as any scheduler that sees time,
-    so sum_n Poisson(n) (max_a P_a)^n b bounds the optimum; the tail adds ||b||.
+    so sum_n Poisson(n) (max_a P_a)^n b bounds the optimum; the tail adds its mass times
+    ||b||, so a tail of delta / ||b|| adds at most delta (b is small: few terms).
     """
-    weights, tail = poisson_weights(gen.q * h, delta)
+    top = float(b.max())
+    weights, tail = poisson_weights(gen.q * h, min(1e-3, delta / top) if top > 0 else 1e-3)
     if extra.size:
         rows, owner = gen.jump.rows(extra), gen.row[extra]
 
@@ -307,7 +309,7 @@ def propagate(
             return pol.jump @ u
 
     acc = poisson_sum(b, jump, weights)
-    return acc + tail * float(b.max()), weights.size - 1
+    return acc + tail * top, weights.size - 1
 
 
 def carry(
