@@ -5,8 +5,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import subprocess
-import sys
+from functools import partial
 from pathlib import Path
 
 import pytest
@@ -20,6 +19,7 @@ from coordinator.commands.check import (
     orderings,
     reorderings,
 )
+from tests import cli
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -52,14 +52,7 @@ services = ["beta"]
 '''
 
 
-def tlswarm(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "coordinator", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        cwd=ROOT,
-    )
+tlswarm = partial(cli.tlswarm, timeout=120)
 
 
 @pytest.fixture(scope="module")

@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
+from functools import partial
 from pathlib import Path
 
 import pytest
@@ -12,6 +11,7 @@ import pytest
 from agents.team_offline import run_team_offline
 from logs.determinism import check_determinism
 from logs.reader import open_log
+from tests import cli
 from wire.codec import strip_wall
 from wire.messages import to_dict
 from wire.scenario import ScenarioError, load_scenario, parse_scenario
@@ -20,14 +20,7 @@ ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "examples" / "dice" / "dice.toml"
 
 
-def tlswarm(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "coordinator", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        cwd=ROOT,
-    )
+tlswarm = partial(cli.tlswarm, timeout=120)
 
 
 def test_tlswarm_run_executes_the_policy_end_to_end(tmp_path):

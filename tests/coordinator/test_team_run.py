@@ -7,25 +7,20 @@ import signal
 import subprocess
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import psutil
 import pytest
 
 from logs.reader import open_log
+from tests import cli
 
 ROOT = Path(__file__).resolve().parents[2]
 TEAM4 = ROOT / "examples" / "team4.toml"
 
 
-def tlswarm(*args: str, timeout: float = 180) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "coordinator", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        cwd=ROOT,
-    )
+tlswarm = partial(cli.tlswarm, timeout=180)
 
 
 def scenario(tmp_path: Path, formula: str, services: tuple[list, list], extra: str = "") -> Path:

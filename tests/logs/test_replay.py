@@ -6,7 +6,7 @@ import dataclasses
 import json
 import re
 import subprocess
-import sys
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +18,7 @@ from mcap.writer import Writer
 from logs.reader import RunLog, open_log
 from logs.recorder import write_log
 from logs.replay import NOTHING, compare_logs, field_difference, not_replayable, replay_plan
+from tests import cli
 from wire import keys
 from wire.messages import Control, Event
 
@@ -25,15 +26,7 @@ ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "tests" / "data"
 
 
-def tlswarm(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
-    """The real command line, as a user runs it."""
-    return subprocess.run(
-        [sys.executable, "-m", "coordinator", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        cwd=ROOT,
-    )
+tlswarm = partial(cli.tlswarm, timeout=240)
 
 
 def run_scenario(scenario: Path, log: Path, *extra: str) -> RunLog:
