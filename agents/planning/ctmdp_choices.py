@@ -143,48 +143,32 @@ def _poisson_weights(lam: float, delta: float) -> tuple[np.ndarray, float]:
     return w, tail
 
 
-def _poisson_small(lam: float, delta: float) -> tuple[np.ndarray, float]:
-    """The product recurrence in plain floats until the terms are below 1e-40 (past the
-    mode they fall faster than geometrically): for the short intervals of the uniformisation
-    loop this is ~5x cheaper than a dozen array calls."""
-    terms = [math.exp(-lam)]
-    n = 0
-    while n <= lam or terms[-1] >= 1e-40:
-        n += 1
-        terms.append(terms[-1] * lam / n)
-    tails = [0.0] * (len(terms) + 1)  # tails[k] = P(N >= k), summed from the far end
-    acc = 0.0
-    for k in range(len(terms) - 1, -1, -1):
-        acc += terms[k]
-        tails[k] = acc
-    r = 1
-    while r + 2 < len(terms) and tails[r + 1] > delta:
-        r += 1
-    return np.array(terms[: r + 1]), tails[r + 1]
-
-
 def _poisson_table(lam: float, delta: float) -> tuple[np.ndarray, float]:
     """Poisson(lam) probabilities of 0..R and the tail P(N > R) <= delta.
 
-    Small lam: the product recurrence w_n = w_{n-1} lam / n from e^{-lam}, with the tail
-    summed from the far terms (no cancellation). Large lam: scipy's log-gamma pmf, stable in
-    double precision where Fox-Glynn's scaling would otherwise be needed.
+    lam < 400: the product recurrence w_n = w_{n-1} lam / n from e^{-lam} in plain floats
+    (for the short intervals of the uniformisation loop ~5x cheaper than a dozen array
+    calls), until the terms are below 1e-40 past the mode, with the tail summed from the far
+    terms (no cancellation). Larger lam: scipy's log-gamma pmf, stable in double precision
+    where Fox-Glynn's scaling would otherwise be needed.
     """
     if lam <= 0.0:
         return np.ones(1), 0.0
-    if lam < 30.0:
-        return _poisson_small(lam, delta)
     if lam < 400.0:
-        top = int(lam + 20.0 * math.sqrt(lam) + 60.0)
-        w = np.empty(top + 1)
-        w[0] = math.exp(-lam)
-        w[1:] = lam / np.arange(1, top + 1)
-        w = np.cumprod(w)
-        tail = np.cumsum(w[::-1])[::-1]  # tail[n] = P(N >= n)
-        ok = np.flatnonzero(tail[1:] <= delta)
-        r = int(ok[0]) if ok.size else top - 1
-        r = max(r, 1)
-        return w[: r + 1], float(tail[r + 1])
+        terms = [math.exp(-lam)]
+        n = 0
+        while n <= lam or terms[-1] >= 1e-40:
+            n += 1
+            terms.append(terms[-1] * lam / n)
+        tails = [0.0] * (len(terms) + 1)  # tails[k] = P(N >= k)
+        acc = 0.0
+        for k in range(len(terms) - 1, -1, -1):
+            acc += terms[k]
+            tails[k] = acc
+        r = 1
+        while r + 2 < len(terms) and tails[r + 1] > delta:
+            r += 1
+        return np.array(terms[: r + 1]), tails[r + 1]
     guess = poisson.isf(delta, lam)
     r = int(guess) if math.isfinite(guess) else int(lam)
     if poisson.sf(r, lam) > delta or not math.isfinite(guess):

@@ -57,8 +57,6 @@ class _Sweep:
 
 
 def _sweep(
-    model: CTMDP,
-    ch: Choices,
     gen: Generator,
     t: float,
     *,
@@ -81,8 +79,8 @@ def _sweep(
     spread = Spread(gen)
     sign = 1.0 if maximise else -1.0
     q = gen.q
-    x = np.zeros(ch.und.size)  # on the undecided states (see Generator)
-    bound = np.zeros(ch.und.size)
+    x = np.zeros(gen.ch.und.size)  # on the undecided states (see Generator)
+    bound = np.zeros_like(x)
     out = _Sweep(x=x, bound=bound, breaks=[0.0], best=[], steps=0)
     tau, prev = 0.0, 0.0
     skip, idle = 0, 0
@@ -91,7 +89,7 @@ def _sweep(
     while tau < t * (1 - 1e-12):
         h = min(h, t - tau)
         qw = gen.values(x)
-        best, pol, n = choose(gen, qw, x, sign)
+        best, pol, n = choose(gen, qw, sign)
         delta = TAIL_SHARE * epsilon * h / t
         gamma, at_h, pb, n2 = loss_rates(gen, spread, qw, best, h, sign, delta)
         out.steps += 1 + n + n2
@@ -286,15 +284,13 @@ def until_uniformised(
         done = False
         if spot is not None:
             steps = 0
-            guide = _rough(ch, gen, t, sign)
+            guide = _rough(gen, t, sign)
             steps += guide.steps
             scale = FOCUS_SCALE
             for _ in range(3):
                 table, n = _occupation(gen, guide.breaks, guide.best, spot)
                 steps += n
                 run = _sweep(
-                    model,
-                    ch,
                     gen,
                     t,
                     epsilon=epsilon * scale,
@@ -311,7 +307,7 @@ def until_uniformised(
                 ratio = float(run.bound[spot]) / (epsilon * scale)
                 guide, scale = run, max(0.05, min(0.8, 0.9 / ratio)) * scale
         if not done:
-            res = _sweep(model, ch, gen, t, epsilon=epsilon, maximise=maximise)
+            res = _sweep(gen, t, epsilon=epsilon, maximise=maximise)
     x = goal.astype(np.float64)
     x[ch.und] = res.x
     bound = np.zeros(model.n_states)
@@ -338,17 +334,17 @@ def until_uniformised(
     )
 
 
-def _rough(ch: Choices, gen: Generator, t: float, sign: float) -> _Sweep:
+def _rough(gen: Generator, t: float, sign: float) -> _Sweep:
     """A guide policy: the derivative greedy on fixed steps of q h = 1, no bounds (cheap).
 
     Coarser steps (q h = 4) misplace the switches enough that the weighted prediction of
     the focus state's bound was 3-7x short at epsilon 1e-6, failing the check."""
     k = max(1, math.ceil(gen.q * t))
     h = t / k
-    x = np.zeros(ch.und.size)
+    x = np.zeros(gen.ch.und.size)
     out = _Sweep(x=x, bound=np.zeros_like(x), breaks=[0.0], best=[], steps=0)
     for i in range(k):
-        best, pol, n = choose(gen, gen.values(x), x, sign)
+        best, pol, n = choose(gen, gen.values(x), sign)
         x, _, n2 = evolve(pol, gen.q, x, h, GUIDE_TAIL, value=True)
         out.steps += 1 + n + n2
         out.breaks.append((i + 1) * h)

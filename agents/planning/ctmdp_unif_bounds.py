@@ -76,8 +76,8 @@ class Policy:
         return out
 
 
-def choose(gen: Generator, qw: np.ndarray, w: np.ndarray, sign: float):
-    """The next interval's policy: greedy on the derivative Q_a w, ties broken by the second
+def choose(gen: Generator, qw: np.ndarray, sign: float):
+    """The next interval's policy: greedy on the derivative qw = Q_a w, ties broken by the second
     derivative (Miller's lexicographic rule). Returns (local pairs, policy rows, products)."""
     ch = gen.ch
     states = np.arange(ch.und.size)
@@ -155,20 +155,23 @@ class PairBound:
     plus: np.ndarray
     rem: np.ndarray
 
-    def at(self, u: float) -> np.ndarray:
+    def values(self, u: np.ndarray, pairs: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """The bound at each time in u (rows) for the given pairs (columns)."""
         k1 = self.plus.shape[0] + 1
-        return self.base + _powers(np.array([u]), k1)[0] @ self.plus + self.rem * u**k1
+        return (
+            self.base[pairs]
+            + _powers(u, k1) @ self.plus[:, pairs]
+            + (u**k1)[:, None] * self.rem[pairs]
+        )
+
+    def at(self, u: float) -> np.ndarray:
+        return self.values(np.array([u]))[0]
 
     def crossing(self, pairs: np.ndarray, h: float, points: int = 64) -> np.ndarray:
         """Per pair, the largest grid time in [0, h] where the bound is still <= 0 (until
         then the pair gains nothing over the policy); 0 where it is positive at once."""
-        k1 = self.plus.shape[0] + 1
         grid = h * np.arange(1, points + 1) / points
-        vals = (  # points x pairs, rows increase
-            self.base[pairs]
-            + _powers(grid, k1) @ self.plus[:, pairs]
-            + (grid**k1)[:, None] * self.rem[pairs]
-        )
+        vals = self.values(grid, pairs)  # points x pairs, rows increase
         last = (vals <= 0.0).sum(axis=0)  # non-decreasing bound: the first `last` are <= 0
         return np.where(last > 0, grid[np.maximum(last - 1, 0)], 0.0)
 
@@ -176,8 +179,8 @@ class PairBound:
 class Spread:
     """N(m)(s) = max of m over s and its undecided successors under any action.
 
-    (Q_a m)(s) <= q N(m)(s) for m >= 0 that is zero on decided states, which is what the
-    local loss bound needs.
+    (Q_a m)(s) <= q N(m)(s) for m >= 0 that is zero on decided states, which is what
+    ``reach`` needs.
     """
 
     def __init__(self, gen: Generator):
@@ -335,9 +338,9 @@ def carry(
     ch = gen.ch
     ebar = reach(spread, bound, h, gen.q, 1e-3 * float(bound.max())) + local
     slack = (ch.exit + ch.exit[best][gen.row]) * spread(ebar)[gen.row]
-    allowed = at_h + slack >= 0.0
-    allowed[best] = False
-    return propagate(gen, pol, bound, h, delta, np.flatnonzero(allowed))
+    extra = at_h + slack >= 0.0  # besides the policy's own
+    extra[best] = False
+    return propagate(gen, pol, bound, h, delta, np.flatnonzero(extra))
 
 
 def prophet(gen: Generator, v: np.ndarray, h: float, delta: float, maximise: bool):
