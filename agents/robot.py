@@ -14,14 +14,15 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from agents.errors import TlswarmError
-from agents.team import agent_for
-from wire import keys
-from wire.codec import decode, encode
-from wire.lifeline import watch_parent
-from wire.messages import Clock, Control, Event, Obs, Reading, Share
-from wire.scenario import load_scenario
-from wire.session import (
+from tlswarm.agents.minds.team import agent_for
+from tlswarm.agents.scenario import load_scenario
+from tlswarm.core.errors import TlswarmError
+from tlswarm.core.exits import exit_code
+from tlswarm.wire import keys
+from tlswarm.wire.codec import decode, encode
+from tlswarm.wire.lifeline import watch_parent
+from tlswarm.wire.messages import Clock, Control, Event, Obs, Reading, Share
+from tlswarm.wire.session import (
     close_session,
     declare_publisher,
     declare_token,
@@ -287,7 +288,7 @@ def cli(argv: Sequence[str] | None = None) -> int:
         return main(config)
     except TlswarmError as error:
         print(f"robot {config.robot}: {error}", file=sys.stderr)
-        return error.exit_code
+        return exit_code(error)
     except KeyboardInterrupt:
         return 130
 

@@ -25,9 +25,9 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from agents.planning import dice
-from agents.planning.ctmdp import CTMDP, markov_automaton_drn
-from agents.planning.ctmdp_bounded import discretisation_steps, until_bounded
+from tlswarm.agents.ctmdp import dice
+from tlswarm.agents.ctmdp.bounded import discretisation_steps, until_bounded
+from tlswarm.agents.ctmdp.model import CTMDP, markov_automaton_drn
 
 ROOT = Path(__file__).resolve().parents[1]
 MOVES = {"N": (-1, 0), "S": (1, 0), "E": (0, 1), "W": (0, -1)}

@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from agents import dice_robot
-from agents.dice_layout import scenario_toml
-from agents.planning import dice
-from sim.world import World, make_noise
-from wire.scenario import parse_scenario
+from tlswarm.agents.ctmdp import dice
+from tlswarm.agents.ctmdp.dice_layout import scenario_toml
+from tlswarm.agents.minds import dice as dice_robot
+from tlswarm.agents.scenario import parse_scenario
+from tlswarm.sim.world import World, make_noise
 
 OUT = Path("benchmarks/out/bench_dice.json")
 TABLE = Path("benchmarks/results/bench_dice.md")

@@ -19,11 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.logic.translate import to_dfa
-from agents.planning.grid import Grid
-from agents.planning.momdp import Hidden, Momdp, SensorModel, to_drn
-from agents.planning.momdp_solve import rollout, solve
-from wire.scenario import Uncertain, parse_scenario
+from tlswarm.agents.logic.translate import to_dfa
+from tlswarm.agents.momdp.model import Hidden, Momdp, SensorModel, to_drn
+from tlswarm.agents.momdp.solve import rollout, solve
+from tlswarm.agents.scenario import parse_scenario
+from tlswarm.core.grid import Grid
+from tlswarm.core.scenario import Uncertain
 
 ROOT = Path(__file__).resolve().parent
 
@@ -147,7 +148,7 @@ start = [1, 1]
 
 
 def empirical(width: int, cands: int, horizon: int, runs: int) -> dict:
-    from agents.noisy import run_world
+    from tlswarm.coordinator.noisy_offline import run_world
 
     model = model_of(width, cands)
     sol = solve(model, horizon=horizon)

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from logs.reader import open_log
 from tests.coordinator import netns
+from tlswarm.logs.reader import open_log
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "out"
@@ -35,7 +35,7 @@ def split(robots: int, hosts: int) -> list[list[int]]:
 def measure(scenario: Path, robots: int, hosts: list[netns.Host], workdir: Path) -> dict:
     parts = split(robots, len(hosts) + 1)
     log = workdir / f"split{len(hosts) + 1}.mcap"
-    args = [sys.executable, "-m", "coordinator", "run", str(scenario), "--log", str(log)]
+    args = [sys.executable, "-m", "tlswarm.coordinator", "run", str(scenario), "--log", str(log)]
     args += ["--json", "--quiet"]
     procs = []
     if hosts:
@@ -55,7 +55,7 @@ def measure(scenario: Path, robots: int, hosts: list[netns.Host], workdir: Path)
                     h.name,
                     sys.executable,
                     "-m",
-                    "coordinator",
+                    "tlswarm.coordinator",
                     "host",
                     "--connect",
                     endpoint,

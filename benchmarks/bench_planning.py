@@ -19,13 +19,13 @@ from pathlib import Path
 import networkx as nx
 import numpy as np
 
-from agents.logic.dfa import DFA
-from agents.logic.monitor import Monitor
-from agents.logic.translate import to_dfa
-from agents.planning.explore import Knowledge, decide
-from agents.planning.grid import Grid
-from agents.planning.product import ProductPlanner
-from agents.planning.transition_system import TransitionSystem
+from tlswarm.agents.logic.dfa import DFA
+from tlswarm.agents.logic.monitor import Monitor
+from tlswarm.agents.logic.translate import to_dfa
+from tlswarm.agents.planning.explore import Knowledge, decide
+from tlswarm.agents.planning.product import ProductPlanner
+from tlswarm.agents.planning.transition_system import TransitionSystem
+from tlswarm.core.grid import Grid
 
 ROOT = Path(__file__).resolve().parents[1]
 PROPS = [f"p{i}" for i in range(8)]

@@ -19,10 +19,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from coordinator.launch import RunConfig, run
-from logs.reader import open_log
-from logs.replay import replay
-from logs.robot_replay import replay_robot
+from tlswarm.coordinator.launch import RunConfig, run
+from tlswarm.coordinator.resimulate import replay
+from tlswarm.logs.reader import open_log
+from tlswarm.logs.robot_replay import replay_robot
 
 OUT = Path(__file__).resolve().parent / "out"
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -73,7 +73,7 @@ def _best(fn, repeats: int = REPEATS) -> tuple[float, object]:
 def _forget_parses() -> None:
     """Empty agents.logic.translate's formula memo, so a timed replay pays its parse as a
     fresh process would (the memo saves the repeated parses within one replay only)."""
-    from agents.logic import translate
+    from tlswarm.agents.logic import translate
 
     translate._PARSED.clear()
 
@@ -85,11 +85,11 @@ def _cold_replay(log, robot: int):
 
 def _phases(log, robot: int) -> dict[str, float]:
     """The per-robot replay's parts, each timed alone, best of REPEATS (seconds)."""
-    from agents.team import agent_for
-    from logs.robot_replay import _same_bytes
-    from wire.codec import decode_fast
-    from wire.messages import Obs, Share
-    from wire.scenario import parse_scenario
+    from tlswarm.agents.minds.team import agent_for
+    from tlswarm.agents.scenario import parse_scenario
+    from tlswarm.logs.robot_replay import _same_bytes
+    from tlswarm.wire.codec import decode_fast
+    from tlswarm.wire.messages import Obs, Share
 
     total, _ = _best(lambda: _cold_replay(log, robot))
 
@@ -160,7 +160,15 @@ def _command_line(log_path: Path, robot: int) -> float:
     """Wall seconds of `tlswarm replay LOG --robot ID` as a user runs it (a fresh Python)."""
     started = time.perf_counter()
     result = subprocess.run(
-        [sys.executable, "-m", "coordinator", "replay", str(log_path), "--robot", str(robot)],
+        [
+            sys.executable,
+            "-m",
+            "tlswarm.coordinator",
+            "replay",
+            str(log_path),
+            "--robot",
+            str(robot),
+        ],
         capture_output=True,
         text=True,
         cwd=ROOT,

@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 import psutil
 
-from coordinator.launch import RunConfig, run
-from logs.reader import open_log
-from wire.session import close_session, declare_publisher, open_client, open_router
+from tlswarm.coordinator.launch import RunConfig, run
+from tlswarm.logs.reader import open_log
+from tlswarm.wire.session import close_session, declare_publisher, open_client, open_router
 
 OUT = Path(__file__).resolve().parent / "out"
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -118,7 +118,7 @@ class MemorySampler:
         while not self._stop.wait(0.25):
             for child in me.children(recursive=True):
                 try:
-                    if "agents.robot" in " ".join(child.cmdline()):
+                    if "tlswarm.agents.robot" in " ".join(child.cmdline()):
                         rss = child.memory_info().rss
                         self.peak[child.pid] = max(self.peak.get(child.pid, 0), rss)
                 except psutil.Error:

@@ -136,8 +136,8 @@ def traffic(log) -> dict:
 
 
 def scaling(sizes: list[int], ticks: int) -> list[dict]:
-    from coordinator.launch import RunConfig, run
-    from logs.reader import open_log
+    from tlswarm.coordinator.launch import RunConfig, run
+    from tlswarm.logs.reader import open_log
 
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench_team-") as tmp:
@@ -158,8 +158,8 @@ def scaling(sizes: list[int], ticks: int) -> list[dict]:
 
 
 def ranges(values: list[float]) -> list[dict]:
-    from agents.team_offline import run_team_offline
-    from wire.scenario import parse_scenario
+    from tlswarm.agents.scenario import parse_scenario
+    from tlswarm.coordinator.team_offline import run_team_offline
 
     text = (ROOT / "examples" / "team4.toml").read_text()
     rows = []

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.logic.translate import to_dfa
+from tlswarm.agents.logic.translate import to_dfa
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET_SECONDS = 1.0  # the 256-state case (F p1 & ... & F p8)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import sys
 import threading
 
-from wire.lifeline import watch_parent
-from wire.session import close_session, declare_publisher, open_client
+from tlswarm.wire.lifeline import watch_parent
+from tlswarm.wire.session import close_session, declare_publisher, open_client
 
 
 def main(router: str, prefix: str, parent: int) -> int:

@@ -2,6 +2,6 @@
 
 import sys
 
-from coordinator.cli import main
+from tlswarm.coordinator.cli import main
 
 sys.exit(main())

@@ -9,8 +9,9 @@ import pkgutil
 import sys
 from collections.abc import Sequence
 
-import coordinator.commands as _commands
-from agents.errors import TlswarmError
+import tlswarm.coordinator.commands as _commands
+from tlswarm.core.errors import TlswarmError
+from tlswarm.core.exits import exit_code
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
@@ -29,7 +30,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         # from paying for zenoh, mcap and scipy start-up.
         names = [only]
     for name in names:
-        module = importlib.import_module(f"coordinator.commands.{name}")
+        module = importlib.import_module(f"tlswarm.coordinator.commands.{name}")
         register = getattr(module, "register", None)
         if register is not None:
             register(sub)
@@ -45,7 +46,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         code = args.handler(args)
     except TlswarmError as error:
         print(f"tlswarm {args.command}: {error}", file=sys.stderr)
-        return error.exit_code
+        return exit_code(error)
     except KeyboardInterrupt:
         print(f"tlswarm {args.command}: interrupted", file=sys.stderr)
         return 130

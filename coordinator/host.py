@@ -15,12 +15,12 @@ from pathlib import Path
 
 import zenoh
 
-from agents.errors import RuntimeFailure, TlswarmError
-from coordinator.launch import JOIN_KEY, STOP_GRACE_S, Supervisor
-from wire import keys
-from wire.codec import decode
-from wire.messages import Control, Event
-from wire.session import (
+from tlswarm.coordinator.launch import JOIN_KEY, STOP_GRACE_S, Supervisor
+from tlswarm.core.errors import RuntimeFailure, TlswarmError
+from tlswarm.wire import keys
+from tlswarm.wire.codec import decode
+from tlswarm.wire.messages import Control, Event
+from tlswarm.wire.session import (
     LOOPBACK,
     BusFailure,
     Router,
@@ -134,7 +134,7 @@ def main(config: HostConfig) -> int:
         args = ["--scenario", str(scenario), "--seed", str(offer["seed"])]
         args += ["--max-ticks", str(offer["max_ticks"])]
         for robot in sorted(config.robots):
-            sup.spawn("robot", robot, "agents.robot", *args, "--robot", str(robot))
+            sup.spawn("robot", robot, "tlswarm.agents.robot", *args, "--robot", str(robot))
         print(
             f"tlswarm host: robots {sorted(config.robots)} joined run {run_id}",
             file=sys.stderr,

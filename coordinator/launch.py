@@ -18,13 +18,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from agents.errors import RuntimeFailure, TlswarmError
-from coordinator.teams import check_team
-from wire import keys
-from wire.codec import decode, dumps
-from wire.messages import Clock, Control, Event, Meta
-from wire.scenario import Scenario, load_scenario
-from wire.session import check_endpoint, declare_publisher, open_router, watch_liveliness
+from tlswarm.agents.scenario import load_scenario
+from tlswarm.coordinator.teams import check_team
+from tlswarm.core.errors import RuntimeFailure, TlswarmError
+from tlswarm.core.scenario import Scenario
+from tlswarm.wire import keys
+from tlswarm.wire.codec import decode, dumps
+from tlswarm.wire.messages import Clock, Control, Event, Meta
+from tlswarm.wire.session import check_endpoint, declare_publisher, open_router, watch_liveliness
 
 # Seconds to wait for every process's liveliness token: Python start-up (numpy, scipy, zenoh)
 # of N processes on 2 cores is the dominant cost.
@@ -230,7 +231,7 @@ def run(
         scen_args = ["--scenario", str(Path(config.scenario).resolve())]
         scen_args += ["--seed", str(scenario.seed), "--max-ticks", str(scenario.max_ticks)]
 
-        recorder = sup.spawn("recorder", 0, "logs.recorder", "--out", str(log_path))
+        recorder = sup.spawn("recorder", 0, "tlswarm.logs.recorder", "--out", str(log_path))
         _wait_tokens(session, run_id, sup, [recorder], stop_reason)
         pub_meta.put(
             Meta(
@@ -244,10 +245,12 @@ def run(
                 control_period=scenario.control_period,
             )
         )
-        sup.spawn("sim", 0, "sim", *scen_args)
+        sup.spawn("sim", 0, "tlswarm.sim", *scen_args)
         for spec in scenario.robots:
             if spec.id not in config.remote_robots:
-                sup.spawn("robot", spec.id, "agents.robot", *scen_args, "--robot", str(spec.id))
+                sup.spawn(
+                    "robot", spec.id, "tlswarm.agents.robot", *scen_args, "--robot", str(spec.id)
+                )
         _wait_tokens(session, run_id, sup, sup.children, stop_reason)
         if config.remote_robots:
             joins.append(_offer_join(session, run_id, scenario, config.remote_robots))

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from logs.reader import RunLog
+from tlswarm.logs.reader import RunLog
 
 
 @dataclass(frozen=True)

@@ -19,11 +19,17 @@ from typing import Any
 
 import psutil
 
-from agents.errors import TlswarmError
-from coordinator.sweep_metrics import FACTS, METRICS, memory_sidecar, point_metrics, read_sidecar
-from coordinator.sweep_plots import aggregate, plot_sweep
-from coordinator.sweep_spec import Point, SweepError, SweepSpec
-from logs.reader import open_log
+from tlswarm.coordinator.sweep_metrics import (
+    FACTS,
+    METRICS,
+    memory_sidecar,
+    point_metrics,
+    read_sidecar,
+)
+from tlswarm.coordinator.sweep_plots import aggregate, plot_sweep
+from tlswarm.coordinator.sweep_spec import Point, SweepError, SweepSpec
+from tlswarm.core.errors import TlswarmError
+from tlswarm.logs.reader import open_log
 
 JOURNAL = "journal.jsonl"
 STOP_GRACE_S = 20.0  # a stopped run closes its log in a few seconds; then it is killed
@@ -206,7 +212,7 @@ def _start(point: Point, out: Path, timeout_s: float) -> _Running:
     if log.is_file():
         log.unlink()  # left by an interrupted attempt
     stdout, stderr = log.with_suffix(".out.json"), log.with_suffix(".stderr")
-    cmd = [sys.executable, "-m", "coordinator", "run", str(scenario)]
+    cmd = [sys.executable, "-m", "tlswarm.coordinator", "run", str(scenario)]
     cmd += ["--log", str(log), "--json", "--quiet"]
     with open(stdout, "wb") as fout, open(stderr, "wb") as ferr:
         # Its own session: a Ctrl-C on the terminal reaches the sweep only, which then stops
@@ -245,7 +251,7 @@ def _sample_memory(running: dict[str, _Running], lock: threading.Lock, stop: thr
             for child in children:
                 try:
                     cmd = child.cmdline()
-                    if "agents.robot" not in cmd or "--robot" not in cmd:
+                    if "tlswarm.agents.robot" not in cmd or "--robot" not in cmd:
                         continue
                     robot = int(cmd[cmd.index("--robot") + 1])
                     rss = child.memory_info().rss

@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from coordinator.summary import summarise
-from logs.reader import RunLog
+from tlswarm.coordinator.summary import summarise
+from tlswarm.logs.reader import RunLog
 
 # Metric -> axis label, in table and plot order. Every value is a number or None.
 METRICS: dict[str, str] = {

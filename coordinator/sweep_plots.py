@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from coordinator.sweep_metrics import METRICS
+from tlswarm.coordinator.sweep_metrics import METRICS
 
 MAX_LINES = 6  # more combinations of the other parameters than this are pooled into one line
 

@@ -15,9 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from agents.errors import TlswarmError
-from coordinator.worldgen import WorldError, generate, parse_size
-from wire.scenario import Scenario, ScenarioError, parse_scenario
+from tlswarm.agents.scenario import parse_scenario
+from tlswarm.coordinator.worldgen import WorldError, generate, parse_size
+from tlswarm.core.errors import TlswarmError
+from tlswarm.core.scenario import Scenario, ScenarioError
 
 TASK_FAMILIES = ("base", "sequence", "conjunction")
 DEFAULT_TIMEOUT_S = 1800.0

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from agents.logic.traces import Distribution, TaskDistributionError
-from wire.scenario import Scenario, ScenarioError
+from tlswarm.agents.logic.traces import Distribution, TaskDistributionError
+from tlswarm.core.scenario import Scenario, ScenarioError
 
 
 def check_team(scenario: Scenario) -> Distribution | None:
@@ -15,7 +15,7 @@ def check_team(scenario: Scenario) -> Distribution | None:
     """
     if not scenario.team():
         return None
-    from agents.team import team_distribution
+    from tlswarm.agents.minds.team import team_distribution
 
     where = f"{scenario.source}:{_formula_line(scenario.text)}: [task] formula"
     try:

@@ -9,8 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage, spatial
 
-from agents.errors import TlswarmError
-from agents.planning.grid import Cell, Grid
+from tlswarm.core.errors import TlswarmError
+from tlswarm.core.grid import Cell, Grid
 
 MIN_ROOM = 3  # the smallest room interior, in cells, along either side
 MAX_SIDE = 1000  # a larger map is almost surely a typo; the planner would not cope anyway

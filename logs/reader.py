@@ -14,11 +14,11 @@ from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from agents.errors import TlswarmError
-from logs.recorder import FORMAT_VERSION, MESSAGE_ENCODING, METADATA_NAME, SCHEMA_ENCODING
-from wire import keys
-from wire.codec import decode_json
-from wire.messages import WireError, from_dict, type_for_schema
+from tlswarm.core.errors import TlswarmError
+from tlswarm.logs.recorder import FORMAT_VERSION, MESSAGE_ENCODING, METADATA_NAME, SCHEMA_ENCODING
+from tlswarm.wire import keys
+from tlswarm.wire.codec import decode_json
+from tlswarm.wire.messages import WireError, from_dict, type_for_schema
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 

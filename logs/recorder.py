@@ -19,11 +19,12 @@ from typing import Any
 import zenoh
 from mcap.writer import CompressionType, Writer
 
-from agents.errors import TlswarmError
-from wire import keys
-from wire.codec import dumps, encode
-from wire.messages import WireError, json_schema, schema_name
-from wire.session import Inbox, close_session, declare_token, open_client, sender_pid
+from tlswarm.core.errors import TlswarmError
+from tlswarm.core.exits import exit_code
+from tlswarm.wire import keys
+from tlswarm.wire.codec import dumps, encode
+from tlswarm.wire.messages import WireError, json_schema, schema_name
+from tlswarm.wire.session import Inbox, close_session, declare_token, open_client, sender_pid
 
 FORMAT_VERSION = "1"
 """Version of the log layout (channels, metadata keys). The reader refuses other majors."""
@@ -308,7 +309,7 @@ def main(config: RecorderConfig) -> int:
     token = None
     try:
         if config.parent is not None:
-            from wire.lifeline import watch_parent
+            from tlswarm.wire.lifeline import watch_parent
 
             def orphaned() -> None:
                 stop.reason, stop.immediate = "parent gone", True
@@ -393,7 +394,7 @@ def cli(argv: Sequence[str] | None = None) -> int:
         return main(parse_args(argv))
     except TlswarmError as error:
         print(f"tlswarm recorder: {error}", file=sys.stderr)
-        return error.exit_code
+        return exit_code(error)
 
 
 if __name__ == "__main__":

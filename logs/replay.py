@@ -1,21 +1,21 @@
-"""Whole-swarm replay: re-run a logged scenario through the real processes and compare the logs."""
+"""Log comparison and replay plans: what differs between two logs, and how to re-run one.
+
+The re-simulation itself runs the real processes and lives above, in
+``tlswarm.coordinator.resimulate``.
+"""
 
 from __future__ import annotations
 
 import json
 import re
-import shutil
-import tempfile
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
-from agents.errors import TlswarmError
-from logs.reader import RunLog, open_log
-from wire.codec import decode_json, is_wall_field, strip_wall
-from wire.scenario import parse_scenario
+from tlswarm.agents.scenario import parse_scenario
+from tlswarm.core.errors import Declined, TlswarmError
+from tlswarm.logs.reader import RunLog
+from tlswarm.wire.codec import decode_json, is_wall_field, strip_wall
 
 # How many characters of a value a divergence line shows (a whole Obs is kilobytes).
 SHOW_CHARS = 120
@@ -26,10 +26,8 @@ class ReplayError(TlswarmError):
     """A log that cannot be replayed as asked (bad metadata, unknown robot): exit 2."""
 
 
-class NotReplayable(TlswarmError):
+class NotReplayable(Declined):
     """The run cannot be re-simulated identically (a robot failed, it was interrupted): exit 1."""
-
-    exit_code = 1
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -360,83 +358,3 @@ def replay_plan(log: RunLog) -> ReplayPlan:
         max_ticks=max_ticks,
         last_tick=last_tick,
     )
-
-
-@dataclass(frozen=True, kw_only=True)
-class ReplayResult:
-    comparison: Comparison
-    replayed_log: Path | None  # kept only when asked for
-    wall_s: float
-    failures: tuple[str, ...]  # robots the *replay* lost (deadline misses on a loaded machine)
-
-    def describe(self) -> str:
-        text = self.comparison.describe()
-        if not self.comparison.identical and self.failures:
-            text += (
-                "; note: in the replay " + "; ".join(self.failures) + " (a wall-clock deadline "
-                "missed on a loaded machine, not necessarily non-determinism)"
-            )
-        return text
-
-
-def resimulate(plan: ReplayPlan, log_path: Path, *, port: int | None = None):
-    """Run the plan's scenario through the real processes (router, recorder, sim, robots)."""
-    # Imported here: replaying a single robot or comparing logs needs no Zenoh.
-    from coordinator.launch import RunConfig, run
-
-    workdir = Path(tempfile.mkdtemp(prefix="tlswarm-replay-"))
-    try:
-        # RunConfig takes a path; the file is named after the run so a scenario without
-        # [run] name gets the same name (the name defaults to the file's stem).
-        scenario_path = workdir / f"{plan.name}.toml"
-        scenario_path.write_text(plan.scenario_text, encoding="utf-8")
-        config = RunConfig(
-            scenario=str(scenario_path),
-            seed=plan.seed,
-            max_ticks=plan.max_ticks,
-            run_id=plan.run_id,
-            log_path=str(log_path),
-            port=port,
-            progress=False,
-        )
-        return run(config)
-    finally:
-        shutil.rmtree(workdir, ignore_errors=True)
-
-
-def replay(
-    log: RunLog | str | Path, *, keep: str | Path | None = None, port: int | None = None
-) -> ReplayResult:
-    """Re-simulate a logged run and compare; raises ReplayError where that is meaningless."""
-    if not isinstance(log, RunLog):
-        log = open_log(log, warn=False)
-    reason = not_replayable(log)
-    if reason is not None:
-        raise NotReplayable(reason)
-    plan = replay_plan(log)
-    started = time.monotonic()
-    tmp = None
-    if keep is None:
-        tmp = Path(tempfile.mkdtemp(prefix="tlswarm-replay-log-"))
-        out = tmp / "replay.mcap"
-    else:
-        out = Path(keep)
-    try:
-        result = resimulate(plan, out, port=port)
-        replayed = open_log(out, warn=False)
-        note = ""
-        if plan.last_tick is not None:
-            note = f"up to the cut: ticks 0-{plan.last_tick} of a log cut short"
-        comparison = compare_logs(log, replayed, last_tick=plan.last_tick, note=note)
-        failures = tuple(
-            f"robot {i} failed: {why}" for i, why in sorted(result.failed_robots.items())
-        )
-        return ReplayResult(
-            comparison=comparison,
-            replayed_log=None if keep is None else out,
-            wall_s=time.monotonic() - started,
-            failures=failures,
-        )
-    finally:
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)

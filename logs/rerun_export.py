@@ -9,9 +9,9 @@ from typing import Any
 
 import numpy as np
 
-from agents.errors import TlswarmError
-from logs.reader import RunLog
-from wire.scenario import parse_scenario
+from tlswarm.agents.scenario import parse_scenario
+from tlswarm.core.errors import TlswarmError
+from tlswarm.logs.reader import RunLog
 
 APP_ID = "tlswarm"
 UNKNOWN, FREE, WALL = 0, 1, 2  # class ids of the map images; labels are 3, 4, ...

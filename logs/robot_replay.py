@@ -12,14 +12,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
-from agents.mind import Mind, RobotState, step
-from agents.planning.explore import Knowledge
-from agents.team import Agent, agent_for
-from logs.reader import RunLog
-from logs.replay import NOTHING, Divergence, ReplayError, channel_of, payload_difference
-from wire.codec import WALL_FIELDS, decode_fast, strip_wall
-from wire.messages import Cell, Cmd, Obs, Reading, Share, Status, WireError, to_dict
-from wire.scenario import parse_scenario
+from tlswarm.agents.minds.single import Mind, RobotState, step
+from tlswarm.agents.minds.team import Agent, agent_for
+from tlswarm.agents.planning.explore import Knowledge
+from tlswarm.agents.scenario import parse_scenario
+from tlswarm.logs.reader import RunLog
+from tlswarm.logs.replay import NOTHING, Divergence, ReplayError, channel_of, payload_difference
+from tlswarm.wire.codec import WALL_FIELDS, decode_fast, strip_wall
+from tlswarm.wire.messages import Cell, Cmd, Obs, Reading, Share, Status, WireError, to_dict
 
 StepFn = Callable[[Any, Any, Obs, tuple[Share, ...]], tuple[Any, Cmd, Share, Status]]
 
@@ -42,7 +42,7 @@ class Planner:
     wrap: Callable[[Agent], Agent] = _same
 
 
-REFERENCE = Planner(name="agents.team.agent_for")
+REFERENCE = Planner(name="tlswarm.agents.minds.team.agent_for")
 """The planner every robot process runs."""
 
 

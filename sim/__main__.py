@@ -7,8 +7,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from agents.errors import TlswarmError
-from sim.process import START_TIMEOUT_S, SimConfig, main
+from tlswarm.core.errors import TlswarmError
+from tlswarm.core.exits import exit_code
+from tlswarm.sim.process import START_TIMEOUT_S, SimConfig, main
 
 
 def parse_args(argv: Sequence[str] | None = None) -> SimConfig:
@@ -50,7 +51,7 @@ def cli(argv: Sequence[str] | None = None) -> int:
         return main(parse_args(argv))
     except TlswarmError as error:
         print(f"tlswarm sim: {error}", file=sys.stderr)
-        return error.exit_code
+        return exit_code(error)
     except KeyboardInterrupt:
         return 130
 

@@ -9,10 +9,10 @@ from collections.abc import Iterator, Sequence
 
 import numpy as np
 
-from agents.planning.grid import Grid
-from sim.sensing import SensingSpec
-from sim.world import ACTIONS, RobotSetup, World, make_noise
-from wire.codec import encode
+from tlswarm.core.grid import Grid
+from tlswarm.sim.sensing import SensingSpec
+from tlswarm.sim.world import ACTIONS, RobotSetup, World, make_noise
+from tlswarm.wire.codec import encode
 
 # A small built-in world with walls, labels, a corridor and several robots, so that a check run
 # exercises collisions, line of sight, label noise, slip and radio neighbours.

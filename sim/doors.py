@@ -8,8 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.planning.grid import Cell, Grid
-from sim.streams import sim_stream
+from tlswarm.core.grid import Cell, Grid
+from tlswarm.sim.streams import sim_stream
 
 # Door chains draw from SeedSequence(seed, spawn_key=(SIM_STREAM, DOORS_KEY, k)) for door k (in
 # name order). Robot i's streams are (SIM_STREAM, i, source); robot ids are [[robot]] indices,

@@ -14,14 +14,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agents.errors import RuntimeFailure, TlswarmError
-from sim.world import Service, World, make_noise
-from wire import keys
-from wire.codec import decode, decode_json, dumps, encode
-from wire.lifeline import watch_parent
-from wire.messages import Clock, Cmd, Event, Obs, Reading, WireError, to_dict
-from wire.scenario import Scenario, load_scenario
-from wire.session import (
+from tlswarm.agents.scenario import load_scenario
+from tlswarm.core.errors import RuntimeFailure, TlswarmError
+from tlswarm.core.scenario import Scenario
+from tlswarm.sim.world import Service, World, make_noise
+from tlswarm.wire import keys
+from tlswarm.wire.codec import decode, decode_json, dumps, encode
+from tlswarm.wire.lifeline import watch_parent
+from tlswarm.wire.messages import Clock, Cmd, Event, Obs, Reading, WireError, to_dict
+from tlswarm.wire.session import (
     close_session,
     declare_publisher,
     declare_token,

@@ -9,9 +9,9 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from agents.planning.grid import Cell, Grid
-from agents.planning.grid import line_of_sight as _line_of_sight
-from wire.messages import Reading
+from tlswarm.core.grid import Cell, Grid
+from tlswarm.core.grid import line_of_sight as _line_of_sight
+from tlswarm.wire.messages import Reading
 
 T = TypeVar("T")
 _DEFAULTS: dict[type, dict[str, Any]] = {}

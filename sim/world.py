@@ -9,11 +9,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import pymunk
 
-from agents.planning.grid import MOVES, Cell, Grid
-from sim.doors import SECONDS_PER_MINUTE, DoorChain, DoorSpec, door_edges, overlaps
-from sim.sensing import SensingSpec, Sensor, neighbours, unchecked
-from sim.streams import MOTION_STREAM, SENSING_STREAM, sim_stream
-from wire.messages import Door, Obs
+from tlswarm.core.grid import MOVES, Cell, Grid
+from tlswarm.sim.doors import SECONDS_PER_MINUTE, DoorChain, DoorSpec, door_edges, overlaps
+from tlswarm.sim.sensing import SensingSpec, Sensor, neighbours, unchecked
+from tlswarm.sim.streams import MOTION_STREAM, SENSING_STREAM, sim_stream
+from tlswarm.wire.messages import Door, Obs
 
 Pose = tuple[float, float, float]
 

@@ -11,7 +11,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def tlswarm(*args: str, timeout: float) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "coordinator", *args],
+        [sys.executable, "-m", "tlswarm.coordinator", *args],
         capture_output=True,
         text=True,
         timeout=timeout,

@@ -9,7 +9,13 @@ import time
 import psutil
 import pytest
 
-_PATTERNS = ("agents.robot", "logs.recorder", "-m sim", "coordinator run", "tlswarm run")
+_PATTERNS = (
+    "tlswarm.agents.robot",
+    "tlswarm.logs.recorder",
+    "-m tlswarm.sim",
+    "tlswarm.coordinator run",
+    "tlswarm run",
+)
 
 
 def _ours() -> set[int]:

@@ -10,7 +10,7 @@ import types
 import typing
 from typing import Any, TypeVar
 
-from wire.messages import MESSAGE_TYPES, WireError, from_dict, to_dict
+from tlswarm.wire.messages import MESSAGE_TYPES, WireError, from_dict, to_dict
 
 T = TypeVar("T")
 

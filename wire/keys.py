@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import re
 
-from wire.messages import Clock, Cmd, Control, Event, Meta, Obs, Share, Status, WireError
+from tlswarm.wire.messages import Clock, Cmd, Control, Event, Meta, Obs, Share, Status, WireError
 
 ROOT = "tlswarm"
 ROBOT_CHANNELS: dict[str, type] = {"obs": Obs, "cmd": Cmd, "share": Share, "status": Status}

@@ -9,7 +9,7 @@ import typing
 from collections.abc import Callable, Mapping
 from typing import Any, ClassVar, Literal, Union
 
-from agents.errors import TlswarmError
+from tlswarm.core.errors import TlswarmError
 
 Cell = tuple[int, int]
 """A grid cell ``(row, col)``; a ``[row, col]`` list on the wire."""

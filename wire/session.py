@@ -15,8 +15,8 @@ from typing import Any
 
 import zenoh
 
-from agents.errors import RuntimeFailure, TlswarmError
-from wire.codec import encode
+from tlswarm.core.errors import RuntimeFailure, TlswarmError
+from tlswarm.wire.codec import encode
 
 LOOPBACK = "127.0.0.1"
 DEFAULT_CONNECT_TIMEOUT_S = 5.0

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agents.errors import TlswarmError
+from tlswarm.core.errors import TlswarmError
 
 
 class AutomatonError(TlswarmError):

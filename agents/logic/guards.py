@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from functools import cache
 
-from agents.logic.dfa import DFA
+from tlswarm.agents.logic.dfa import DFA
 
 __all__ = ["cubes", "guard", "labelled_edges"]
 

@@ -9,7 +9,7 @@ from typing import Literal
 
 import numpy as np
 
-from agents.logic.dfa import DFA, AutomatonError
+from tlswarm.agents.logic.dfa import DFA, AutomatonError
 
 __all__ = ["BAD", "GOOD", "INCONCLUSIVE", "Monitor", "Step", "Verdict"]
 

@@ -19,8 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from agents.errors import TlswarmError
-from agents.logic.syntax import (
+from tlswarm.agents.logic.syntax import (
     FALSE,
     NAME_PATTERN,
     RESERVED,
@@ -34,6 +33,7 @@ from agents.logic.syntax import (
     conj,
     disj,
 )
+from tlswarm.core.errors import TlswarmError
 
 __all__ = ["FormulaError", "parse"]
 

@@ -11,14 +11,14 @@ from typing import Any
 
 import numpy as np
 
-from agents.errors import TlswarmError
-from agents.logic.dfa import (
+from tlswarm.agents.logic.dfa import (
     DFA,
     AutomatonError,
     dead_states,
     minimal_table,
     reachable_states,
 )
+from tlswarm.core.errors import TlswarmError
 
 Word = tuple[str, ...]
 
@@ -568,7 +568,7 @@ def analyse(
     if isinstance(task, DFA):
         dfa = task
     else:
-        from agents.logic.translate import to_dfa  # the translator is built separately
+        from tlswarm.agents.logic.translate import to_dfa  # the translator is built separately
 
         dfa = to_dfa(task, propositions=extra or None)
     known = set(dfa.propositions) | set(extra)

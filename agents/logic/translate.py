@@ -28,10 +28,9 @@ from collections.abc import Generator, Sequence
 
 import numpy as np
 
-from agents.errors import TlswarmError
-from agents.logic.dfa import DFA
-from agents.logic.parser import parse
-from agents.logic.syntax import (
+from tlswarm.agents.logic.dfa import DFA
+from tlswarm.agents.logic.parser import parse
+from tlswarm.agents.logic.syntax import (
     And,
     Const,
     Eventually,
@@ -42,7 +41,8 @@ from agents.logic.syntax import (
     Prop,
     Until,
 )
-from agents.logic.syntax import propositions as formula_propositions
+from tlswarm.agents.logic.syntax import propositions as formula_propositions
+from tlswarm.core.errors import TlswarmError
 
 __all__ = ["MAX_PROPOSITIONS", "MAX_STATES", "TranslationError", "build_dfa", "to_dfa"]
 

@@ -23,11 +23,11 @@ from typing import Any, Literal
 
 import numpy as np
 
-from agents.errors import TlswarmError
-from agents.logic.dfa import DFA
-from agents.planning.grid import Cell, Grid
-from agents.planning.product import ProductPlanner
-from agents.planning.transition_system import TransitionSystem
+from tlswarm.agents.logic.dfa import DFA
+from tlswarm.agents.planning.product import ProductPlanner
+from tlswarm.agents.planning.transition_system import TransitionSystem
+from tlswarm.core.errors import TlswarmError
+from tlswarm.core.grid import Cell, Grid
 
 Mode = Literal["plan", "frontier", "satisfied", "unsatisfiable"]
 _EMPTY: frozenset[str] = frozenset()

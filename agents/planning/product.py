@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from agents.errors import TlswarmError
-from agents.logic.dfa import DFA
-from agents.planning.transition_system import TransitionSystem
+from tlswarm.agents.logic.dfa import DFA
+from tlswarm.agents.planning.transition_system import TransitionSystem
+from tlswarm.core.errors import TlswarmError
 
 
 class PlanningError(TlswarmError):

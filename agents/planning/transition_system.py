@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.errors import TlswarmError
-from agents.planning.grid import MOVES, Cell, Grid
+from tlswarm.core.errors import TlswarmError
+from tlswarm.core.grid import MOVES, Cell, Grid
 
 
 class TransitionSystemError(TlswarmError):

@@ -9,7 +9,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from agents.errors import TlswarmError
+from tlswarm.core.errors import TlswarmError
 
 # Orderings of same-tick events checked at most; beyond it the check is reported as skipped.
 MAX_ORDERINGS = 5040
@@ -76,7 +76,7 @@ def reorderings(records: list[ServedRecord]):
 
 def check(log: Any, formula: str | None = None) -> dict[str, Any]:
     """The verdict of the merged trace, with the trace and the same-tick ordering check."""
-    from wire.scenario import parse_scenario
+    from tlswarm.agents.scenario import parse_scenario
 
     if formula is None:
         text = log.scenario
@@ -93,8 +93,8 @@ def check(log: Any, formula: str | None = None) -> dict[str, Any]:
 
 def check_records(records: list[ServedRecord], formula: str) -> dict[str, Any]:
     """The monitor's verdict on records already in tick order (see ``check``)."""
-    from agents.logic.monitor import Monitor
-    from agents.logic.translate import build_dfa
+    from tlswarm.agents.logic.monitor import Monitor
+    from tlswarm.agents.logic.translate import build_dfa
 
     monitor = Monitor.of(build_dfa(formula))
     word = [(r.event,) for r in records]
@@ -116,7 +116,7 @@ def check_records(records: list[ServedRecord], formula: str) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from logs.reader import open_log
+    from tlswarm.logs.reader import open_log
 
     result = check(open_log(args.log, warn=True), args.formula)
     if args.json:

@@ -6,8 +6,8 @@ import argparse
 import json
 import math
 
-from agents.planning.csl_check import METHODS, CheckResult, check
-from agents.planning.ctmdp import CTMDP, CTMDPError
+from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError
+from tlswarm.agents.ctmdp.synthesis import METHODS, SynthesisResult, synthesize
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -33,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run)
 
 
-def _human(result: CheckResult, model: CTMDP) -> str:
+def _human(result: SynthesisResult, model: CTMDP) -> str:
     v = result.value
     lines = [f"{result.formula}"]
     if isinstance(v, bool):
@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.epsilon) and 0 < args.epsilon < 1):
         raise CTMDPError(f"--epsilon must be in (0, 1), got {args.epsilon:g}")
     model = CTMDP.load(args.model)
-    result = check(model, args.formula, epsilon=args.epsilon, method=args.method)
+    result = synthesize(model, args.formula, epsilon=args.epsilon, method=args.method)
     if args.json:
         print(json.dumps(result.to_json(), allow_nan=False))
     else:

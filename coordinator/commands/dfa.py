@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 
-from agents.logic.dfa import DFA
-from agents.logic.guards import labelled_edges
-from agents.logic.translate import build_dfa
+from tlswarm.agents.logic.dfa import DFA
+from tlswarm.agents.logic.guards import labelled_edges
+from tlswarm.agents.logic.translate import build_dfa
 
 
 def dfa_json(dfa: DFA) -> dict[str, object]:

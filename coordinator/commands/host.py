@@ -16,7 +16,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from coordinator.host import HostConfig, main, parse_ranges
+    from tlswarm.coordinator.host import HostConfig, main, parse_ranges
 
     config = HostConfig(
         connect=args.connect, robots=parse_ranges(args.robots), join_timeout=args.join_timeout

@@ -7,7 +7,7 @@ import json
 import sys
 from typing import Any
 
-from logs.reader import RunLog, open_log
+from tlswarm.logs.reader import RunLog, open_log
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -6,9 +6,9 @@ import argparse
 import json
 import sys
 
-from agents.errors import TlswarmError
-from agents.logic.monitor import Monitor
-from agents.logic.translate import build_dfa
+from tlswarm.agents.logic.monitor import Monitor
+from tlswarm.agents.logic.translate import build_dfa
+from tlswarm.core.errors import TlswarmError
 
 
 class TraceError(TlswarmError):

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.errors import TlswarmError
-from agents.planning.grid import Cell, Grid, MapError
+from tlswarm.core.errors import TlswarmError
+from tlswarm.core.grid import Cell, Grid, MapError
 
 _START = re.compile(r"\s*(-?\d+)\s*,\s*(-?\d+)\s*\Z")
 
@@ -90,9 +90,9 @@ def draw(grid: Grid, path: list[Cell]) -> str:
 def run(args: argparse.Namespace) -> int:
     # Imported here: every tlswarm command loads this module to register it, and only `plan`
     # needs the planner and the translator.
-    from agents.logic.translate import to_dfa
-    from agents.planning.product import plan
-    from agents.planning.transition_system import TransitionSystem
+    from tlswarm.agents.logic.translate import to_dfa
+    from tlswarm.agents.planning.product import plan
+    from tlswarm.agents.planning.transition_system import TransitionSystem
 
     grid = load_map(args.map)
     start = parse_start(args.start, grid)

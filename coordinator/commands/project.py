@@ -7,7 +7,7 @@ import json
 import re
 from typing import Any
 
-from agents.logic.traces import (
+from tlswarm.agents.logic.traces import (
     DistributedAlphabet,
     Distribution,
     EventDFA,

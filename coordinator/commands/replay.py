@@ -28,14 +28,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from logs.reader import open_log
-    from logs.replay import NotReplayable, replay
+    from tlswarm.coordinator.resimulate import replay
+    from tlswarm.logs.reader import open_log
+    from tlswarm.logs.replay import NotReplayable
 
     log = open_log(args.log, warn=False)
     if log.warning:
         print(f"tlswarm replay: warning: {log.warning}", file=sys.stderr)
     if args.robot is not None:
-        from logs.robot_replay import replay_robot
+        from tlswarm.logs.robot_replay import replay_robot
 
         result = replay_robot(log, args.robot)
         if args.json:

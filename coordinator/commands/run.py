@@ -55,10 +55,10 @@ class _Progress:
 
 def handle(args: argparse.Namespace) -> int:
     # Imported here: every `tlswarm` command pays only for what it uses (zenoh, mcap).
-    from coordinator.host import parse_ranges
-    from coordinator.launch import RunConfig, run
-    from coordinator.summary import format_table, summarise
-    from logs.reader import open_log
+    from tlswarm.coordinator.host import parse_ranges
+    from tlswarm.coordinator.launch import RunConfig, run
+    from tlswarm.coordinator.summary import format_table, summarise
+    from tlswarm.logs.reader import open_log
 
     config = RunConfig(
         scenario=args.scenario,

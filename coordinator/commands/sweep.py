@@ -30,8 +30,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from coordinator.sweep import SweepOptions, default_jobs, run_sweep
-    from coordinator.sweep_spec import SweepError, load_sweep
+    from tlswarm.coordinator.sweep import SweepOptions, default_jobs, run_sweep
+    from tlswarm.coordinator.sweep_spec import SweepError, load_sweep
 
     spec = load_sweep(args.sweep)
     jobs = args.jobs if args.jobs is not None else spec.jobs or default_jobs()

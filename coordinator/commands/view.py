@@ -26,8 +26,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from logs.reader import open_log
-    from logs.rerun_export import export_rerun
+    from tlswarm.logs.reader import open_log
+    from tlswarm.logs.rerun_export import export_rerun
 
     log = open_log(args.log, warn=False)
     if log.warning:

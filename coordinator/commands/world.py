@@ -45,7 +45,7 @@ def fragment(text: str, labels: dict[str, str]) -> str:
 def handle(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from coordinator.worldgen import WorldError, generate, parse_requests, parse_size
+    from tlswarm.coordinator.worldgen import WorldError, generate, parse_requests, parse_size
 
     rows, cols = parse_size(args.size)
     requests = parse_requests(args.requests)

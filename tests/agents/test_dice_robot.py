@@ -8,12 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents import dice_robot as dr
-from agents.dice_layout import LAYOUT, SPEC_3_1, check_world, scenario_toml
-from agents.planning import dice
-from agents.team_offline import run_team_offline
-from wire.messages import Door, Obs
-from wire.scenario import ScenarioError, load_scenario, parse_scenario
+from tlswarm.agents.ctmdp import dice
+from tlswarm.agents.ctmdp.dice_layout import LAYOUT, SPEC_3_1, check_world, scenario_toml
+from tlswarm.agents.minds import dice as dr
+from tlswarm.agents.scenario import load_scenario, parse_scenario
+from tlswarm.coordinator.team_offline import run_team_offline
+from tlswarm.core.scenario import ScenarioError
+from tlswarm.wire.messages import Door, Obs
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "examples" / "dice" / "dice.toml"

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.mind import Mind, initial_state, step
-from agents.offline import run_offline
-from wire.codec import encode
-from wire.messages import Obs, Reading
-from wire.scenario import load_scenario, parse_scenario
+from tlswarm.agents.minds.single import Mind, initial_state, step
+from tlswarm.agents.scenario import load_scenario, parse_scenario
+from tlswarm.coordinator.offline import run_offline
+from tlswarm.wire.codec import encode
+from tlswarm.wire.messages import Obs, Reading
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 
@@ -88,7 +88,7 @@ TASKS_ANY = ["!b U a", "X X a", "(!a U b) | F c", "F a & !c U b"]
 
 
 def _random_grid(rng: np.random.Generator):
-    from agents.planning.grid import Grid
+    from tlswarm.core.grid import Grid
 
     rows, cols = int(rng.integers(4, 9)), int(rng.integers(4, 11))
     cells = rng.choice(list(".......#abc"), size=(rows, cols))
@@ -103,8 +103,8 @@ def _random_grid(rng: np.random.Generator):
 
 def _explore_discretely(grid, start, task: str, ticks: int = 400):
     """The mind against a discrete world: moves always succeed into free cells."""
-    from agents.planning.grid import MOVES
-    from sim.sensing import SensingSpec, Sensor
+    from tlswarm.core.grid import MOVES
+    from tlswarm.sim.sensing import SensingSpec, Sensor
 
     sensor = Sensor(grid, SensingSpec(range=2))
     mind = Mind.for_task(0, task)
@@ -124,9 +124,9 @@ def _explore_discretely(grid, start, task: str, ticks: int = 400):
 
 
 def _full_knowledge_satisfiable(grid, start, task: str) -> bool:
-    from agents.logic.translate import to_dfa
-    from agents.planning.product import plan
-    from agents.planning.transition_system import TransitionSystem
+    from tlswarm.agents.logic.translate import to_dfa
+    from tlswarm.agents.planning.product import plan
+    from tlswarm.agents.planning.transition_system import TransitionSystem
 
     ts = TransitionSystem.from_grid(grid)
     return plan(ts, to_dfa(task), start).satisfiable

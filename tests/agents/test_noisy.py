@@ -6,14 +6,15 @@ from pathlib import Path
 
 import numpy as np
 
-from agents import noisy
-from agents.mind import Mind, initial_state, step
-from agents.planning.momdp import Momdp
-from agents.planning.momdp_solve import solve
-from sim.world import World, make_noise
-from wire.codec import encode
-from wire.messages import Obs, Reading
-from wire.scenario import load_scenario, parse_scenario
+from tlswarm.agents.minds import noisy
+from tlswarm.agents.minds.single import Mind, initial_state, step
+from tlswarm.agents.momdp.model import Momdp
+from tlswarm.agents.momdp.solve import solve
+from tlswarm.agents.scenario import load_scenario, parse_scenario
+from tlswarm.coordinator import noisy_offline
+from tlswarm.sim.world import World, make_noise
+from tlswarm.wire.codec import encode
+from tlswarm.wire.messages import Obs, Reading
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -75,8 +76,8 @@ def test_without_noise_it_is_the_chapter4_robot() -> None:
 
 def test_noisy_example_in_the_pymunk_world_is_deterministic_and_grounded() -> None:
     scenario = load_scenario(ROOT / "examples" / "noisy.toml")
-    a = noisy.run_world(scenario, seed=1, horizon=12, max_beliefs=400)
-    b = noisy.run_world(scenario, seed=1, horizon=12, max_beliefs=400)
+    a = noisy_offline.run_world(scenario, seed=1, horizon=12, max_beliefs=400)
+    b = noisy_offline.run_world(scenario, seed=1, horizon=12, max_beliefs=400)
     assert [encode(c) for c in a.cmds] == [encode(c) for c in b.cmds]
     assert a.true_placement is not None and a.probability is not None
     # The guarantee reported at the start is the solver's lower bound from the tick-0 belief.

@@ -6,13 +6,13 @@ from pathlib import Path
 
 import pytest
 
-from agents import mind as single
-from agents.logic.traces import DistributedAlphabet
-from agents.logic.translate import to_dfa
-from agents.team import TeamMind, agent_for, team_distribution
-from agents.team_offline import TeamTrace, run_team_offline
-from wire.codec import encode
-from wire.scenario import load_scenario, parse_scenario
+from tlswarm.agents.logic.traces import DistributedAlphabet
+from tlswarm.agents.logic.translate import to_dfa
+from tlswarm.agents.minds import single
+from tlswarm.agents.minds.team import TeamMind, agent_for, team_distribution
+from tlswarm.agents.scenario import load_scenario, parse_scenario
+from tlswarm.coordinator.team_offline import TeamTrace, run_team_offline
+from tlswarm.wire.codec import encode
 
 ROOT = Path(__file__).resolve().parents[2]
 

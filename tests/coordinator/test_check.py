@@ -12,14 +12,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.logic.translate import to_dfa
-from coordinator.commands.check import (
+from tests import cli
+from tlswarm.agents.logic.translate import to_dfa
+from tlswarm.coordinator.commands.check import (
     ServedRecord,
     check_records,
     orderings,
     reorderings,
 )
-from tests import cli
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -17,7 +17,7 @@ GRID = ROOT / "examples" / "ctmdp" / "grid_5x5.json"
 
 def _run(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "coordinator.cli", "csl", *map(str, args)],
+        [sys.executable, "-m", "tlswarm.coordinator.cli", "csl", *map(str, args)],
         capture_output=True,
         text=True,
         cwd=ROOT,

@@ -10,18 +10,21 @@ import sys
 import numpy as np
 import pytest
 
-from logs.recorder import write_log
 from tests.logs.test_reader import _plain_mcap
 from tests.logs.test_recorder import meta, tick_messages
-from wire import keys
-from wire.messages import Event, Status
+from tlswarm.logs.recorder import write_log
+from tlswarm.wire import keys
+from tlswarm.wire.messages import Event, Status
 
 RUN = "info1"
 
 
 def tlswarm(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "coordinator", *args], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "tlswarm.coordinator", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
 
 

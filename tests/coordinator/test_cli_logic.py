@@ -9,13 +9,13 @@ from pathlib import Path
 
 import pytest
 
-from agents.logic.parser import parse
 from tests.agents.logic.reference import informative
+from tlswarm.agents.logic.parser import parse
 
 
 def tlswarm(*args: str, stdin: str | None = None) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "coordinator", *args],
+        [sys.executable, "-m", "tlswarm.coordinator", *args],
         input=stdin,
         capture_output=True,
         text=True,

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from agents.logic.translate import to_dfa
-from agents.planning.grid import Grid
 from tests.agents.planning.test_product import oracle_bfs
+from tlswarm.agents.logic.translate import to_dfa
+from tlswarm.core.grid import Grid
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -26,7 +26,7 @@ MAP = """\
 
 def tlswarm(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "coordinator", "plan", *args],
+        [sys.executable, "-m", "tlswarm.coordinator", "plan", *args],
         cwd=ROOT,
         capture_output=True,
         text=True,

@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def tlswarm(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "coordinator", "project", *args],
+        [sys.executable, "-m", "tlswarm.coordinator", "project", *args],
         cwd=ROOT,
         capture_output=True,
         text=True,

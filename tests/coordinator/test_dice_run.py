@@ -8,13 +8,14 @@ from pathlib import Path
 
 import pytest
 
-from agents.team_offline import run_team_offline
-from logs.determinism import check_determinism
-from logs.reader import open_log
 from tests import cli
-from wire.codec import strip_wall
-from wire.messages import to_dict
-from wire.scenario import ScenarioError, load_scenario, parse_scenario
+from tlswarm.agents.scenario import load_scenario, parse_scenario
+from tlswarm.coordinator.determinism import check_determinism
+from tlswarm.coordinator.team_offline import run_team_offline
+from tlswarm.core.scenario import ScenarioError
+from tlswarm.logs.reader import open_log
+from tlswarm.wire.codec import strip_wall
+from tlswarm.wire.messages import to_dict
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "examples" / "dice" / "dice.toml"

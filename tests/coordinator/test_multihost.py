@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from logs.reader import open_log
 from tests.coordinator import netns
+from tlswarm.logs.reader import open_log
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 ROOT = Path(__file__).resolve().parents[2]
@@ -33,7 +33,7 @@ def hosts(request):
 
 def coordinator(*args: str) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "coordinator", "run", *args],
+        [sys.executable, "-m", "tlswarm.coordinator", "run", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -50,7 +50,7 @@ def host(ns: str, endpoint: str, robots: str) -> subprocess.Popen:
             ns,
             sys.executable,
             "-m",
-            "coordinator",
+            "tlswarm.coordinator",
             "host",
             "--connect",
             endpoint,
@@ -106,7 +106,7 @@ def test_run_split_across_hosts_completes_and_replays_identically(hosts, tmp_pat
     pids = {t: log.pids[t] for t in log.topics("cmd")}
     assert len({p for v in pids.values() for p in v}) == 3
     replay = subprocess.run(
-        [sys.executable, "-m", "coordinator", "replay", summary["log"]],
+        [sys.executable, "-m", "tlswarm.coordinator", "replay", summary["log"]],
         capture_output=True,
         text=True,
         timeout=180,

@@ -14,8 +14,8 @@ from pathlib import Path
 import psutil
 import pytest
 
-from logs.reader import open_log
 from tests import cli
+from tlswarm.logs.reader import open_log
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 ROOT = Path(__file__).resolve().parents[2]
@@ -26,7 +26,7 @@ tlswarm = partial(cli.tlswarm, timeout=180)
 
 def start(*args: str) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "coordinator", *args],
+        [sys.executable, "-m", "tlswarm.coordinator", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -44,7 +44,7 @@ def robot_processes(coordinator: subprocess.Popen, n: int, timeout: float = 60) 
                 cmd = child.cmdline()
             except psutil.Error:
                 continue
-            if "agents.robot" in cmd:
+            if "tlswarm.agents.robot" in cmd:
                 found[int(cmd[cmd.index("--robot") + 1])] = child.pid
         if len(found) == n:
             return found
@@ -185,7 +185,7 @@ def test_sim_death_ends_the_run_with_exit_3(tmp_path: Path) -> None:
         sims = [
             c
             for c in psutil.Process(coordinator.pid).children(recursive=True)
-            if "sim" in c.cmdline() and "-m" in c.cmdline()
+            if "tlswarm.sim" in c.cmdline() and "-m" in c.cmdline()
         ]
         assert len(sims) == 1
         sims[0].kill()

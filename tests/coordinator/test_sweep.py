@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from coordinator.sweep import JOURNAL, read_journal
-from coordinator.sweep_metrics import METRICS
-from coordinator.sweep_plots import t_interval
-from coordinator.sweep_spec import SweepError, dump_toml, family_formula, parse_sweep
-from logs.reader import open_log
-from wire.scenario import parse_scenario
+from tlswarm.agents.scenario import parse_scenario
+from tlswarm.coordinator.sweep import JOURNAL, read_journal
+from tlswarm.coordinator.sweep_metrics import METRICS
+from tlswarm.coordinator.sweep_plots import t_interval
+from tlswarm.coordinator.sweep_spec import SweepError, dump_toml, family_formula, parse_sweep
+from tlswarm.logs.reader import open_log
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -60,7 +60,7 @@ def sweep_text(grid: str, seeds: str = "[1, 2]", extra: str = "") -> str:
 
 def tlswarm_sweep(*args: str, timeout: float = 150) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "coordinator", "sweep", *args],
+        [sys.executable, "-m", "tlswarm.coordinator", "sweep", *args],
         capture_output=True,
         text=True,
         timeout=timeout,
@@ -109,7 +109,7 @@ def test_error_lines_point_at_the_key() -> None:
 
 
 def test_cli_bad_file_one_message_exit_2(tmp_path: Path, capsys) -> None:
-    from coordinator.cli import main
+    from tlswarm.coordinator.cli import main
 
     path = tmp_path / "bad.toml"
     path.write_text(sweep_text("robots = [1, 2]\nwarp = 9"))
@@ -298,7 +298,7 @@ def test_interrupted_sweep_resumes_skipping_completed_points(tmp_path: Path) -> 
     out = tmp_path / "out"
     args = [str(path), "--out", str(out), "--jobs", "2", "--no-plots"]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "coordinator", "sweep", *args],
+        [sys.executable, "-m", "tlswarm.coordinator", "sweep", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

@@ -13,8 +13,8 @@ from pathlib import Path
 import psutil
 import pytest
 
-from logs.reader import open_log
 from tests import cli
+from tlswarm.logs.reader import open_log
 
 ROOT = Path(__file__).resolve().parents[2]
 TEAM4 = ROOT / "examples" / "team4.toml"
@@ -158,7 +158,7 @@ def robot_pids(coordinator: subprocess.Popen, n: int, timeout: float = 60) -> di
                 cmd = child.cmdline()
             except psutil.Error:
                 continue
-            if "agents.robot" in cmd:
+            if "tlswarm.agents.robot" in cmd:
                 found[int(cmd[cmd.index("--robot") + 1])] = child.pid
         if len(found) == n:
             return found
@@ -168,7 +168,16 @@ def robot_pids(coordinator: subprocess.Popen, n: int, timeout: float = 60) -> di
 
 def test_killing_a_partner_ends_the_run_with_the_reason(tmp_path: Path) -> None:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "coordinator", "run", str(TEAM4), "--out", str(tmp_path), "--json"],
+        [
+            sys.executable,
+            "-m",
+            "tlswarm.coordinator",
+            "run",
+            str(TEAM4),
+            "--out",
+            str(tmp_path),
+            "--json",
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

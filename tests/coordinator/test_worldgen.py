@@ -13,8 +13,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from agents.planning.grid import Grid
-from coordinator.worldgen import (
+from tlswarm.coordinator.worldgen import (
     MIN_ROOM,
     WorldError,
     assign_letters,
@@ -22,6 +21,7 @@ from coordinator.worldgen import (
     parse_requests,
     parse_size,
 )
+from tlswarm.core.grid import Grid
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -151,7 +151,7 @@ def test_bad_arguments(call, message) -> None:
 
 def tlswarm(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "coordinator", "world", *args],
+        [sys.executable, "-m", "tlswarm.coordinator", "world", *args],
         capture_output=True,
         text=True,
         timeout=60,
@@ -176,7 +176,7 @@ def test_cli_writes_map_and_scenario_fragment(tmp_path: Path) -> None:
     assert text.strip() == expected.text
     import tomllib
 
-    from coordinator.cli import main
+    from tlswarm.coordinator.cli import main
 
     toml_out = tmp_path / "w.toml"
     assert main(["world", *args, "-o", str(toml_out)]) == 0
@@ -198,7 +198,7 @@ def test_cli_writes_map_and_scenario_fragment(tmp_path: Path) -> None:
 )
 def test_cli_bad_arguments_one_message_exit_2(args, capsys) -> None:
     # In-process (the subprocess path is covered above): the same main() the console script runs.
-    from coordinator.cli import main
+    from tlswarm.coordinator.cli import main
 
     assert main(["world", *args]) == 2
     err = capsys.readouterr().err

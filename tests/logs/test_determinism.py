@@ -11,13 +11,13 @@ from pathlib import Path
 
 import pytest
 
-from agents.team_offline import run_team_offline
-from logs.determinism import check_determinism
-from logs.reader import open_log
 from tests.logs.test_replay import ROOT, one_line_error
-from wire.codec import strip_wall
-from wire.messages import to_dict
-from wire.scenario import load_scenario
+from tlswarm.agents.scenario import load_scenario
+from tlswarm.coordinator.determinism import check_determinism
+from tlswarm.coordinator.team_offline import run_team_offline
+from tlswarm.logs.reader import open_log
+from tlswarm.wire.codec import strip_wall
+from tlswarm.wire.messages import to_dict
 
 EXAMPLES_DIR = ROOT / "examples"
 EXAMPLES = sorted(EXAMPLES_DIR.glob("*.toml"))
@@ -72,7 +72,7 @@ def _same_as_offline(example: Path, log) -> None:
 def test_the_module_command_line(tmp_path):
     args = [str(EXAMPLES_DIR / "explore.toml"), "--max-ticks", "10", "--json"]
     result = subprocess.run(
-        [sys.executable, "-m", "logs.determinism", *args],
+        [sys.executable, "-m", "tlswarm.coordinator.determinism", *args],
         capture_output=True,
         text=True,
         timeout=240,
@@ -86,7 +86,7 @@ def test_the_module_command_line(tmp_path):
 
 def test_bad_scenario_is_one_line_and_exit_2(tmp_path):
     result = subprocess.run(
-        [sys.executable, "-m", "logs.determinism", str(tmp_path / "nope.toml")],
+        [sys.executable, "-m", "tlswarm.coordinator.determinism", str(tmp_path / "nope.toml")],
         capture_output=True,
         text=True,
         timeout=60,

@@ -19,10 +19,10 @@ from typing import Any
 from mcap.records import Channel, Schema
 from mcap.stream_reader import StreamReader
 
-from logs.reader import RunLog, open_log
-from logs.replay import final_tick
-from wire.codec import decode, encode, is_wall_field
-from wire.messages import type_for_schema
+from tlswarm.logs.reader import RunLog, open_log
+from tlswarm.logs.replay import final_tick
+from tlswarm.wire.codec import decode, encode, is_wall_field
+from tlswarm.wire.messages import type_for_schema
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 GOLDEN_MCAP = DATA / "golden.mcap"

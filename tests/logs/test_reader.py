@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from mcap.writer import Writer
 
-from logs.reader import CutLogWarning, LogError, open_log
-from logs.recorder import write_log
 from tests.logs.test_recorder import meta, tick_messages
-from wire import keys
-from wire.messages import Clock, Event, Obs, Status
+from tlswarm.logs.reader import CutLogWarning, LogError, open_log
+from tlswarm.logs.recorder import write_log
+from tlswarm.wire import keys
+from tlswarm.wire.messages import Clock, Event, Obs, Status
 
 RUN = "rd1"
 

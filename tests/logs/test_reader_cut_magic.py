@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from logs.reader import CutLogWarning, open_log
 from tests.logs.test_replay import DATA
+from tlswarm.logs.reader import CutLogWarning, open_log
 
 
 @pytest.mark.parametrize("missing", [1, 4, 7, 8])

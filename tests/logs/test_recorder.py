@@ -15,10 +15,10 @@ import jsonschema
 import pytest
 from mcap.reader import make_reader
 
-from logs.reader import CutLogWarning, open_log
-from wire import keys
-from wire.messages import Clock, Cmd, Control, Event, Meta, Obs, Share, Status
-from wire.session import (
+from tlswarm.logs.reader import CutLogWarning, open_log
+from tlswarm.wire import keys
+from tlswarm.wire.messages import Clock, Cmd, Control, Event, Meta, Obs, Share, Status
+from tlswarm.wire.session import (
     close_session,
     declare_publisher,
     open_client,
@@ -85,7 +85,7 @@ class Bus:
             [
                 sys.executable,
                 "-m",
-                "logs.recorder",
+                "tlswarm.logs.recorder",
                 "--router",
                 self.router.endpoint,
                 "--run-id",
@@ -161,7 +161,9 @@ def test_records_a_run_and_finishes_on_end_event(bus, tmp_path):
         f"""
         import sys, time
         from tests.logs.test_recorder import tick_messages
-        from wire.session import open_client, declare_publisher, close_session, wait_for_tokens
+        from tlswarm.wire.session import (
+            open_client, declare_publisher, close_session, wait_for_tokens,
+        )
         s = open_client({bus.router.endpoint!r})
         pubs = {{}}
         for k in range(10):
@@ -288,7 +290,7 @@ def test_unreachable_router_is_exit_3_without_traceback(tmp_path):
         [
             sys.executable,
             "-m",
-            "logs.recorder",
+            "tlswarm.logs.recorder",
             "--router",
             f"tcp/127.0.0.1:{port}",
             "--run-id",

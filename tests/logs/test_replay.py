@@ -15,12 +15,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.writer import Writer
 
-from logs.reader import RunLog, open_log
-from logs.recorder import write_log
-from logs.replay import NOTHING, compare_logs, field_difference, not_replayable, replay_plan
 from tests import cli
-from wire import keys
-from wire.messages import Control, Event
+from tlswarm.logs.reader import RunLog, open_log
+from tlswarm.logs.recorder import write_log
+from tlswarm.logs.replay import NOTHING, compare_logs, field_difference, not_replayable, replay_plan
+from tlswarm.wire import keys
+from tlswarm.wire.messages import Control, Event
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "tests" / "data"

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from logs.reader import RunLog, open_log
-from logs.rerun_export import FREE, UNKNOWN, WALL, ViewError, export_rerun
 from tests.logs.test_golden import GOLDEN_MCAP
 from tests.logs.test_replay import bad_inputs, one_line_error, tlswarm
-from wire.scenario import parse_scenario
+from tlswarm.agents.scenario import parse_scenario
+from tlswarm.logs.reader import RunLog, open_log
+from tlswarm.logs.rerun_export import FREE, UNKNOWN, WALL, ViewError, export_rerun
 
 rr = pytest.importorskip("rerun")
 

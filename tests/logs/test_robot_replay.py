@@ -13,12 +13,12 @@ from pathlib import Path
 import psutil
 import pytest
 
-from agents.team import Agent
-from logs.reader import RunLog, open_log
-from logs.robot_replay import REFERENCE, TRANSPOSED, Planner, _t_state, replay_robot
 from tests.logs.test_replay import DATA, ROOT, one_line_error, rewrite, shared_three, tlswarm
-from wire import keys
-from wire.messages import Event
+from tlswarm.agents.minds.team import Agent
+from tlswarm.logs.reader import RunLog, open_log
+from tlswarm.logs.robot_replay import REFERENCE, TRANSPOSED, Planner, _t_state, replay_robot
+from tlswarm.wire import keys
+from tlswarm.wire.messages import Event
 
 
 @pytest.fixture(scope="module")
@@ -59,8 +59,8 @@ def test_another_tie_break_is_detected(three):
 
 
 def test_transposing_twice_gives_the_same_knowledge(three):
-    from agents.mind import initial_state
-    from wire.scenario import parse_scenario
+    from tlswarm.agents.minds.single import initial_state
+    from tlswarm.agents.scenario import parse_scenario
 
     scenario = parse_scenario(three.scenario)
     state = initial_state(scenario.grid.shape, scenario.belief, scenario.known)
@@ -128,7 +128,7 @@ def _recorder_pid(coordinator: subprocess.Popen, timeout: float = 60) -> int:
     while time.monotonic() < deadline:
         for child in psutil.Process(coordinator.pid).children(recursive=True):
             try:
-                if "logs.recorder" in child.cmdline():
+                if "tlswarm.logs.recorder" in child.cmdline():
                     return child.pid
             except psutil.Error:
                 continue
@@ -142,7 +142,7 @@ def cut_log(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("cut") / "cut.mcap"
     command = ["run", str(DATA / "long.toml"), "--log", str(path), "--quiet", "--max-ticks", "400"]
     coordinator = subprocess.Popen(
-        [sys.executable, "-m", "coordinator", *command],
+        [sys.executable, "-m", "tlswarm.coordinator", *command],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

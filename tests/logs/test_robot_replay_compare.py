@@ -7,10 +7,10 @@ import dataclasses
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from logs.robot_replay import _same_bytes
 from tests.wire.strategies import cells, messages
-from wire.codec import WALL_FIELDS, encode, strip_wall
-from wire.messages import Status, to_dict
+from tlswarm.logs.robot_replay import _same_bytes
+from tlswarm.wire.codec import WALL_FIELDS, encode, strip_wall
+from tlswarm.wire.messages import Status, to_dict
 
 plans = st.lists(cells, min_size=0, max_size=40).map(tuple)
 statuses = st.builds(

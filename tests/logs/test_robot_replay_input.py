@@ -7,11 +7,11 @@ from pathlib import Path
 
 import pytest
 
-from logs.reader import RunLog, open_log
-from logs.recorder import write_log
-from logs.replay import ReplayError
-from logs.robot_replay import replay_robot
 from tests.logs.test_replay import DATA, one_line_error, tlswarm
+from tlswarm.logs.reader import RunLog, open_log
+from tlswarm.logs.recorder import write_log
+from tlswarm.logs.replay import ReplayError
+from tlswarm.logs.robot_replay import replay_robot
 
 GOLDEN = DATA / "golden.mcap"  # a real two-robot run, 8 ticks
 

@@ -7,11 +7,11 @@ import dataclasses
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from logs.robot_replay import _ENCODER, _encode, _same_bytes
 from tests.logs.test_robot_replay_compare import statuses
 from tests.wire.strategies import messages
-from wire.codec import encode
-from wire.messages import Status
+from tlswarm.logs.robot_replay import _ENCODER, _encode, _same_bytes
+from tlswarm.wire.codec import encode
+from tlswarm.wire.messages import Status
 
 _PLANS: dict[bytes, str] = {}  # shared by the examples, so later ones meet remembered plans
 

@@ -10,12 +10,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from agents.planning.grid import Grid
-from sim.doors import DoorChain, DoorSpec, door_edges, overlaps
-from sim.process import ObsEncoder
-from sim.world import RobotSetup, World, make_noise
-from wire.codec import decode, encode
-from wire.messages import Door, Obs
+from tlswarm.core.grid import Grid
+from tlswarm.sim.doors import DoorChain, DoorSpec, door_edges, overlaps
+from tlswarm.sim.process import ObsEncoder
+from tlswarm.sim.world import RobotSetup, World, make_noise
+from tlswarm.wire.codec import decode, encode
+from tlswarm.wire.messages import Door, Obs
 
 # A corridor (row 2, columns 3..5) between two rooms; the door guards the corridor's cells.
 MAP = "\n".join(

@@ -17,13 +17,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim import checks
-from sim.process import ObsEncoder
-from sim.world import make_noise
-from wire import keys
-from wire.codec import decode, dumps, encode
-from wire.messages import Clock, Cmd, Event, Obs
-from wire.session import (
+from tlswarm.sim import checks
+from tlswarm.sim.process import ObsEncoder
+from tlswarm.sim.world import make_noise
+from tlswarm.wire import keys
+from tlswarm.wire.codec import decode, dumps, encode
+from tlswarm.wire.messages import Clock, Cmd, Event, Obs
+from tlswarm.wire.session import (
     close_session,
     declare_publisher,
     declare_token,
@@ -186,7 +186,7 @@ def procs():
 def spawn_sim(procs, tmp_path, endpoint, run_id, *, seed=3, max_ticks=12, deadline=2.0, extra=()):
     path = tmp_path / f"{run_id}.toml"
     path.write_text(SCENARIO.format(seed=seed, max_ticks=max_ticks, deadline=deadline))
-    cmd = [sys.executable, "-m", "sim", "--router", endpoint, "--run-id", run_id]
+    cmd = [sys.executable, "-m", "tlswarm.sim", "--router", endpoint, "--run-id", run_id]
     cmd += ["--scenario", str(path), *extra]
     proc = subprocess.Popen(
         cmd, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE
@@ -356,7 +356,7 @@ def test_bad_scenario_gives_one_message_and_exit_2(procs, tmp_path):
         [
             sys.executable,
             "-m",
-            "sim",
+            "tlswarm.sim",
             "--router",
             "tcp/127.0.0.1:9",
             "--run-id",
@@ -378,7 +378,7 @@ def test_bad_scenario_gives_one_message_and_exit_2(procs, tmp_path):
 def test_no_router_gives_exit_3_and_no_start_gives_exit_3(router, procs, tmp_path):
     path = tmp_path / "ok.toml"
     path.write_text(SCENARIO.format(seed=1, max_ticks=5, deadline=1.0))
-    base = [sys.executable, "-m", "sim", "--run-id", "r1", "--scenario", str(path)]
+    base = [sys.executable, "-m", "tlswarm.sim", "--run-id", "r1", "--scenario", str(path)]
     nobody = subprocess.run(
         [*base, "--router", f"tcp/127.0.0.1:{free_port()}"],
         cwd=ROOT,

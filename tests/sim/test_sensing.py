@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.planning.grid import Grid
-from sim.sensing import SensingSpec, Sensor, line_of_sight, neighbours
+from tlswarm.core.grid import Grid
+from tlswarm.sim.sensing import SensingSpec, Sensor, line_of_sight, neighbours
 
 
 def oracle_los(grid: Grid, a, b) -> bool:

@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.planning.grid import Grid
-from sim.world import RobotSetup, World, make_noise
+from tlswarm.core.grid import Grid
+from tlswarm.sim.world import RobotSetup, World, make_noise
 
 # j = a joint request (owners 0 and 1), s = a solo request of robot 2, two j cells.
 MAP = """

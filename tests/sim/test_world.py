@@ -13,11 +13,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.planning.grid import MOVES, Grid
-from sim import checks
-from sim.world import Physics, RobotSetup, World, make_noise, wall_segments
-from wire.codec import encode
-from wire.messages import Obs, Reading
+from tlswarm.core.grid import MOVES, Grid
+from tlswarm.sim import checks
+from tlswarm.sim.world import Physics, RobotSetup, World, make_noise, wall_segments
+from tlswarm.wire.codec import encode
+from tlswarm.wire.messages import Obs, Reading
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -315,7 +315,7 @@ def test_separate_processes_give_the_same_digest():
             [
                 sys.executable,
                 "-m",
-                "sim.checks",
+                "tlswarm.sim.checks",
                 "--seed",
                 "4",
                 "--ticks",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from hypothesis import strategies as st
 
-from wire.messages import (
+from tlswarm.wire.messages import (
     Clock,
     Cmd,
     Control,

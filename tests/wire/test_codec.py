@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 
 from tests.wire.strategies import messages
-from wire.codec import WALL_FIELDS, decode, encode, strip_wall
-from wire.messages import MESSAGE_TYPES, Clock, Meta, Obs, Status, WireError
+from tlswarm.wire.codec import WALL_FIELDS, decode, encode, strip_wall
+from tlswarm.wire.messages import MESSAGE_TYPES, Clock, Meta, Obs, Status, WireError
 
 
 def _oracle(msg) -> bytes:

@@ -8,10 +8,10 @@ from typing import Any
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from logs.reader import open_log
 from tests.wire.strategies import json_values, messages
-from wire.codec import decode, decode_fast, encode
-from wire.messages import MESSAGE_TYPES, Obs, WireError, to_dict, type_for_schema
+from tlswarm.logs.reader import open_log
+from tlswarm.wire.codec import decode, decode_fast, encode
+from tlswarm.wire.messages import MESSAGE_TYPES, Obs, WireError, to_dict, type_for_schema
 
 GOLDEN = "tests/data/golden.mcap"
 

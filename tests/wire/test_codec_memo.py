@@ -8,12 +8,12 @@ import json
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from logs.reader import open_log
 from tests.wire.strategies import messages, readings
 from tests.wire.test_codec_fast import damaged, outcome
-from wire import codec
-from wire.codec import decode, decode_fast, encode
-from wire.messages import MESSAGE_TYPES, Obs, Reading, Share, type_for_schema
+from tlswarm.logs.reader import open_log
+from tlswarm.wire import codec
+from tlswarm.wire.codec import decode, decode_fast, encode
+from tlswarm.wire.messages import MESSAGE_TYPES, Obs, Reading, Share, type_for_schema
 
 GOLDEN = "tests/data/golden.mcap"
 

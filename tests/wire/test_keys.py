@@ -6,8 +6,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from wire import keys
-from wire.messages import Clock, Cmd, Control, Event, Meta, Obs, Share, Status, WireError
+from tlswarm.wire import keys
+from tlswarm.wire.messages import Clock, Cmd, Control, Event, Meta, Obs, Share, Status, WireError
 
 run_ids = st.text(alphabet="abcXYZ019_.-", min_size=1, max_size=10)
 

@@ -8,10 +8,10 @@ import jsonschema
 import pytest
 from hypothesis import given, settings
 
-from agents.errors import TlswarmError
 from tests.wire.strategies import messages
-from wire.codec import decode_json, encode
-from wire.messages import (
+from tlswarm.core.errors import TlswarmError
+from tlswarm.wire.codec import decode_json, encode
+from tlswarm.wire.messages import (
     MESSAGE_TYPES,
     Cmd,
     Event,

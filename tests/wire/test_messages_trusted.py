@@ -9,12 +9,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import agents.offline
-from agents.mind import step as mind_step
+import tlswarm.coordinator.offline
 from tests.wire.strategies import doors, messages, readings
-from wire.codec import decode, decode_fast, encode
-from wire.messages import Cmd, Share, Status, WireError, to_dict
-from wire.scenario import load_scenario
+from tlswarm.agents.minds.single import step as mind_step
+from tlswarm.agents.scenario import load_scenario
+from tlswarm.wire.codec import decode, decode_fast, encode
+from tlswarm.wire.messages import Cmd, Share, Status, WireError, to_dict
 
 ROOT = Path(__file__).resolve().parents[2]
 records = st.one_of(messages, readings, doors)
@@ -110,8 +110,8 @@ def test_the_planner_messages_equal_the_checked_constructor(monkeypatch, scenari
         seen.extend(out[1:])
         return out
 
-    monkeypatch.setattr(agents.offline, "step", recording_step)
-    agents.offline.run_offline(load_scenario(scenario), max_ticks=ticks)
+    monkeypatch.setattr(tlswarm.coordinator.offline, "step", recording_step)
+    tlswarm.coordinator.offline.run_offline(load_scenario(scenario), max_ticks=ticks)
     kinds = {type(m) for m in seen}
     assert kinds == {Cmd, Share, Status}
     assert any(m.plan[1:] for m in seen if type(m) is Status)  # some real plans

@@ -11,11 +11,11 @@ import time
 import pytest
 import zenoh
 
-from agents.errors import RuntimeFailure
-from wire import keys
-from wire.codec import decode
-from wire.messages import Clock
-from wire.session import (
+from tlswarm.core.errors import RuntimeFailure
+from tlswarm.wire import keys
+from tlswarm.wire.codec import decode
+from tlswarm.wire.messages import Clock
+from tlswarm.wire.session import (
     EndpointError,
     Inbox,
     check_endpoint,
@@ -111,9 +111,9 @@ def test_attachment_names_the_sending_process(router, clients):
     script = textwrap.dedent(
         f"""
         import time
-        from wire.session import open_client, declare_publisher, close_session
-        from wire.messages import Clock
-        from wire.session import wait_for_tokens
+        from tlswarm.wire.session import open_client, declare_publisher, close_session
+        from tlswarm.wire.messages import Clock
+        from tlswarm.wire.session import wait_for_tokens
         s = open_client({router.endpoint!r})
         ready = {keys.alive_key("t3", "recorder")!r}
         wait_for_tokens(s, ready, [ready], timeout_s=10)

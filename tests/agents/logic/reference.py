@@ -12,7 +12,17 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from agents.logic.syntax import And, Const, Eventually, Formula, Next, NotProp, Or, Prop, Until
+from tlswarm.agents.logic.syntax import (
+    And,
+    Const,
+    Eventually,
+    Formula,
+    Next,
+    NotProp,
+    Or,
+    Prop,
+    Until,
+)
 
 Word = Sequence[frozenset[str]]
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from hypothesis import strategies as st
 
-from agents.logic.syntax import (
+from tlswarm.agents.logic.syntax import (
     FALSE,
     TRUE,
     Eventually,

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 
-from agents.logic.dfa import DFA, AutomatonError
-from agents.logic.monitor import BAD, GOOD, INCONCLUSIVE, Monitor, Step
-from agents.logic.syntax import Formula
-from agents.logic.translate import build_dfa, to_dfa
 from tests.agents.logic.reference import informative
 from tests.agents.logic.strategies import PROPS, formulas, words
+from tlswarm.agents.logic.dfa import DFA, AutomatonError
+from tlswarm.agents.logic.monitor import BAD, GOOD, INCONCLUSIVE, Monitor, Step
+from tlswarm.agents.logic.syntax import Formula
+from tlswarm.agents.logic.translate import build_dfa, to_dfa
 
 
 def _forward_distance(dfa: DFA, q: int, targets: set[int]) -> int | None:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 from hypothesis import given, settings
 
-from agents.errors import TlswarmError
-from agents.logic.parser import FormulaError, parse
-from agents.logic.syntax import (
+from tests.agents.logic.strategies import formulas
+from tlswarm.agents.logic.parser import FormulaError, parse
+from tlswarm.agents.logic.syntax import (
     FALSE,
     TRUE,
     And,
@@ -21,7 +21,7 @@ from agents.logic.syntax import (
     disj,
     propositions,
 )
-from tests.agents.logic.strategies import formulas
+from tlswarm.core.errors import TlswarmError
 
 a, b, c, d = (Prop(name=n) for n in "abcd")
 na, nb, nc = (NotProp(name=n) for n in "abc")

@@ -1,4 +1,4 @@
-"""The pure core (agents.logic, agents.planning) imports none of zenoh, mcap, pymunk, rerun."""
+"""The pure robot core (tlswarm.agents but its bus loop) imports no zenoh, mcap, pymunk, rerun."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ FORBIDDEN = ("zenoh", "mcap", "pymunk", "rerun")
 
 _SCRIPT = """
 import importlib, json, pkgutil, sys
-import agents.logic, agents.planning
+import tlswarm.agents as package
 names = []
-for package in (agents.logic, agents.planning):
-    for info in pkgutil.walk_packages(package.__path__, package.__name__ + "."):
+for info in pkgutil.walk_packages(package.__path__, package.__name__ + "."):
+    if info.name != "tlswarm.agents.robot":  # the process around the minds: it has the bus
         names.append(info.name)
 for name in names:
     importlib.import_module(name)
@@ -28,8 +28,9 @@ def test_pure_core_imports_no_io_libraries() -> None:
     )
     assert done.returncode == 0, done.stderr
     report = json.loads(done.stdout.strip().splitlines()[-1])
-    assert "agents.logic.translate" in report["modules"]
-    assert "agents.logic.monitor" in report["modules"]
+    assert "tlswarm.agents.logic.translate" in report["modules"]
+    assert "tlswarm.agents.logic.monitor" in report["modules"]
+    assert "tlswarm.agents.minds.team" in report["modules"]
     bad = [m for m in report["loaded"] if m in FORBIDDEN]
     assert not bad, f"the pure core pulled in {bad}"
 

@@ -13,9 +13,9 @@ from collections import deque
 import numpy as np
 import pytest
 
-from agents.logic.dfa import DFA
-from agents.logic.monitor import BAD, GOOD, INCONCLUSIVE, Monitor
-from agents.logic.syntax import (
+from tlswarm.agents.logic.dfa import DFA
+from tlswarm.agents.logic.monitor import BAD, GOOD, INCONCLUSIVE, Monitor
+from tlswarm.agents.logic.syntax import (
     FALSE,
     TRUE,
     Eventually,
@@ -27,7 +27,7 @@ from agents.logic.syntax import (
     conj,
     disj,
 )
-from agents.logic.translate import to_dfa
+from tlswarm.agents.logic.translate import to_dfa
 
 if os.environ.get("CI") == "true":
     # CI must have Spot: a missing import fails here. Spot first: its wheel makes its BDD

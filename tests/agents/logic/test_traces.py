@@ -10,9 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.errors import TlswarmError
-from agents.logic.dfa import DFA, AutomatonError
-from agents.logic.traces import (
+from tlswarm.agents.logic.dfa import DFA, AutomatonError
+from tlswarm.agents.logic.traces import (
     DistributedAlphabet,
     EventDFA,
     TaskDistributionError,
@@ -24,6 +23,7 @@ from agents.logic.traces import (
     project,
     synchronous_product_accepts,
 )
+from tlswarm.core.errors import TlswarmError
 
 # -- independent oracles (plain Python over lists; nothing from traces.py) ----------------------
 
@@ -468,7 +468,7 @@ def test_projection_follows_long_epsilon_paths():
 
 
 def test_formula_fixtures_match_hand_built_languages():
-    from agents.logic.translate import to_dfa
+    from tlswarm.agents.logic.translate import to_dfa
 
     assert analyse("F a & F b", AB).language == BOTH.minimize()
     assert analyse("F (a & F b)", AB).language == SEQ.minimize()
@@ -498,7 +498,7 @@ def test_formula_distribution_verdicts():
 
 
 def test_formula_errors_propagate():
-    from agents.logic.parser import FormulaError
+    from tlswarm.agents.logic.parser import FormulaError
 
     with pytest.raises(FormulaError):
         analyse("F (a", AB)
@@ -532,7 +532,7 @@ ALPHABETS = [
 @settings(max_examples=60, deadline=None)
 @given(formulas(3), st.sampled_from(ALPHABETS))
 def test_formula_language_and_verdicts_by_enumeration(text, agents):
-    from agents.logic.translate import to_dfa
+    from tlswarm.agents.logic.translate import to_dfa
 
     dfa = to_dfa(text, propositions=["a", "b", "c"])
     d = analyse(dfa, agents)

@@ -11,13 +11,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.logic.dfa import DFA
-from agents.logic.guards import cubes, guard, labelled_edges
-from agents.logic.parser import parse
-from agents.logic.syntax import Formula, propositions
-from agents.logic.translate import MAX_PROPOSITIONS, TranslationError, build_dfa, to_dfa
 from tests.agents.logic.reference import holds_lasso, informative
 from tests.agents.logic.strategies import PROPS, formulas, words
+from tlswarm.agents.logic.dfa import DFA
+from tlswarm.agents.logic.guards import cubes, guard, labelled_edges
+from tlswarm.agents.logic.parser import parse
+from tlswarm.agents.logic.syntax import Formula, propositions
+from tlswarm.agents.logic.translate import MAX_PROPOSITIONS, TranslationError, build_dfa, to_dfa
 
 
 def word_of(dfa: DFA, letters: list[int]) -> list[frozenset[str]]:

@@ -7,8 +7,8 @@ import time
 import numpy as np
 import pytest
 
-from agents.logic.dfa import DFA
-from agents.logic.translate import to_dfa
+from tlswarm.agents.logic.dfa import DFA
+from tlswarm.agents.logic.translate import to_dfa
 
 PROPS = ("alpha", "beta")
 

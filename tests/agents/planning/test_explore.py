@@ -8,14 +8,14 @@ import itertools
 import numpy as np
 import pytest
 
-from agents.logic.dfa import DFA
-from agents.logic.monitor import Monitor
-from agents.logic.translate import to_dfa
-from agents.planning.explore import Decision, ExploreError, Knowledge, decide
-from agents.planning.grid import Grid
-from agents.planning.product import plan, plan_from
-from agents.planning.transition_system import TransitionSystem
 from tests.agents.planning.test_product import random_grid, random_text
+from tlswarm.agents.logic.dfa import DFA
+from tlswarm.agents.logic.monitor import Monitor
+from tlswarm.agents.logic.translate import to_dfa
+from tlswarm.agents.planning.explore import Decision, ExploreError, Knowledge, decide
+from tlswarm.agents.planning.product import plan, plan_from
+from tlswarm.agents.planning.transition_system import TransitionSystem
+from tlswarm.core.grid import Grid
 
 
 def sense(world: Grid, cell, radius: int):

@@ -10,11 +10,11 @@ import networkx as nx
 import numpy as np
 import pytest
 
-from agents.logic.dfa import DFA
-from agents.logic.translate import to_dfa
-from agents.planning.grid import Grid
-from agents.planning.product import PlanningError, ProductPlanner, plan, plan_from
-from agents.planning.transition_system import TransitionSystem
+from tlswarm.agents.logic.dfa import DFA
+from tlswarm.agents.logic.translate import to_dfa
+from tlswarm.agents.planning.product import PlanningError, ProductPlanner, plan, plan_from
+from tlswarm.agents.planning.transition_system import TransitionSystem
+from tlswarm.core.grid import Grid
 
 # -- DFAs built here, independently of agents.logic.translate ---------------------------------
 

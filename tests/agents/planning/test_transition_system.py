@@ -6,8 +6,8 @@ import networkx as nx
 import numpy as np
 import pytest
 
-from agents.planning.grid import Grid
-from agents.planning.transition_system import TransitionSystem, TransitionSystemError
+from tlswarm.agents.planning.transition_system import TransitionSystem, TransitionSystemError
+from tlswarm.core.grid import Grid
 
 MAP = """
 #####

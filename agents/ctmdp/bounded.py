@@ -1,0 +1,143 @@
+"""Time-bounded CTMDP objectives: X<=t (eq. 3.1) and U<=t by discretisation or uniformisation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.sparse as sp
+
+from tlswarm.agents.ctmdp.choices import (
+    BoundedResult,
+    Choices,
+    compress,
+    decisions_of,
+    poisson_weights,
+    split_masks,
+)
+from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError
+from tlswarm.agents.ctmdp.unif import until_uniformised
+
+__all__ = [
+    "BoundedResult",
+    "discretisation_steps",
+    "next_bounded",
+    "poisson_weights",
+    "until_bounded",
+    "until_discretised",
+    "until_uniformised",
+]
+
+# The seed's discretisation needs (E t)^2 / (2 epsilon) steps; beyond this it is refused
+# with a message rather than left running for hours.
+DEFAULT_MAX_STEPS = 20_000_000
+
+
+def next_bounded(
+    model: CTMDP, target: np.ndarray, t: float, *, maximise: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """P_opt[X<=t target] per state by eq. 3.1 and the stationary optimal pair per state.
+
+    The jump happens within t with probability 1 - exp(-E(s, a) t) and lands in the target
+    with P(s, a, target); the action is chosen on entering s (as in the seed).
+    """
+    hit = model.probabilities @ np.asarray(target, dtype=np.float64)
+    if math.isfinite(t):
+        hit = -np.expm1(-model.exit_rates * t) * hit
+    choices = Choices(model, np.ones(model.n_states, dtype=bool), maximise)
+    q = hit[choices.pairs]
+    best = choices.argopt(q)
+    return q[best], choices.pairs[best]
+
+
+def discretisation_steps(model: CTMDP, t: float, epsilon: float) -> int:
+    """k with (E t)^2 / (2 k) <= epsilon, E the largest exit rate (seed §3.3.1)."""
+    return max(1, math.ceil((model.max_exit_rate * t) ** 2 / (2.0 * epsilon)))
+
+
+def until_discretised(
+    model: CTMDP,
+    safe: np.ndarray,
+    goal: np.ndarray,
+    t: float,
+    *,
+    epsilon: float,
+    maximise: bool,
+    max_steps: int = DEFAULT_MAX_STEPS,
+) -> BoundedResult:
+    """P_opt[safe U<=t goal] by the seed's discretisation (eq. 3.4-3.5, Neuhäußer-Zhang 2010).
+
+    Needs a locally uniform model. k steps of length T = t/k of the discrete MDP with
+    P~(s,a,s') = (1 - e^{-E(s)T}) P(s,a,s') + e^{-E(s)T} [s = s']; error <= (E t)^2 / (2k).
+    """
+    e_state = model.state_exit_rates(method="discretise")
+    goal, undecided = split_masks(model, safe, goal)
+    k = discretisation_steps(model, t, epsilon)
+    if k > max_steps:
+        raise CTMDPError(
+            f"method 'discretise' needs k = {k:.3g} steps for epsilon {epsilon:g} at t = {t:g} "
+            f"(largest exit rate {model.max_exit_rate:g}; cap {max_steps:.3g}); use method "
+            "'unif' or a larger epsilon"
+        )
+    p = goal.astype(np.float64)
+    ch = Choices(model, undecided, maximise)
+    breaks: list[float] = [0.0]
+    decisions: list[np.ndarray] = []
+    if ch.und.size and t > 0:
+        step = t / k
+        jump = -np.expm1(-e_state[ch.src] * step)  # P(at least one jump in T), per pair
+        probs = sp.csr_matrix(sp.diags(jump / ch.exit) @ ch.rates)
+        stay = 1.0 - jump
+        current = None
+        for i in range(1, k + 1):
+            q = probs @ p + stay * p[ch.src]
+            best = ch.argopt(q)
+            p[ch.und] = q[best]
+            if current is None or not np.array_equal(best, current):
+                if current is not None:
+                    breaks.append((i - 1) * step)
+                    decisions.append(decisions_of(model, ch, current))
+                current = best
+        breaks.append(t)
+        decisions.append(decisions_of(model, ch, current))
+    bp, dec = compress(breaks, decisions, model.n_states)
+    err = (model.max_exit_rate * t) ** 2 / (2.0 * k) if ch.und.size else 0.0
+    return BoundedResult(
+        values=p,
+        lower=np.clip(p - err, 0.0, 1.0),
+        upper=np.clip(p + err, 0.0, 1.0),
+        breakpoints=bp,
+        decisions=dec,
+        error_bound=err,
+        steps=k if ch.und.size else 0,
+        method="discretise",
+    )
+
+
+def until_bounded(
+    model: CTMDP,
+    safe: np.ndarray,
+    goal: np.ndarray,
+    t: float,
+    *,
+    epsilon: float,
+    maximise: bool,
+    method: str = "unif",
+    focus: int | None = None,
+) -> BoundedResult:
+    """Dispatch U<=t to 'unif' (default, fast, any CTMDP) or 'discretise' (the seed's).
+
+    ``focus``: the state whose value must be within epsilon (None: every state). The seed's
+    discretisation bounds every state at once and ignores it.
+    """
+    if not (epsilon > 0 and math.isfinite(epsilon)):
+        raise CTMDPError(f"epsilon must be a positive number, got {epsilon!r}")
+    if not t >= 0:
+        raise CTMDPError(f"time bound must be non-negative, got {t!r}")
+    if method == "unif":
+        return until_uniformised(
+            model, safe, goal, t, epsilon=epsilon, maximise=maximise, focus=focus
+        )
+    if method == "discretise":
+        return until_discretised(model, safe, goal, t, epsilon=epsilon, maximise=maximise)
+    raise CTMDPError(f"unknown method {method!r} for U<=t; expected 'unif' or 'discretise'")

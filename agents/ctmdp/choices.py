@@ -1,0 +1,178 @@
+"""Shared parts of the time-bounded CTMDP solvers: results, per-state choices, Poisson weights."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.stats import poisson
+
+from tlswarm.agents.ctmdp.model import CTMDP, padded_pairs
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class BoundedResult:
+    """Values of a time-bounded objective and a policy piecewise constant in remaining time.
+
+    ``values[s]`` is the optimal probability from s; ``lower``/``upper`` bracket it.
+    ``decisions[k, s]`` is the pair (index into the model's pairs) to use in state s while the
+    remaining time lies in ``(breakpoints[k], breakpoints[k+1]]``; -1 where no choice matters
+    (goal and failed states). ``steps`` counts matrix-vector products (the work done).
+    """
+
+    values: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    breakpoints: np.ndarray
+    decisions: np.ndarray
+    error_bound: float
+    steps: int
+    method: str
+
+
+def row_opt(g: np.ndarray, op) -> np.ndarray:
+    """Row-wise max/min of a (states x actions) table, column by column: numpy's reduction
+    along a short axis is ~30x slower than a few elementwise passes, and it is the inner loop
+    of every uniformisation step."""
+    out = g[:, 0].copy()
+    for j in range(1, g.shape[1]):
+        op(out, g[:, j], out=out)
+    return out
+
+
+def row_argmax(g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row-wise (max, first index of the max) of a (states x actions) table, column by
+    column like ``row_opt`` (numpy's argmax along the short axis is ~2x slower)."""
+    top = g[:, 0].copy()
+    idx = np.zeros(g.shape[0], dtype=np.int64)
+    for j in range(1, g.shape[1]):
+        col = g[:, j]
+        idx += (col > top) * (j - idx)  # arithmetic: a masked store is ~4x slower
+        np.maximum(top, col, out=top)
+    return top, idx
+
+
+class Choices:
+    """The undecided states' pairs as a sparse operator plus vectorised per-state max/min."""
+
+    def __init__(self, model: CTMDP, undecided: np.ndarray, maximise: bool):
+        self.und = np.flatnonzero(undecided)
+        self.maximise = maximise
+        table = padded_pairs(model, self.und)  # global pair indices, -1 padding
+        pairs = table[table >= 0]
+        self.pairs = np.sort(pairs)
+        local = np.full(model.n_pairs, -1, dtype=np.int64)
+        local[self.pairs] = np.arange(self.pairs.size)
+        self.table = np.where(table >= 0, local[np.maximum(table, 0)], self.pairs.size)
+        self.rates = model.rates[self.pairs]
+        self.exit = model.exit_rates[self.pairs]
+        self.src = model.pair_state[self.pairs]
+        w = self.table.shape[1]
+        # Contiguous equal-width groups (grids: every cell has the same actions) make the
+        # per-state optimum a reshape instead of a gather.
+        self.dense = bool(
+            np.all(self.table < self.pairs.size)
+            and np.array_equal(self.table.ravel(), np.arange(self.und.size * w))
+        )
+        self.fill = -np.inf if maximise else np.inf
+
+    def grid(self, q: np.ndarray, fill: float | None = None) -> np.ndarray:
+        """q per (undecided state, action); missing actions padded with ``fill`` (default:
+        the objective's worst value)."""
+        if self.dense:
+            return q.reshape(self.und.size, -1)
+        return np.append(q, self.fill if fill is None else fill)[self.table]
+
+    def opt(self, q: np.ndarray) -> np.ndarray:
+        return row_opt(self.grid(q), np.maximum if self.maximise else np.minimum)
+
+    def opt_max(self, q: np.ndarray) -> np.ndarray:
+        """Per-state maximum whatever the objective (error bounds propagate adversarially)."""
+        return row_opt(self.grid(q, -np.inf), np.maximum)
+
+    def argopt(self, q: np.ndarray) -> np.ndarray:
+        """Local pair index of the best action per undecided state (first on ties)."""
+        g = self.grid(q)
+        k = g.argmax(axis=1) if self.maximise else g.argmin(axis=1)
+        return self.table[np.arange(self.und.size), k]
+
+
+def split_masks(model: CTMDP, safe: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    goal = np.asarray(goal, dtype=bool)
+    undecided = np.asarray(safe, dtype=bool) & ~goal
+    return goal, undecided
+
+
+def compress(
+    breaks: list[float], decisions: list[np.ndarray], n_states: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Merge consecutive intervals with identical decisions."""
+    if not decisions:
+        return np.array(breaks, dtype=np.float64), np.full((0, n_states), -1, dtype=np.int64)
+    out_b = [breaks[0]]
+    out_d = [decisions[0]]
+    for b, d in zip(breaks[1:-1], decisions[1:], strict=True):
+        if not np.array_equal(d, out_d[-1]):
+            out_b.append(b)
+            out_d.append(d)
+    out_b.append(breaks[-1])
+    return np.array(out_b, dtype=np.float64), np.array(out_d, dtype=np.int64)
+
+
+def decisions_of(model: CTMDP, ch: Choices, local_best: np.ndarray) -> np.ndarray:
+    d = np.full(model.n_states, -1, dtype=np.int64)
+    d[ch.und] = ch.pairs[local_best]
+    return d
+
+
+def poisson_weights(lam: float, delta: float) -> tuple[np.ndarray, float]:
+    """Poisson(lam) probabilities of 0..R and the tail P(N > R) <= delta (read-only array).
+
+    Remembered: one interval of the uniformisation method asks for the same weights for
+    the policy's evolution, the prophet and the carried bound.
+    """
+    return _poisson_weights(float(lam), float(delta))
+
+
+@lru_cache(maxsize=64)
+def _poisson_weights(lam: float, delta: float) -> tuple[np.ndarray, float]:
+    w, tail = _poisson_table(lam, delta)
+    w.flags.writeable = False
+    return w, tail
+
+
+def _poisson_table(lam: float, delta: float) -> tuple[np.ndarray, float]:
+    """Poisson(lam) probabilities of 0..R and the tail P(N > R) <= delta.
+
+    lam < 400: the product recurrence w_n = w_{n-1} lam / n from e^{-lam} in plain floats
+    (for the short intervals of the uniformisation loop ~5x cheaper than a dozen array
+    calls), until the terms are below 1e-40 past the mode, with the tail summed from the far
+    terms (no cancellation). Larger lam: scipy's log-gamma pmf, stable in double precision
+    where Fox-Glynn's scaling would otherwise be needed.
+    """
+    if lam <= 0.0:
+        return np.ones(1), 0.0
+    if lam < 400.0:
+        terms = [math.exp(-lam)]
+        n = 0
+        while n <= lam or terms[-1] >= 1e-40:
+            n += 1
+            terms.append(terms[-1] * lam / n)
+        tails = [0.0] * (len(terms) + 1)  # tails[k] = P(N >= k)
+        acc = 0.0
+        for k in range(len(terms) - 1, -1, -1):
+            acc += terms[k]
+            tails[k] = acc
+        r = 1
+        while r + 2 < len(terms) and tails[r + 1] > delta:
+            r += 1
+        return np.array(terms[: r + 1]), tails[r + 1]
+    guess = poisson.isf(delta, lam)
+    r = int(guess) if math.isfinite(guess) else int(lam)
+    if poisson.sf(r, lam) > delta or not math.isfinite(guess):
+        span = np.arange(max(r - 1, 0), int(lam + 12.0 * math.sqrt(lam) + 60.0))
+        ok = np.flatnonzero(poisson.sf(span, lam) <= delta)
+        r = int(span[ok[0]]) if ok.size else int(span[-1])
+    return poisson.pmf(np.arange(r + 1), lam), float(poisson.sf(r, lam))

@@ -1,0 +1,274 @@
+"""CSL control synthesis on CTMDPs: nested formulas bottom-up, values and policies (seed §3.3)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tlswarm.agents.ctmdp.bounded import next_bounded, until_bounded
+from tlswarm.agents.ctmdp.longrun import long_run_average, until_unbounded
+from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError
+from tlswarm.agents.logic.csl import (
+    CslAnd,
+    CSLError,
+    CslNext,
+    CslOr,
+    CslUntil,
+    FalseF,
+    Formula,
+    Globally,
+    Label,
+    Not,
+    PathFormula,
+    Prob,
+    ProbQuery,
+    Steady,
+    SteadyQuery,
+    TrueF,
+    parse_csl,
+)
+
+METHODS = ("unif", "discretise")
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Policy:
+    """A controller for one probabilistic or long-run operator of the formula.
+
+    ``stationary``: ``actions[0][s]`` is the action to use in state s. ``piecewise`` (U<=t):
+    while the remaining time r lies in ``(breakpoints[k], breakpoints[k+1]]`` use
+    ``actions[k][s]``. None where no choice matters. ``reset``: the operator is nested, so
+    its clock starts when the formula around it is entered (the seed's reset events).
+    """
+
+    formula: str
+    kind: str
+    breakpoints: tuple[float, ...]
+    actions: tuple[tuple[str | None, ...], ...]
+    reset: bool = False
+
+    def action(self, state: int, remaining: float = math.inf) -> str | None:
+        if self.kind == "stationary":
+            return self.actions[0][state]
+        k = int(np.searchsorted(np.asarray(self.breakpoints[1:-1]), remaining, side="left"))
+        return self.actions[min(k, len(self.actions) - 1)][state]
+
+    def to_json(self) -> dict:
+        out: dict = {"formula": self.formula, "kind": self.kind, "reset": self.reset}
+        if self.kind == "stationary":
+            out["actions"] = list(self.actions[0])
+        else:
+            out["remaining_time"] = [
+                [self.breakpoints[k], self.breakpoints[k + 1]] for k in range(len(self.actions))
+            ]
+            out["actions"] = [list(a) for a in self.actions]
+        return out
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class SynthesisResult:
+    """The answer to one CSL formula: values per state, the policy and the error bound."""
+
+    formula: str
+    values: np.ndarray
+    initial: int
+    policy: Policy | None
+    nested: tuple[Policy, ...] = field(default=())
+    epsilon: float
+    method: str
+    error_bound: float
+
+    @property
+    def value(self) -> float | bool:
+        v = self.values[self.initial]
+        return bool(v) if self.values.dtype == bool else float(v)
+
+    def to_json(self) -> dict:
+        vals = self.values.tolist()
+        return {
+            "formula": self.formula,
+            "value": self.value,
+            "values": vals,
+            "policy": self.policy.to_json() if self.policy else None,
+            "nested": [p.to_json() for p in self.nested],
+            "epsilon": self.epsilon,
+            "error_bound": self.error_bound,
+            "method": self.method,
+        }
+
+
+def _pair_names(model: CTMDP, pairs: np.ndarray) -> tuple:
+    """Action names of pair indices (None for -1), row by row: one object-array lookup, since
+    per-element calls took half of a DICE run (hundreds of intervals x 6912 states)."""
+    table = np.array([*(model.actions[a] for a in model.pair_action), None], dtype=object)
+    named = table[np.asarray(pairs, dtype=np.int64)]  # index -1 is the trailing None
+    if named.ndim == 1:
+        return tuple(named.tolist())
+    return tuple(tuple(row) for row in named.tolist())
+
+
+def _stationary(model: CTMDP, formula: str, choice: np.ndarray, reset: bool) -> Policy:
+    names = _pair_names(model, choice)
+    return Policy(formula=formula, kind="stationary", breakpoints=(), actions=(names,), reset=reset)
+
+
+class _Checker:
+    def __init__(self, model: CTMDP, *, epsilon: float, method: str, text: str):
+        self.model = model
+        self.epsilon = epsilon
+        self.method = method
+        self.text = text
+        self.policies: list[Policy] = []
+        self.error = 0.0
+
+    # ---- state formulas, bottom-up --------------------------------------------------------
+
+    def sat(self, f: object) -> np.ndarray:
+        n = self.model.n_states
+        if isinstance(f, TrueF):
+            return np.ones(n, dtype=bool)
+        if isinstance(f, FalseF):
+            return np.zeros(n, dtype=bool)
+        if isinstance(f, Label):
+            if f.name not in self.model.labels:
+                known = ", ".join(sorted(self.model.labels)) or "none"
+                raise CSLError(
+                    f"unknown label {f.name!r} (the model has: {known})", self.text, f.pos
+                )
+            return self.model.labels[f.name].copy()
+        if isinstance(f, Not):
+            return ~self.sat(f.operand)
+        if isinstance(f, CslAnd):
+            return self.sat(f.left) & self.sat(f.right)
+        if isinstance(f, CslOr):
+            return self.sat(f.left) | self.sat(f.right)
+        if isinstance(f, Prob | Steady):
+            # Control synthesis (seed §3.3.1): the controller picks the policy, so >= and >
+            # use the maximum, <= and < the minimum.
+            maximise = f.comparison in (">", ">=")
+            if isinstance(f, Prob):
+                values, policy = self.path(f.path, maximise, str(f), reset=True)
+            else:
+                values, policy = self.steady(f.operand, maximise, str(f), reset=True)
+            self.policies.append(policy)
+            return _compare(values, f.comparison, f.threshold)
+        raise TypeError(f"not a state formula: {f!r}")
+
+    # ---- operators ----------------------------------------------------------------------
+
+    def path(
+        self, p: PathFormula, maximise: bool, text: str, *, reset: bool, focus: int | None = None
+    ) -> tuple[np.ndarray, Policy]:
+        m = self.model
+        if isinstance(p, CslNext):
+            values, choice = next_bounded(m, self.sat(p.operand), p.bound, maximise=maximise)
+            return values, _stationary(m, text, choice, reset)
+        if isinstance(p, Globally):
+            # P_opt[G<=t f] = 1 - P_opt'[true U<=t !f], the optimiser flipped
+            values, policy = self.path(
+                CslUntil(p.bound, TrueF(), Not(p.operand)),
+                not maximise,
+                text,
+                reset=reset,
+                focus=focus,
+            )
+            return 1.0 - values, policy
+        if isinstance(p, CslUntil):
+            safe, goal = self.sat(p.left), self.sat(p.right)
+            if math.isinf(p.bound):
+                res = until_unbounded(m, safe, goal, maximise=maximise)
+                return res.values, _stationary(m, text, res.choice, reset)
+            r = until_bounded(
+                m,
+                safe,
+                goal,
+                p.bound,
+                epsilon=self.epsilon,
+                maximise=maximise,
+                method=self.method,
+                focus=focus,
+            )
+            self.error = max(self.error, r.error_bound)
+            names = _pair_names(m, r.decisions) if len(r.decisions) else ()
+            if not names:  # nothing to decide (t = 0 or no undecided state)
+                return r.values, _stationary(m, text, np.full(m.n_states, -1), reset)
+            policy = Policy(
+                formula=text,
+                kind="piecewise",
+                breakpoints=tuple(float(b) for b in r.breakpoints),
+                actions=names,
+                reset=reset,
+            )
+            return r.values, policy
+        raise TypeError(f"not a path formula: {p!r}")
+
+    def steady(
+        self, f: object, maximise: bool, text: str, *, reset: bool
+    ) -> tuple[np.ndarray, Policy]:
+        res = long_run_average(self.model, self.sat(f), maximise=maximise)
+        self.error = max(self.error, res.error_bound)  # proven where MECs were iterated
+        return res.values, _stationary(self.model, text, res.choice, reset)
+
+
+def _compare(values: np.ndarray, op: str, p: float) -> np.ndarray:
+    if op == ">=":
+        return values >= p
+    if op == ">":
+        return values > p
+    if op == "<=":
+        return values <= p
+    return values < p
+
+
+def synthesize(
+    model: CTMDP,
+    formula: str | Formula,
+    *,
+    epsilon: float = 1e-6,
+    method: str = "unif",
+) -> SynthesisResult:
+    """Evaluate a CSL formula (text or tree) on the model: values, policy and error bound.
+
+    Queries (Pmax=?, Pmin=?, Smax=?, Smin=?) give probabilities / fractions; state formulas
+    give truth values, with the policy of the outermost operator and those of nested ones.
+    """
+    if not (isinstance(epsilon, int | float) and 0 < epsilon < 1):
+        raise CTMDPError(f"epsilon must be a number in (0, 1), got {epsilon!r}")
+    if method not in METHODS:
+        raise CTMDPError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
+    text = formula if isinstance(formula, str) else str(formula)
+    tree = parse_csl(formula) if isinstance(formula, str) else formula
+    c = _Checker(model, epsilon=epsilon, method=method, text=text)
+    if isinstance(tree, ProbQuery):
+        # A query reports the initial state's value: epsilon is guaranteed there (the other
+        # states' values are within their own brackets); a nested operator's truth set needs
+        # epsilon everywhere, so nested calls keep focus=None.
+        values, policy = c.path(
+            tree.path, tree.maximise, str(tree), reset=False, focus=model.initial
+        )
+    elif isinstance(tree, SteadyQuery):
+        values, policy = c.steady(tree.operand, tree.maximise, str(tree), reset=False)
+    else:
+        values = c.sat(tree)
+        policy = None
+        if isinstance(tree, Prob | Steady) and c.policies:
+            policy = c.policies.pop()  # the outermost operator is evaluated last
+            policy = Policy(
+                formula=policy.formula,
+                kind=policy.kind,
+                breakpoints=policy.breakpoints,
+                actions=policy.actions,
+                reset=False,
+            )
+    return SynthesisResult(
+        formula=str(tree),
+        values=values,
+        initial=model.initial,
+        policy=policy,
+        nested=tuple(c.policies),
+        epsilon=float(epsilon),
+        method=method,
+        error_bound=c.error,
+    )

@@ -1,0 +1,232 @@
+"""The DICE robot's pure step: cell and doors -> CTMDP state -> the synthesised policy's move."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from tlswarm.agents.ctmdp import dice
+from tlswarm.agents.ctmdp.dice_layout import LAYOUT, DiceLayout, check_world, route
+from tlswarm.agents.ctmdp.model import CTMDP
+from tlswarm.agents.ctmdp.synthesis import Policy, synthesize
+from tlswarm.agents.logic.csl import ProbQuery, SteadyQuery, parse_csl
+from tlswarm.core.errors import TlswarmError
+from tlswarm.core.grid import MOVES, Cell
+from tlswarm.wire.messages import Cmd, Door, Obs, Share, Status
+
+_ACTION_OF: dict[Cell, str] = {offset: move for move, offset in MOVES.items()}
+# Clock slack when comparing elapsed minutes with the bound (ticks * period is a float sum).
+TIME_SLACK = 1e-9
+
+
+class DiceError(TlswarmError):
+    """A DICE scenario the robot cannot execute (map, doors or formula do not fit the model)."""
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Plan:
+    """What the checker gives the robot: the policy and the sets its outcome is judged on.
+
+    Until queries (``safe U<=bound goal``): ``safe`` and ``goal`` are the truth sets of the
+    operands. Long-run queries: ``target`` is the operand's truth set, ``bound`` is inf.
+    """
+
+    formula: str
+    policy: Policy
+    values: np.ndarray
+    bound: float
+    safe: np.ndarray | None = None
+    goal: np.ndarray | None = None
+    target: np.ndarray | None = None
+    fallback: tuple[str, ...]  # the first action of each state: where the policy says None
+
+
+_PLANS: dict[tuple[tuple[str, ...], str, float], tuple[CTMDP, Plan]] = {}
+
+
+def synthesise(doors: tuple[str, ...], formula: str, epsilon: float) -> tuple[CTMDP, Plan]:
+    """The DICE CTMDP of ``doors`` and the policy for ``formula`` (memoised: it is pure)."""
+    key = (doors, formula, epsilon)
+    if key not in _PLANS:
+        model = dice.build_dice(doors)
+        tree = parse_csl(formula)
+        result = synthesize(model, tree, epsilon=epsilon)
+        if result.policy is None or not isinstance(tree, ProbQuery | SteadyQuery):
+            raise DiceError(f"[dice] formula {formula!r}: expected a Pmax/Pmin or Smax/Smin query")
+        fallback = tuple(model.pair_name(int(k)) for k in model.pair_ptr[:-1])
+        if isinstance(tree, ProbQuery):
+            p = tree.path
+            if not hasattr(p, "left") or not math.isfinite(getattr(p, "bound", math.inf)):
+                raise DiceError(f"[dice] formula {formula!r}: expected a time-bounded until")
+            plan = Plan(
+                formula=formula,
+                policy=result.policy,
+                values=result.values,
+                bound=float(p.bound),
+                safe=synthesize(model, p.left, epsilon=epsilon).values,
+                goal=synthesize(model, p.right, epsilon=epsilon).values,
+                fallback=fallback,
+            )
+        else:
+            plan = Plan(
+                formula=formula,
+                policy=result.policy,
+                values=result.values,
+                bound=math.inf,
+                target=synthesize(model, tree.operand, epsilon=epsilon).values,
+                fallback=fallback,
+            )
+        _PLANS[key] = (model, plan)
+    return _PLANS[key]
+
+
+@dataclass(frozen=True, eq=False)
+class DiceMind:
+    """What a DICE robot is given at launch: the layout, its modelled doors and the plan."""
+
+    robot: int
+    layout: DiceLayout
+    doors: tuple[str, ...]  # the doors the CTMDP models, in dice.DOOR_NAMES order (bit order)
+    door_at: Mapping[Cell, str]  # the cell Obs reports a door at -> its name
+    model: CTMDP
+    plan: Plan
+    minutes_per_tick: float
+    start_value: float
+
+    @staticmethod
+    def build(scenario: Any, robot: int) -> DiceMind:
+        s = scenario
+        door_cells = {d.name: tuple(tuple(c) for c in d.cells) for d in s.doors}
+        rates = {d.name: (d.open_rate, d.close_rate) for d in s.doors}
+        free = map(tuple, np.argwhere(s.grid.free).tolist())
+        problem = check_world(free, door_cells, rates)
+        if problem is not None:
+            raise DiceError(f"{s.source}: [dice]: {problem}")
+        doors = tuple(n for n in dice.DOOR_NAMES if n in door_cells)
+        model, plan = synthesise(doors, s.dice.formula, s.dice.epsilon)
+        start = tuple(s.robots[robot].start)
+        open_at_start = {d.name for d in s.doors if d.open}
+        bits = sum(1 << i for i, n in enumerate(doors) if n in open_at_start)
+        s0 = dice.state_index(LAYOUT.region_of[start], bits, len(doors))
+        return DiceMind(
+            robot=robot,
+            layout=LAYOUT,
+            doors=doors,
+            door_at=MappingProxyType({door_cells[n][0]: n for n in doors}),
+            model=model,
+            plan=plan,
+            minutes_per_tick=float(s.control_period) / 60.0,
+            start_value=float(plan.values[s0]),
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class DiceState:
+    """The robot's memory: its region, whether it passed the region's waypoint, the outcome."""
+
+    region: str | None = None
+    via: bool = False  # an intersection's centre / a room's far end reached since entering
+    outcome: str = "running"
+    reason: str = ""
+    decided_tick: int | None = None
+
+
+def ctmdp_state(mind: DiceMind, cell: Cell, doors: tuple[Door, ...]) -> int:
+    """The CTMDP state of a robot at ``cell`` seeing ``doors`` (a door not seen: open)."""
+    seen = {tuple(d.cell): d.open for d in doors}
+    bits = 0
+    for i, name in enumerate(mind.doors):
+        if seen.get(mind.layout.door_cells(name)[0], True):
+            bits |= 1 << i
+    return dice.state_index(mind.layout.region_of[cell], bits, len(mind.doors))
+
+
+def choose(mind: DiceMind, state: int, remaining: float) -> str:
+    """The policy's action in ``state`` with ``remaining`` minutes of the bound left."""
+    action = mind.plan.policy.action(state, remaining)
+    return mind.plan.fallback[state] if action is None else action
+
+
+def waypoint(layout: DiceLayout, region: str) -> Cell | None:
+    """Where a robot passes before leaving a region: an intersection's centre, a room's end."""
+    if region in dice.INTERSECTIONS:
+        return layout.centre(region)
+    if len(dice.CORRIDORS[region]) == 1:
+        return layout.far_end(region)
+    return None
+
+
+def drive(layout: DiceLayout, cell: Cell, region: str, via: bool, target: str) -> tuple[Cell, ...]:
+    """The cells from ``cell`` to region ``target`` through ``region`` (its waypoint first
+    unless ``via``): the route the motion primitive go_target follows."""
+    inside = layout.cells[region]
+    goal = layout.cells[target]
+    point = waypoint(layout, region)
+    if point is not None and not via and cell != point:
+        first = route(layout, cell, inside, [point])
+        return first + route(layout, point, (*inside, *goal), goal)[1:]
+    return route(layout, cell, (*inside, *goal), goal)
+
+
+def step(
+    mind: DiceMind, state: DiceState, obs: Obs, inbox: tuple[Share, ...]
+) -> tuple[DiceState, Cmd, Share, Status]:
+    """One tick: judge the outcome on the CTMDP state, then drive the policy's go_X."""
+    cell = (int(obs.cell[0]), int(obs.cell[1]))
+    region = mind.layout.region_of[cell]
+    via = state.via if region == state.region else False
+    via = via or cell == waypoint(mind.layout, region)
+    state = replace(state, region=region, via=via)
+    s = ctmdp_state(mind, cell, obs.doors)
+    plan = mind.plan
+    elapsed = obs.tick * mind.minutes_per_tick
+    remaining = plan.bound - elapsed
+    if state.outcome == "running" and plan.goal is not None:
+        if plan.goal[s]:
+            state = _decide(
+                state, "satisfied", f"goal reached in {region} at {elapsed:.3f} min", obs
+            )
+        elif not plan.safe[s]:
+            state = _decide(state, "unsatisfiable", f"entered {region}, outside the safe set", obs)
+        elif remaining <= TIME_SLACK:
+            state = _decide(state, "unsatisfiable", f"the bound {plan.bound:g} min passed", obs)
+    path: tuple[Cell, ...] = (cell,)
+    action = "stay"
+    choice = ""
+    if state.outcome == "running":
+        choice = choose(mind, s, remaining)
+        if choice.startswith("go_"):
+            path = drive(mind.layout, cell, region, via, choice[3:]) or (cell,)
+        if len(path) > 1:
+            nxt = path[1]
+            action = _ACTION_OF.get((nxt[0] - cell[0], nxt[1] - cell[1]), "stay")
+    done = state.outcome != "running"
+    verdict = {"satisfied": "good", "unsatisfiable": "bad"}.get(state.outcome, "inconclusive")
+    if done:
+        reason = state.reason
+    elif math.isfinite(remaining):
+        reason = f"{region}: {choice}, {remaining:.3f} min left"
+    else:
+        reason = f"{region}: {choice}"
+    status = Status(
+        tick=obs.tick,
+        robot=mind.robot,
+        dfa_state=s,  # the CTMDP state (region x door bits), docs/dice.md
+        verdict=verdict,
+        outcome=state.outcome,
+        mode="plan" if not done else "idle",
+        plan=path[:64],
+        reason=reason,
+        probability=round(mind.start_value, 6),
+    )
+    cmd = Cmd(tick=obs.tick, robot=mind.robot, action=action, done=done)
+    return state, cmd, Share(tick=obs.tick, robot=mind.robot, cells=()), status
+
+
+def _decide(state: DiceState, outcome: str, reason: str, obs: Obs) -> DiceState:
+    return replace(state, outcome=outcome, reason=reason, decided_tick=obs.tick)

@@ -1,0 +1,315 @@
+"""The chapter-5 robot step: belief over uncertain regions, MOMDP policy, frontier fallback.
+
+Same signature as ``agents.mind.step``: ``step(mind, state, obs, inbox) -> (state, cmd, share,
+status)``, pure and deterministic. Each tick the robot
+
+1. learns walls and free cells from its readings (exact) and the certain labels of cells it had
+   not known; the labels of uncertain propositions go only into its belief;
+2. reads its own cell exactly (DESIGN §5: the DFA state is observable) and advances the DFA on
+   entering a cell; updates its belief over placements by Bayes' rule from every reading;
+3. re-plans (solves the MOMDP from its cell, DFA state and belief, for the steps it has left)
+   when its map changed or its belief left the beliefs the last solution covers;
+4. follows the policy; but when the guaranteed probability from the current belief is below the
+   task's threshold and the map has frontier cells, it follows the shortest (nominal) path to the
+   frontier that keeps the best probability of not reaching a bad prefix (then the best expected
+   future aspect, fewer moves, (row, col)).
+
+Without noise (no slip, no false readings, no [uncertain] table) it *is* the chapter-4 step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from tlswarm.agents.logic.dfa import DFA
+from tlswarm.agents.logic.monitor import Monitor
+from tlswarm.agents.minds.single import Mind, RobotState
+from tlswarm.agents.minds.single import initial_state as chapter4_state
+from tlswarm.agents.minds.single import step as chapter4_step
+from tlswarm.agents.momdp.model import Hidden, Momdp, SensorModel, likelihood
+from tlswarm.agents.momdp.solve import Bounds, Solution, solve
+from tlswarm.agents.planning.explore import Knowledge
+from tlswarm.core.grid import MOVES, Cell, Grid
+from tlswarm.wire.messages import Cmd, Obs, Share, Status
+
+_ACTION_OF: dict[Cell, str] = {offset: move for move, offset in MOVES.items()}
+DEFAULT_HORIZON = 30
+DEFAULT_BELIEFS = 1500
+
+
+@dataclass(frozen=True, eq=False)
+class NoisyMind:
+    """What a chapter-5 robot is given at launch: task, priors, sensor and motion models."""
+
+    robot: int
+    task: str
+    dfa: DFA
+    monitor: Monitor
+    chapter4: Mind
+    hidden: Hidden
+    sensor: SensorModel
+    slip: float
+    threshold: float | None
+    horizon: int
+    max_beliefs: int
+    tight_upper: bool = False  # sawtooth upper backups (slower); else the MDP upper bound
+
+    @property
+    def exact(self) -> bool:
+        """No noise and nothing uncertain: the robot is the chapter-4 robot."""
+        s = self.sensor
+        return (
+            self.slip == 0.0
+            and s.false_positive == 0.0
+            and s.false_negative == 0.0
+            and not any(fp or fn for fp, fn in s.by_distance)
+            and not self.hidden.props
+        )
+
+    @staticmethod
+    def for_scenario(
+        scenario, robot: int, *, horizon: int | None = None, max_beliefs: int = DEFAULT_BELIEFS
+    ) -> NoisyMind:
+        """From a ``wire.scenario.Scenario`` (read by field name). ``horizon`` defaults to
+        min(DEFAULT_HORIZON, max_ticks - 1): the guarantee is P(satisfied within it)."""
+        task = scenario.task_of(robot)
+        base = Mind.for_task(robot, task)
+        h = min(DEFAULT_HORIZON, scenario.max_ticks - 1) if horizon is None else int(horizon)
+        return NoisyMind(
+            robot=robot,
+            task=task,
+            dfa=base.dfa,
+            monitor=base.monitor,
+            chapter4=base,
+            hidden=Hidden.from_regions(scenario.uncertain),
+            sensor=SensorModel(
+                range=int(scenario.sensing.range),
+                false_positive=float(scenario.sensing.false_positive),
+                false_negative=float(scenario.sensing.false_negative),
+            ),
+            slip=float(scenario.motion.slip),
+            threshold=scenario.threshold,
+            horizon=max(1, h),
+            max_beliefs=max_beliefs,
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class NoisyState:
+    """What a chapter-5 robot has learnt. ``probability`` is the guaranteed probability of
+    satisfaction its first plan computed (the run summary's ``probability``)."""
+
+    knowledge: Knowledge
+    chapter4: RobotState | None = None
+    cell: Cell | None = None
+    dfa_state: int | None = None
+    belief: np.ndarray | None = None
+    steps_left: int = 0
+    model: Momdp | None = None
+    solution: Solution | None = None
+    bounds: Bounds | None = None
+    probability: float | None = None
+    replans: int = 0
+    outcome: str = "running"
+    reason: str = ""
+    decided_tick: int | None = None
+
+
+def initial_state(
+    mind: NoisyMind, shape: tuple[int, int], belief: Grid | None, known: np.ndarray
+) -> NoisyState:
+    """Knowledge before sensing; the uncertain propositions are removed from the believed map
+    (the map marks where they truly are, which the robot does not know)."""
+    if mind.exact:
+        ch4 = chapter4_state(shape, belief, known)
+        return NoisyState(knowledge=ch4.knowledge, chapter4=ch4)
+    if belief is None or not known.any():
+        return NoisyState(knowledge=Knowledge.blank(shape))
+    strip = set(mind.hidden.props)
+    labels = np.empty(belief.shape, dtype=object)
+    for r in range(belief.rows):
+        for c in range(belief.cols):
+            labels[r, c] = frozenset(belief.labels[r, c] - strip)
+    return NoisyState(knowledge=Knowledge(known=known, free=belief.free, labels=labels))
+
+
+def _learn(knowledge: Knowledge, readings, strip: set[str]) -> Knowledge:
+    """Cells not known before, with their certain labels; known cells keep what they hold."""
+    new = [
+        ((int(r.cell[0]), int(r.cell[1])), r.free, tuple(sorted(set(r.labels) - strip)))
+        for r in readings
+        if not knowledge.known[int(r.cell[0]), int(r.cell[1])]
+    ]
+    return knowledge.update(new) if new else knowledge
+
+
+def _paths(knowledge: Knowledge, start: Cell) -> dict[Cell, list[Cell]]:
+    """Shortest paths (BFS, MOVES order) through known free cells from ``start``."""
+    prev: dict[Cell, Cell | None] = {start: None}
+    queue = deque([start])
+    rows, cols = knowledge.shape
+    while queue:
+        cell = queue.popleft()
+        for dr, dc in MOVES.values():
+            nxt = (cell[0] + dr, cell[1] + dc)
+            inside = 0 <= nxt[0] < rows and 0 <= nxt[1] < cols
+            if inside and knowledge.free[nxt] and nxt not in prev:
+                prev[nxt] = cell
+                queue.append(nxt)
+    out = {}
+    for cell in prev:
+        path, at = [], cell
+        while at is not None:
+            path.append(at)
+            at = prev[at]
+        out[cell] = path[::-1]
+    return out
+
+
+def _frontier(mind: NoisyMind, state: NoisyState, i_cell: Cell, q: int, b: np.ndarray):
+    """The frontier that keeps the best probability of satisfaction, and its nominal path."""
+    model = state.model
+    assert model is not None
+    paths = _paths(state.knowledge, i_cell)
+    aspect = np.array(
+        [
+            math.inf if (a := mind.monitor.future_aspect(k)) is None else float(a)
+            for k in range(mind.dfa.num_states)
+        ]
+    )
+    best = None
+    for r, c in np.argwhere(state.knowledge.frontier_mask()).tolist():
+        path = paths.get((r, c))
+        if path is None:
+            continue
+        qs = np.full(model.hidden.size, q, dtype=np.int64)
+        for cell in path[1:]:
+            qs = mind.dfa.delta[qs, model.letters(cell)].astype(np.int64)
+        bad = np.array([int(x) in mind.dfa.rejecting for x in qs])
+        keep = float(b[~bad].sum())
+        asp = aspect[qs]
+        fut = float((b * np.where(np.isfinite(asp), asp, 1e6)).sum())
+        key = (-keep, -fut, len(path), (r, c))
+        if best is None or key < best[0]:
+            best = (key, path, keep)
+    return best
+
+
+def step(
+    mind: NoisyMind, state: NoisyState, obs: Obs, inbox: tuple[Share, ...]
+) -> tuple[NoisyState, Cmd, Share, Status]:
+    """One tick of a chapter-5 robot (see the module docstring). Pure."""
+    if mind.exact:
+        ch4 = state.chapter4 or RobotState(knowledge=state.knowledge)
+        ch4, cmd, share, status = chapter4_step(mind.chapter4, ch4, obs, inbox)
+        return replace(state, chapter4=ch4, knowledge=ch4.knowledge), cmd, share, status
+    strip = set(mind.hidden.props)
+    knowledge = state.knowledge
+    for share in sorted(inbox, key=lambda s: s.robot):
+        knowledge = _learn(knowledge, share.cells, strip)
+    knowledge = _learn(knowledge, obs.readings, strip)
+    cell = (int(obs.cell[0]), int(obs.cell[1]))
+    own = next((r for r in obs.readings if tuple(r.cell) == cell), None)
+    here = frozenset(own.labels) if own is not None else knowledge.labels[cell]  # own cell: exact
+    q = state.dfa_state
+    if q is None or cell != state.cell:
+        q = mind.dfa.step(mind.dfa.initial if q is None else q, mind.dfa.letter(here))
+    belief = mind.hidden.prior if state.belief is None else state.belief
+    post = belief * likelihood(mind.hidden, mind.sensor, cell, obs.readings)
+    note = ""
+    if post.sum() > 0:
+        belief = post / post.sum()
+    else:
+        note = "; readings contradict the model (belief kept)"
+    steps = state.steps_left if state.steps_left > 0 else mind.horizon
+    state = replace(state, knowledge=knowledge, cell=cell, dfa_state=q, belief=belief)
+
+    verdict = str(mind.monitor.verdict[q])
+    plan: list[Cell] = [cell]
+    frontier: Cell | None = None
+    mode = "idle"
+    action = "stay"
+    if state.outcome == "running" and verdict == "good":
+        state = replace(state, outcome="satisfied", reason="task satisfied", decided_tick=obs.tick)
+    elif state.outcome == "running" and verdict == "bad":
+        state = replace(
+            state,
+            outcome="unsatisfiable",
+            reason="the word so far is a bad prefix",
+            decided_tick=obs.tick,
+        )
+    elif state.outcome == "running":
+        model = state.model
+        if model is None or not np.array_equal(model.free, knowledge.free):
+            model = None
+        if model is None or (cell, q) not in model.index:
+            model = Momdp(
+                free=knowledge.free,
+                labels=knowledge.labels,
+                dfa=mind.dfa,
+                hidden=mind.hidden,
+                sensor=mind.sensor,
+                slip=mind.slip,
+                start=cell,
+                start_state=q,
+            )
+            state = replace(state, model=model, solution=None)
+        i = model.index[(cell, q)]
+        sol = state.solution
+        if sol is None or sol.model is not model or not sol.covers(i, belief, steps):
+            sol = solve(
+                model,
+                horizon=steps,
+                roots=[(i, 1.0, belief)],
+                max_beliefs=mind.max_beliefs,
+                upper=mind.tight_upper,
+            )
+            state = replace(state, solution=sol, replans=state.replans + 1)
+        bounds = Bounds(lower=sol.lower(i, belief, steps), upper=sol.upper(i, belief, steps))
+        if state.probability is None:
+            state = replace(state, probability=bounds.lower)
+        state = replace(state, bounds=bounds)
+        where = f"P in [{bounds.lower:.4f}, {bounds.upper:.4f}] within {steps} moves"
+        below = mind.threshold is not None and bounds.lower < mind.threshold
+        pick = _frontier(mind, state, cell, q, belief) if below else None
+        if pick is not None and len(pick[1]) > 1:
+            _, path, keep = pick
+            mode, plan, frontier = "frontier", path, path[-1]
+            nxt = path[1]
+            action = _ACTION_OF[(nxt[0] - cell[0], nxt[1] - cell[1])]
+            reason = (
+                f"{where} is below the threshold {mind.threshold}; frontier {list(frontier)} at "
+                f"{len(path) - 1} moves keeps P(no bad prefix) = {keep:.4f}"
+            )
+        else:
+            action = sol.action(i, belief, steps)
+            dr, dc = MOVES[action]
+            nxt = (cell[0] + dr, cell[1] + dc)
+            mode = "plan"
+            rows, cols = knowledge.shape
+            inside = 0 <= nxt[0] < rows and 0 <= nxt[1] < cols
+            plan = [cell, nxt] if inside and knowledge.free[nxt] else [cell]
+            reason = f"MOMDP policy: {where}"
+            if below:
+                reason += f", below the threshold {mind.threshold} and no frontier left"
+        state = replace(state, reason=reason + note, steps_left=steps - 1)
+    done = state.outcome != "running"
+    cmd = Cmd(tick=obs.tick, robot=mind.robot, action=action if not done else "stay", done=done)
+    share = Share(tick=obs.tick, robot=mind.robot, cells=tuple(obs.readings))
+    status = Status(
+        tick=obs.tick,
+        robot=mind.robot,
+        dfa_state=q,
+        verdict=verdict,
+        outcome=state.outcome,
+        mode=mode,
+        plan=tuple(plan),
+        frontier=frontier,
+        reason=state.reason,
+        probability=state.probability,
+    )
+    return state, cmd, share, status

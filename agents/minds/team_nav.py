@@ -1,0 +1,116 @@
+"""Grid navigation for team robots: breadth-first distances and paths over passable cells."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from tlswarm.agents.planning.explore import Knowledge
+from tlswarm.core.grid import MOVES, Cell
+
+_OFFSETS = tuple(MOVES.values())  # N, S, W, E: the tie-breaking order everywhere
+ACTION_OF: dict[Cell, str] = {offset: move for move, offset in MOVES.items()}
+
+
+@dataclass(frozen=True, eq=False)
+class Field:
+    """Breadth-first distances (moves) from one source cell; -1 where unreachable."""
+
+    source: Cell
+    dist: np.ndarray
+
+    def reach(self, cell: Cell) -> int | None:
+        d = int(self.dist[cell[0], cell[1]])
+        return None if d < 0 else d
+
+    def path_to(self, cell: Cell) -> list[Cell]:
+        """A shortest path from the source to ``cell`` (both included); [] when unreachable.
+
+        Walked back from ``cell``: each step goes to the first neighbour in MOVES order whose
+        distance is one less, so the path is a deterministic function of the distances.
+        """
+        rows, cols = self.dist.shape
+        d = self.reach(cell)
+        if d is None:
+            return []
+        out = [cell]
+        r, c = cell
+        while d > 0:
+            for dr, dc in _OFFSETS:
+                nr, nc = r + dr, c + dc
+                if 0 <= nr < rows and 0 <= nc < cols and self.dist[nr, nc] == d - 1:
+                    r, c, d = nr, nc, d - 1
+                    break
+            out.append((r, c))
+        out.reverse()
+        return out
+
+
+@lru_cache(maxsize=8)
+def _grid_edges(rows: int, cols: int) -> tuple[np.ndarray, np.ndarray]:
+    """Both directions of every 4-neighbour pair of a rows x cols grid, as flat indices,
+    sorted by source cell (so any subset of them is already in CSR order)."""
+    idx = np.arange(rows * cols).reshape(rows, cols)
+    a = np.concatenate([idx[:-1, :].ravel(), idx[:, :-1].ravel()])
+    b = np.concatenate([idx[1:, :].ravel(), idx[:, 1:].ravel()])
+    u, v = np.concatenate([a, b]), np.concatenate([b, a])
+    order = np.argsort(u, kind="stable")
+    return u[order], v[order].astype(np.int32)
+
+
+def flood(passable: np.ndarray, source: Cell) -> Field:
+    """Distances from ``source`` (passable or not) through passable cells: one breadth-first
+    search in C (scipy's csgraph) on the grid graph restricted to passable cells."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import shortest_path
+
+    ok = np.array(passable, dtype=bool, copy=True)
+    rows, cols = ok.shape
+    ok[source] = True
+    n = rows * cols
+    u, v = _grid_edges(rows, cols)
+    flat = ok.ravel()
+    keep = flat[u] & flat[v]
+    indptr = np.zeros(n + 1, dtype=np.int32)
+    np.cumsum(np.bincount(u[keep], minlength=n), out=indptr[1:])
+    graph = csr_matrix((np.ones(int(indptr[-1])), v[keep], indptr), shape=(n, n))
+    s = source[0] * cols + source[1]
+    far = shortest_path(graph, method="D", directed=True, unweighted=True, indices=s)
+    dist = np.where(np.isfinite(far), far, -1).astype(np.int32).reshape(rows, cols)
+    dist.setflags(write=False)
+    return Field(source=source, dist=dist)
+
+
+def optimistic(knowledge: Knowledge) -> np.ndarray:
+    """Cells a robot may plan through towards a goal: known free cells and unknown cells.
+
+    Unknown cells are assumed free; the robot senses them before it enters them (sensing range
+    is at least one cell) and replans, so a wrong guess costs moves, never a collision.
+    """
+    return knowledge.free | ~knowledge.known
+
+
+def action_along(path: list[Cell]) -> str:
+    """The motion primitive that takes the first step of ``path`` ("stay" for none)."""
+    if len(path) < 2:
+        return "stay"
+    (r0, c0), (r1, c1) = path[0], path[1]
+    return ACTION_OF.get((r1 - r0, c1 - c0), "stay")
+
+
+def sidestep(knowledge: Knowledge, cell: Cell, avoid: Cell | None, turn: int) -> str:
+    """A move into a known free neighbour other than ``avoid``, the first in MOVES order
+    rotated by ``turn`` (robot id + tick): two robots pushing head-on in a doorway part ways
+    deterministically. "stay" when there is none."""
+    moves = list(MOVES.items())
+    rows, cols = knowledge.shape
+    for k in range(len(moves)):
+        move, (dr, dc) = moves[(k + turn) % len(moves)]
+        nxt = (cell[0] + dr, cell[1] + dc)
+        if nxt == avoid or not (0 <= nxt[0] < rows and 0 <= nxt[1] < cols):
+            continue
+        if knowledge.free[nxt]:
+            return move
+    return "stay"

@@ -1,0 +1,55 @@
+"""Scenario files with their logic checked: the formulas, the CSL task and the DICE layout."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from tlswarm.agents.ctmdp.dice_layout import check_world
+from tlswarm.agents.logic.csl import CSLError, parse_csl
+from tlswarm.agents.logic.parser import FormulaError
+from tlswarm.agents.logic.syntax import propositions
+from tlswarm.agents.logic.translate import parse_memo
+from tlswarm.core import scenario as _structure
+from tlswarm.core.grid import Cell
+from tlswarm.core.scenario import Scenario, SemanticError
+
+
+class LogicSemantics:
+    """The ``core.scenario.Semantics`` of the logic layer (formulas parsed once per text)."""
+
+    def formula_propositions(self, text: str) -> tuple[str, ...]:
+        try:
+            return propositions(parse_memo(text))
+        except FormulaError as error:
+            # One line: the formula's column and reason (the caret drawing is for the CLI).
+            raise SemanticError(f"column {error.column}: {error.reason}") from None
+
+    def check_csl(self, text: str) -> None:
+        try:
+            parse_csl(text)
+        except CSLError as error:
+            at = "" if error.column is None else f" at column {error.column + 1}"
+            raise SemanticError(f"{error.message}{at}") from None
+
+    def check_dice_world(
+        self,
+        free: list[Cell],
+        doors: dict[str, tuple[Cell, ...]],
+        rates: dict[str, tuple[float, float]],
+    ) -> None:
+        problem = check_world(free, doors, rates)
+        if problem is not None:
+            raise SemanticError(problem)
+
+
+LOGIC = LogicSemantics()
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and check a scenario file (``ScenarioError`` names file, line, key, expectation)."""
+    return _structure.load_scenario(path, LOGIC)
+
+
+def parse_scenario(text: str, source: str = "<scenario>") -> Scenario:
+    """Parse and check a scenario's TOML text."""
+    return _structure.parse_scenario(text, LOGIC, source=source)

@@ -1,0 +1,616 @@
+"""Scenario files (DESIGN.md §6): TOML parsed into a validated, immutable Scenario value.
+
+The structure is checked here; what needs the logic (formulas, CSL, the DICE layout) is asked of
+a ``Semantics`` that the caller passes in (``tlswarm.agents.scenario`` holds the real one), so
+this bottom layer imports nothing of the layers above and the errors stay located.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from tlswarm.core.errors import TlswarmError
+from tlswarm.core.grid import Cell, Grid, MapError
+
+
+class ScenarioError(TlswarmError):
+    """A scenario file is wrong: the message names the file, line, key and what was expected."""
+
+
+class SemanticError(Exception):
+    """Raised by a ``Semantics`` check: ``reason`` is the part of the message after the key."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+class Semantics(Protocol):
+    """The checks of a scenario that need the logic layer; each raises ``SemanticError``."""
+
+    def formula_propositions(self, text: str) -> tuple[str, ...]:
+        """The propositions of an scLTL formula (``text`` parsed once per text)."""
+        ...
+
+    def check_csl(self, text: str) -> None:
+        """A CSL formula parses."""
+        ...
+
+    def check_dice_world(
+        self,
+        free: list[Cell],
+        doors: dict[str, tuple[Cell, ...]],
+        rates: dict[str, tuple[float, float]],
+    ) -> None:
+        """The map and doors are the DICE layout."""
+        ...
+
+
+@dataclass(frozen=True)
+class Sensing:
+    range: int = 2
+    false_positive: float = 0.0
+    false_negative: float = 0.0
+
+
+@dataclass(frozen=True)
+class Motion:
+    slip: float = 0.0
+
+
+@dataclass(frozen=True)
+class Uncertain:
+    """A region of interest whose place is uncertain (chapter 5): candidate cells and a prior."""
+
+    name: str
+    candidates: tuple[Cell, ...]
+    prior: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class DoorDef:
+    """A door (sim/doors.py): the cells it guards, its rates per minute, its initial state."""
+
+    name: str
+    cells: tuple[Cell, ...]
+    open_rate: float
+    close_rate: float
+    open: bool = True
+
+
+@dataclass(frozen=True)
+class Dice:
+    """A DICE run (docs/dice.md): the robot executes the policy synthesised for ``formula``."""
+
+    formula: str
+    epsilon: float = 1e-4
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    id: int
+    start: Cell
+    task: str | None
+    services: tuple[str, ...]
+    comm_range: float
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """One run's configuration. ``known`` is the mask of cells the robots know before sensing;
+    ``belief`` the map they believe there (equal to ``grid`` unless a prior map says otherwise).
+    """
+
+    name: str
+    seed: int
+    max_ticks: int
+    control_period: float
+    deadline: float
+    grid: Grid
+    belief: Grid
+    known: np.ndarray
+    known_mode: str
+    cell_size: float
+    labels: dict[str, str]
+    sensing: Sensing
+    motion: Motion
+    team_task: str | None
+    threshold: float | None
+    uncertain: tuple[Uncertain, ...]
+    robots: tuple[RobotSpec, ...]
+    text: str
+    source: str
+    doors: tuple[DoorDef, ...] = ()
+    dice: Dice | None = None
+
+    def with_overrides(self, *, seed: int | None = None, max_ticks: int | None = None) -> Scenario:
+        return replace(
+            self,
+            seed=self.seed if seed is None else int(seed),
+            max_ticks=self.max_ticks if max_ticks is None else int(max_ticks),
+        )
+
+    def propositions(self) -> tuple[str, ...]:
+        return tuple(sorted(set(self.labels.values()) | set(self.grid.propositions())))
+
+    def task_of(self, robot: int) -> str | None:
+        spec = self.robots[robot]
+        if spec.task is None and self.dice is not None:
+            return self.dice.formula  # a DICE robot's task is the CSL specification
+        return spec.task if spec.task is not None else self.team_task
+
+    def team(self) -> tuple[int, ...]:
+        """The robots that share the team task: those with no own task (none without [task])."""
+        if self.team_task is None:
+            return ()
+        return tuple(r.id for r in self.robots if r.task is None)
+
+    def owners(self) -> dict[str, tuple[int, ...]]:
+        """Request type -> the team robots that serve it (all of them must serve it jointly)."""
+        out: dict[str, list[int]] = {}
+        for i in self.team():
+            for event in self.robots[i].services:
+                out.setdefault(event, []).append(i)
+        return {event: tuple(ids) for event, ids in sorted(out.items())}
+
+
+# Allowed keys per table: name -> (types, required). Types are Python types accepted by TOML.
+_NUM = (int, float)
+_SCHEMA: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
+    "run": {
+        "name": ((str,), False),
+        "seed": ((int,), False),
+        "max_ticks": ((int,), False),
+        "control_period": (_NUM, False),
+        "deadline": (_NUM, False),
+    },
+    "world": {
+        "map": ((str,), True),
+        "known": ((str,), False),
+        "cell_size": (_NUM, False),
+    },
+    "labels": {},
+    "sensing": {
+        "range": ((int,), False),
+        "false_positive": (_NUM, False),
+        "false_negative": (_NUM, False),
+    },
+    "motion": {"slip": (_NUM, False)},
+    "task": {"formula": ((str,), False), "threshold": (_NUM, False)},
+    "robot": {
+        "start": ((list,), True),
+        "task": ((str,), False),
+        "services": ((list,), False),
+        "comm_range": (_NUM, False),
+    },
+    "door": {
+        "cells": ((list,), True),
+        "open_rate": (_NUM, True),
+        "close_rate": (_NUM, True),
+        "open": ((bool,), False),
+    },
+    "dice": {"formula": ((str,), True), "epsilon": (_NUM, False)},
+}
+_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+
+
+class _Locator:
+    """Finds the line of a key in the TOML text, for messages (tomllib keeps no positions)."""
+
+    def __init__(self, text: str) -> None:
+        self.lines = text.splitlines()
+
+    def line_of(self, table: str, key: str | None = None, index: int | None = None) -> int:
+        current, count, table_line = None, -1, 0
+        for number, raw in enumerate(self.lines, start=1):
+            line = raw.strip()
+            header = re.match(r"^\[\[?\s*([A-Za-z0-9_.\"-]+)\s*\]\]?", line)
+            if header:
+                current = header.group(1)
+                if current == table:
+                    count += 1
+                    if index is None or count == index:
+                        table_line = number
+                continue
+            in_table = current == table and (index is None or count == index)
+            if in_table and key is not None and re.match(rf"^{re.escape(key)}\s*=", line):
+                return number
+        return table_line or 1
+
+
+def load_scenario(path: str | Path, semantics: Semantics) -> Scenario:
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such scenario file") from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise ScenarioError(f"{path}: cannot read the scenario ({error})") from None
+    return parse_scenario(text, semantics, source=str(path))
+
+
+def parse_scenario(text: str, semantics: Semantics, source: str = "<scenario>") -> Scenario:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise ScenarioError(f"{source}: not valid TOML: {error}") from None
+    return _Builder(text, source, semantics).build(data)
+
+
+class _Builder:
+    def __init__(self, text: str, source: str, semantics: Semantics) -> None:
+        self.text = text
+        self.source = source
+        self.where = _Locator(text)
+        self.semantics = semantics
+
+    def fail(self, table: str, key: str | None, message: str, index: int | None = None) -> None:
+        line = self.where.line_of(table, key, index)
+        name = table if index is None else f"{table}[{index}]"
+        item = f"[{name}]" + (f" {key}" if key else "")
+        raise ScenarioError(message, where=f"{self.source}:{line}: {item}")
+
+    def table(self, data: dict[str, Any], name: str) -> dict[str, Any]:
+        value = data.get(name, {})
+        if not isinstance(value, dict):
+            self.fail(name, None, "expected a table")
+        self.check_keys(name, value)
+        return value
+
+    def check_keys(
+        self, name: str, value: dict[str, Any], index: int | None = None, table: str | None = None
+    ) -> None:
+        schema = _SCHEMA[name]
+        if name == "labels":
+            return
+        where = table or name
+        for key, item in value.items():
+            if key not in schema:
+                self.fail(where, key, f"unknown key; expected one of {sorted(schema)}", index)
+            types, _ = schema[key]
+            # bool is an int subclass in Python; TOML true/false is never a number here.
+            if (isinstance(item, bool) and bool not in types) or not isinstance(item, types):
+                expected = " or ".join(t.__name__ for t in types)
+                self.fail(where, key, f"expected {expected}, got {type(item).__name__}", index)
+        for key, (_, required) in schema.items():
+            if required and key not in value:
+                self.fail(where, None, f"missing required key {key!r}", index)
+
+    def number(self, table: str, key: str, value: float, lo: float, hi: float, index=None):
+        if not lo <= value <= hi or math.isnan(value):
+            self.fail(table, key, f"expected a number in [{lo}, {hi}], got {value}", index)
+        return float(value)
+
+    def build(self, data: dict[str, Any]) -> Scenario:
+        known_tables = (set(_SCHEMA) - {"door"}) | {"uncertain", "doors"}
+        for key in data:
+            if key not in known_tables:
+                line = self.where.line_of(key)
+                raise ScenarioError(
+                    f"{self.source}:{line}: unknown table [{key}]; expected one of "
+                    f"{sorted(known_tables)}"
+                )
+        run = self.table(data, "run")
+        world = (
+            self.table(data, "world") if "world" in data else self.fail("world", None, "missing")
+        )
+        labels = self.labels(self.table(data, "labels"))
+        sensing_t = self.table(data, "sensing")
+        motion_t = self.table(data, "motion")
+        task_t = self.table(data, "task")
+
+        name = run.get("name", Path(self.source).stem if self.source != "<scenario>" else "run")
+        if not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
+            self.fail("run", "name", "expected letters, digits, '_', '-' or '.' (a file name part)")
+        seed = run.get("seed", 0)
+        if seed < 0:
+            self.fail("run", "seed", f"expected a non-negative integer, got {seed}")
+        max_ticks = run.get("max_ticks", 1000)
+        if max_ticks < 1:
+            self.fail("run", "max_ticks", f"expected a positive integer, got {max_ticks}")
+        control_period = self.number(
+            "run", "control_period", run.get("control_period", 0.5), 1e-3, 60
+        )
+        deadline = self.number("run", "deadline", run.get("deadline", 10.0), 0.01, 3600)
+
+        map_line = self.where.line_of("world", "map")
+        try:
+            grid = Grid.parse(world["map"], labels or None, first_line=map_line + 1)
+        except MapError as error:
+            raise ScenarioError(f"{self.source}: [world] map: {error}") from None
+        known_mode, known, belief = self.known(world.get("known", "start"), grid, labels)
+        cell_size = self.number("world", "cell_size", world.get("cell_size", 1.0), 1e-3, 1e3)
+
+        sensing = Sensing(
+            range=sensing_t.get("range", 2),
+            false_positive=self.number(
+                "sensing", "false_positive", sensing_t.get("false_positive", 0.0), 0.0, 1.0
+            ),
+            false_negative=self.number(
+                "sensing", "false_negative", sensing_t.get("false_negative", 0.0), 0.0, 1.0
+            ),
+        )
+        if sensing.range < 1:
+            # A robot must at least see its 4-neighbours, or exploration could never move it.
+            self.fail("sensing", "range", f"expected an integer >= 1, got {sensing.range}")
+        motion = Motion(slip=self.number("motion", "slip", motion_t.get("slip", 0.0), 0.0, 1.0))
+        team_task = task_t.get("formula")
+        if team_task is not None:
+            self.formula("task", "formula", team_task)
+        threshold = task_t.get("threshold")
+        if threshold is not None:
+            threshold = self.number("task", "threshold", threshold, 0.0, 1.0)
+
+        dice = self.dice(data["dice"]) if "dice" in data else None
+        request_types = set(grid.propositions()) | set(labels.values())
+        if team_task is not None:
+            request_types |= set(self.formula_props(team_task))
+        robots = self.robots(data.get("robot"), request_types, grid, team_task, dice is not None)
+        if team_task is not None:
+            self.team_services(robots, request_types, labels)
+        uncertain = self.uncertain(data.get("uncertain", {}), grid)
+        doors = self.doors(data.get("doors", {}), grid)
+        if dice is not None:
+            free = [(int(r), int(c)) for r, c in np.argwhere(grid.free).tolist()]
+            cells = {d.name: d.cells for d in doors}
+            rates = {d.name: (d.open_rate, d.close_rate) for d in doors}
+            try:
+                self.semantics.check_dice_world(free, cells, rates)
+            except SemanticError as error:
+                self.fail("dice", None, error.reason)
+        return Scenario(
+            name=name,
+            seed=seed,
+            max_ticks=max_ticks,
+            control_period=control_period,
+            deadline=deadline,
+            grid=grid,
+            belief=belief,
+            known=known,
+            known_mode=known_mode,
+            cell_size=cell_size,
+            labels=labels,
+            sensing=sensing,
+            motion=motion,
+            team_task=team_task,
+            threshold=threshold,
+            uncertain=uncertain,
+            robots=robots,
+            text=self.text,
+            source=self.source,
+            doors=doors,
+            dice=dice,
+        )
+
+    def labels(self, table: dict[str, Any]) -> dict[str, str]:
+        out: dict[str, str] = {}
+        for letter, name in table.items():
+            if len(letter) != 1 or not letter.isalpha():
+                self.fail("labels", letter, "expected a single map letter as the key")
+            if not isinstance(name, str) or not _IDENT.match(name):
+                self.fail(
+                    "labels", letter, f"expected a proposition name (identifier), got {name!r}"
+                )
+            out[letter] = name
+        return out
+
+    def known(self, value: str, grid: Grid, labels: dict[str, str]):
+        rows, cols = grid.shape
+        if value == "all":
+            return "all", np.ones((rows, cols), dtype=bool), grid
+        if value == "start":
+            return "start", np.zeros((rows, cols), dtype=bool), grid
+        if "\n" not in value.strip():
+            self.fail("world", "known", f"expected 'all', 'start' or a map with '?', got {value!r}")
+        lines = [line for line in value.splitlines() if line.strip()]
+        mask = np.zeros((rows, cols), dtype=bool)
+        belief_lines = []
+        for r in range(rows):
+            line = lines[r] if r < len(lines) else ""
+            if len(lines) != rows or len(line.rstrip()) > cols:
+                self.fail("world", "known", f"expected a map of the same size ({rows}x{cols})")
+            chars = []
+            for c in range(cols):
+                ch = line[c] if c < len(line) else "#"
+                mask[r, c] = ch != "?"
+                chars.append(grid.letters[r, c] if ch == "?" else ch)
+            belief_lines.append("".join(chars))
+        try:
+            belief = Grid.parse("\n".join(belief_lines), labels or None)
+        except MapError as error:
+            self.fail("world", "known", str(error))
+        return "map", mask, belief
+
+    def formula(self, table: str, key: str, text: str, index: int | None = None) -> None:
+        try:
+            self.semantics.formula_propositions(text)
+        except SemanticError as error:
+            self.fail(table, key, f"bad formula {text!r}: {error.reason}", index)
+
+    def formula_props(self, text: str) -> tuple[str, ...]:
+        return self.semantics.formula_propositions(text)  # checked by formula() before
+
+    def team_services(
+        self, robots: tuple[RobotSpec, ...], request_types: set[str], labels: dict[str, str]
+    ) -> None:
+        """Every request type needs a team robot that serves it (chapter 4 teams)."""
+        team = [r for r in robots if r.task is None]
+        for r in team:
+            if not r.services:
+                self.fail("robot", "services", "a team robot needs at least one service", r.id)
+        served = {e for r in team for e in r.services}
+        for event in sorted(request_types - served):
+            letters = [k for k, v in labels.items() if v == event]
+            offer = ", ".join(f"robot {r.id}: {list(r.services)}" for r in team)
+            message = (
+                f"request type {event!r} is served by no team robot ({offer}); expected it in "
+                "some [[robot]] services"
+            )
+            if letters:
+                self.fail("labels", letters[0], message)
+            self.fail("task", "formula", message)
+
+    def robots(
+        self, value: Any, props: set[str], grid: Grid, team_task: str | None, dice: bool = False
+    ) -> tuple[RobotSpec, ...]:
+        if value is None:
+            self.fail("robot", None, "missing: expected at least one [[robot]] table")
+        if not isinstance(value, list):
+            self.fail("robot", None, "expected an array of tables [[robot]]")
+        specs = []
+        for i, item in enumerate(value):
+            self.check_keys("robot", item, i)
+            start = item["start"]
+            if len(start) != 2 or not all(
+                isinstance(x, int) and not isinstance(x, bool) for x in start
+            ):
+                self.fail("robot", "start", f"expected [row, column] integers, got {start}", i)
+            cell = (start[0], start[1])
+            if not grid.in_bounds(cell):
+                self.fail(
+                    "robot",
+                    "start",
+                    f"cell {list(cell)} is outside the {grid.rows}x{grid.cols} map",
+                    i,
+                )
+            if not grid.is_free(cell):
+                self.fail("robot", "start", f"cell {list(cell)} is a wall; expected a free cell", i)
+            task = item.get("task")
+            if task is not None:
+                self.formula("robot", "task", task, i)
+            elif team_task is None and not dice:
+                self.fail(
+                    "robot", None, "no task: give this robot a 'task' or set [task] formula", i
+                )
+            services = item.get("services")
+            if services is None:
+                services = sorted(props)
+            for s in services:
+                if not isinstance(s, str) or s not in props:
+                    self.fail(
+                        "robot",
+                        "services",
+                        f"unknown proposition {s!r}; expected one of {sorted(props)}",
+                        i,
+                    )
+            if len(set(services)) != len(services):
+                self.fail("robot", "services", f"{services} names a request type twice", i)
+            comm = item.get("comm_range", math.inf)
+            if comm < 0:
+                self.fail("robot", "comm_range", f"expected a non-negative number, got {comm}", i)
+            specs.append(
+                RobotSpec(
+                    id=i, start=cell, task=task, services=tuple(services), comm_range=float(comm)
+                )
+            )
+        starts = [s.start for s in specs]
+        for i, s in enumerate(starts):
+            if starts.index(s) != i:
+                self.fail(
+                    "robot", "start", f"cell {list(s)} is also robot {starts.index(s)}'s start", i
+                )
+        return tuple(specs)
+
+    def uncertain(self, value: Any, grid: Grid) -> tuple[Uncertain, ...]:
+        if not isinstance(value, dict):
+            self.fail("uncertain", None, "expected tables [uncertain.NAME]")
+        out = []
+        for name, table in value.items():
+            where = f"uncertain.{name}"
+            if not isinstance(table, dict):
+                self.fail(where, None, "expected a table with 'candidates' and 'prior'")
+            unknown = set(table) - {"candidates", "prior"}
+            if unknown:
+                self.fail(where, sorted(unknown)[0], "unknown key; expected 'candidates', 'prior'")
+            cands = table.get("candidates")
+            if not isinstance(cands, list) or not cands:
+                self.fail(where, "candidates", "expected a non-empty list of [row, column]")
+            cells = []
+            for cand in cands:
+                if not (isinstance(cand, list) and len(cand) == 2 and grid.is_free(tuple(cand))):
+                    self.fail(where, "candidates", f"{cand} is not a free cell of the map")
+                cells.append((int(cand[0]), int(cand[1])))
+            prior = table.get("prior", [1.0 / len(cells)] * len(cells))
+            if len(prior) != len(cells) or abs(sum(prior) - 1.0) > 1e-9 or min(prior) < 0:
+                self.fail(where, "prior", "expected one probability per candidate, summing to 1")
+            out.append(
+                Uncertain(name=name, candidates=tuple(cells), prior=tuple(map(float, prior)))
+            )
+        return tuple(out)
+
+    def doors(self, value: Any, grid: Grid) -> tuple[DoorDef, ...]:
+        """``[doors.NAME]`` tables: a door's cells (free, 4-connected, not another door's),
+        its rates per minute (> 0) and its initial state (default open)."""
+        if not isinstance(value, dict):
+            self.fail("doors", None, "expected tables [doors.NAME]")
+        out: list[DoorDef] = []
+        taken: dict[Cell, str] = {}
+        for name in sorted(value):
+            table = value[name]
+            where = f"doors.{name}"
+            if not _IDENT.match(name):
+                self.fail(where, None, f"door name {name!r}: expected an identifier")
+            if not isinstance(table, dict):
+                self.fail(where, None, "expected a table with 'cells', 'open_rate', 'close_rate'")
+            self.check_keys("door", table, table=where)
+            cells: list[Cell] = []
+            for item in table["cells"]:
+                ok = (
+                    isinstance(item, list)
+                    and len(item) == 2
+                    and all(isinstance(x, int) and not isinstance(x, bool) for x in item)
+                )
+                if not ok:
+                    self.fail(where, "cells", f"expected [row, column] integers, got {item!r}")
+                cell = (item[0], item[1])
+                if not grid.in_bounds(cell) or not grid.is_free(cell):
+                    self.fail(where, "cells", f"{list(cell)} is not a free cell of the map")
+                if cell in taken or cell in cells:
+                    other = taken.get(cell, name)
+                    self.fail(where, "cells", f"{list(cell)} is already a cell of door {other}")
+                cells.append(cell)
+            if not cells:
+                self.fail(where, "cells", "expected a non-empty list of [row, column]")
+            if not _connected(cells):
+                self.fail(where, "cells", "expected 4-connected cells (one corridor)")
+            rates = {}
+            for key in ("open_rate", "close_rate"):
+                rate = table[key]
+                if not (math.isfinite(rate) and 0 < rate <= 1e6):
+                    self.fail(where, key, f"expected a rate per minute in (0, 1e6], got {rate}")
+                rates[key] = float(rate)
+            taken.update((c, name) for c in cells)
+            out.append(
+                DoorDef(name=name, cells=tuple(cells), open=table.get("open", True), **rates)
+            )
+        return tuple(out)
+
+    def dice(self, table: Any) -> Dice:
+        if not isinstance(table, dict):
+            self.fail("dice", None, "expected a table")
+        self.check_keys("dice", table)
+        try:
+            self.semantics.check_csl(table["formula"])
+        except SemanticError as error:
+            self.fail("dice", "formula", f"bad CSL formula {table['formula']!r}: {error.reason}")
+        epsilon = self.number("dice", "epsilon", table.get("epsilon", 1e-4), 1e-12, 0.1)
+        return Dice(formula=table["formula"], epsilon=epsilon)
+
+
+def _connected(cells: list[Cell]) -> bool:
+    todo, seen = [cells[0]], {cells[0]}
+    rest = set(cells)
+    while todo:
+        r, c = todo.pop()
+        for n in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
+            if n in rest and n not in seen:
+                seen.add(n)
+                todo.append(n)
+    return len(seen) == len(rest)
