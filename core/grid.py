@@ -6,6 +6,7 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from tlswarm.core.errors import TlswarmError
 
@@ -28,9 +29,9 @@ class Grid:
     outside the text's bounding box are walls: rows shorter than the longest are padded with '#'.
     """
 
-    free: np.ndarray
-    letters: np.ndarray
-    labels: np.ndarray
+    free: npt.NDArray[np.bool_]
+    letters: npt.NDArray[np.str_]
+    labels: npt.NDArray[np.object_]  # of frozenset[str]
 
     @staticmethod
     def parse(text: str, labels: Mapping[str, str] | None = None, *, first_line: int = 1) -> Grid:
@@ -127,7 +128,7 @@ class Grid:
         return "\n".join("".join(row) for row in self.letters)
 
 
-def line_of_sight(free: np.ndarray, a: Cell, b: Cell) -> bool:
+def line_of_sight(free: npt.NDArray[np.bool_], a: Cell, b: Cell) -> bool:
     """True when the segment between the centres of ``a`` and ``b`` crosses no wall of ``free``.
 
     The one line-of-sight rule of the project: the simulator's sensor and the MOMDP's

@@ -12,9 +12,10 @@ import re
 import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, NoReturn, Protocol
 
 import numpy as np
+import numpy.typing as npt
 
 from tlswarm.core.errors import TlswarmError
 from tlswarm.core.grid import Cell, Grid, MapError
@@ -115,7 +116,7 @@ class Scenario:
     deadline: float
     grid: Grid
     belief: Grid
-    known: np.ndarray
+    known: npt.NDArray[np.bool_]
     known_mode: str
     cell_size: float
     labels: dict[str, str]
@@ -251,7 +252,7 @@ class _Builder:
         self.where = _Locator(text)
         self.semantics = semantics
 
-    def fail(self, table: str, key: str | None, message: str, index: int | None = None) -> None:
+    def fail(self, table: str, key: str | None, message: str, index: int | None = None) -> NoReturn:
         line = self.where.line_of(table, key, index)
         name = table if index is None else f"{table}[{index}]"
         item = f"[{name}]" + (f" {key}" if key else "")
@@ -283,71 +284,29 @@ class _Builder:
             if required and key not in value:
                 self.fail(where, None, f"missing required key {key!r}", index)
 
-    def number(self, table: str, key: str, value: float, lo: float, hi: float, index=None):
+    def number(
+        self, table: str, key: str, value: float, lo: float, hi: float, index: int | None = None
+    ) -> float:
         if not lo <= value <= hi or math.isnan(value):
             self.fail(table, key, f"expected a number in [{lo}, {hi}], got {value}", index)
         return float(value)
 
     def build(self, data: dict[str, Any]) -> Scenario:
-        known_tables = (set(_SCHEMA) - {"door"}) | {"uncertain", "doors"}
-        for key in data:
-            if key not in known_tables:
-                line = self.where.line_of(key)
-                raise ScenarioError(
-                    f"{self.source}:{line}: unknown table [{key}]; expected one of "
-                    f"{sorted(known_tables)}"
-                )
+        """The whole file; the checks run in a fixed order, so a file's first error is stable."""
+        self.top_tables(data)
         run = self.table(data, "run")
-        world = (
-            self.table(data, "world") if "world" in data else self.fail("world", None, "missing")
-        )
+        if "world" not in data:
+            self.fail("world", None, "missing")
+        world = self.table(data, "world")
         labels = self.labels(self.table(data, "labels"))
         sensing_t = self.table(data, "sensing")
         motion_t = self.table(data, "motion")
         task_t = self.table(data, "task")
-
-        name = run.get("name", Path(self.source).stem if self.source != "<scenario>" else "run")
-        if not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
-            self.fail("run", "name", "expected letters, digits, '_', '-' or '.' (a file name part)")
-        seed = run.get("seed", 0)
-        if seed < 0:
-            self.fail("run", "seed", f"expected a non-negative integer, got {seed}")
-        max_ticks = run.get("max_ticks", 1000)
-        if max_ticks < 1:
-            self.fail("run", "max_ticks", f"expected a positive integer, got {max_ticks}")
-        control_period = self.number(
-            "run", "control_period", run.get("control_period", 0.5), 1e-3, 60
-        )
-        deadline = self.number("run", "deadline", run.get("deadline", 10.0), 0.01, 3600)
-
-        map_line = self.where.line_of("world", "map")
-        try:
-            grid = Grid.parse(world["map"], labels or None, first_line=map_line + 1)
-        except MapError as error:
-            raise ScenarioError(f"{self.source}: [world] map: {error}") from None
-        known_mode, known, belief = self.known(world.get("known", "start"), grid, labels)
-        cell_size = self.number("world", "cell_size", world.get("cell_size", 1.0), 1e-3, 1e3)
-
-        sensing = Sensing(
-            range=sensing_t.get("range", 2),
-            false_positive=self.number(
-                "sensing", "false_positive", sensing_t.get("false_positive", 0.0), 0.0, 1.0
-            ),
-            false_negative=self.number(
-                "sensing", "false_negative", sensing_t.get("false_negative", 0.0), 0.0, 1.0
-            ),
-        )
-        if sensing.range < 1:
-            # A robot must at least see its 4-neighbours, or exploration could never move it.
-            self.fail("sensing", "range", f"expected an integer >= 1, got {sensing.range}")
+        name, seed, max_ticks, control_period, deadline = self.run(run)
+        grid, known_mode, known, belief, cell_size = self.world(world, labels)
+        sensing = self.sensing(sensing_t)
         motion = Motion(slip=self.number("motion", "slip", motion_t.get("slip", 0.0), 0.0, 1.0))
-        team_task = task_t.get("formula")
-        if team_task is not None:
-            self.formula("task", "formula", team_task)
-        threshold = task_t.get("threshold")
-        if threshold is not None:
-            threshold = self.number("task", "threshold", threshold, 0.0, 1.0)
-
+        team_task, threshold = self.task(task_t)
         dice = self.dice(data["dice"]) if "dice" in data else None
         request_types = set(grid.propositions()) | set(labels.values())
         if team_task is not None:
@@ -358,13 +317,7 @@ class _Builder:
         uncertain = self.uncertain(data.get("uncertain", {}), grid)
         doors = self.doors(data.get("doors", {}), grid)
         if dice is not None:
-            free = [(int(r), int(c)) for r, c in np.argwhere(grid.free).tolist()]
-            cells = {d.name: d.cells for d in doors}
-            rates = {d.name: (d.open_rate, d.close_rate) for d in doors}
-            try:
-                self.semantics.check_dice_world(free, cells, rates)
-            except SemanticError as error:
-                self.fail("dice", None, error.reason)
+            self.dice_world(grid, doors)
         return Scenario(
             name=name,
             seed=seed,
@@ -389,6 +342,81 @@ class _Builder:
             dice=dice,
         )
 
+    def top_tables(self, data: dict[str, Any]) -> None:
+        known_tables = (set(_SCHEMA) - {"door"}) | {"uncertain", "doors"}
+        for key in data:
+            if key not in known_tables:
+                line = self.where.line_of(key)
+                raise ScenarioError(
+                    f"{self.source}:{line}: unknown table [{key}]; expected one of "
+                    f"{sorted(known_tables)}"
+                )
+
+    def run(self, run: dict[str, Any]) -> tuple[str, int, int, float, float]:
+        """``[run]``: name, seed, max_ticks, control_period, deadline."""
+        name = run.get("name", Path(self.source).stem if self.source != "<scenario>" else "run")
+        if not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
+            self.fail("run", "name", "expected letters, digits, '_', '-' or '.' (a file name part)")
+        seed = run.get("seed", 0)
+        if seed < 0:
+            self.fail("run", "seed", f"expected a non-negative integer, got {seed}")
+        max_ticks = run.get("max_ticks", 1000)
+        if max_ticks < 1:
+            self.fail("run", "max_ticks", f"expected a positive integer, got {max_ticks}")
+        control_period = self.number(
+            "run", "control_period", run.get("control_period", 0.5), 1e-3, 60
+        )
+        deadline = self.number("run", "deadline", run.get("deadline", 10.0), 0.01, 3600)
+        return name, seed, max_ticks, control_period, deadline
+
+    def world(
+        self, world: dict[str, Any], labels: dict[str, str]
+    ) -> tuple[Grid, str, npt.NDArray[np.bool_], Grid, float]:
+        """``[world]``: the grid, the known mode, its mask, the believed map and the cell size."""
+        map_line = self.where.line_of("world", "map")
+        try:
+            grid = Grid.parse(world["map"], labels or None, first_line=map_line + 1)
+        except MapError as error:
+            raise ScenarioError(f"{self.source}: [world] map: {error}") from None
+        known_mode, known, belief = self.known(world.get("known", "start"), grid, labels)
+        cell_size = self.number("world", "cell_size", world.get("cell_size", 1.0), 1e-3, 1e3)
+        return grid, known_mode, known, belief, cell_size
+
+    def sensing(self, table: dict[str, Any]) -> Sensing:
+        sensing = Sensing(
+            range=table.get("range", 2),
+            false_positive=self.number(
+                "sensing", "false_positive", table.get("false_positive", 0.0), 0.0, 1.0
+            ),
+            false_negative=self.number(
+                "sensing", "false_negative", table.get("false_negative", 0.0), 0.0, 1.0
+            ),
+        )
+        if sensing.range < 1:
+            # A robot must at least see its 4-neighbours, or exploration could never move it.
+            self.fail("sensing", "range", f"expected an integer >= 1, got {sensing.range}")
+        return sensing
+
+    def task(self, table: dict[str, Any]) -> tuple[str | None, float | None]:
+        """``[task]``: the team formula and the threshold, each optional."""
+        team_task: str | None = table.get("formula")
+        if team_task is not None:
+            self.formula("task", "formula", team_task)
+        threshold: float | None = table.get("threshold")
+        if threshold is not None:
+            threshold = self.number("task", "threshold", threshold, 0.0, 1.0)
+        return team_task, threshold
+
+    def dice_world(self, grid: Grid, doors: tuple[DoorDef, ...]) -> None:
+        """A DICE run's map and doors must be the DICE layout (asked of the semantics)."""
+        free = [(int(r), int(c)) for r, c in np.argwhere(grid.free).tolist()]
+        cells = {d.name: d.cells for d in doors}
+        rates = {d.name: (d.open_rate, d.close_rate) for d in doors}
+        try:
+            self.semantics.check_dice_world(free, cells, rates)
+        except SemanticError as error:
+            self.fail("dice", None, error.reason)
+
     def labels(self, table: dict[str, Any]) -> dict[str, str]:
         out: dict[str, str] = {}
         for letter, name in table.items():
@@ -401,7 +429,9 @@ class _Builder:
             out[letter] = name
         return out
 
-    def known(self, value: str, grid: Grid, labels: dict[str, str]):
+    def known(
+        self, value: str, grid: Grid, labels: dict[str, str]
+    ) -> tuple[str, npt.NDArray[np.bool_], Grid]:
         rows, cols = grid.shape
         if value == "all":
             return "all", np.ones((rows, cols), dtype=bool), grid
