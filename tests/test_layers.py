@@ -138,3 +138,30 @@ def test_a_bare_name_fails(tmp_path: Path) -> None:
     assert layer_violations(root) == [
         "agents/probe.py:1: imports wire.messages; expected tlswarm.wire.messages"
     ]
+
+
+def class_clashes(root: Path) -> list[str]:
+    """Top-level classes defined twice in one package (folder): one name, one meaning."""
+    seen: dict[tuple[Path, str], Path] = {}
+    clashes: list[str] = []
+    for path in sorted(p for layer in LAYERS for p in (root / layer).rglob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        for node in tree.body:
+            if isinstance(node, ast.ClassDef):
+                key = (path.parent, node.name)
+                if key in seen:
+                    first = seen[key].relative_to(root)
+                    clashes.append(f"class {node.name}: {first} and {path.relative_to(root)}")
+                seen.setdefault(key, path)
+    return clashes
+
+
+def test_no_two_classes_of_one_name_in_a_package() -> None:
+    assert not class_clashes(ROOT), "\n".join(class_clashes(ROOT))
+
+
+def test_a_class_clash_is_found(tmp_path: Path) -> None:
+    root = _tree(
+        tmp_path, {"wire/a.py": "class Policy:\n    pass\n", "wire/b.py": "class Policy: ..."}
+    )
+    assert class_clashes(root) == ["class Policy: wire/a.py and wire/b.py"]
