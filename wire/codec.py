@@ -8,6 +8,7 @@ import re
 import sys
 import types
 import typing
+from collections.abc import Callable
 from typing import Any, TypeVar
 
 from tlswarm.wire.messages import MESSAGE_TYPES, WireError, from_dict, to_dict
@@ -94,6 +95,13 @@ class _Slow(Exception):
 
 def _finite(value: float) -> bool:
     return value - value == 0.0  # inf - inf and nan - nan are nan
+
+
+_Builder = Callable[[Any], Any]
+"""A generated check: decoded JSON in, the record (or normalised value) out, or ``_Slow``."""
+
+DecodeMemo = dict[type, tuple[dict[bytes, Any], dict[bytes, Any]]]
+"""decode_fast's memo: per message type, whole payloads and spliced lists seen before."""
 
 
 class _FastCompiler:
@@ -200,16 +208,17 @@ class _FastCompiler:
             ]
         return ["raise _Slow"]  # anything else (free-form dicts): the strict decode
 
-    def items(self, tp: Any) -> Any:
+    def items(self, tp: Any) -> _Builder:
         """A generated function that checks and normalises one value of type ``tp``."""
         fn = self.name("_fast_value")
         lines = [f"def {fn}(v):", *("    " + x for x in self.check(tp, "v")), "    return v"]
         exec("\n".join(lines), self.env)  # generated from the annotation, as in record()
-        return self.env[fn]
+        check: _Builder = self.env[fn]
+        return check
 
 
 _FAST = _FastCompiler()
-_FAST_BUILDERS: dict[type, Any] = {}
+_FAST_BUILDERS: dict[type, _Builder] = {}
 
 
 # --- a memo for the payloads of one log --------------------------------------------------------
@@ -236,11 +245,11 @@ MEMO_LIMIT = 4096
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class _Memoised:
-    retick: Any  # (record, tick) -> a copy of the record with that tick
+    retick: Callable[[Any, int], Any]  # (record, tick) -> a copy of the record with that tick
     field: str | None  # the spliced list field, if any
     key: bytes = b""  # b'"readings":['
     end: bytes = b""  # b'],"robot":' (the next field in sorted order follows the list)
-    items: Any = None  # the generated check of the list's value
+    items: _Builder | None = None  # the generated check of the list's value
 
 
 def _memoised(cls: type) -> _Memoised | None:
@@ -259,7 +268,7 @@ def _memoised(cls: type) -> _Memoised | None:
         lines.append(f"    _set(o, {name!r}, {value})")
     lines.append("    return o")
     exec("\n".join(lines), _FAST.env)  # generated from the fields, as in _FastCompiler
-    retick = _FAST.env[fn]
+    retick: Callable[[Any, int], Any] = _FAST.env[fn]
     field = _SPLICED.get(cls.__name__)
     ordered = sorted(names)
     if field is None or ordered.index(field) + 1 == len(ordered):
@@ -276,14 +285,22 @@ def _memoised(cls: type) -> _Memoised | None:
 _MEMOISED: dict[type, _Memoised | None] = {}
 
 
-def _remember(cache: dict, key: bytes, value: Any) -> None:
+def _remember(cache: dict[bytes, Any], key: bytes, value: Any) -> None:
     if len(cache) >= MEMO_LIMIT:
         cache.clear()
     cache[key] = value
 
 
-def _spliced(cls: type, build: Any, how: _Memoised, data: bytes, items_memo: dict) -> Any:
-    """The message with its list from the memo, or None where the plain path must decide."""
+def _spliced(
+    build: _Builder,
+    how: _Memoised,
+    field: str,
+    check: _Builder,
+    data: bytes,
+    items_memo: dict[bytes, Any],
+) -> Any:
+    """The message with its list ``field`` (checked by ``check``) from the memo, or None where
+    the plain path must decide."""
     start = data.find(how.key)
     if start < 0:
         return None
@@ -298,7 +315,7 @@ def _spliced(cls: type, build: Any, how: _Memoised, data: bytes, items_memo: dic
     items = items_memo.get(text)
     if items is None:
         try:
-            items = how.items(json.loads(text.decode("utf-8")))
+            items = check(json.loads(text.decode("utf-8")))
         except (ValueError, _Slow, KeyError, TypeError):
             return None
         _remember(items_memo, text, items)
@@ -306,19 +323,20 @@ def _spliced(cls: type, build: Any, how: _Memoised, data: bytes, items_memo: dic
         out = build(json.loads((data[:lo] + b"[]" + data[hi:]).decode("utf-8")))
     except (ValueError, _Slow, KeyError, TypeError):
         return None
-    if getattr(out, how.field) != ():
+    if getattr(out, field) != ():
         return None
-    _set_field(out, how.field, items)  # a frozen record, still being built here
+    _set_field(out, field, items)  # a frozen record, still being built here
     return out
 
 
 _set_field = object.__setattr__
 
 
-def _decode_memo(cls: type, build: Any, data: bytes, memo: dict) -> Any:
+def _decode_memo(cls: type, build: _Builder, data: bytes, memo: DecodeMemo) -> Any:
     """The message via the memo (and recorded in it), or None for the plain path."""
-    how = _MEMOISED.get(cls, _MEMOISED)
-    if how is _MEMOISED:
+    try:
+        how = _MEMOISED[cls]
+    except KeyError:
         how = _MEMOISED[cls] = _memoised(cls)
     if how is None:
         return None
@@ -336,7 +354,9 @@ def _decode_memo(cls: type, build: Any, data: bytes, memo: dict) -> Any:
     seen = whole.get(key)
     if seen is not None:
         return how.retick(seen, int(number.group()))
-    out = None if how.field is None else _spliced(cls, build, how, data, items)
+    out = None
+    if how.field is not None and how.items is not None:
+        out = _spliced(build, how, how.field, how.items, data, items)
     if out is None:
         try:
             out = build(json.loads(data.decode("utf-8")))
@@ -347,7 +367,7 @@ def _decode_memo(cls: type, build: Any, data: bytes, memo: dict) -> Any:
 
 
 def decode_fast(
-    cls: type[T], data: bytes | bytearray | memoryview | str, memo: dict | None = None
+    cls: type[T], data: bytes | bytearray | memoryview | str, memo: DecodeMemo | None = None
 ) -> T:
     """``decode(cls, data)``, faster on the codec's own output (logs, the bus).
 
@@ -362,8 +382,9 @@ def decode_fast(
     build = _FAST_BUILDERS.get(cls)
     if build is None:
         build = _FAST_BUILDERS[cls] = _FAST.env[_FAST.record(cls)]
+    # The generated builders are untyped; the one for ``cls`` returns a ``cls`` (so: T).
     if memo is not None and type(data) is bytes:
-        out = _decode_memo(cls, build, data, memo)
+        out: T | None = _decode_memo(cls, build, data, memo)
         if out is not None:
             return out
     try:
@@ -372,6 +393,7 @@ def decode_fast(
     except ValueError:  # bad UTF-8 or bad JSON (UnicodeDecodeError is a ValueError)
         return decode(cls, data)  # the strict decode words the error
     try:
-        return build(parsed)
+        built: T = build(parsed)
+        return built
     except (_Slow, KeyError, TypeError):
         return from_dict(cls, parsed)

@@ -7,7 +7,7 @@ import dataclasses
 import types
 import typing
 from collections.abc import Callable, Mapping
-from typing import Any, ClassVar, Literal, Union
+from typing import Any, ClassVar, Literal, Self, TypeVar, Union, cast
 
 from tlswarm.core.errors import TlswarmError
 
@@ -34,9 +34,6 @@ class WireError(TlswarmError):
     """A message that does not have the shape of its type (names the type and the field)."""
 
 
-_FROZEN = {"frozen": True, "kw_only": True, "slots": True}
-
-
 class _Validated:
     """Mixin: every constructor call normalises and checks the fields against the annotations.
 
@@ -47,12 +44,14 @@ class _Validated:
 
     __slots__ = ()
     schema_name: ClassVar[str]
+    # Every subclass is a dataclass; declared so that type checkers know (dataclasses.fields).
+    __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
 
     def __post_init__(self) -> None:
         _check_fields(self)
 
     @classmethod
-    def trusted(cls, **fields: Any) -> Any:
+    def trusted(cls, **fields: Any) -> Self:
         """The message built from values already of their wire shape, without checking them.
 
         For our own code only, where every value comes from validated state (a decoded Obs,
@@ -62,10 +61,11 @@ class _Validated:
         from outside (the wire, a log, a user) must go through the constructor or the codec.
         A missing required field or an unknown one is a TypeError, as for the constructor.
         """
-        return _TRUSTED[cls](**fields)
+        # The generated builder returns an instance of exactly ``cls`` (see _trusted_builder).
+        return cast(Self, _TRUSTED[cls](**fields))
 
 
-@dataclasses.dataclass(**_FROZEN)
+@dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
 class Reading(_Validated):
     """One sensed cell: free or wall, and the labels the sensor reported there."""
 
@@ -74,7 +74,7 @@ class Reading(_Validated):
     labels: tuple[str, ...] = ()
 
 
-@dataclasses.dataclass(**_FROZEN)
+@dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
 class Door(_Validated):
     """A door seen this tick and whether it is open."""
 
@@ -82,7 +82,7 @@ class Door(_Validated):
     open: bool
 
 
-@dataclasses.dataclass(**_FROZEN)
+@dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
 class Meta(_Validated):
     """Coordinator -> all: what this run is (also written as the MCAP metadata record)."""
 
@@ -99,7 +99,7 @@ class Meta(_Validated):
     control_period: float
 
 
-@dataclasses.dataclass(**_FROZEN)
+@dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
 class Clock(_Validated):
     """Sim -> all: the tick and simulated time; ``final`` on the last tick of the run."""
 
@@ -108,7 +108,7 @@ class Clock(_Validated):
     final: bool = False
 
 
-@dataclasses.dataclass(**_FROZEN)
+@dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
 class Obs(_Validated):
     """Sim -> robot i: what robot i senses at this tick."""
 
@@ -126,7 +126,7 @@ class Obs(_Validated):
     final: bool = False
 
 
-@dataclasses.dataclass(**_FROZEN)
+@dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
 class Cmd(_Validated):
     """Robot i -> sim: the motion primitive (or service action) for this tick."""
 
@@ -137,7 +137,7 @@ class Cmd(_Validated):
     done: bool = False
 
 
-@dataclasses.dataclass(**_FROZEN)
+@dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
 class Share(_Validated):
     """Robot i -> neighbours: map knowledge, served requests and proposals after this tick."""
 
@@ -148,7 +148,7 @@ class Share(_Validated):
     proposals: tuple[JSONObject, ...] = ()
 
 
-@dataclasses.dataclass(**_FROZEN)
+@dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
 class Status(_Validated):
     """Robot i -> recorder: DFA state, verdict, plan, chosen frontier, planning time."""
 
@@ -167,7 +167,7 @@ class Status(_Validated):
     probability: float | None = None
 
 
-@dataclasses.dataclass(**_FROZEN)
+@dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
 class Event(_Validated):
     """Sim -> all: something that happened (robot failed, task satisfied, run end)."""
 
@@ -177,7 +177,7 @@ class Event(_Validated):
     detail: str = ""
 
 
-@dataclasses.dataclass(**_FROZEN)
+@dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
 class Control(_Validated):
     """Coordinator -> all: ``start`` once every process is up, ``stop`` on SIGINT/SIGTERM."""
 
@@ -188,12 +188,12 @@ class Control(_Validated):
 
 Message = Meta | Clock | Obs | Cmd | Share | Status | Event | Control
 
-MESSAGE_TYPES: dict[str, type] = {
+MESSAGE_TYPES: dict[str, type[_Validated]] = {
     cls.__name__: cls for cls in (Meta, Clock, Obs, Cmd, Share, Status, Event, Control)
 }
 """Top-level message types by class name (the schema name is ``tlswarm.<name>``)."""
 
-_RECORD_TYPES: tuple[type, ...] = (Reading, Door, *MESSAGE_TYPES.values())
+_RECORD_TYPES: tuple[type[_Validated], ...] = (Reading, Door, *MESSAGE_TYPES.values())
 for _cls in _RECORD_TYPES:
     _cls.schema_name = SCHEMA_PREFIX + _cls.__name__
 
@@ -203,7 +203,7 @@ def schema_name(cls: type) -> str:
     return SCHEMA_PREFIX + cls.__name__
 
 
-def type_for_schema(name: str) -> type:
+def type_for_schema(name: str) -> type[_Validated]:
     """The message class for a schema name such as ``tlswarm.Obs``."""
     if not name.startswith(SCHEMA_PREFIX) or name[len(SCHEMA_PREFIX) :] not in MESSAGE_TYPES:
         raise WireError(
@@ -219,6 +219,7 @@ def type_for_schema(name: str) -> type:
 # raises _Bad, and each enclosing container adds its part of the field path on the way out.
 
 Converter = Callable[[Any], Any]
+_R = TypeVar("_R")  # a record type
 
 
 class _Bad(Exception):
@@ -361,10 +362,10 @@ def _compile(tp: Any) -> Converter:
             raise TypeError(f"dict keys must be str, not {tp}")
         conv_value = _compile(args[1])
 
-        def conv_dict(value: Any) -> dict:
+        def conv_dict(value: Any) -> dict[str, Any]:
             if not isinstance(value, Mapping):
                 raise _Bad("an object", value)
-            out = {}
+            out: dict[str, Any] = {}
             for k, v in value.items():
                 if not isinstance(k, str):
                     raise _Bad("an object with string keys", k)
@@ -376,7 +377,7 @@ def _compile(tp: Any) -> Converter:
 
 
 def _seq_converter(conv_item: Converter) -> Converter:
-    def conv_seq(value: Any) -> tuple:
+    def conv_seq(value: Any) -> tuple[Any, ...]:
         if type(value) is not list and type(value) is not tuple:
             raise _Bad("a list", value)
         try:
@@ -395,7 +396,7 @@ def _fixed_converter(convs: tuple[Converter, ...]) -> Converter:
     label = f"a list of {n} items"
     if n == 2 and convs[0] is _conv_int and convs[1] is _conv_int:
         # Cells: the most common shape on the wire.
-        def conv_cell(value: Any) -> tuple:
+        def conv_cell(value: Any) -> tuple[Any, ...]:
             if (type(value) is tuple or type(value) is list) and len(value) == 2:
                 a, b = value
                 if type(a) is int and type(b) is int:
@@ -405,7 +406,7 @@ def _fixed_converter(convs: tuple[Converter, ...]) -> Converter:
 
         return conv_cell
 
-    def conv_fixed(value: Any) -> tuple:
+    def conv_fixed(value: Any) -> tuple[Any, ...]:
         if (type(value) is not list and type(value) is not tuple) or len(value) != n:
             raise _Bad(label, value)
         return tuple(_at(c, v, i) for i, (c, v) in enumerate(zip(convs, value, strict=True)))
@@ -460,7 +461,7 @@ def _record_converter(cls: type) -> Converter:
     return conv_record
 
 
-def _build(cls: type, data: Mapping[str, Any]) -> Any:
+def _build(cls: type[_R], data: Mapping[str, Any]) -> _R:
     """A record from a mapping with exactly its fields (the codec always writes them all)."""
     convs = _converters(cls)
     if len(data) != len(convs) or any(name not in data for name, _ in convs):
@@ -476,14 +477,14 @@ def _build(cls: type, data: Mapping[str, Any]) -> Any:
             bad.text = f"lacks field {next(n for n in names if n not in data)!r}"
         raise bad
     # Fields are converted here, so the dataclass __init__ (and its check) is skipped.
-    record = object.__new__(cls)
+    record: _R = object.__new__(cls)
     setter = object.__setattr__
     for name, conv in convs:
         setter(record, name, _in(conv, data[name], name))
     return record
 
 
-def from_dict(cls: type, data: Any) -> Any:
+def from_dict(cls: type[_R], data: Any) -> _R:
     """Build a ``cls`` message from a decoded JSON object, checking every field's shape."""
     if not isinstance(data, Mapping):
         raise WireError(f"{cls.__name__}: expected a JSON object, got {_type_label(data)}")
@@ -610,7 +611,7 @@ def _trusted_builder(cls: type) -> Callable[..., Any]:
         body.append(f"    _set(r, {f.name!r}, {f.name})")
     head = f"def trusted(*, {', '.join(params)}):"
     exec("\n".join([head, "    r = _new(_cls)", *body, "    return r"]), env)  # from the fields
-    fn = env["trusted"]
+    fn: Callable[..., Any] = env["trusted"]
     fn.__qualname__ = f"{cls.__name__}.trusted"  # errors name the message type
     return fn
 

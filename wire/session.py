@@ -85,7 +85,8 @@ def free_port(host: str = LOOPBACK) -> int:
     """A TCP port that was free a moment ago (the caller retries if someone takes it first)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
         sock.bind((host, 0))
-        return sock.getsockname()[1]
+        port: int = sock.getsockname()[1]  # (host, port) for AF_INET
+        return port
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -145,7 +146,7 @@ def close_session(session: zenoh.Session) -> None:
     """Close a session once; closing twice or after the router went away is harmless."""
     try:
         if not session.is_closed():
-            session.close()
+            session.close()  # type: ignore[no-untyped-call]  # zenoh's stub: no annotations
     except zenoh.ZError:
         pass
 
@@ -201,7 +202,7 @@ class Publisher:
 
     def undeclare(self) -> None:
         with contextlib.suppress(zenoh.ZError):
-            self._publisher.undeclare()
+            self._publisher.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub: none
 
 
 def declare_publisher(session: zenoh.Session, key: str, *, express: bool = True) -> Publisher:
@@ -247,15 +248,19 @@ class Inbox:
 
     def undeclare(self) -> None:
         with contextlib.suppress(zenoh.ZError):
-            self._subscriber.undeclare()
+            self._subscriber.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub: none
 
 
-def subscribe_fifo(session: zenoh.Session, key: str, capacity: int = 4096) -> zenoh.Subscriber:
+FifoSubscriber = zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]]
+"""A subscriber whose samples wait in a channel (``recv``, ``try_recv``)."""
+
+
+def subscribe_fifo(session: zenoh.Session, key: str, capacity: int = 4096) -> FifoSubscriber:
     """A FIFO-channel subscriber (fastest; ``recv()`` blocks forever, ``try_recv()`` polls)."""
     return session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity))
 
 
-def recv_until(subscriber: zenoh.Subscriber, deadline: float) -> zenoh.Sample | None:
+def recv_until(subscriber: FifoSubscriber, deadline: float) -> zenoh.Sample | None:
     """Poll a FIFO subscriber until ``time.monotonic()`` passes ``deadline`` (None then)."""
     pause = 2e-5
     while True:
@@ -279,7 +284,7 @@ def declare_token(session: zenoh.Session, key: str) -> zenoh.LivelinessToken:
 
 def watch_liveliness(
     session: zenoh.Session, pattern: str, on_change: Callable[[str, bool], Any]
-) -> zenoh.Subscriber:
+) -> zenoh.Subscriber[None]:
     """Call ``on_change(key, alive)`` for tokens present now and every later join or leave.
 
     This (a subscriber with history) is the reliable way to learn which tokens exist: a
@@ -319,4 +324,4 @@ def wait_for_tokens(
             else:
                 alive.discard(key)
     finally:
-        subscriber.undeclare()
+        subscriber.undeclare()  # type: ignore[no-untyped-call]  # zenoh's stub: none
