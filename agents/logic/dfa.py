@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from tlswarm.core.errors import TlswarmError
 
@@ -28,16 +30,16 @@ class DFA:
     """
 
     propositions: tuple[str, ...]
-    delta: np.ndarray
+    delta: npt.NDArray[np.int32]
     initial: int
     accepting: frozenset[int]
-    rejecting: frozenset[int] = field(default=None)  # type: ignore[assignment]
+    rejecting: frozenset[int]  # derived in __init__ where not given
 
     def __init__(
         self,
         *,
         propositions: Sequence[str],
-        delta: np.ndarray | Sequence[Sequence[int]],
+        delta: npt.ArrayLike,
         initial: int,
         accepting: Iterable[int],
         rejecting: Iterable[int] | None = None,
@@ -126,7 +128,7 @@ class DFA:
         )
 
     # -- transformations ------------------------------------------------------------------
-    def reachable(self) -> np.ndarray:
+    def reachable(self) -> npt.NDArray[np.bool_]:
         """Boolean mask of the states reachable from the initial state."""
         return reachable_states(self.delta, self.initial)
 
@@ -141,8 +143,11 @@ class DFA:
 
 
 def minimal_table(
-    delta: np.ndarray, initial: int, accepting: Iterable[int], reachable: np.ndarray
-) -> tuple[np.ndarray, set[int]]:
+    delta: npt.NDArray[np.integer[Any]],
+    initial: int,
+    accepting: Iterable[int],
+    reachable: npt.NDArray[np.bool_],
+) -> tuple[npt.NDArray[np.int64], set[int]]:
     """The minimal automaton of a complete transition table, numbered in BFS order from 0.
 
     Shared by DFA (columns = letters of 2^AP) and traces.EventDFA (columns = events): trim to
@@ -183,7 +188,7 @@ def minimal_table(
     return inverse[quotient[perm]], {int(inverse[block[remap[q]]]) for q in accepting}
 
 
-def reachable_states(delta: np.ndarray, initial: int) -> np.ndarray:
+def reachable_states(delta: npt.NDArray[np.integer[Any]], initial: int) -> npt.NDArray[np.bool_]:
     """Boolean mask of the states reachable from ``initial`` (frontier-wise, all columns)."""
     seen = np.zeros(delta.shape[0], dtype=bool)
     seen[initial] = True
@@ -196,7 +201,7 @@ def reachable_states(delta: np.ndarray, initial: int) -> np.ndarray:
     return seen
 
 
-def dead_states(delta: np.ndarray, accepting: frozenset[int]) -> frozenset[int]:
+def dead_states(delta: npt.NDArray[np.integer[Any]], accepting: frozenset[int]) -> frozenset[int]:
     """States from which no accepting state can be reached (backward search over delta)."""
     n = delta.shape[0]
     alive = np.zeros(n, dtype=bool)

@@ -76,7 +76,11 @@ def _cover(minterms: set[int], primes: set[Cube]) -> list[Cube]:
 
 
 def _isop(
-    lower: int, upper: int, variables: list[int], n: int, memo: dict
+    lower: int,
+    upper: int,
+    variables: list[int],
+    n: int,
+    memo: dict[tuple[int, int, int], tuple[list[Cube], int]],
 ) -> tuple[list[Cube], int]:
     """Minato-Morreale irredundant sum of products of truth tables (ints of 2**n bits)."""
     key = (lower, upper, len(variables))

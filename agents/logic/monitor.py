@@ -5,9 +5,10 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
+import numpy.typing as npt
 
 from tlswarm.agents.logic.dfa import DFA, AutomatonError
 
@@ -41,7 +42,7 @@ class Step:
         }
 
 
-def _predecessors(delta: np.ndarray) -> list[list[int]]:
+def _predecessors(delta: npt.NDArray[np.integer[Any]]) -> list[list[int]]:
     """Predecessors of every state over the distinct edges of ``delta``."""
     n = delta.shape[0]
     # One int64 code per edge (src * n + dst): a 1-D unique is much faster than rows.

@@ -264,7 +264,9 @@ NAME_PATTERN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 RESERVED = frozenset({"X", "F", "G", "U", "R", "W", "true", "false"})
 
 
-def _nary(kind: type[_NAry], unit: Const, zero: Const, operands: Iterable[Formula]) -> Formula:
+def _nary(
+    kind: type[And] | type[Or], unit: Const, zero: Const, operands: Iterable[Formula]
+) -> Formula:
     """Flatten, drop units, absorb zeros, deduplicate and sort the operands of ``kind``."""
     flat: set[Formula] = set()
     for f in operands:

@@ -10,6 +10,7 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from tlswarm.agents.logic.dfa import (
     DFA,
@@ -132,7 +133,7 @@ class EventDFA:
     """
 
     events: tuple[str, ...]
-    delta: np.ndarray
+    delta: npt.NDArray[np.int32]
     initial: int
     accepting: frozenset[int]
     rejecting: frozenset[int]
@@ -141,7 +142,7 @@ class EventDFA:
         self,
         *,
         events: Sequence[str],
-        delta: np.ndarray | Sequence[Sequence[int]],
+        delta: npt.ArrayLike,
         initial: int,
         accepting: Iterable[int],
     ) -> None:
@@ -203,7 +204,7 @@ class EventDFA:
         """True when the language is empty (the initial state cannot reach acceptance)."""
         return self.initial in self.rejecting
 
-    def reachable(self) -> np.ndarray:
+    def reachable(self) -> npt.NDArray[np.bool_]:
         return reachable_states(self.delta, self.initial)
 
     def minimize(self) -> EventDFA:
@@ -231,7 +232,7 @@ class EventDFA:
     def distinguishing_suffix(self, p: int, r: int) -> Word | None:
         """A shortest w with p·w accepting xor r·w accepting (None when p ≡ r)."""
         acc = self.accepting
-        seen = {(p, r): ()}
+        seen: dict[tuple[int, int], Word] = {(p, r): ()}
         queue = deque([(p, r)])
         while queue:
             x, y = queue.popleft()

@@ -24,9 +24,11 @@ Method (docs/logic.md, after Bacchus & Kabanza 1998):
 
 from __future__ import annotations
 
-from collections.abc import Generator, Sequence
+from collections.abc import Callable, Generator, Iterable, Sequence
+from collections.abc import Set as AbstractSet
 
 import numpy as np
+import numpy.typing as npt
 
 from tlswarm.agents.logic.dfa import DFA
 from tlswarm.agents.logic.parser import parse
@@ -60,6 +62,7 @@ _DNF_FALSE: Dnf = frozenset()
 TRUE_ID = 0  # interned ids of the two constant residuals
 FALSE_ID = 1
 _SHIFT = 32
+Int64s = npt.NDArray[np.int64]  # residual ids, letters and indices
 
 
 class TranslationError(TlswarmError):
@@ -84,7 +87,8 @@ def _implies(x: Formula, y: Formula, memo: dict[tuple[Formula, Formula], bool]) 
     while stack:
         top, rules = stack[-1]
         try:
-            sub = rules.send(answer)
+            # A fresh generator must be started with next(); the others get their answer.
+            sub = next(rules) if answer is None else rules.send(answer)
         except StopIteration as done:
             memo[top] = answer = bool(done.value)
             stack.pop()
@@ -146,7 +150,7 @@ def _implies_rules(x: Formula, y: Formula) -> Generator[tuple[Formula, Formula],
     return False
 
 
-def _spread(mask: int) -> np.ndarray:
+def _spread(mask: int) -> Int64s:
     """All letters whose set bits lie within ``mask``, in the order of their compressed index."""
     bits = [1 << i for i in range(mask.bit_length()) if mask >> i & 1]
     letters = np.zeros(1, dtype=np.int64)
@@ -155,7 +159,7 @@ def _spread(mask: int) -> np.ndarray:
     return letters
 
 
-def _compress(letters: np.ndarray, mask: int) -> np.ndarray:
+def _compress(letters: Int64s, mask: int) -> Int64s:
     """For each letter, its index among the valuations of the bits in ``mask`` (see _spread)."""
     index = np.zeros(letters.shape, dtype=np.int64)
     j = 0
@@ -176,7 +180,7 @@ class _Translator:
         self.atoms: list[Formula] = []
         self.atom_pos: list[int] = []  # literal bit when the atom is a proposition
         self.atom_neg: list[int] = []  # literal bit when the atom is a negated proposition
-        self.atom_table: list[tuple[int, np.ndarray] | None] = []  # (support, successor ids)
+        self.atom_table: list[tuple[int, Int64s] | None] = []  # (support, successor ids)
         # Residuals: canonical DNFs over atom ids, interned.
         self.dnf_id: dict[Dnf, int] = {}
         self.dnfs: list[Dnf] = []
@@ -184,7 +188,7 @@ class _Translator:
         self.formula_cache: dict[Formula, int] = {}
         self.and_cache: dict[tuple[int, int], int] = {}
         self.or_cache: dict[tuple[int, int], int] = {}
-        self.compress_cache: dict[tuple[int, int], np.ndarray] = {}
+        self.compress_cache: dict[tuple[int, int], Int64s] = {}
         self.formula_implies: dict[tuple[Formula, Formula], bool] = {}
         # Implications between atoms, asked for lazily (only pairs that meet in a residual):
         # checking every new atom against every earlier one made long tasks quadratic.
@@ -250,7 +254,7 @@ class _Translator:
         # one keeps the strongest atom of every chain.
         return frozenset(a for a in kept if not any(o != a and implies(o, a) for o in kept))
 
-    def absorb(self, terms) -> int:
+    def absorb(self, terms: Iterable[Term]) -> int:
         """Intern the DNF of ``terms`` minus contradictory and absorbed terms.
 
         A term ``t`` is absorbed when it implies another term ``k`` (``t | k`` = ``k``): when
@@ -326,7 +330,7 @@ class _Translator:
             r = self.expansions[f] = frozenset(self._expand(f))
         return r
 
-    def _expand(self, f: Formula) -> set[tuple[int, int, int]]:
+    def _expand(self, f: Formula) -> AbstractSet[tuple[int, int, int]]:
         if isinstance(f, Const):
             return {(0, 0, TRUE_ID)} if f.value else set()
         if isinstance(f, Prop):
@@ -334,9 +338,9 @@ class _Translator:
         if isinstance(f, NotProp):
             return {(0, self.bit[f.name], TRUE_ID)}
         if isinstance(f, Or):
-            return set().union(*(self.expand(a) for a in f.args))
+            return set[tuple[int, int, int]]().union(*(self.expand(a) for a in f.args))
         if isinstance(f, And):
-            result = {(0, 0, TRUE_ID)}
+            result: AbstractSet[tuple[int, int, int]] = {(0, 0, TRUE_ID)}
             for a in f.args:
                 result = self.cross(result, self.expand(a))
             return result
@@ -349,7 +353,9 @@ class _Translator:
             return self.expand(f.right) | stay
         raise TypeError(f"not an scLTL formula: {f!r}")  # pragma: no cover
 
-    def cross(self, a: set, b: set) -> set:
+    def cross(
+        self, a: AbstractSet[tuple[int, int, int]], b: AbstractSet[tuple[int, int, int]]
+    ) -> set[tuple[int, int, int]]:
         """Conjunction of two expansions, dropping cubes that need both ``p`` and ``!p``."""
         out = set()
         for p1, n1, x1 in a:
@@ -361,7 +367,7 @@ class _Translator:
                         out.add((p, n, x))
         return out
 
-    def atom_successors(self, a: int) -> tuple[int, np.ndarray]:
+    def atom_successors(self, a: int) -> tuple[int, Int64s]:
         """(support, table): the atom's residual for each valuation of its support."""
         entry = self.atom_table[a]
         if entry is None:
@@ -384,7 +390,7 @@ class _Translator:
             self.atom_table[a] = entry
         return entry
 
-    def fold(self, op, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    def fold(self, op: Callable[[int, int], int], left: Int64s, right: Int64s) -> Int64s:
         """Element-wise ``op`` of two residual tables, calling ``op`` once per distinct pair."""
         codes = (left << _SHIFT) | right
         uniq, inverse = np.unique(codes, return_inverse=True)
@@ -392,9 +398,10 @@ class _Translator:
         values = np.fromiter(
             (op(int(c) >> _SHIFT, int(c) & mask) for c in uniq), dtype=np.int64, count=uniq.size
         )
-        return values[inverse.ravel()]
+        out: Int64s = values[inverse.ravel()]
+        return out
 
-    def index(self, outer: int, inner: int) -> np.ndarray:
+    def index(self, outer: int, inner: int) -> Int64s:
         """Map valuations of ``outer`` bits to valuations of its sub-mask ``inner``."""
         key = (outer, inner)
         m = self.compress_cache.get(key)
@@ -411,7 +418,7 @@ class _Translator:
             self.compress_cache[key] = m
         return m
 
-    def successors(self, state: int) -> tuple[int, np.ndarray]:
+    def successors(self, state: int) -> tuple[int, Int64s]:
         """(support, table): the successor residual of ``state`` per valuation of its support."""
         if state in (TRUE_ID, FALSE_ID):
             return 0, np.array([state], dtype=np.int64)
@@ -433,7 +440,7 @@ class _Translator:
         return support, result
 
 
-def _good_states(successors: list[np.ndarray], true_state: int | None) -> np.ndarray:
+def _good_states(successors: list[Int64s], true_state: int | None) -> npt.NDArray[np.bool_]:
     """Least fixpoint of Good = {true} ∪ {q : all successors in Good} (backward counting)."""
     good = np.zeros(len(successors), dtype=bool)
     if true_state is None:
@@ -457,7 +464,9 @@ def _good_states(successors: list[np.ndarray], true_state: int | None) -> np.nda
     return good
 
 
-def _minimise(delta: np.ndarray, accepting: np.ndarray) -> tuple[np.ndarray, list[int]]:
+def _minimise(
+    delta: npt.NDArray[np.int32], accepting: npt.NDArray[np.bool_]
+) -> tuple[Int64s, list[int]]:
     """Moore refinement from initial state 0, renumbered breadth-first like ``DFA.minimize``.
 
     Rows of successor blocks are compared as bytes in a dict, which is much faster than
@@ -541,8 +550,8 @@ def to_dfa(
     initial = tr.formula(f)
     number: dict[int, int] = {initial: 0}  # residual id -> state number
     order: list[int] = [initial]
-    local: list[tuple[int, np.ndarray]] = []
-    distinct: list[np.ndarray] = []
+    local: list[tuple[int, Int64s]] = []
+    distinct: list[Int64s] = []
     for residual in order:  # ``order`` grows while we walk it: breadth-first exploration
         support, table = tr.successors(residual)
         succ, inverse = np.unique(table, return_inverse=True)
@@ -567,7 +576,7 @@ def to_dfa(
             f"the automaton of {str(f)!r} has {n} states x {width} letters, too large a table"
         )
     letters = np.arange(width, dtype=np.int64)
-    full_index: dict[int, np.ndarray] = {}
+    full_index: dict[int, Int64s] = {}
     delta = np.empty((n, width), dtype=np.int32)
     for q, (support, row) in enumerate(local):
         if support not in full_index:
