@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
+import numpy.typing as npt
 
 from tlswarm.agents.logic.dfa import DFA
 from tlswarm.agents.planning.product import ProductPlanner
@@ -46,12 +47,12 @@ class Knowledge:
     Arrays are copied and read-only; ``update`` returns a new value.
     """
 
-    known: np.ndarray
-    free: np.ndarray
-    labels: np.ndarray
+    known: npt.NDArray[np.bool_]
+    free: npt.NDArray[np.bool_]
+    labels: npt.NDArray[np.object_]  # of frozenset[str]
 
     def __init__(
-        self, *, known: np.ndarray, free: np.ndarray, labels: np.ndarray | None = None
+        self, *, known: npt.ArrayLike, free: npt.ArrayLike, labels: npt.ArrayLike | None = None
     ) -> None:
         k = np.array(known, dtype=bool, copy=True)
         f = np.array(free, dtype=bool, copy=True)
@@ -78,7 +79,7 @@ class Knowledge:
         return Knowledge(known=np.zeros(shape, dtype=bool), free=np.zeros(shape, dtype=bool))
 
     @staticmethod
-    def from_grid(grid: Grid, known: np.ndarray | None = None) -> Knowledge:
+    def from_grid(grid: Grid, known: npt.NDArray[np.bool_] | None = None) -> Knowledge:
         """The grid's truth on the ``known`` cells (all cells when None)."""
         mask = np.ones(grid.shape, dtype=bool) if known is None else np.asarray(known, dtype=bool)
         return Knowledge(known=mask, free=grid.free, labels=grid.labels)
@@ -112,7 +113,7 @@ class Knowledge:
             labels[r, c] = frozenset(names) if is_free else _EMPTY
         return Knowledge(known=known, free=free, labels=labels)
 
-    def frontier_mask(self) -> np.ndarray:
+    def frontier_mask(self) -> npt.NDArray[np.bool_]:
         """Known free cells with at least one unknown 4-neighbour inside the map."""
         unknown = np.zeros((self.shape[0] + 2, self.shape[1] + 2), dtype=bool)
         unknown[1:-1, 1:-1] = ~self.known

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from tlswarm.agents.logic.dfa import DFA
 from tlswarm.agents.planning.transition_system import TransitionSystem
@@ -60,11 +61,11 @@ class Reach:
     """
 
     planner: ProductPlanner
-    dist: np.ndarray
+    dist: npt.NDArray[np.int64] | npt.NDArray[np.float64]  # int64 for unit costs
     goal: tuple[int, int] | None
-    parent: np.ndarray
+    parent: npt.NDArray[np.int64]
 
-    def reached(self) -> np.ndarray:
+    def reached(self) -> npt.NDArray[np.bool_]:
         """Boolean (states, dfa states) mask of reached product states."""
         return self.dist >= 0 if self.dist.dtype.kind == "i" else np.isfinite(self.dist)
 
@@ -130,13 +131,15 @@ class ProductPlanner:
         q = self._check_q(dfa_state)
         n_q = self._n_q
         src = s * n_q + q
+        dist: npt.NDArray[np.int64] | npt.NDArray[np.float64]
         if self.ts.weights is None:
             order, parent = self._bfs(src)
             dist = _depths(parent, order, self.ts.num_states * n_q)
             goal = self._first_goal(order)
         else:
-            dist, parent = self._dijkstra(src)
-            goal = self._cheapest_goal(dist)
+            costs, parent = self._dijkstra(src)
+            dist = costs
+            goal = self._cheapest_goal(costs)
         return Reach(
             planner=self,
             dist=dist.reshape(-1, n_q),
@@ -201,7 +204,7 @@ class ProductPlanner:
             shape=(n * n_q, n * n_q),
         )
 
-    def _bfs(self, src: int) -> tuple[np.ndarray, np.ndarray]:
+    def _bfs(self, src: int) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
         """BFS order and parents (-1 for none) from one product state."""
         from scipy.sparse.csgraph import breadth_first_order
 
@@ -210,17 +213,17 @@ class ProductPlanner:
         )
         return order.astype(np.int64), np.where(pred < 0, -1, pred).astype(np.int64)
 
-    def _dijkstra(self, src: int) -> tuple[np.ndarray, np.ndarray]:
+    def _dijkstra(self, src: int) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
         from scipy.sparse.csgraph import dijkstra
 
         dist, pred = dijkstra(self.matrix(), indices=src, return_predecessors=True)
         return dist, np.where(pred < 0, -1, pred).astype(np.int64)
 
-    def _first_goal(self, order: np.ndarray) -> int:
+    def _first_goal(self, order: npt.NDArray[np.int64]) -> int:
         done = self.accepting[order % self._n_q]
         return int(order[int(np.argmax(done))]) if done.any() else -1
 
-    def _cheapest_goal(self, dist: np.ndarray) -> int:
+    def _cheapest_goal(self, dist: npt.NDArray[np.float64]) -> int:
         size = dist.size
         goals = np.flatnonzero(self.accepting[np.arange(size) % self._n_q] & np.isfinite(dist))
         if not goals.size:
@@ -262,7 +265,9 @@ class ProductPlanner:
         )
 
 
-def _depths(parent: np.ndarray, order: np.ndarray, size: int) -> np.ndarray:
+def _depths(
+    parent: npt.NDArray[np.int64], order: npt.NDArray[np.int64], size: int
+) -> npt.NDArray[np.int64]:
     """Tree depth of every node in ``order`` (-1 elsewhere), by pointer jumping.
 
     Each round adds the distance to the current jump target and doubles the jump, so a tree of

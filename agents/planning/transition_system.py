@@ -7,9 +7,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from tlswarm.core.errors import TlswarmError
-from tlswarm.core.grid import MOVES, Cell, Grid
+from tlswarm.core.grid import MOVES, Grid
 
 
 class TransitionSystemError(TlswarmError):
@@ -31,87 +32,36 @@ class TransitionSystem:
     only; arrays are copied, validated and made read-only.
     """
 
-    indptr: np.ndarray
-    indices: np.ndarray
-    weights: np.ndarray | None
+    indptr: npt.NDArray[np.int64]
+    indices: npt.NDArray[np.int64]
+    weights: npt.NDArray[np.float64] | None
     label_sets: tuple[frozenset[str], ...]
-    label_of: np.ndarray
+    label_of: npt.NDArray[np.int64]
     names: tuple[Hashable, ...] | None
-    cells: np.ndarray | None
+    cells: npt.NDArray[np.int64] | None
     shape: tuple[int, int] | None
 
     def __init__(
         self,
         *,
-        indptr: Sequence[int] | np.ndarray,
-        indices: Sequence[int] | np.ndarray,
+        indptr: npt.ArrayLike,
+        indices: npt.ArrayLike,
         labels: Sequence[Iterable[str]],
-        weights: Sequence[float] | np.ndarray | None = None,
+        weights: npt.ArrayLike | None = None,
         names: Sequence[Hashable] | None = None,
-        cells: Sequence[Cell] | np.ndarray | None = None,
+        cells: npt.ArrayLike | None = None,
         shape: tuple[int, int] | None = None,
     ) -> None:
-        ptr = np.array(indptr, dtype=np.int64, copy=True)
-        idx = np.array(indices, dtype=np.int64, copy=True).reshape(-1)
         n = len(labels)
-        if ptr.ndim != 1 or ptr.size != n + 1:
-            raise TransitionSystemError(
-                f"indptr has {ptr.size} entries; expected {n + 1} for {n} labelled states"
-            )
-        if ptr[0] != 0 or ptr[-1] != idx.size or np.any(np.diff(ptr) < 0):
-            raise TransitionSystemError(
-                f"indptr must rise from 0 to len(indices) = {idx.size}; got {ptr.tolist()[:8]}..."
-            )
-        if idx.size and (idx.min() < 0 or idx.max() >= n):
-            raise TransitionSystemError(f"an edge points outside the states 0..{n - 1}")
-        if idx.size:
-            # Parallel edges would make product rows ambiguous (and scipy would add weights).
-            src = np.repeat(np.arange(n, dtype=np.int64), np.diff(ptr))
-            pairs = np.sort(src * n + idx)
-            dup = np.flatnonzero(pairs[1:] == pairs[:-1])
-            if dup.size:
-                a, b = divmod(int(pairs[dup[0]]), n)
-                raise TransitionSystemError(f"edge {a} -> {b} is given twice")
-        w = None
-        if weights is not None:
-            w = np.array(weights, dtype=np.float64, copy=True).reshape(-1)
-            if w.size != idx.size:
-                raise TransitionSystemError(
-                    f"{w.size} weights for {idx.size} edges; expected one weight per edge"
-                )
-            # Zero weights would vanish from scipy's sparse graphs, negative ones break Dijkstra.
-            if not np.all(np.isfinite(w)) or np.any(w <= 0):
-                raise TransitionSystemError("edge weights must be finite and > 0")
-            w.setflags(write=False)
-        # Distinct label sets in first-seen order, one small integer per state.
-        sets: dict[frozenset[str], int] = {}
-        label_of = np.empty(n, dtype=np.int64)
-        for i, raw in enumerate(labels):
-            if isinstance(raw, str):
-                raise TransitionSystemError(
-                    f"labels of state {i} is the string {raw!r}; expected a set of names"
-                )
-            key = frozenset(raw)
-            label_of[i] = sets.setdefault(key, len(sets))
-        name_tuple = None
-        if names is not None:
-            name_tuple = tuple(names)
-            if len(name_tuple) != n:
-                raise TransitionSystemError(f"{len(name_tuple)} names for {n} states")
-            if len(set(name_tuple)) != n:
-                raise TransitionSystemError("state names must be distinct")
-        cell_arr = None
-        if cells is not None:
-            cell_arr = np.array(cells, dtype=np.int64, copy=True).reshape(-1, 2)
-            if cell_arr.shape[0] != n:
-                raise TransitionSystemError(f"{cell_arr.shape[0]} cells for {n} states")
-            cell_arr.setflags(write=False)
-        for arr in (ptr, idx, label_of):
-            arr.setflags(write=False)
+        ptr, idx = _edges(indptr, indices, n)
+        w = None if weights is None else _weights(weights, idx.size)
+        label_sets, label_of = _label_table(labels)
+        name_tuple = None if names is None else _names(names, n)
+        cell_arr = None if cells is None else _cells(cells, n)
         object.__setattr__(self, "indptr", ptr)
         object.__setattr__(self, "indices", idx)
         object.__setattr__(self, "weights", w)
-        object.__setattr__(self, "label_sets", tuple(sets))
+        object.__setattr__(self, "label_sets", label_sets)
         object.__setattr__(self, "label_of", label_of)
         object.__setattr__(self, "names", name_tuple)
         object.__setattr__(self, "cells", cell_arr)
@@ -127,7 +77,7 @@ class TransitionSystem:
 
     # -- constructors -----------------------------------------------------------------------
     @staticmethod
-    def from_grid(grid: Grid, known: np.ndarray | None = None) -> TransitionSystem:
+    def from_grid(grid: Grid, known: npt.NDArray[np.bool_] | None = None) -> TransitionSystem:
         """The 4-connected free cells of a grid (restricted to ``known`` cells when given).
 
         States are numbered in row-major order; successors are listed in MOVES order (N, S, W,
@@ -137,7 +87,9 @@ class TransitionSystem:
 
     @staticmethod
     def from_mask(
-        free: np.ndarray, labels: np.ndarray, known: np.ndarray | None = None
+        free: npt.NDArray[np.bool_],
+        labels: npt.NDArray[np.object_],
+        known: npt.NDArray[np.bool_] | None = None,
     ) -> TransitionSystem:
         """Like ``from_grid`` from a boolean free mask and an object array of label sets."""
         mask = np.asarray(free, dtype=bool)
@@ -224,7 +176,8 @@ class TransitionSystem:
         return self.label_sets[int(self.label_of[i])]
 
     def successors(self, i: int) -> list[int]:
-        return self.indices[self.indptr[i] : self.indptr[i + 1]].tolist()
+        out: list[int] = self.indices[self.indptr[i] : self.indptr[i + 1]].tolist()
+        return out
 
     def key(self, i: int) -> Any:
         """The user-facing key of state ``i``: its name, its (row, col) cell, or ``i``."""
@@ -252,3 +205,83 @@ class TransitionSystem:
     def __repr__(self) -> str:
         kind = "weighted" if self.weighted else "unit-cost"
         return f"TransitionSystem(states={self.num_states}, edges={self.num_edges}, {kind})"
+
+
+# -- the constructor's checks, one part each (arrays come back copied and read-only) ---------
+
+
+def _edges(
+    indptr: npt.ArrayLike, indices: npt.ArrayLike, n: int
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    """The CSR arrays of ``n`` states: rising pointers, edges inside, no edge twice."""
+    ptr = np.array(indptr, dtype=np.int64, copy=True)
+    idx = np.array(indices, dtype=np.int64, copy=True).reshape(-1)
+    if ptr.ndim != 1 or ptr.size != n + 1:
+        raise TransitionSystemError(
+            f"indptr has {ptr.size} entries; expected {n + 1} for {n} labelled states"
+        )
+    if ptr[0] != 0 or ptr[-1] != idx.size or np.any(np.diff(ptr) < 0):
+        raise TransitionSystemError(
+            f"indptr must rise from 0 to len(indices) = {idx.size}; got {ptr.tolist()[:8]}..."
+        )
+    if idx.size and (idx.min() < 0 or idx.max() >= n):
+        raise TransitionSystemError(f"an edge points outside the states 0..{n - 1}")
+    if idx.size:
+        # Parallel edges would make product rows ambiguous (and scipy would add weights).
+        src = np.repeat(np.arange(n, dtype=np.int64), np.diff(ptr))
+        pairs = np.sort(src * n + idx)
+        dup = np.flatnonzero(pairs[1:] == pairs[:-1])
+        if dup.size:
+            a, b = divmod(int(pairs[dup[0]]), n)
+            raise TransitionSystemError(f"edge {a} -> {b} is given twice")
+    ptr.setflags(write=False)
+    idx.setflags(write=False)
+    return ptr, idx
+
+
+def _weights(weights: npt.ArrayLike, edges: int) -> npt.NDArray[np.float64]:
+    """One finite, positive weight per edge."""
+    w = np.array(weights, dtype=np.float64, copy=True).reshape(-1)
+    if w.size != edges:
+        raise TransitionSystemError(
+            f"{w.size} weights for {edges} edges; expected one weight per edge"
+        )
+    # Zero weights would vanish from scipy's sparse graphs, negative ones break Dijkstra.
+    if not np.all(np.isfinite(w)) or np.any(w <= 0):
+        raise TransitionSystemError("edge weights must be finite and > 0")
+    w.setflags(write=False)
+    return w
+
+
+def _label_table(
+    labels: Sequence[Iterable[str]],
+) -> tuple[tuple[frozenset[str], ...], npt.NDArray[np.int64]]:
+    """Distinct label sets in first-seen order, and one small integer per state."""
+    sets: dict[frozenset[str], int] = {}
+    label_of = np.empty(len(labels), dtype=np.int64)
+    for i, raw in enumerate(labels):
+        if isinstance(raw, str):
+            raise TransitionSystemError(
+                f"labels of state {i} is the string {raw!r}; expected a set of names"
+            )
+        key = frozenset(raw)
+        label_of[i] = sets.setdefault(key, len(sets))
+    label_of.setflags(write=False)
+    return tuple(sets), label_of
+
+
+def _names(names: Sequence[Hashable], n: int) -> tuple[Hashable, ...]:
+    name_tuple = tuple(names)
+    if len(name_tuple) != n:
+        raise TransitionSystemError(f"{len(name_tuple)} names for {n} states")
+    if len(set(name_tuple)) != n:
+        raise TransitionSystemError("state names must be distinct")
+    return name_tuple
+
+
+def _cells(cells: npt.ArrayLike, n: int) -> npt.NDArray[np.int64]:
+    cell_arr = np.array(cells, dtype=np.int64, copy=True).reshape(-1, 2)
+    if cell_arr.shape[0] != n:
+        raise TransitionSystemError(f"{cell_arr.shape[0]} cells for {n} states")
+    cell_arr.setflags(write=False)
+    return cell_arr
