@@ -19,6 +19,7 @@ from tlswarm.agents.logic.dfa import (
     minimal_table,
     reachable_states,
 )
+from tlswarm.agents.logic.syntax import Formula
 from tlswarm.core.errors import TlswarmError
 
 Word = tuple[str, ...]
@@ -544,7 +545,7 @@ class Distribution:
 
 
 def analyse(
-    task: str | DFA | Any,
+    task: str | Formula | DFA,
     alphabets: DistributedAlphabet | Mapping[str, Iterable[str]],
     *,
     propositions: Iterable[str] | None = None,
@@ -597,7 +598,7 @@ def analyse(
 
 
 def distribute(
-    task: str | DFA | Any,
+    task: str | Formula | DFA,
     alphabets: DistributedAlphabet | Mapping[str, Iterable[str]],
     *,
     propositions: Iterable[str] | None = None,

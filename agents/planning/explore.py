@@ -16,7 +16,6 @@ outside that class).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -25,6 +24,7 @@ import numpy as np
 import numpy.typing as npt
 
 from tlswarm.agents.logic.dfa import DFA
+from tlswarm.agents.logic.monitor import Monitor
 from tlswarm.agents.planning.product import ProductPlanner
 from tlswarm.agents.planning.transition_system import TransitionSystem
 from tlswarm.core.errors import TlswarmError
@@ -144,17 +144,18 @@ class Decision:
     cost: int = 0
 
 
-def _aspect(monitor: Any, q: int) -> float:
-    """The monitor's future aspect of ``q`` as a float; None (no bad prefix reachable) is +inf."""
-    value = monitor.future_aspect(q)
-    return math.inf if value is None else float(value)
+def _aspect(monitor: Monitor, q: int) -> float:
+    """The monitor's future aspect of ``q`` (+inf where no bad prefix is reachable)."""
+    return float(monitor.future_aspect(q))
 
 
-def decide(knowledge: Knowledge, dfa: DFA, monitor: Any, cell: Cell, dfa_state: int) -> Decision:
+def decide(
+    knowledge: Knowledge, dfa: DFA, monitor: Monitor, cell: Cell, dfa_state: int
+) -> Decision:
     """The single-robot step of DESIGN.md §5; pure, deterministic.
 
-    ``monitor`` is the LTL3 monitor of ``dfa`` (anything with ``future_aspect(q)``); ``dfa_state``
-    is the state after reading the labels of every cell visited so far, ``cell``'s included.
+    ``monitor`` is the LTL3 monitor of ``dfa``; ``dfa_state`` is the state after reading the
+    labels of every cell visited so far, ``cell``'s included.
     """
     here = (int(cell[0]), int(cell[1]))
     q = int(dfa_state)
