@@ -19,13 +19,17 @@ import itertools
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from tlswarm.agents.logic.dfa import DFA
 from tlswarm.core.errors import TlswarmError
 from tlswarm.core.grid import MOVES, Cell, line_of_sight
+from tlswarm.core.scenario import Uncertain
+from tlswarm.wire.messages import Reading
+
+Floats = npt.NDArray[np.float64]  # probabilities per placement, beliefs, likelihoods
 
 ACTIONS: tuple[str, ...] = ("N", "S", "E", "W")
 MAX_VIEW_BITS = 14  # uncertain (cell, proposition) pairs in view of one cell: 2^14 observations
@@ -93,16 +97,16 @@ class Hidden:
 
     cells: tuple[Cell, ...]
     props: tuple[str, ...]
-    holds: np.ndarray
-    prior: np.ndarray
+    holds: npt.NDArray[np.bool_]
+    prior: Floats
 
     def __init__(
         self,
         *,
         cells: Sequence[Cell],
         props: Sequence[str],
-        holds: np.ndarray,
-        prior: Sequence[float] | np.ndarray,
+        holds: npt.ArrayLike,
+        prior: npt.ArrayLike,
     ) -> None:
         h = np.array(holds, dtype=bool, copy=True)
         pr = np.array(prior, dtype=float, copy=True)
@@ -131,17 +135,17 @@ class Hidden:
         return Hidden(cells=(), props=(), holds=np.zeros((1, 0, 0), dtype=bool), prior=[1.0])
 
     @staticmethod
-    def from_regions(regions: Iterable[Any]) -> Hidden:
+    def from_regions(regions: Iterable[Uncertain]) -> Hidden:
         """Independent regions, each on exactly one of its candidate cells with its prior.
 
         A region has ``name`` (the proposition), ``candidates`` and ``prior``, as in
-        ``wire.scenario.Uncertain``. Placements = the product of the regions' candidates.
+        ``core.scenario.Uncertain``. Placements = the product of the regions' candidates.
         """
         regions = list(regions)
         if not regions:
             return Hidden.none()
         props = tuple(sorted({r.name for r in regions}))
-        cells = tuple(sorted({tuple(c) for r in regions for c in r.candidates}))
+        cells = tuple(sorted({(c[0], c[1]) for r in regions for c in r.candidates}))
         kidx = {c: k for k, c in enumerate(cells)}
         pidx = {p: i for i, p in enumerate(props)}
         choices = [range(len(r.candidates)) for r in regions]
@@ -150,7 +154,8 @@ class Hidden:
             holds = np.zeros((len(cells), len(props)), dtype=bool)
             p = 1.0
             for region, j in zip(regions, pick, strict=True):
-                holds[kidx[tuple(region.candidates[j])], pidx[region.name]] = True
+                r, c = region.candidates[j]
+                holds[kidx[(r, c)], pidx[region.name]] = True
                 p *= float(region.prior[j])
             rows.append(holds)
             prior.append(p)
@@ -160,7 +165,7 @@ class Hidden:
     def independent(cell_priors: Mapping[tuple[Cell, str], float]) -> Hidden:
         """Independent per-cell labels ``(cell, prop) -> P(prop holds there)``: 2^n placements."""
         keys = sorted(cell_priors)
-        cells = tuple(sorted({tuple(c) for c, _ in keys}))
+        cells = tuple(sorted({(c[0], c[1]) for c, _ in keys}))
         props = tuple(sorted({p for _, p in keys}))
         kidx = {c: k for k, c in enumerate(cells)}
         pidx = {p: i for i, p in enumerate(props)}
@@ -172,7 +177,7 @@ class Hidden:
                 q = float(cell_priors[(cell, prop)])
                 if not 0.0 <= q <= 1.0:
                     raise MomdpError(f"prior of {prop!r} at {list(cell)} is {q}; expected [0, 1]")
-                holds[kidx[tuple(cell)], pidx[prop]] = bit
+                holds[kidx[(cell[0], cell[1])], pidx[prop]] = bit
                 p *= q if bit else 1.0 - q
             rows.append(holds)
             prior.append(p)
@@ -180,8 +185,8 @@ class Hidden:
 
 
 def likelihood(
-    hidden: Hidden, sensor: SensorModel, cell: Cell, readings: Iterable[Any]
-) -> np.ndarray:
+    hidden: Hidden, sensor: SensorModel, cell: Cell, readings: Iterable[Reading]
+) -> Floats:
     """P(these readings | h) from the robot at ``cell``: exact Bayes factor for the belief.
 
     A reading has ``cell``, ``free`` and ``labels`` (like ``wire.messages.Reading``); only the
@@ -206,7 +211,7 @@ def likelihood(
     return out
 
 
-def visible(free: np.ndarray, cell: Cell, radius: int) -> list[Cell]:
+def visible(free: npt.NDArray[np.bool_], cell: Cell, radius: int) -> list[Cell]:
     """Cells within ``radius`` and line of sight of ``cell`` (itself included), row-major."""
     rows, cols = free.shape
     r, c = cell
@@ -230,8 +235,8 @@ class View:
     """
 
     pairs: tuple[tuple[int, int], ...]
-    bits: np.ndarray
-    z: np.ndarray
+    bits: npt.NDArray[np.bool_]
+    z: Floats
 
 
 class Momdp:
@@ -246,8 +251,8 @@ class Momdp:
     def __init__(
         self,
         *,
-        free: np.ndarray,
-        labels: np.ndarray,
+        free: npt.ArrayLike,
+        labels: npt.NDArray[np.object_],
         dfa: DFA,
         hidden: Hidden,
         sensor: SensorModel,
@@ -295,10 +300,10 @@ class Momdp:
             q0 = np.full(hidden.size, self.start_state, dtype=np.int64)
         self.states: list[tuple[Cell, int]] = []
         self.index: dict[tuple[Cell, int], int] = {}
-        self.initial: list[tuple[int, np.ndarray]] = []  # (x_v, P(x_v | h)) at tick 0
+        self.initial: list[tuple[int, Floats]] = []  # (x_v, P(x_v | h)) at tick 0
         for q in sorted(set(q0.tolist())):
             self.initial.append((self._add((self.start, q)), (q0 == q).astype(float)))
-        self.succ: list[list[list[tuple[int, np.ndarray]]]] = []
+        self.succ: list[list[list[tuple[int, Floats]]]] = []
         i = 0
         while i < len(self.states):
             self.succ.append([self._successors(i, a) for a in ACTIONS])
@@ -317,14 +322,15 @@ class Momdp:
             self.states.append(xv)
         return got
 
-    def _next_q(self, q: int, cell: Cell) -> np.ndarray:
+    def _next_q(self, q: int, cell: Cell) -> npt.NDArray[np.int64]:
         """DFA state after entering ``cell`` from ``q``, per placement."""
         letters = self._cand_letter.get(cell)
         if letters is None:
             return np.full(self.hidden.size, self.dfa.step(q, self._base[cell]), dtype=np.int64)
-        return self.dfa.delta[q, letters].astype(np.int64)
+        row: npt.NDArray[np.int64] = self.dfa.delta[q, letters].astype(np.int64)
+        return row
 
-    def _successors(self, i: int, action: str) -> list[tuple[int, np.ndarray]]:
+    def _successors(self, i: int, action: str) -> list[tuple[int, Floats]]:
         cell, q = self.states[i]
         n = self.hidden.size
         if q in self.dfa.accepting or q in self.dfa.rejecting:
@@ -335,7 +341,7 @@ class Momdp:
         if not (0 <= target[0] < rows and 0 <= target[1] < cols and self.free[target]):
             return [(i, np.ones(n))]
         moved = 1.0 - self.slip
-        out: list[tuple[int, np.ndarray]] = []
+        out: list[tuple[int, Floats]] = []
         if self.slip > 0:
             out.append((i, np.full(n, self.slip)))
         if moved > 0:
@@ -384,18 +390,18 @@ class Momdp:
     def terminal(self, i: int) -> bool:
         return bool(self.accepting[i] or self.rejecting[i])
 
-    def likelihood(self, cell: Cell, readings: Iterable[Any]) -> np.ndarray:
+    def likelihood(self, cell: Cell, readings: Iterable[Reading]) -> Floats:
         """P(these readings | h), see ``likelihood``."""
         return likelihood(self.hidden, self.sensor, cell, readings)
 
-    def letters(self, cell: Cell) -> np.ndarray:
+    def letters(self, cell: Cell) -> npt.NDArray[np.int64]:
         """The letter of ``cell`` under each placement (the word's letter on entering it)."""
         got = self._cand_letter.get(cell)
         if got is None:
             return np.full(self.hidden.size, self._base[cell], dtype=np.int64)
         return np.asarray(got, dtype=np.int64)
 
-    def initial_beliefs(self) -> list[tuple[int, float, np.ndarray]]:
+    def initial_beliefs(self) -> list[tuple[int, float, Floats]]:
         """(x_v, weight, belief) before the tick-0 reading: P(x_v0) and b0 given x_v0."""
         out = []
         for i, w in self.initial:
@@ -405,7 +411,7 @@ class Momdp:
                 out.append((i, mass, joint / mass))
         return out
 
-    def start_beliefs(self) -> list[tuple[int, float, np.ndarray]]:
+    def start_beliefs(self) -> list[tuple[int, float, Floats]]:
         """(x_v, weight, belief) after the tick-0 reading, one per possible first observation."""
         out = []
         for i, mass, b in self.initial_beliefs():
@@ -417,7 +423,7 @@ class Momdp:
                     out.append((i, mass * p, row / p))
         return out
 
-    def next_q(self, i: int, cell: Cell) -> np.ndarray:
+    def next_q(self, i: int, cell: Cell) -> npt.NDArray[np.int64]:
         """DFA states per placement after entering ``cell`` from x_v ``i`` (for online use)."""
         return self._next_q(self.states[i][1], cell)
 

@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from tlswarm.agents.momdp.model import ACTIONS, Momdp, MomdpError
 
@@ -39,7 +40,12 @@ class Bounds:
         return max(0.0, self.upper - self.lower)
 
 
-def _key(b: np.ndarray) -> bytes:
+Floats = npt.NDArray[np.float64]  # beliefs, values, alpha-vectors, weights per placement
+# Per action: sources, destinations and per-placement weights of every x_v transition.
+_Edges = tuple[list[npt.NDArray[np.int64]], list[npt.NDArray[np.int64]], list[Floats]]
+
+
+def _key(b: Floats) -> bytes:
     return np.round(b, 12).tobytes()
 
 
@@ -54,17 +60,18 @@ class Solution:
         self.model = model
         self.horizon = horizon
         n, nh = model.num_states, model.hidden.size
-        self.points: list[np.ndarray] = [np.zeros((0, nh)) for _ in range(n)]
-        self.depth: list[np.ndarray] = [np.zeros(0, dtype=np.int64) for _ in range(n)]
+        self.points: list[Floats] = [np.zeros((0, nh)) for _ in range(n)]
+        self.depth: list[npt.NDArray[np.int64]] = [np.zeros(0, dtype=np.int64) for _ in range(n)]
         self.keys: list[dict[bytes, int]] = [{} for _ in range(n)]
-        self.roots: list[tuple[int, float, np.ndarray]] = []
+        self.roots: list[tuple[int, float, Floats]] = []
         self.complete = True
         self.iterations = 0
         self.seconds = 0.0
         stages = 1 if horizon is None else horizon + 1
-        self.gamma: list[list[np.ndarray]] = [[] for _ in range(stages)]
-        self.corner: list[np.ndarray] = []  # per stage: (n, nh) fully observable MDP values
-        self.upper_pts: list[list[np.ndarray]] = [[] for _ in range(stages)]
+        self.gamma: list[list[Floats]] = [[] for _ in range(stages)]
+        self.corner: list[Floats] = []  # per stage: (n, nh) fully observable MDP values
+        # per stage and x_v: the upper bound's (points, values), None where none were backed up
+        self.upper_pts: list[list[tuple[Floats, Floats] | None]] = [[] for _ in range(stages)]
         self.dist = _distances(model)
 
     # -- queries ------------------------------------------------------------------------------
@@ -74,22 +81,24 @@ class Solution:
         k = self.horizon if k is None else k
         return max(0, min(int(k), self.horizon))
 
-    def lower(self, i: int, b: np.ndarray, k: int | None = None) -> float:
+    def lower(self, i: int, b: Floats, k: int | None = None) -> float:
         g = self.gamma[self._stage(k)][i]
         return float((g @ np.asarray(b, dtype=float)).max())
 
-    def upper(self, i: int, b: np.ndarray, k: int | None = None) -> float:
+    def upper(self, i: int, b: Floats, k: int | None = None) -> float:
         s = self._stage(k)
         return float(_sawtooth(self, s, i, np.asarray(b, dtype=float)[None, :])[0])
 
-    def bounds(self, roots: Sequence[tuple[int, float, np.ndarray]] | None = None, k=None):
+    def bounds(
+        self, roots: Sequence[tuple[int, float, Floats]] | None = None, k: int | None = None
+    ) -> Bounds:
         """Bounds of the weighted roots (default: the roots solved for) at ``k`` steps to go."""
         roots = self.roots if roots is None else roots
         lo = sum(w * self.lower(i, b, k) for i, w, b in roots)
         hi = sum(w * self.upper(i, b, k) for i, w, b in roots)
         return Bounds(lower=float(lo), upper=float(min(1.0, hi)))
 
-    def covers(self, i: int, b: np.ndarray, k: int | None = None) -> bool:
+    def covers(self, i: int, b: Floats, k: int | None = None) -> bool:
         """True when ``b`` is one of the beliefs backed up at x_v ``i`` (for ``k`` to go)."""
         j = self.keys[i].get(_key(np.asarray(b, dtype=float)))
         if j is None:
@@ -100,7 +109,7 @@ class Solution:
             return False
         return int(self.depth[i][j]) <= self.horizon - self._stage(k)
 
-    def lookahead(self, i: int, b: np.ndarray, k: int | None = None) -> np.ndarray:
+    def lookahead(self, i: int, b: Floats, k: int | None = None) -> Floats:
         """Lower-bound value of each action at (x_v ``i``, belief ``b``) with ``k`` to go."""
         model = self.model
         s = self._stage(k)
@@ -122,7 +131,7 @@ class Solution:
                     out[a] += float((x @ g.T).max(axis=1).sum())
         return out
 
-    def action(self, i: int, b: np.ndarray, k: int | None = None) -> str:
+    def action(self, i: int, b: Floats, k: int | None = None) -> str:
         """The policy: best lookahead action; ties to the shortest expected distance."""
         values = self.lookahead(i, b, k)
         best = values.max()
@@ -140,7 +149,7 @@ class Solution:
         return ACTIONS[ties[int(np.argmin(cost))]]
 
 
-def _distances(model: Momdp) -> np.ndarray:
+def _distances(model: Momdp) -> Floats:
     """Fewest moves from each x_v to an accepting one per placement, ignoring slips (inf: none)."""
     n, nh = model.num_states, model.hidden.size
     d = np.full((n, nh), np.inf)
@@ -167,7 +176,7 @@ def _distances(model: Momdp) -> np.ndarray:
     return d
 
 
-def _edges(model: Momdp) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+def _edges(model: Momdp) -> _Edges:
     """Per action: sources, destinations and per-placement weights of every x_v transition."""
     out_s, out_d, out_w = [], [], []
     nh = model.hidden.size
@@ -184,7 +193,7 @@ def _edges(model: Momdp) -> tuple[list[np.ndarray], list[np.ndarray], list[np.nd
     return out_s, out_d, out_w
 
 
-def _mdp_step(model: Momdp, edges, v: np.ndarray) -> np.ndarray:
+def _mdp_step(model: Momdp, edges: _Edges, v: Floats) -> Floats:
     """One Bellman step of the fully observable MDP on values ``v`` (n, nh)."""
     best = np.zeros_like(v)
     for s, d, w in zip(*edges, strict=True):
@@ -196,7 +205,7 @@ def _mdp_step(model: Momdp, edges, v: np.ndarray) -> np.ndarray:
     return best
 
 
-def _mdp_reach(model: Momdp) -> np.ndarray:
+def _mdp_reach(model: Momdp) -> Floats:
     """Unbounded fully observable values: 1 where acceptance is reachable (slip < 1), else 0.
 
     A failed move leaves the robot where it was, so retrying a move along a shortest path
@@ -208,14 +217,14 @@ def _mdp_reach(model: Momdp) -> np.ndarray:
     return np.isfinite(_distances(model)).astype(float)
 
 
-def _explore(sol: Solution, roots, max_beliefs: int) -> None:
+def _explore(sol: Solution, roots: Sequence[tuple[int, float, Floats]], max_beliefs: int) -> None:
     model = sol.model
-    frontier: list[tuple[int, np.ndarray, int]] = []
+    frontier: list[tuple[int, Floats, int]] = []
     count = 0
-    pts: list[list[np.ndarray]] = [[] for _ in range(model.num_states)]
+    pts: list[list[Floats]] = [[] for _ in range(model.num_states)]
     dep: list[list[int]] = [[] for _ in range(model.num_states)]
 
-    def add(i: int, b: np.ndarray, depth: int) -> None:
+    def add(i: int, b: Floats, depth: int) -> None:
         nonlocal count
         if model.terminal(i):
             return
@@ -259,7 +268,7 @@ def _explore(sol: Solution, roots, max_beliefs: int) -> None:
             sol.depth[i] = np.array(dep[i], dtype=np.int64)
 
 
-def _backup(model: Momdp, i: int, pts: np.ndarray, prev: list[np.ndarray]) -> np.ndarray:
+def _backup(model: Momdp, i: int, pts: Floats, prev: list[Floats]) -> Floats:
     """Point-based backup at the beliefs ``pts`` of x_v ``i``: one new alpha-vector per point."""
     m, nh = pts.shape
     best = np.full(m, -1.0)
@@ -285,14 +294,14 @@ def _backup(model: Momdp, i: int, pts: np.ndarray, prev: list[np.ndarray]) -> np
     return alphas
 
 
-def _unique(g: np.ndarray) -> np.ndarray:
+def _unique(g: Floats) -> Floats:
     return np.unique(np.round(g, 14), axis=0) if g.shape[0] > 1 else g
 
 
-def _sawtooth(sol: Solution, s: int, j: int, beliefs: np.ndarray) -> np.ndarray:
+def _sawtooth(sol: Solution, s: int, j: int, beliefs: Floats) -> Floats:
     """Sawtooth upper bound at x_v ``j``, stage ``s``: corners interpolated through the points."""
-    c = sol.corner[s][j]
-    base = beliefs @ c
+    c: Floats = sol.corner[s][j]
+    base: Floats = beliefs @ c
     up = sol.upper_pts[s][j] if sol.upper_pts[s] else None
     if up is None or up[0].shape[0] == 0:
         return base
@@ -312,7 +321,7 @@ def _sawtooth(sol: Solution, s: int, j: int, beliefs: np.ndarray) -> np.ndarray:
     return out
 
 
-def _upper_backup(sol: Solution, s_prev: int, i: int, pts: np.ndarray) -> np.ndarray:
+def _upper_backup(sol: Solution, s_prev: int, i: int, pts: Floats) -> Floats:
     model = sol.model
     best = np.zeros(pts.shape[0])
     for a in range(len(ACTIONS)):
@@ -340,7 +349,7 @@ def solve(
     model: Momdp,
     *,
     horizon: int | None,
-    roots: Sequence[tuple[int, float, np.ndarray]] | None = None,
+    roots: Sequence[tuple[int, float, Floats]] | None = None,
     max_beliefs: int = 20_000,
     upper: bool = True,
     tol: float = 1e-10,
@@ -364,12 +373,12 @@ def solve(
     if horizon is not None:
         sol.gamma[0] = term0
         sol.corner.append(model.accepting[:, None] * np.ones((1, nh)))
-        sol.upper_pts[0] = [None] * n  # type: ignore[list-item]
+        sol.upper_pts[0] = [None] * n
         for k in range(1, horizon + 1):
             prev = sol.gamma[k - 1]
             cur = list(prev)
             sol.corner.append(_mdp_step(model, edges, sol.corner[k - 1]))
-            ups: list = [None] * n
+            ups: list[tuple[Floats, Floats] | None] = [None] * n
             for i in range(n):
                 if model.terminal(i) or sol.points[i].shape[0] == 0:
                     continue
@@ -405,7 +414,8 @@ def solve(
             if upper:
                 for i in live:
                     pts = sol.points[i]
-                    old = pts @ sol.corner[0][i] if ups[i] is None else ups[i][1]
+                    known = ups[i]
+                    old = pts @ sol.corner[0][i] if known is None else known[1]
                     u = np.minimum(old, _upper_backup(sol, 0, i, pts))
                     change = max(change, float(np.abs(u - old).max()))
                     ups[i] = (pts, u)
@@ -417,7 +427,7 @@ def solve(
     return sol
 
 
-def mdp_value(model: Momdp, horizon: int | None) -> np.ndarray:
+def mdp_value(model: Momdp, horizon: int | None) -> Floats:
     """Fully observable values per (x_v, x_h): the upper bound's corners (exposed for tests)."""
     if horizon is None:
         return _mdp_reach(model)
@@ -437,11 +447,11 @@ def rollout(sol: Solution, h: int, rng: np.random.Generator, *, horizon: int) ->
     model = sol.model
     prior = model.hidden.prior
 
-    def read(i: int, b: np.ndarray) -> np.ndarray:
+    def read(i: int, b: Floats) -> Floats:
         z = model.views[i].z
         o = int(rng.choice(z.shape[0], p=z[:, h] / z[:, h].sum()))
-        post = b * z[o]
-        return post / post.sum()
+        post: Floats = b * z[o]
+        return post / float(post.sum())
 
     i = next(i for i, w in model.initial if w[h] > 0)
     w0 = dict(model.initial)[i]
