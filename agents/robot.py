@@ -14,7 +14,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from tlswarm.agents.minds.team import agent_for
+from tlswarm.agents.minds.select import mind_for
 from tlswarm.agents.scenario import load_scenario
 from tlswarm.core.errors import TlswarmError
 from tlswarm.core.exits import exit_code
@@ -190,16 +190,15 @@ def main(config: RobotConfig) -> int:
     task = scenario.task_of(config.robot)
     if task is None:
         raise TlswarmError(f"robot {config.robot} has no task")
-    # A robot without its own task under a [task] formula is a team robot (agents/team.py);
-    # both minds have the same pure step signature.
-    agent = agent_for(scenario, config.robot)
-    mind, state, step = agent.mind, agent.state, agent.step
+    # Every mind has the one interface of agents/minds/base.py (minds.select picks which).
+    mind = mind_for(scenario, config.robot)
+    state = mind.initial()
     # Warm-up: the first step pays for lazy imports and caches (~0.5 s); do it before the
     # clock starts so tick 0 is as fast as the rest. step is pure, so the result is dropped.
     start = scenario.robots[config.robot].start
     here = Reading(cell=start, free=True, labels=tuple(sorted(scenario.grid.labels_at(start))))
     warm = Obs(tick=0, robot=config.robot, pose=(0.0, 0.0, 0.0), cell=start, readings=(here,))
-    step(mind, state, warm, ())
+    mind.step(state, warm, ())
 
     session = open_client(config.router)
     stop = threading.Event()
@@ -222,7 +221,7 @@ def main(config: RobotConfig) -> int:
                 bus.follow(obs.neighbours)
                 inbox = bus.collect(obs.tick - 1, obs.neighbours) if obs.tick > 0 else ()
                 started = time.perf_counter()
-                state, cmd, share, status = step(mind, state, obs, inbox)
+                state, cmd, share, status = mind.step(state, obs, inbox)
                 elapsed_ms = (time.perf_counter() - started) * 1000.0
                 status = dataclasses.replace(status, wall_planning_ms=round(elapsed_ms, 3))
                 bus.publish_share(pub_share, share)
@@ -252,7 +251,7 @@ def main(config: RobotConfig) -> int:
 
 
 def parse_args(argv: Sequence[str] | None = None) -> RobotConfig:
-    p = argparse.ArgumentParser(prog="python -m agents.robot", description=__doc__)
+    p = argparse.ArgumentParser(prog="python -m tlswarm.agents.robot", description=__doc__)
     p.add_argument("--router", required=True, help="router endpoint, tcp/127.0.0.1:PORT")
     p.add_argument("--run-id", required=True)
     p.add_argument("--scenario", required=True)

@@ -148,7 +148,7 @@ start = [1, 1]
 
 
 def empirical(width: int, cands: int, horizon: int, runs: int) -> dict:
-    from tlswarm.coordinator.noisy_offline import run_world
+    from tlswarm.coordinator.harness import run_lone as run_world
 
     model = model_of(width, cands)
     sol = solve(model, horizon=horizon)

@@ -85,7 +85,7 @@ def _cold_replay(log, robot: int):
 
 def _phases(log, robot: int) -> dict[str, float]:
     """The per-robot replay's parts, each timed alone, best of REPEATS (seconds)."""
-    from tlswarm.agents.minds.team import agent_for
+    from tlswarm.agents.minds.select import mind_for as agent_for
     from tlswarm.agents.scenario import parse_scenario
     from tlswarm.logs.robot_replay import _same_bytes
     from tlswarm.wire.codec import decode_fast
@@ -128,10 +128,10 @@ def _phases(log, robot: int) -> dict[str, float]:
     decoding, (observations, inboxes) = _best(decode_all)
 
     def step_all():
-        state, produced = agent.state, []
+        state, produced = agent.initial(), []
         for o, inbox in zip(observations, inboxes, strict=True):
             if o.tick in outputs["cmd"]:
-                state, cmd, share, status = agent.step(agent.mind, state, o, inbox)
+                state, cmd, share, status = agent.step(state, o, inbox)
                 produced += [(share, outputs["share"][o.tick]), (status, outputs["status"][o.tick])]
                 produced.append((cmd, outputs["cmd"][o.tick]))
         return produced

@@ -159,7 +159,7 @@ def scaling(sizes: list[int], ticks: int) -> list[dict]:
 
 def ranges(values: list[float]) -> list[dict]:
     from tlswarm.agents.scenario import parse_scenario
-    from tlswarm.coordinator.team_offline import run_team_offline
+    from tlswarm.coordinator.harness import run as run_team_offline
 
     text = (ROOT / "examples" / "team4.toml").read_text()
     rows = []

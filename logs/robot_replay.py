@@ -10,39 +10,39 @@ import time
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, ClassVar
 
-from tlswarm.agents.minds.single import Mind, RobotState, step
-from tlswarm.agents.minds.team import Agent, agent_for
+from tlswarm.agents.minds.base import Mind, MindKind, StepResult
+from tlswarm.agents.minds.select import mind_for
+from tlswarm.agents.minds.single import RobotState, SingleMind
 from tlswarm.agents.planning.explore import Knowledge
 from tlswarm.agents.scenario import parse_scenario
 from tlswarm.logs.reader import RunLog
 from tlswarm.logs.replay import NOTHING, Divergence, ReplayError, channel_of, payload_difference
 from tlswarm.wire.codec import WALL_FIELDS, decode_fast, strip_wall
-from tlswarm.wire.messages import Cell, Cmd, Obs, Reading, Share, Status, WireError, to_dict
-
-StepFn = Callable[[Any, Any, Obs, tuple[Share, ...]], tuple[Any, Cmd, Share, Status]]
+from tlswarm.wire.messages import Cell, Obs, Reading, Share, WireError, to_dict
 
 
-def _same(agent: Agent) -> Agent:
-    return agent
+def _same(mind: Mind[Any]) -> Mind[Any]:
+    return mind
 
 
 @dataclass(frozen=True, kw_only=True)
 class Planner:
-    """How replay changes the planner the robot process ran (``agents.team.agent_for``).
+    """How replay changes the mind the robot process ran (``agents.minds.select.mind_for``).
 
-    ``wrap`` takes the process's Agent (mind, start state, step) and returns the one to replay
-    with. This is the injection point for checking that replay can fail: a planner whose
-    parameters differ from the one that ran (``TRANSPOSED`` changes the tie-breaking) must make
-    the comparison find a divergence.
+    ``wrap`` takes the process's mind and returns the one to replay with (a mind of
+    ``agents.minds.base``: its initial state and step are replay's). This is the injection
+    point for checking that replay can fail: a planner whose parameters differ from the one
+    that ran (``TRANSPOSED`` changes the tie-breaking) must make the comparison find a
+    divergence.
     """
 
     name: str
-    wrap: Callable[[Agent], Agent] = _same
+    wrap: Callable[[Mind[Any]], Mind[Any]] = _same
 
 
-REFERENCE = Planner(name="tlswarm.agents.minds.team.agent_for")
+REFERENCE = Planner(name="tlswarm.agents.minds.select.mind_for")
 """The planner every robot process runs."""
 
 
@@ -74,33 +74,44 @@ def _t_state(state: RobotState) -> RobotState:
     )
 
 
-def _transposed_step(
-    step: StepFn, mind: Mind, state: RobotState, obs: Obs, inbox: tuple[Share, ...]
-) -> tuple[RobotState, Cmd, Share, Status]:
-    t_obs = replace(obs, cell=_t(obs.cell), readings=_t_readings(obs.readings))
-    t_inbox = tuple(replace(s, cells=_t_readings(s.cells)) for s in inbox)
-    state, cmd, share, status = step(mind, state, t_obs, t_inbox)
-    cmd = replace(cmd, action=_T_ACTION[cmd.action])
-    share = replace(share, cells=_t_readings(share.cells))
-    status = replace(
-        status,
-        plan=tuple(_t(c) for c in status.plan),
-        frontier=None if status.frontier is None else _t(status.frontier),
-    )
-    return state, cmd, share, status
+@dataclass(frozen=True, eq=False)
+class Transposed:
+    """A transposable mind run on the transposed world: obs and shares in, messages out, are
+    mapped through the transposition, and so is its initial state (a ``single.RobotState``)."""
 
+    kind: ClassVar[MindKind] = "single"
+    transposable: ClassVar[bool] = False
 
-def _transposed(agent: Agent) -> Agent:
-    if not isinstance(agent.state, RobotState):
-        raise ReplayError(
-            "the transposed planner applies to robots with their own task (agents.mind), "
-            "not to team robots"
+    inner: Mind[RobotState]
+
+    @property
+    def robot(self) -> int:
+        return self.inner.robot
+
+    def initial(self) -> RobotState:
+        return _t_state(self.inner.initial())
+
+    def step(self, state: RobotState, obs: Obs, inbox: tuple[Share, ...]) -> StepResult[RobotState]:
+        t_obs = replace(obs, cell=_t(obs.cell), readings=_t_readings(obs.readings))
+        t_inbox = tuple(replace(s, cells=_t_readings(s.cells)) for s in inbox)
+        state, cmd, share, status = self.inner.step(state, t_obs, t_inbox)
+        cmd = replace(cmd, action=_T_ACTION[cmd.action])
+        share = replace(share, cells=_t_readings(share.cells))
+        status = replace(
+            status,
+            plan=tuple(_t(c) for c in status.plan),
+            frontier=None if status.frontier is None else _t(status.frontier),
         )
+        return state, cmd, share, status
 
-    def transposed_step(mind, state, obs, inbox):
-        return _transposed_step(agent.step, mind, state, obs, inbox)
 
-    return Agent(mind=agent.mind, state=_t_state(agent.state), step=transposed_step)
+def _transposed(mind: Mind[Any]) -> Mind[Any]:
+    if not mind.transposable:
+        raise ReplayError(
+            "the transposed planner applies to robots with their own task and an exact sensor "
+            f"(the single-robot mind), not to this robot's {mind.kind} mind"
+        )
+    return Transposed(inner=mind)
 
 
 TRANSPOSED = Planner(name="transposed tie-breaking", wrap=_transposed)
@@ -366,17 +377,17 @@ def replay_robot(
     if not any(r.id == robot for r in scenario.robots):
         raise ReplayError(f"{log.path}: robot {robot} is not in the logged scenario")
     started = time.perf_counter()
-    # The robot process builds its planner with agent_for: the same call here.
-    agent = agent_for(scenario, robot)
+    # The robot process builds its mind with mind_for: the same call here.
+    mind = mind_for(scenario, robot)
     if task is not None:
-        if not isinstance(agent.state, RobotState):
+        if mind.kind != "single":
             raise ReplayError(
-                f"robot {robot} runs the team task; a task override applies only to a robot "
-                "with its own task"
+                f"robot {robot} runs the {mind.kind} mind; a task override applies only to a "
+                "robot with its own task and an exact sensor (the single-robot mind)"
             )
-        agent = Agent(mind=Mind.for_task(robot, task), state=agent.state, step=step)
-    agent = planner.wrap(agent)
-    mind, state = agent.mind, agent.state
+        mind = SingleMind.build(scenario, robot, task=task)
+    mind = planner.wrap(mind)
+    state = mind.initial()
 
     obs_topic = log.topics("obs", robot)
     out_topics = {name: log.topics(name, robot) for name in _OUTPUTS}
@@ -426,7 +437,7 @@ def replay_robot(
                     )
                 if heard is not None:
                     inbox.append(heard)
-        state, cmd, share, status = agent.step(mind, state, obs, tuple(inbox))
+        state, cmd, share, status = mind.step(state, obs, tuple(inbox))
         steps += 1
         for name, value in (("share", share), ("status", status), ("cmd", cmd)):
             logged = outputs[name].get(tick)

@@ -6,7 +6,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from types import MappingProxyType
-from typing import Any
+from typing import ClassVar
 
 import numpy as np
 
@@ -15,11 +15,13 @@ from tlswarm.agents.ctmdp.dice_layout import LAYOUT, DiceLayout, check_world, ro
 from tlswarm.agents.ctmdp.model import CTMDP
 from tlswarm.agents.ctmdp.synthesis import Policy, synthesize
 from tlswarm.agents.logic.csl import ProbQuery, SteadyQuery, parse_csl
+from tlswarm.agents.minds.base import MindKind, StepResult
+from tlswarm.agents.minds.common import action_along, capped, cell_of, verdict_of
 from tlswarm.core.errors import TlswarmError
-from tlswarm.core.grid import MOVES, Cell
+from tlswarm.core.grid import Cell
+from tlswarm.core.scenario import Scenario
 from tlswarm.wire.messages import Cmd, Door, Obs, Share, Status
 
-_ACTION_OF: dict[Cell, str] = {offset: move for move, offset in MOVES.items()}
 # Clock slack when comparing elapsed minutes with the bound (ticks * period is a float sum).
 TIME_SLACK = 1e-9
 
@@ -89,6 +91,9 @@ def synthesise(doors: tuple[str, ...], formula: str, epsilon: float) -> tuple[CT
 class DiceMind:
     """What a DICE robot is given at launch: the layout, its modelled doors and the plan."""
 
+    kind: ClassVar[MindKind] = "dice"
+    transposable: ClassVar[bool] = False  # its states are regions of the fixed DICE layout
+
     robot: int
     layout: DiceLayout
     doors: tuple[str, ...]  # the doors the CTMDP models, in dice.DOOR_NAMES order (bit order)
@@ -98,9 +103,12 @@ class DiceMind:
     minutes_per_tick: float
     start_value: float
 
-    @staticmethod
-    def build(scenario: Any, robot: int) -> DiceMind:
+    @classmethod
+    def build(cls, scenario: Scenario, robot: int) -> DiceMind:
+        """Robot ``robot``'s mind: the policy synthesised for the scenario's [dice] formula."""
         s = scenario
+        if s.dice is None:
+            raise DiceError("the scenario has no [dice] table", where=s.source)
         door_cells = {d.name: tuple(tuple(c) for c in d.cells) for d in s.doors}
         rates = {d.name: (d.open_rate, d.close_rate) for d in s.doors}
         free = map(tuple, np.argwhere(s.grid.free).tolist())
@@ -113,7 +121,7 @@ class DiceMind:
         open_at_start = {d.name for d in s.doors if d.open}
         bits = sum(1 << i for i, n in enumerate(doors) if n in open_at_start)
         s0 = dice.state_index(LAYOUT.region_of[start], bits, len(doors))
-        return DiceMind(
+        return cls(
             robot=robot,
             layout=LAYOUT,
             doors=doors,
@@ -123,6 +131,12 @@ class DiceMind:
             minutes_per_tick=float(s.control_period) / 60.0,
             start_value=float(plan.values[s0]),
         )
+
+    def initial(self) -> DiceState:
+        return DiceState()
+
+    def step(self, state: DiceState, obs: Obs, inbox: tuple[Share, ...]) -> StepResult[DiceState]:
+        return step(self, state, obs, inbox)
 
 
 @dataclass(frozen=True, eq=False)
@@ -175,9 +189,9 @@ def drive(layout: DiceLayout, cell: Cell, region: str, via: bool, target: str) -
 
 def step(
     mind: DiceMind, state: DiceState, obs: Obs, inbox: tuple[Share, ...]
-) -> tuple[DiceState, Cmd, Share, Status]:
+) -> StepResult[DiceState]:
     """One tick: judge the outcome on the CTMDP state, then drive the policy's go_X."""
-    cell = (int(obs.cell[0]), int(obs.cell[1]))
+    cell = cell_of(obs)
     region = mind.layout.region_of[cell]
     via = state.via if region == state.region else False
     via = via or cell == waypoint(mind.layout, region)
@@ -202,11 +216,9 @@ def step(
         choice = choose(mind, s, remaining)
         if choice.startswith("go_"):
             path = drive(mind.layout, cell, region, via, choice[3:]) or (cell,)
-        if len(path) > 1:
-            nxt = path[1]
-            action = _ACTION_OF.get((nxt[0] - cell[0], nxt[1] - cell[1]), "stay")
+        action = action_along(path)
     done = state.outcome != "running"
-    verdict = {"satisfied": "good", "unsatisfiable": "bad"}.get(state.outcome, "inconclusive")
+    verdict = verdict_of(state.outcome)
     if done:
         reason = state.reason
     elif math.isfinite(remaining):
@@ -220,7 +232,7 @@ def step(
         verdict=verdict,
         outcome=state.outcome,
         mode="plan" if not done else "idle",
-        plan=path[:64],
+        plan=capped(path),
         reason=reason,
         probability=round(mind.start_value, 6),
     )

@@ -1,7 +1,7 @@
 """The chapter-5 robot step: belief over uncertain regions, MOMDP policy, frontier fallback.
 
-Same signature as ``agents.mind.step``: ``step(mind, state, obs, inbox) -> (state, cmd, share,
-status)``, pure and deterministic. Each tick the robot
+A mind of ``minds.base`` (``step(state, obs, inbox) -> (state, cmd, share, status)``, pure and
+deterministic). Each tick the robot
 
 1. learns walls and free cells from its readings (exact) and the certain labels of cells it had
    not known; the labels of uncertain propositions go only into its belief;
@@ -22,40 +22,48 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 
 from tlswarm.agents.logic.dfa import DFA
 from tlswarm.agents.logic.monitor import Monitor
-from tlswarm.agents.minds.single import Mind, RobotState
-from tlswarm.agents.minds.single import initial_state as chapter4_state
-from tlswarm.agents.minds.single import step as chapter4_step
+from tlswarm.agents.minds import common
+from tlswarm.agents.minds.base import MindKind, StepResult
+from tlswarm.agents.minds.single import RobotState, SingleMind
 from tlswarm.agents.momdp.model import Hidden, Momdp, SensorModel, likelihood
 from tlswarm.agents.momdp.solve import Bounds, Solution, solve
 from tlswarm.agents.planning.explore import Knowledge
-from tlswarm.core.grid import MOVES, Cell, Grid
+from tlswarm.core.errors import TlswarmError
+from tlswarm.core.grid import MOVES, Cell
+from tlswarm.core.scenario import Scenario
 from tlswarm.wire.messages import Cmd, Obs, Share, Status
 
-_ACTION_OF: dict[Cell, str] = {offset: move for move, offset in MOVES.items()}
 DEFAULT_HORIZON = 30
 DEFAULT_BELIEFS = 1500
 
 
 @dataclass(frozen=True, eq=False)
 class NoisyMind:
-    """What a chapter-5 robot is given at launch: task, priors, sensor and motion models."""
+    """What a chapter-5 robot is given at launch: task, priors, sensor and motion models, and
+    the map it knows before sensing (without the uncertain propositions: the scenario's map
+    marks where they truly are, which the robot does not know)."""
+
+    kind: ClassVar[MindKind] = "noisy"
+    transposable: ClassVar[bool] = False  # the belief is over placements of grid cells
 
     robot: int
     task: str
     dfa: DFA
     monitor: Monitor
-    chapter4: Mind
+    chapter4: SingleMind
     hidden: Hidden
     sensor: SensorModel
     slip: float
     threshold: float | None
     horizon: int
     max_beliefs: int
+    start: Knowledge
     tight_upper: bool = False  # sawtooth upper backups (slower); else the MDP upper bound
 
     @property
@@ -70,22 +78,30 @@ class NoisyMind:
             and not self.hidden.props
         )
 
-    @staticmethod
-    def for_scenario(
-        scenario, robot: int, *, horizon: int | None = None, max_beliefs: int = DEFAULT_BELIEFS
+    @classmethod
+    def build(
+        cls,
+        scenario: Scenario,
+        robot: int,
+        *,
+        horizon: int | None = None,
+        max_beliefs: int = DEFAULT_BELIEFS,
     ) -> NoisyMind:
-        """From a ``wire.scenario.Scenario`` (read by field name). ``horizon`` defaults to
-        min(DEFAULT_HORIZON, max_ticks - 1): the guarantee is P(satisfied within it)."""
+        """Robot ``robot``'s mind. ``horizon`` defaults to min(DEFAULT_HORIZON, max_ticks - 1):
+        the guarantee is P(satisfied within it)."""
         task = scenario.task_of(robot)
-        base = Mind.for_task(robot, task)
+        if task is None:
+            raise TlswarmError(f"robot {robot} has no task", where=scenario.source)
+        hidden = Hidden.from_regions(scenario.uncertain)
+        base = SingleMind.for_task(robot, task, common.start_knowledge(scenario))
         h = min(DEFAULT_HORIZON, scenario.max_ticks - 1) if horizon is None else int(horizon)
-        return NoisyMind(
+        return cls(
             robot=robot,
             task=task,
             dfa=base.dfa,
             monitor=base.monitor,
             chapter4=base,
-            hidden=Hidden.from_regions(scenario.uncertain),
+            hidden=hidden,
             sensor=SensorModel(
                 range=int(scenario.sensing.range),
                 false_positive=float(scenario.sensing.false_positive),
@@ -95,7 +111,17 @@ class NoisyMind:
             threshold=scenario.threshold,
             horizon=max(1, h),
             max_beliefs=max_beliefs,
+            start=common.start_knowledge(scenario, frozenset(hidden.props)),
         )
+
+    def initial(self) -> NoisyState:
+        if self.exact:
+            ch4 = self.chapter4.initial()
+            return NoisyState(knowledge=ch4.knowledge, chapter4=ch4)
+        return NoisyState(knowledge=self.start)
+
+    def step(self, state: NoisyState, obs: Obs, inbox: tuple[Share, ...]) -> StepResult[NoisyState]:
+        return step(self, state, obs, inbox)
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,32 +145,14 @@ class NoisyState:
     decided_tick: int | None = None
 
 
-def initial_state(
-    mind: NoisyMind, shape: tuple[int, int], belief: Grid | None, known: np.ndarray
-) -> NoisyState:
-    """Knowledge before sensing; the uncertain propositions are removed from the believed map
-    (the map marks where they truly are, which the robot does not know)."""
-    if mind.exact:
-        ch4 = chapter4_state(shape, belief, known)
-        return NoisyState(knowledge=ch4.knowledge, chapter4=ch4)
-    if belief is None or not known.any():
-        return NoisyState(knowledge=Knowledge.blank(shape))
-    strip = set(mind.hidden.props)
-    labels = np.empty(belief.shape, dtype=object)
-    for r in range(belief.rows):
-        for c in range(belief.cols):
-            labels[r, c] = frozenset(belief.labels[r, c] - strip)
-    return NoisyState(knowledge=Knowledge(known=known, free=belief.free, labels=labels))
+@dataclass(frozen=True)
+class _Move:
+    """This tick's choice: the move, the Status mode, plan and frontier."""
 
-
-def _learn(knowledge: Knowledge, readings, strip: set[str]) -> Knowledge:
-    """Cells not known before, with their certain labels; known cells keep what they hold."""
-    new = [
-        ((int(r.cell[0]), int(r.cell[1])), r.free, tuple(sorted(set(r.labels) - strip)))
-        for r in readings
-        if not knowledge.known[int(r.cell[0]), int(r.cell[1])]
-    ]
-    return knowledge.update(new) if new else knowledge
+    action: str = "stay"
+    mode: str = "idle"
+    plan: tuple[Cell, ...] = ()
+    frontier: Cell | None = None
 
 
 def _paths(knowledge: Knowledge, start: Cell) -> dict[Cell, list[Cell]]:
@@ -201,18 +209,17 @@ def _frontier(mind: NoisyMind, state: NoisyState, i_cell: Cell, q: int, b: np.nd
 
 def step(
     mind: NoisyMind, state: NoisyState, obs: Obs, inbox: tuple[Share, ...]
-) -> tuple[NoisyState, Cmd, Share, Status]:
+) -> StepResult[NoisyState]:
     """One tick of a chapter-5 robot (see the module docstring). Pure."""
     if mind.exact:
         ch4 = state.chapter4 or RobotState(knowledge=state.knowledge)
-        ch4, cmd, share, status = chapter4_step(mind.chapter4, ch4, obs, inbox)
+        ch4, cmd, share, status = mind.chapter4.step(ch4, obs, inbox)
         return replace(state, chapter4=ch4, knowledge=ch4.knowledge), cmd, share, status
-    strip = set(mind.hidden.props)
-    knowledge = state.knowledge
-    for share in sorted(inbox, key=lambda s: s.robot):
-        knowledge = _learn(knowledge, share.cells, strip)
-    knowledge = _learn(knowledge, obs.readings, strip)
-    cell = (int(obs.cell[0]), int(obs.cell[1]))
+    strip = frozenset(mind.hidden.props)
+    knowledge = common.merge(
+        state.knowledge, inbox, obs.readings, keep_known=True, strip=strip
+    ).knowledge
+    cell = common.cell_of(obs)
     own = next((r for r in obs.readings if tuple(r.cell) == cell), None)
     here = frozenset(own.labels) if own is not None else knowledge.labels[cell]  # own cell: exact
     q = state.dfa_state
@@ -225,80 +232,20 @@ def step(
         belief = post / post.sum()
     else:
         note = "; readings contradict the model (belief kept)"
-    steps = state.steps_left if state.steps_left > 0 else mind.horizon
     state = replace(state, knowledge=knowledge, cell=cell, dfa_state=q, belief=belief)
-
     verdict = str(mind.monitor.verdict[q])
-    plan: list[Cell] = [cell]
-    frontier: Cell | None = None
-    mode = "idle"
-    action = "stay"
-    if state.outcome == "running" and verdict == "good":
-        state = replace(state, outcome="satisfied", reason="task satisfied", decided_tick=obs.tick)
-    elif state.outcome == "running" and verdict == "bad":
+    move = _Move(plan=(cell,))
+    if state.outcome == "running" and (decided := common.outcome_of(verdict)) is not None:
         state = replace(
-            state,
-            outcome="unsatisfiable",
-            reason="the word so far is a bad prefix",
-            decided_tick=obs.tick,
+            state, outcome=decided, reason=common.REASON_OF[verdict], decided_tick=obs.tick
         )
     elif state.outcome == "running":
-        model = state.model
-        if model is None or not np.array_equal(model.free, knowledge.free):
-            model = None
-        if model is None or (cell, q) not in model.index:
-            model = Momdp(
-                free=knowledge.free,
-                labels=knowledge.labels,
-                dfa=mind.dfa,
-                hidden=mind.hidden,
-                sensor=mind.sensor,
-                slip=mind.slip,
-                start=cell,
-                start_state=q,
-            )
-            state = replace(state, model=model, solution=None)
-        i = model.index[(cell, q)]
-        sol = state.solution
-        if sol is None or sol.model is not model or not sol.covers(i, belief, steps):
-            sol = solve(
-                model,
-                horizon=steps,
-                roots=[(i, 1.0, belief)],
-                max_beliefs=mind.max_beliefs,
-                upper=mind.tight_upper,
-            )
-            state = replace(state, solution=sol, replans=state.replans + 1)
-        bounds = Bounds(lower=sol.lower(i, belief, steps), upper=sol.upper(i, belief, steps))
-        if state.probability is None:
-            state = replace(state, probability=bounds.lower)
-        state = replace(state, bounds=bounds)
-        where = f"P in [{bounds.lower:.4f}, {bounds.upper:.4f}] within {steps} moves"
-        below = mind.threshold is not None and bounds.lower < mind.threshold
-        pick = _frontier(mind, state, cell, q, belief) if below else None
-        if pick is not None and len(pick[1]) > 1:
-            _, path, keep = pick
-            mode, plan, frontier = "frontier", path, path[-1]
-            nxt = path[1]
-            action = _ACTION_OF[(nxt[0] - cell[0], nxt[1] - cell[1])]
-            reason = (
-                f"{where} is below the threshold {mind.threshold}; frontier {list(frontier)} at "
-                f"{len(path) - 1} moves keeps P(no bad prefix) = {keep:.4f}"
-            )
-        else:
-            action = sol.action(i, belief, steps)
-            dr, dc = MOVES[action]
-            nxt = (cell[0] + dr, cell[1] + dc)
-            mode = "plan"
-            rows, cols = knowledge.shape
-            inside = 0 <= nxt[0] < rows and 0 <= nxt[1] < cols
-            plan = [cell, nxt] if inside and knowledge.free[nxt] else [cell]
-            reason = f"MOMDP policy: {where}"
-            if below:
-                reason += f", below the threshold {mind.threshold} and no frontier left"
-        state = replace(state, reason=reason + note, steps_left=steps - 1)
+        state, move, reason = _plan(mind, state, cell, q, belief)
+        state = replace(state, reason=reason + note)
     done = state.outcome != "running"
-    cmd = Cmd(tick=obs.tick, robot=mind.robot, action=action if not done else "stay", done=done)
+    cmd = Cmd(
+        tick=obs.tick, robot=mind.robot, action=move.action if not done else "stay", done=done
+    )
     share = Share(tick=obs.tick, robot=mind.robot, cells=tuple(obs.readings))
     status = Status(
         tick=obs.tick,
@@ -306,10 +253,72 @@ def step(
         dfa_state=q,
         verdict=verdict,
         outcome=state.outcome,
-        mode=mode,
-        plan=tuple(plan),
-        frontier=frontier,
+        mode=move.mode,
+        plan=common.capped(move.plan),
+        frontier=move.frontier,
         reason=state.reason,
         probability=state.probability,
     )
     return state, cmd, share, status
+
+
+def _plan(
+    mind: NoisyMind, state: NoisyState, cell: Cell, q: int, belief: np.ndarray
+) -> tuple[NoisyState, _Move, str]:
+    """Solve (or reuse) the MOMDP from the robot's cell, DFA state and belief; follow the
+    policy, or the frontier fallback when the guarantee is below the threshold. The state
+    (model, solution, bounds, steps left), the move and its reason."""
+    knowledge = state.knowledge
+    steps = state.steps_left if state.steps_left > 0 else mind.horizon
+    model = state.model
+    if model is None or not np.array_equal(model.free, knowledge.free):
+        model = None
+    if model is None or (cell, q) not in model.index:
+        model = Momdp(
+            free=knowledge.free,
+            labels=knowledge.labels,
+            dfa=mind.dfa,
+            hidden=mind.hidden,
+            sensor=mind.sensor,
+            slip=mind.slip,
+            start=cell,
+            start_state=q,
+        )
+        state = replace(state, model=model, solution=None)
+    i = model.index[(cell, q)]
+    sol = state.solution
+    if sol is None or sol.model is not model or not sol.covers(i, belief, steps):
+        sol = solve(
+            model,
+            horizon=steps,
+            roots=[(i, 1.0, belief)],
+            max_beliefs=mind.max_beliefs,
+            upper=mind.tight_upper,
+        )
+        state = replace(state, solution=sol, replans=state.replans + 1)
+    bounds = Bounds(lower=sol.lower(i, belief, steps), upper=sol.upper(i, belief, steps))
+    if state.probability is None:
+        state = replace(state, probability=bounds.lower)
+    state = replace(state, bounds=bounds, steps_left=steps - 1)
+    where = f"P in [{bounds.lower:.4f}, {bounds.upper:.4f}] within {steps} moves"
+    below = mind.threshold is not None and bounds.lower < mind.threshold
+    pick = _frontier(mind, state, cell, q, belief) if below else None
+    if pick is not None and len(pick[1]) > 1:
+        _, path, keep = pick
+        frontier = path[-1]
+        reason = (
+            f"{where} is below the threshold {mind.threshold}; frontier {list(frontier)} at "
+            f"{len(path) - 1} moves keeps P(no bad prefix) = {keep:.4f}"
+        )
+        move = _Move(common.action_towards(cell, path[1]), "frontier", tuple(path), frontier)
+        return state, move, reason
+    action = sol.action(i, belief, steps)
+    dr, dc = MOVES[action]
+    nxt = (cell[0] + dr, cell[1] + dc)
+    rows, cols = knowledge.shape
+    inside = 0 <= nxt[0] < rows and 0 <= nxt[1] < cols
+    plan = (cell, nxt) if inside and knowledge.free[nxt] else (cell,)
+    reason = f"MOMDP policy: {where}"
+    if below:
+        reason += f", below the threshold {mind.threshold} and no frontier left"
+    return state, _Move(action, "plan", plan), reason

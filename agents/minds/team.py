@@ -1,7 +1,7 @@
 """A team robot's pure step (chapter 4, teams): its part P_i(L(φ)), serving, joint service.
 
-``step(mind, state, obs, inbox) -> (state, cmd, share, status)`` like ``agents.mind.step``; the
-rules (docs/teams.md) in short:
+A mind of ``minds.base``; the joint-service protocol is ``team_deal``, the grid navigation
+``team_nav``. The rules (docs/teams.md) in short:
 
 * the robot's local word is the sequence of events the simulator reports it served
   (``Obs.served``); its local DFA is the minimal DFA of P_i(L(φ)) and reads that word;
@@ -17,24 +17,35 @@ rules (docs/teams.md) in short:
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from tlswarm.agents.logic.traces import Distribution, EventDFA, distribute
-from tlswarm.agents.minds.team_nav import Field, action_along, flood, optimistic, sidestep
+from tlswarm.agents.minds.base import MindKind, StepResult
+from tlswarm.agents.minds.common import capped, cell_of, merge, start_knowledge, verdict_in
+from tlswarm.agents.minds.team_deal import (
+    Deal,
+    Heard,
+    deal_records,
+    follow,
+    maintain,
+    propose,
+    respond,
+    team_record,
+)
+from tlswarm.agents.minds.team_nav import Field, Move, flood, optimistic, rally, sidestep, stay
 from tlswarm.agents.planning.explore import Knowledge
+from tlswarm.core.errors import TlswarmError
 from tlswarm.core.grid import MOVES, Cell
+from tlswarm.core.scenario import Scenario
 from tlswarm.wire.messages import Cmd, Obs, Reading, Share, Status
 
-# Handshake: proposed at k, accepted at k+1, confirmed at k+2, seen confirmed at k+3; everyone
-# stands still until then, so whoever was in range at k+1 still is (positions do not change).
-CONFIRM_AFTER = 2
-ACCEPT_TIMEOUT = 4
-DEADLINE_SLACK = 12  # ticks beyond 3 x the longest estimated approach before a deal expires
+Gossip = tuple[int, int, str, Cell]
+"""robot -> (tick, local DFA state, outcome, cell): the newest heard, directly or relayed."""
 
 
 def agent_name(robot: int) -> str:
@@ -42,9 +53,22 @@ def agent_name(robot: int) -> str:
     return f"r{robot}"
 
 
+def team_distribution(scenario: Scenario) -> Distribution:
+    """The scenario's team task distributed over its team robots' services (or refused)."""
+    alphabets = {agent_name(i): scenario.robots[i].services for i in scenario.team()}
+    task = scenario.team_task
+    if task is None:
+        raise TlswarmError("the scenario has no [task] formula", where=scenario.source)
+    return distribute(task, alphabets, propositions=scenario.propositions())
+
+
 @dataclass(frozen=True, eq=False)
 class TeamMind:
-    """What a team robot is given at launch: its id, every team robot's local DFA and homes."""
+    """What a team robot is given at launch: its id, every team robot's local DFA and homes,
+    and the map it knows before sensing."""
+
+    kind: ClassVar[MindKind] = "team"
+    transposable: ClassVar[bool] = False  # gossip and deals carry cells of the true map
 
     robot: int
     task: str
@@ -55,10 +79,16 @@ class TeamMind:
     partners: tuple[int, ...]
     group: tuple[int, ...]  # robots connected to this one by shared events, itself included
     zone: float  # rally zone radius: half the smallest comm_range, so robots in it hear each other
-    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+    start: Knowledge
+    _cache: dict[tuple[int, frozenset[str]], np.ndarray] = field(
+        default_factory=dict, repr=False, compare=False
+    )
 
-    @staticmethod
-    def build(scenario: Any, robot: int, distribution: Distribution | None = None) -> TeamMind:
+    @classmethod
+    def build(
+        cls, scenario: Scenario, robot: int, *, distribution: Distribution | None = None
+    ) -> TeamMind:
+        """Robot ``robot``'s mind; ``distribution``: the team task's, when computed already."""
         team = scenario.team()
         dist = distribution or team_distribution(scenario)
         owners = {e: tuple(ids) for e, ids in scenario.owners().items()}
@@ -75,9 +105,9 @@ class TeamMind:
                     if j not in group:
                         group.add(j)
                         todo.append(j)
-        return TeamMind(
+        return cls(
             robot=robot,
-            task=scenario.team_task,
+            task=str(scenario.team_task),
             team=tuple(team),
             owners=MappingProxyType(owners),
             local=MappingProxyType({i: dist.local[agent_name(i)] for i in team}),
@@ -85,11 +115,18 @@ class TeamMind:
             partners=tuple(partners),
             group=tuple(sorted(group)),
             zone=min(ranges) / 2.0,
+            start=start_knowledge(scenario),
         )
 
     @property
     def dfa(self) -> EventDFA:
         return self.local[self.robot]
+
+    def initial(self) -> TeamState:
+        return TeamState(knowledge=self.start)
+
+    def step(self, state: TeamState, obs: Obs, inbox: tuple[Share, ...]) -> StepResult[TeamState]:
+        return step(self, state, obs, inbox)
 
     def dist(self, robot: int, excluded: frozenset[str]) -> np.ndarray:
         """Fewest events to acceptance from each state of ``robot``'s DFA, avoiding
@@ -111,45 +148,6 @@ class TeamMind:
         return got
 
 
-def team_distribution(scenario: Any) -> Distribution:
-    """The scenario's team task distributed over its team robots' services (or refused)."""
-    alphabets = {agent_name(i): scenario.robots[i].services for i in scenario.team()}
-    return distribute(scenario.team_task, alphabets, propositions=scenario.propositions())
-
-
-@dataclass(frozen=True, kw_only=True)
-class Deal:
-    """A joint service agreement: who serves ``event`` at ``cell`` by ``deadline``.
-
-    ``phase``: "proposed" (the leader, awaiting accepts), "accepted" (a member, awaiting the
-    leader's confirmation), "agreed" (everyone goes to ``cell``). ``since`` is the tick the
-    phase began.
-    """
-
-    id: str
-    event: str
-    cell: Cell
-    members: tuple[int, ...]
-    deadline: int
-    phase: str
-    since: int
-
-    @property
-    def leader(self) -> int:
-        return self.members[0]
-
-    def record(self) -> dict[str, Any]:
-        return {
-            "kind": "propose",
-            "id": self.id,
-            "event": self.event,
-            "cell": list(self.cell),
-            "members": list(self.members),
-            "deadline": self.deadline,
-            "phase": self.phase,
-        }
-
-
 @dataclass(frozen=True, eq=False)
 class TeamState:
     """What a team robot has learnt. ``q`` is None before the first observation."""
@@ -161,10 +159,7 @@ class TeamState:
     outcome: str = "running"
     reason: str = ""
     decided_tick: int | None = None
-    # robot -> (tick, local DFA state, outcome, cell): the newest heard, directly or relayed
-    gossip: Mapping[int, tuple[int, int, str, Cell]] = field(
-        default_factory=lambda: MappingProxyType({})
-    )
+    gossip: Mapping[int, Gossip] = field(default_factory=lambda: MappingProxyType({}))
     neighbours: tuple[int, ...] = ()
     deal: Deal | None = None
     blocked: int = 0
@@ -172,51 +167,18 @@ class TeamState:
     last_action: str = "stay"
 
 
-def initial_team_state(knowledge: Knowledge) -> TeamState:
-    return TeamState(knowledge=knowledge)
-
-
-@dataclass(frozen=True)
-class _Heard:
-    """One neighbour's share as the step reads it: its team record and protocol records."""
-
-    robot: int
-    share: Share
-    busy: str | None
-    q: int | None
-    outcome: str
-    cell: Cell | None
-    records: tuple[dict, ...]
-
-    @staticmethod
-    def of(share: Share) -> _Heard:
-        team = next((p for p in share.proposals if p.get("kind") == "team"), {})
-        own = team.get("robots", {}).get(str(share.robot))
-        return _Heard(
-            robot=share.robot,
-            share=share,
-            busy=team.get("busy"),
-            q=None if own is None else int(own[1]),
-            outcome="running" if own is None else str(own[2]),
-            cell=None if own is None else (int(own[3]), int(own[4])),
-            records=tuple(p for p in share.proposals if p.get("kind") != "team"),
-        )
-
-    def find(self, kind: str, deal_id: str) -> dict | None:
-        return next(
-            (p for p in self.records if p.get("kind") == kind and p.get("id") == deal_id), None
-        )
-
-
 def step(
     mind: TeamMind, state: TeamState, obs: Obs, inbox: tuple[Share, ...]
-) -> tuple[TeamState, Cmd, Share, Status]:
+) -> StepResult[TeamState]:
     """One tick of a team robot; pure (the same inputs give the same outputs)."""
     return _Tick(mind, state, obs, inbox).run()
 
 
 class _Tick:
-    """The working values of one step (a function split into parts, not an object with a life)."""
+    """The working values of one step (a function split into parts, not an object with a life).
+
+    It is the ``team_deal.Tick`` the joint-service protocol reads.
+    """
 
     def __init__(self, mind: TeamMind, state: TeamState, obs: Obs, inbox: tuple[Share, ...]):
         self.mind, self.obs, self.tick = mind, obs, obs.tick
@@ -227,16 +189,13 @@ class _Tick:
             (s for s in inbox if s.robot in near and s.robot != self.me and s.tick == obs.tick - 1),
             key=lambda s: s.robot,
         )
-        self.heard = {s.robot: _Heard.of(s) for s in shares}
+        self.heard = {s.robot: Heard.of(s) for s in shares}
         self.near = near
         self.failed = frozenset(obs.failed)
-        # Heard cells first (robot-id order), own readings last: the freshest source wins.
-        readings = [r for s in shares for r in s.cells]
-        readings.extend(obs.readings)
-        knowledge = state.knowledge.update(readings) if readings else state.knowledge
+        knowledge = merge(state.knowledge, shares, obs.readings).knowledge
         self.old_knowledge = state.knowledge
         self.knowledge = knowledge
-        self.cell: Cell = (int(obs.cell[0]), int(obs.cell[1]))
+        self.cell: Cell = cell_of(obs)
         dfa = mind.dfa
         q = dfa.initial if state.q is None else state.q
         word = state.word
@@ -244,15 +203,25 @@ class _Tick:
             if e in dfa.events:
                 q = dfa.step(q, e)
                 word = (*word, e)
+        self.q: int = q
         moved = state.cell is not None and self.cell != state.cell
         self.blocked = state.blocked + 1 if state.last_action in MOVES and not moved else 0
         self.state = replace(state, knowledge=knowledge, cell=self.cell, q=q, word=word)
-        self.notes: list[dict] = []
+        self.deal: Deal | None = state.deal
+        self.notes: list[dict[str, Any]] = []
         self.requests = _requests(knowledge)
         self.frontier = knowledge.frontier_mask()
         self._fields: dict[tuple[Cell, bool], Field] = {}
 
-    # -- small helpers ------------------------------------------------------------------------
+    # -- what the protocol reads ----------------------------------------------------------------
+    @property
+    def events(self) -> tuple[str, ...]:
+        return self.mind.dfa.events
+
+    @property
+    def owners(self) -> Mapping[str, tuple[int, ...]]:
+        return self.mind.owners
+
     def field(self, source: Cell, known_only: bool = False) -> Field:
         key = (source, known_only)
         if key not in self._fields:
@@ -281,39 +250,20 @@ class _Tick:
         if self.state.outcome == "running":
             self.state = replace(self.state, outcome=outcome, reason=reason, decided_tick=self.tick)
 
-    # -- the step -----------------------------------------------------------------------------
-    def run(self) -> tuple[TeamState, Cmd, Share, Status]:
-        mind, me = self.mind, self.me
+    # -- the step -------------------------------------------------------------------------------
+    def run(self) -> StepResult[TeamState]:
+        mind, me, q = self.mind, self.me, self.q
         deal = self.state.deal
         if deal is not None and deal.event in self.obs.served:
             deal = None  # served jointly: the agreement is fulfilled
-        self.deal = self.maintain(deal)
-        q = self.state.q
+        self.deal = maintain(self, deal)
         excluded = self.excluded(me)
-        d = mind.dist(me, excluded)
         if q in mind.dfa.accepting:
             self.decide("satisfied", "local task satisfied: " + _word(self.state.word))
-        elif not math.isfinite(d[q]):
+        elif not math.isfinite(mind.dist(me, excluded)[q]):
             self.decide("unsatisfiable", self.why_unsatisfiable(excluded))
-        action, serve, mode, plan, frontier, reason = self.act(excluded)
-        yielding = max(0, self.state.yielding - 1)
-        if action in MOVES and self.state.yielding > 0:
-            action, reason = "stay", reason + "; giving way"
-        elif action in MOVES and self.blocked >= 2:
-            # Two bodies pushing head-on both stay put: the higher id steps aside and holds
-            # for two ticks, the lower id waits one tick, then goes on.
-            close = [
-                j for j, h in self.heard.items() if h.cell and math.dist(h.cell, self.cell) < 1.5
-            ]
-            if any(j < me for j in close):
-                nxt = plan[1] if len(plan) > 1 else None
-                action = sidestep(self.knowledge, self.cell, nxt, me + self.tick)
-                yielding = 2
-                reason += f"; blocked {self.blocked} ticks, stepping aside {action}"
-            else:
-                action, reason = "stay", reason + f"; blocked {self.blocked} ticks, waiting"
-        waiting = self.waiting_for()
-        done = self.state.outcome != "running" and not waiting
+        move, yielding = self.unblock(self.act(excluded))
+        done = self.state.outcome != "running" and not self.waiting_for()
         self.state = replace(
             self.state,
             deal=self.deal,
@@ -321,9 +271,9 @@ class _Tick:
             gossip=self.gossip(),
             blocked=self.blocked,
             yielding=yielding,
-            last_action=action,
+            last_action=move.action,
         )
-        cmd = Cmd(tick=self.tick, robot=me, action=action, serve=serve, done=done)
+        cmd = Cmd(tick=self.tick, robot=me, action=move.action, serve=move.serve, done=done)
         share = Share(
             tick=self.tick,
             robot=me,
@@ -331,23 +281,41 @@ class _Tick:
             served=self.state.word,
             proposals=tuple(self.records()),
         )
-        dfa = mind.dfa
-        verdict = "good" if q in dfa.accepting else "bad" if q in dfa.rejecting else "inconclusive"
         status = Status(
             tick=self.tick,
             robot=me,
             dfa_state=q,
-            verdict=verdict,
+            verdict=verdict_in(q, mind.dfa.accepting, mind.dfa.rejecting),
             outcome=self.state.outcome,
-            mode=mode,
-            plan=tuple(plan),
-            frontier=frontier,
-            reason=self.state.reason if self.state.outcome != "running" else reason,
+            mode=move.mode,
+            plan=capped(move.plan),
+            frontier=move.frontier,
+            reason=self.state.reason if self.state.outcome != "running" else move.reason,
         )
         return self.state, cmd, share, status
 
+    def unblock(self, move: Move) -> tuple[Move, int]:
+        """The move after giving way, and how many more ticks to give way. Two bodies pushing
+        head-on both stay put: the higher id steps aside and holds for two ticks, the lower id
+        waits one tick, then goes on."""
+        yielding = max(0, self.state.yielding - 1)
+        if move.action not in MOVES:
+            return move, yielding
+        if self.state.yielding > 0:
+            return replace(move, action="stay", reason=move.reason + "; giving way"), yielding
+        if self.blocked < 2:
+            return move, yielding
+        close = [j for j, h in self.heard.items() if h.cell and math.dist(h.cell, self.cell) < 1.5]
+        if any(j < self.me for j in close):
+            nxt = move.plan[1] if len(move.plan) > 1 else None
+            action = sidestep(self.knowledge, self.cell, nxt, self.me + self.tick)
+            why = f"; blocked {self.blocked} ticks, stepping aside {action}"
+            return replace(move, action=action, reason=move.reason + why), 2
+        why = f"; blocked {self.blocked} ticks, waiting"
+        return replace(move, action="stay", reason=move.reason + why), yielding
+
     def why_unsatisfiable(self, excluded: frozenset[str]) -> str:
-        mind, q = self.mind, self.state.q
+        mind, q = self.mind, self.q
         lost = {e for e in mind.dfa.events if set(mind.owners[e]) & self.failed}
         if lost and math.isfinite(mind.dist(self.me, excluded - lost)[q]):
             who = sorted({j for e in lost for j in mind.owners[e] if j in self.failed})
@@ -364,136 +332,19 @@ class _Tick:
             )
         return "unsatisfiable: no sequence of this robot's services completes its part"
 
-    # -- the joint-service protocol -----------------------------------------------------------
-    def maintain(self, deal: Deal | None) -> Deal | None:
-        """The agreement after this tick's news: confirmed, kept, or cancelled (with a note)."""
-        if deal is None:
-            return None
-        gone = [j for j in deal.members if j in self.failed]
-        if gone:
-            return self.cancel(deal, f"robot {gone[0]} failed")
-        others = [j for j in deal.members if j != self.me]
-        if deal.phase == "proposed":
-            missing = [j for j in others if j not in self.heard]
-            if missing:
-                return self.cancel(deal, f"robot {missing[0]} left range")
-            if self.tick - deal.since < CONFIRM_AFTER:
-                return deal
-            for j in others:
-                if self.heard[j].find("accept", deal.id) is None:
-                    return self.cancel(deal, f"robot {j} did not accept")
-            return replace(deal, phase="agreed", since=self.tick)
-        if deal.phase == "accepted":
-            leader = self.heard.get(deal.leader)
-            if leader is None:
-                return self.cancel(deal, f"leader {deal.leader} left range")
-            rec = leader.find("propose", deal.id)
-            if rec is None:
-                return self.cancel(deal, f"leader {deal.leader} cancelled")
-            if rec.get("phase") == "agreed":
-                return replace(deal, phase="agreed", since=self.tick)
-            if self.tick - deal.since > ACCEPT_TIMEOUT:
-                return self.cancel(deal, "no confirmation")
-            return deal
-        if self.tick >= deal.deadline:
-            return self.cancel(deal, f"deadline {deal.deadline} passed")
-        for j in others:
-            h = self.heard.get(j)
-            if h is not None and h.busy != deal.id and self.tick - deal.since > 1:
-                return self.cancel(deal, f"robot {j} left the agreement")
-        return deal
-
-    def cancel(self, deal: Deal, why: str) -> None:
-        self.notes.append({"kind": "cancel", "id": deal.id, "reason": why})
-        return None
-
-    def respond(self) -> tuple[Deal | None, str]:
-        """Accept the first acceptable proposal addressed to this robot (lowest leader)."""
-        q = self.state.q
-        for j in sorted(self.heard):
-            for rec in self.heard[j].records:
-                if rec.get("kind") != "propose" or rec.get("phase") != "proposed":
-                    continue
-                members = tuple(int(x) for x in rec.get("members", ()))
-                if self.me not in members or members[0] != j:
-                    continue
-                event, cell = str(rec["event"]), (int(rec["cell"][0]), int(rec["cell"][1]))
-                ok = (
-                    self.deal is None
-                    and event in self.mind.dfa.events
-                    and self.harmless(self.me, q, event)
-                    and self.field(self.cell).reach(cell) is not None
-                )
-                if not ok:
-                    self.notes.append({"kind": "decline", "id": rec["id"]})
-                    continue
-                self.deal = Deal(
-                    id=str(rec["id"]),
-                    event=event,
-                    cell=cell,
-                    members=members,
-                    deadline=int(rec["deadline"]),
-                    phase="accepted",
-                    since=self.tick,
-                )
-                return self.deal, f"accepted {event} at {list(cell)} from robot {j}"
-        return None, ""
-
-    def propose(self) -> tuple[Deal | None, str]:
-        """As leader of a joint event, propose it when every owner is in range and free, it
-        harms none and helps one of them; the request cell is the one nearest to all."""
-        mind, me = self.mind, self.me
-        best = None
-        for event in mind.dfa.events:
-            members = mind.owners[event]
-            if len(members) < 2 or members[0] != me or set(members) & self.failed:
-                continue
-            others = [self.heard.get(j) for j in members if j != me]
-            if any(
-                h is None or h.busy is not None or h.q is None or h.cell is None for h in others
-            ):
-                continue
-            states = {me: self.state.q} | {h.robot: h.q for h in others}
-            if not all(self.harmless(j, states[j], event) for j in members):
-                continue
-            if not any(self.progress(j, states[j], event, self.excluded(j)) for j in members):
-                continue
-            cells = {me: self.cell} | {h.robot: h.cell for h in others}
-            for cell in self.requests.get(event, ()):
-                dists = [self.field(cells[j]).reach(cell) for j in members]
-                if any(x is None for x in dists):
-                    continue
-                key = (max(dists), sum(dists), event, cell)
-                if best is None or key < best[0]:
-                    best = (key, event, cell, members)
-        if best is None:
-            return None, ""
-        (longest, _, _, _), event, cell, members = best
-        deal = Deal(
-            id=f"{me}-{self.tick}",
-            event=event,
-            cell=cell,
-            members=members,
-            deadline=self.tick + CONFIRM_AFTER + 2 + 3 * longest + DEADLINE_SLACK,
-            phase="proposed",
-            since=self.tick,
-        )
-        return deal, f"proposed {event} at {list(cell)} to robots {list(members[1:])}"
-
-    # -- choosing the action ------------------------------------------------------------------
-    def act(self, excluded: frozenset[str]):
-        """(action, serve, mode, plan, frontier, reason) for this tick."""
-        here = [self.cell]
+    # -- choosing the move ----------------------------------------------------------------------
+    def act(self, excluded: frozenset[str]) -> Move:
+        """This tick's move: join or start an agreement, follow one, work, or wait."""
         deal = self.deal
         if deal is None:
-            deal, why = self.respond()
+            deal, why = respond(self)
             if deal is None:
-                deal, why = self.propose()
+                deal, why = propose(self)
             if deal is not None:
                 self.deal = deal
-                return "stay", (), "plan", here, None, why
+                return stay(self.cell, "plan", why)
         if deal is not None:
-            return self.follow(deal)
+            return follow(self, deal)
         if self.state.outcome == "running":
             return self.work(excluded)
         waiting = self.waiting_for()
@@ -501,28 +352,10 @@ class _Tick:
             return self.rally(waiting, f"helping: waiting for robots {waiting}")
         return self.rally((), "done: every partner is decided")
 
-    def follow(self, deal: Deal):
-        here = [self.cell]
-        what = f"{deal.event} at {list(deal.cell)} with robots {list(deal.members)}"
-        if deal.phase != "agreed" or (deal.leader == self.me and deal.since == self.tick):
-            return "stay", (), "plan", here, None, f"agreeing on {what} ({deal.phase})"
-        if self.cell != deal.cell:
-            path = self.field(self.cell).path_to(deal.cell)
-            return action_along(path), (), "plan", path, None, f"going to serve {what}"
-        present = [
-            j
-            for j in deal.members
-            if j != self.me
-            and (h := self.heard.get(j)) is not None
-            and h.cell == deal.cell
-            and h.busy == deal.id
-        ]
-        if len(present) == len(deal.members) - 1:
-            return "serve", (deal.event,), "plan", here, None, f"serving {what}"
-        return "stay", (), "plan", here, None, f"waiting at the meeting cell for {what}"
-
-    def work(self, excluded: frozenset[str]):
-        mind, me, q = self.mind, self.me, self.state.q
+    def work(self, excluded: frozenset[str]) -> Move:
+        """Serve the nearest solo request that makes progress, else gather the partners of a
+        joint one, else explore the nearest frontier; with none of them, unsatisfiable."""
+        mind, me, q = self.mind, self.me, self.q
         events = [e for e in mind.dfa.events if self.progress(me, q, e, excluded)]
         reach = self.field(self.cell)
         solo = []
@@ -535,9 +368,9 @@ class _Tick:
         if solo:
             d, e, cell = min(solo)
             if d == 0:
-                return "serve", (e,), "plan", [self.cell], None, f"serving {e} at {list(cell)}"
-            path = reach.path_to(cell)
-            return action_along(path), (), "plan", path, None, f"going to serve {e}"
+                why = f"serving {e} at {list(cell)}"
+                return Move(action="serve", serve=(e,), mode="plan", plan=(self.cell,), reason=why)
+            return Move.along(reach.path_to(cell), "plan", f"going to serve {e}")
         joint = [
             e
             for e in events
@@ -552,56 +385,56 @@ class _Tick:
             e = min(joint, key=lambda e: (not ready(e), len(mind.owners[e]), e))
             others = tuple(j for j in mind.owners[e] if j != me)
             return self.rally(others, f"needs robots {list(others)} for {e}")
-        frontier = self.frontier
-        if frontier.any():
-            known = self.field(self.cell, known_only=True)
-            options = [
-                (d, r, c)
-                for r, c in np.argwhere(frontier).tolist()
-                if (d := known.reach((r, c))) is not None
-            ]
-            if options:
-                d, r, c = min(options)
-                path = known.path_to((r, c))
-                reason = f"exploring: frontier {[r, c]} at {d} moves"
-                return action_along(path), (), "frontier", path, (r, c), reason
+        explore = self.explore()
+        if explore is not None:
+            return explore
         self.decide("unsatisfiable", self.why_unsatisfiable(excluded | set(events)))
-        return "stay", (), "idle", [self.cell], None, self.state.reason
+        return stay(self.cell, "idle", self.state.reason)
+
+    def explore(self) -> Move | None:
+        """To the nearest frontier cell through known free cells; None without one."""
+        if not self.frontier.any():
+            return None
+        known = self.field(self.cell, known_only=True)
+        options = [
+            (d, r, c)
+            for r, c in np.argwhere(self.frontier).tolist()
+            if (d := known.reach((r, c))) is not None
+        ]
+        if not options:
+            return None
+        d, r, c = min(options)
+        reason = f"exploring: frontier {[r, c]} at {d} moves"
+        return Move.along(known.path_to((r, c)), "frontier", reason, frontier=(r, c))
 
     def waiting_for(self) -> list[int]:
         """Partners not known to be decided (nor failed): they may still need this robot."""
         out = []
+        table = self.merged_gossip()
         for j in self.mind.partners:
             if j in self.failed:
                 continue
             h = self.heard.get(j)
-            entry = self.merged_gossip().get(j)
+            entry = table.get(j)
             outcome = h.outcome if h is not None else "running" if entry is None else entry[2]
             if outcome == "running":
                 out.append(j)
         return out
 
-    def rally(self, others: tuple[int, ...] | list[int], why: str):
-        """Wait where the team meets: stay once every robot waited for is in range (or, with
-        nobody to wait for, inside the rally zone); else walk to the rally cell."""
-        here = [self.cell]
+    def rally(self, others: tuple[int, ...] | list[int], why: str) -> Move:
+        """Wait for ``others`` where the team meets: the start cell of the lowest live robot
+        of this robot's group (team_nav.rally)."""
         live = [i for i in self.mind.group if i not in self.failed]
         target = self.mind.homes[min(live)] if live else self.cell
-        if others and all(j in self.heard for j in others):
-            return "stay", (), "idle", here, None, f"{why}: in range, waiting"
-        if math.dist(self.cell, target) <= self.mind.zone:
-            return "stay", (), "idle", here, None, f"{why}: at the rally cell {list(target)}"
-        path = self.field(self.cell).path_to(target)
-        if not path:
-            return "stay", (), "idle", here, None, f"{why}: the rally cell is unreachable"
-        return action_along(path), (), "plan", path, None, f"{why}: to the rally cell"
+        met = bool(others) and all(j in self.heard for j in others)
+        route = lambda cell: self.field(self.cell).path_to(cell)  # noqa: E731 - lazy: often unused
+        return rally(self.cell, target, self.mind.zone, met, route, why)
 
-    # -- what the robot tells its neighbours --------------------------------------------------
-    def merged_gossip(self) -> dict[int, tuple]:
+    # -- what the robot tells its neighbours ----------------------------------------------------
+    def merged_gossip(self) -> dict[int, Gossip]:
         table = dict(self.state.gossip)
         for h in self.heard.values():
-            team = next((p for p in h.share.proposals if p.get("kind") == "team"), {})
-            for key, entry in team.get("robots", {}).items():
+            for key, entry in team_record(h.share).get("robots", {}).items():
                 j = int(key)
                 if j == self.me:
                     continue
@@ -610,12 +443,12 @@ class _Tick:
                     table[j] = (t, int(entry[1]), str(entry[2]), (int(entry[3]), int(entry[4])))
         return table
 
-    def gossip(self) -> Mapping[int, tuple]:
+    def gossip(self) -> Mapping[int, Gossip]:
         table = self.merged_gossip()
-        table[self.me] = (self.tick, self.state.q, self.state.outcome, self.cell)
+        table[self.me] = (self.tick, self.q, self.state.outcome, self.cell)
         return MappingProxyType(dict(sorted(table.items())))
 
-    def records(self) -> list[dict]:
+    def records(self) -> list[dict[str, Any]]:
         robots = {
             str(j): [t, q, outcome, cell[0], cell[1]]
             for j, (t, q, outcome, cell) in self.state.gossip.items()
@@ -626,16 +459,15 @@ class _Tick:
             "busy": None if self.deal is None else self.deal.id,
             "robots": robots,
         }
-        out = [team]
-        if self.deal is not None:
-            if self.deal.leader == self.me:
-                out.append(self.deal.record())
-            else:
-                out.append({"kind": "accept", "id": self.deal.id, "event": self.deal.event})
-        return out + self.notes
+        return [team, *deal_records(self.me, self.deal), *self.notes]
 
     def shared_cells(self) -> tuple[Reading, ...]:
-        """Everything known for a robot that just came into range, else what changed."""
+        """Everything known for a robot that just came into range, else what changed.
+
+        Called after ``run`` stored this tick's neighbours in the state, so the first branch
+        never fires today (every robot sends what changed); kept as the runs have it, since
+        fixing it changes every team run's shares (reported in issue 13's work).
+        """
         new, old = self.knowledge, self.old_knowledge
         if set(self.near) - set(self.state.neighbours) - {self.me}:
             mask = new.known
@@ -660,50 +492,3 @@ def _requests(knowledge: Knowledge) -> dict[str, list[Cell]]:
 
 def _word(word: tuple[str, ...]) -> str:
     return " ".join(word) if word else "the empty word"
-
-
-@dataclass(frozen=True, eq=False)
-class Agent:
-    """A robot's planner as the process (and replay) runs it."""
-
-    mind: Any
-    state: Any
-    step: Callable[[Any, Any, Obs, tuple[Share, ...]], tuple[Any, Cmd, Share, Status]]
-
-
-def agent_for(scenario: Any, robot: int, distribution: Distribution | None = None) -> Agent:
-    """The team mind for a robot without its own task when [task] formula is set, else the
-    single-robot mind of its task."""
-    from tlswarm.agents.minds import single
-
-    if getattr(scenario, "dice", None) is not None:
-        # DICE (docs/dice.md): the robot executes the policy synthesised for the CSL formula.
-        from tlswarm.agents.minds import dice as dice_robot
-
-        mind = dice_robot.DiceMind.build(scenario, robot)
-        return Agent(mind=mind, state=dice_robot.DiceState(), step=dice_robot.step)
-    start = single.initial_state(scenario.grid.shape, scenario.belief, scenario.known)
-    spec = scenario.robots[robot]
-    # One robot under [task] formula is not a team: with noise it is the chapter-5 robot.
-    alone = len(scenario.robots) == 1
-    if spec.task is None and scenario.team_task is not None and not (alone and _noisy(scenario)):
-        team_mind = TeamMind.build(scenario, robot, distribution)
-        return Agent(mind=team_mind, state=initial_team_state(start.knowledge), step=step)
-    task = scenario.task_of(robot)
-    if _noisy(scenario):
-        # Chapter 5: noisy sensing, slip or uncertain regions -> the MOMDP robot.
-        from tlswarm.agents.minds import noisy
-
-        mind = noisy.NoisyMind.for_scenario(scenario, robot)
-        state = noisy.initial_state(mind, scenario.grid.shape, scenario.belief, scenario.known)
-        return Agent(mind=mind, state=state, step=noisy.step)
-    return Agent(mind=single.Mind.for_task(robot, task), state=start, step=single.step)
-
-
-def _noisy(scenario: Any) -> bool:
-    return bool(
-        scenario.uncertain
-        or scenario.sensing.false_positive
-        or scenario.sensing.false_negative
-        or scenario.motion.slip
-    )

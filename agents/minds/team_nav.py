@@ -1,17 +1,44 @@
-"""Grid navigation for team robots: breadth-first distances and paths over passable cells."""
+"""Grid navigation for team robots: breadth-first fields and paths, moves, the rally walk."""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 
+from tlswarm.agents.minds.common import action_along
 from tlswarm.agents.planning.explore import Knowledge
 from tlswarm.core.grid import MOVES, Cell
 
 _OFFSETS = tuple(MOVES.values())  # N, S, W, E: the tie-breaking order everywhere
-ACTION_OF: dict[Cell, str] = {offset: move for move, offset in MOVES.items()}
+
+
+@dataclass(frozen=True, kw_only=True)
+class Move:
+    """A team robot's choice for one tick: the action (and events to serve), and what its
+    Status says of it (mode, plan from its cell, frontier, reason)."""
+
+    action: str
+    serve: tuple[str, ...] = ()
+    mode: str
+    plan: Sequence[Cell]
+    frontier: Cell | None = None
+    reason: str
+
+    @staticmethod
+    def along(path: Sequence[Cell], mode: str, reason: str, frontier: Cell | None = None) -> Move:
+        """The first step of ``path`` (a stay when it has none)."""
+        return Move(
+            action=action_along(path), mode=mode, plan=path, frontier=frontier, reason=reason
+        )
+
+
+def stay(cell: Cell, mode: str, reason: str) -> Move:
+    """Standing still at ``cell``."""
+    return Move(action="stay", mode=mode, plan=(cell,), reason=reason)
 
 
 @dataclass(frozen=True, eq=False)
@@ -92,14 +119,6 @@ def optimistic(knowledge: Knowledge) -> np.ndarray:
     return knowledge.free | ~knowledge.known
 
 
-def action_along(path: list[Cell]) -> str:
-    """The motion primitive that takes the first step of ``path`` ("stay" for none)."""
-    if len(path) < 2:
-        return "stay"
-    (r0, c0), (r1, c1) = path[0], path[1]
-    return ACTION_OF.get((r1 - r0, c1 - c0), "stay")
-
-
 def sidestep(knowledge: Knowledge, cell: Cell, avoid: Cell | None, turn: int) -> str:
     """A move into a known free neighbour other than ``avoid``, the first in MOVES order
     rotated by ``turn`` (robot id + tick): two robots pushing head-on in a doorway part ways
@@ -114,3 +133,24 @@ def sidestep(knowledge: Knowledge, cell: Cell, avoid: Cell | None, turn: int) ->
         if knowledge.free[nxt]:
             return move
     return "stay"
+
+
+def rally(
+    cell: Cell,
+    target: Cell,
+    zone: float,
+    met: bool,
+    route: Callable[[Cell], Sequence[Cell]],
+    why: str,
+) -> Move:
+    """Wait where the team meets: stay once every robot waited for is in range (``met``) or,
+    with nobody to wait for, inside the rally zone around ``target``; else walk to ``target``
+    along ``route(target)`` (a shortest path from ``cell``, [] when unreachable)."""
+    if met:
+        return stay(cell, "idle", f"{why}: in range, waiting")
+    if math.dist(cell, target) <= zone:
+        return stay(cell, "idle", f"{why}: at the rally cell {list(target)}")
+    path = route(target)
+    if not path:
+        return stay(cell, "idle", f"{why}: the rally cell is unreachable")
+    return Move.along(path, "plan", f"{why}: to the rally cell")

@@ -12,7 +12,7 @@ from tlswarm.agents.ctmdp import dice
 from tlswarm.agents.ctmdp.dice_layout import LAYOUT, SPEC_3_1, check_world, scenario_toml
 from tlswarm.agents.minds import dice as dr
 from tlswarm.agents.scenario import load_scenario, parse_scenario
-from tlswarm.coordinator.team_offline import run_team_offline
+from tlswarm.coordinator.harness import run
 from tlswarm.core.scenario import ScenarioError
 from tlswarm.wire.messages import Door, Obs
 
@@ -135,7 +135,7 @@ def test_a_run_moves_only_along_the_policys_choices():
     mind = dr.DiceMind.build(scenario, 0)
     outcomes = set()
     for seed in range(8):
-        trace = run_team_offline(scenario.with_overrides(seed=seed))
+        trace = run(scenario.with_overrides(seed=seed))
         outcomes.add(trace.outcomes[0])
         for k in range(len(trace.obs) - 1):
             if not trace.obs[k + 1]:
@@ -181,6 +181,6 @@ def test_a_long_run_spec_keeps_running(scenario):
     s = parse_scenario(text)
     mind = dr.DiceMind.build(s, 0)
     assert mind.plan.target is not None and math.isinf(mind.plan.bound)
-    trace = run_team_offline(s)
+    trace = run(s)
     assert trace.ticks == 30 and trace.outcomes[0] == "running"
     assert all(not c.done for row in trace.cmds for c in row)

@@ -6,9 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
-from tlswarm.agents.minds.single import Mind, initial_state, step
+from tlswarm.agents.minds.single import SingleMind
+from tlswarm.agents.planning.explore import Knowledge
 from tlswarm.agents.scenario import load_scenario, parse_scenario
-from tlswarm.coordinator.offline import run_offline
+from tlswarm.coordinator.harness import run as run_offline
 from tlswarm.wire.codec import encode
 from tlswarm.wire.messages import Obs, Reading
 
@@ -63,8 +64,8 @@ def test_word_reads_entered_cells_only() -> None:
     scenario = parse_scenario(
         TRAP.replace('task = "!b U a"', 'task = "a"').replace("start = [1, 5]", "start = [1, 1]")
     )
-    mind = Mind.for_task(0, "X b")
-    state = initial_state(scenario.grid.shape, scenario.belief, scenario.known)
+    mind = SingleMind.build(scenario, 0, task="X b")
+    state = mind.initial()
     obs = Obs(
         tick=0,
         robot=0,
@@ -72,10 +73,10 @@ def test_word_reads_entered_cells_only() -> None:
         cell=(1, 3),
         readings=(Reading(cell=(1, 3), free=True, labels=("b",)),),
     )
-    state, _, _, status = step(mind, state, obs, ())
+    state, _, _, status = mind.step(state, obs, ())
     q_after_start = status.dfa_state
-    state, _cmd, _, status = step(
-        mind, state, Obs(tick=1, robot=0, pose=(1.5, 1.5, 0.0), cell=(1, 3)), ()
+    state, _cmd, _, status = mind.step(
+        state, Obs(tick=1, robot=0, pose=(1.5, 1.5, 0.0), cell=(1, 3)), ()
     )
     assert status.dfa_state == q_after_start  # no new letter while standing still
     assert np.all(state.knowledge.known[1, 3])
@@ -107,12 +108,12 @@ def _explore_discretely(grid, start, task: str, ticks: int = 400):
     from tlswarm.sim.sensing import SensingSpec, Sensor
 
     sensor = Sensor(grid, SensingSpec(range=2))
-    mind = Mind.for_task(0, task)
-    state = initial_state(grid.shape, None, np.zeros(grid.shape, dtype=bool))
+    mind = SingleMind.for_task(0, task, Knowledge.blank(grid.shape))
+    state = mind.initial()
     cell = start
     for tick in range(ticks):
         obs = Obs(tick=tick, robot=0, pose=(0.0, 0.0, 0.0), cell=cell, readings=sensor.exact(cell))
-        state, cmd, _, status = step(mind, state, obs, ())
+        state, cmd, _, status = mind.step(state, obs, ())
         if cmd.done:
             return status.outcome
         if cmd.action in MOVES:

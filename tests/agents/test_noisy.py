@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 
 from tlswarm.agents.minds import noisy
-from tlswarm.agents.minds.single import Mind, initial_state, step
+from tlswarm.agents.minds.single import SingleMind
 from tlswarm.agents.momdp.model import Momdp
 from tlswarm.agents.momdp.solve import solve
 from tlswarm.agents.scenario import load_scenario, parse_scenario
-from tlswarm.coordinator import noisy_offline
+from tlswarm.coordinator.harness import run_lone
 from tlswarm.sim.world import World, make_noise
 from tlswarm.wire.codec import encode
 from tlswarm.wire.messages import Obs, Reading
@@ -41,13 +41,14 @@ task = "F (c & F (a & F b))"
 '''
 
 
-def _lockstep(scenario, step_fn, mind, state, ticks):
+def _lockstep(scenario, mind, ticks):
     world = World.from_scenario(scenario)
     rng = make_noise(scenario.seed, [0])
     wstate, obs = world.reset(rng)
     out = []
+    state = mind.initial()
     for _ in range(ticks):
-        state, cmd, share, status = step_fn(mind, state, obs[0], ())
+        state, cmd, share, status = mind.step(state, obs[0], ())
         out.append((encode(cmd), encode(share), encode(status)))
         if cmd.done:
             break
@@ -57,35 +58,26 @@ def _lockstep(scenario, step_fn, mind, state, ticks):
 
 def test_without_noise_it_is_the_chapter4_robot() -> None:
     scenario = parse_scenario(EXPLORE)
-    shape, belief, known = scenario.grid.shape, scenario.belief, scenario.known
-    ch4 = _lockstep(
-        scenario,
-        step,
-        Mind.for_task(0, scenario.task_of(0)),
-        initial_state(shape, belief, known),
-        200,
-    )
-    mind = noisy.NoisyMind.for_scenario(scenario, 0)
+    ch4 = _lockstep(scenario, SingleMind.build(scenario, 0), 200)
+    mind = noisy.NoisyMind.build(scenario, 0)
     assert mind.exact
-    ch5 = _lockstep(
-        scenario, noisy.step, mind, noisy.initial_state(mind, shape, belief, known), 200
-    )
+    ch5 = _lockstep(scenario, mind, 200)
     assert ch5 == ch4
     assert b'"outcome":"satisfied"' in ch4[-1][2]
 
 
 def test_noisy_example_in_the_pymunk_world_is_deterministic_and_grounded() -> None:
     scenario = load_scenario(ROOT / "examples" / "noisy.toml")
-    a = noisy_offline.run_world(scenario, seed=1, horizon=12, max_beliefs=400)
-    b = noisy_offline.run_world(scenario, seed=1, horizon=12, max_beliefs=400)
+    a = run_lone(scenario, seed=1, horizon=12, max_beliefs=400)
+    b = run_lone(scenario, seed=1, horizon=12, max_beliefs=400)
     assert [encode(c) for c in a.cmds] == [encode(c) for c in b.cmds]
     assert a.true_placement is not None and a.probability is not None
     # The guarantee reported at the start is the solver's lower bound from the tick-0 belief.
-    mind = noisy.NoisyMind.for_scenario(scenario, 0, horizon=12, max_beliefs=400)
-    state = noisy.initial_state(mind, scenario.grid.shape, scenario.belief, scenario.known)
+    mind = noisy.NoisyMind.build(scenario, 0, horizon=12, max_beliefs=400)
+    state = mind.initial()
     world = World.from_scenario(scenario.with_overrides(seed=1))
     _, obs = world.reset(make_noise(1, [0]))
-    state, *_ = noisy.step(mind, state, obs[0], ())
+    state, *_ = mind.step(state, obs[0], ())
     assert state.probability == a.probability
     assert 0.0 < a.probability <= state.bounds.upper <= 1.0
     assert all(s.mode in ("plan", "idle") for s in a.statuses)  # known map: no frontier
@@ -133,8 +125,8 @@ start = [1, 1]
 
 def test_below_threshold_it_heads_for_the_frontier_that_keeps_the_best_probability() -> None:
     scenario = parse_scenario(FALLBACK)
-    mind = noisy.NoisyMind.for_scenario(scenario, 0, horizon=8)
-    state = noisy.initial_state(mind, scenario.grid.shape, scenario.belief, scenario.known)
+    mind = noisy.NoisyMind.build(scenario, 0, horizon=8)
+    state = mind.initial()
     obs = Obs(
         tick=0,
         robot=0,
@@ -148,7 +140,7 @@ def test_below_threshold_it_heads_for_the_frontier_that_keeps_the_best_probabili
             Reading(cell=(1, 0), free=False),
         ),
     )
-    state, cmd, _, status = noisy.step(mind, state, obs, ())
+    state, cmd, _, status = mind.step(state, obs, ())
     assert state.bounds.lower < 0.9
     assert status.mode == "frontier" and cmd.action in ("E", "S")
     # Brute force: over every known frontier cell, P(no bad prefix on the nominal path).
@@ -186,8 +178,8 @@ def test_below_threshold_it_heads_for_the_frontier_that_keeps_the_best_probabili
 
 def test_belief_is_bayes_on_the_readings() -> None:
     scenario = parse_scenario(FALLBACK)
-    mind = noisy.NoisyMind.for_scenario(scenario, 0, horizon=4)
-    state = noisy.initial_state(mind, scenario.grid.shape, scenario.belief, scenario.known)
+    mind = noisy.NoisyMind.build(scenario, 0, horizon=4)
+    state = mind.initial()
     obs = Obs(
         tick=0,
         robot=0,
@@ -198,6 +190,6 @@ def test_belief_is_bayes_on_the_readings() -> None:
             Reading(cell=(1, 2), free=True),
         ),
     )
-    state, *_ = noisy.step(mind, state, obs, ())
+    state, *_ = mind.step(state, obs, ())
     # (1, 3) is out of range 1: nothing said about it, so the belief is the prior.
     assert np.allclose(state.belief, mind.hidden.prior)

@@ -1,4 +1,4 @@
-"""Team robots in process (agents/team.py + the pymunk world): protocol, gating, failures."""
+"""Team robots in process (agents/minds/team.py + the pymunk world): protocol, gating, failures."""
 
 from __future__ import annotations
 
@@ -8,10 +8,11 @@ import pytest
 
 from tlswarm.agents.logic.traces import DistributedAlphabet
 from tlswarm.agents.logic.translate import to_dfa
-from tlswarm.agents.minds import single
-from tlswarm.agents.minds.team import TeamMind, agent_for, team_distribution
+from tlswarm.agents.minds.select import mind_for
+from tlswarm.agents.minds.single import SingleMind
+from tlswarm.agents.minds.team import TeamMind, team_distribution
 from tlswarm.agents.scenario import load_scenario, parse_scenario
-from tlswarm.coordinator.team_offline import TeamTrace, run_team_offline
+from tlswarm.coordinator.harness import Trace, run
 from tlswarm.wire.codec import encode
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -60,14 +61,14 @@ def tiny(range0: float = 3, range1: float = 3, **extra) -> object:
 
 
 @pytest.fixture(scope="module")
-def tiny_run() -> TeamTrace:
-    return run_team_offline(tiny())
+def tiny_run() -> Trace:
+    return run(tiny())
 
 
 @pytest.fixture(scope="module")
-def team4_run() -> tuple[object, TeamTrace]:
+def team4_run() -> tuple[object, Trace]:
     scenario = load_scenario(ROOT / "examples" / "team4.toml")
-    return scenario, run_team_offline(scenario)
+    return scenario, run(scenario)
 
 
 def team_record(share) -> dict:
@@ -80,7 +81,7 @@ def accepted_by_global_task(formula: str, word) -> bool:
     return to_dfa(formula).accepts([(e,) for e in word])
 
 
-def test_tiny_team_satisfies_the_global_task(tiny_run: TeamTrace) -> None:
+def test_tiny_team_satisfies_the_global_task(tiny_run: Trace) -> None:
     assert tiny_run.outcomes == {0: "satisfied", 1: "satisfied"}
     word = tiny_run.word()
     assert accepted_by_global_task("F (alpha & F joint) & F (beta & F joint)", word)
@@ -125,7 +126,7 @@ def test_joint_service_happens_only_with_every_owner_present(team4_run) -> None:
                 assert not any(s.tick == k + 1 and s.event == event for s in trace.served)
 
 
-def test_handshake_propose_accept_agree_between_robots_in_range(tiny_run: TeamTrace) -> None:
+def test_handshake_propose_accept_agree_between_robots_in_range(tiny_run: Trace) -> None:
     shares = [{s.robot: s for s in tick} for tick in tiny_run.shares]
     k = next(
         t
@@ -146,7 +147,7 @@ def test_handshake_propose_accept_agree_between_robots_in_range(tiny_run: TeamTr
     assert served and served[0].cell == tuple(proposal["cell"])
 
 
-def check_range_gating(trace: TeamTrace) -> None:
+def check_range_gating(trace: Trace) -> None:
     """What the log shows: every share a robot used came from a listed neighbour, and every
     cell it tells was sensed by itself or told by a robot it heard."""
     learnt: dict[int, set] = {}
@@ -166,7 +167,7 @@ def check_range_gating(trace: TeamTrace) -> None:
             assert told <= mine, (k, o.robot, sorted(told - mine)[:3])
 
 
-def test_range_gating_in_the_trace(team4_run, tiny_run: TeamTrace) -> None:
+def test_range_gating_in_the_trace(team4_run, tiny_run: Trace) -> None:
     check_range_gating(team4_run[1])
     check_range_gating(tiny_run)
 
@@ -180,7 +181,7 @@ def test_robots_never_in_range_learn_nothing_from_each_other() -> None:
         '["beta", "joint"]', '["beta", "joint"]'
     )
     scenario = parse_scenario(text, source="apart.toml")
-    trace = run_team_offline(scenario, max_ticks=60)
+    trace = run(scenario, max_ticks=60)
     check_range_gating(trace)
     for k, tick_obs in enumerate(trace.obs[: len(trace.shares)]):
         for o, share in zip(tick_obs, trace.shares[k], strict=True):
@@ -189,7 +190,7 @@ def test_robots_never_in_range_learn_nothing_from_each_other() -> None:
 
 
 def test_a_partner_failure_makes_the_dependent_robot_unsatisfiable_with_the_reason() -> None:
-    trace = run_team_offline(tiny(), fail={3: [1]})
+    trace = run(tiny(), fail={3: [1]})
     assert trace.outcomes[1] == "failed"
     assert trace.outcomes[0] == "unsatisfiable"
     assert "robot 1 failed" in trace.reasons[0] and "joint" in trace.reasons[0]
@@ -202,7 +203,7 @@ def test_a_request_type_missing_from_the_world_is_unsatisfiable_after_exploring(
     text = text.replace(
         "F (alpha & F joint) & F (beta & F joint)", "F alpha & F camera & F beta"
     ).replace('["alpha", "joint"]', '["alpha", "camera", "joint"]')
-    trace = run_team_offline(parse_scenario(text, source="nocamera.toml"))
+    trace = run(parse_scenario(text, source="nocamera.toml"))
     assert trace.outcomes[0] == "unsatisfiable"
     assert "camera" in trace.reasons[0]
     assert trace.outcomes[1] == "satisfied"
@@ -210,22 +211,23 @@ def test_a_request_type_missing_from_the_world_is_unsatisfiable_after_exploring(
 
 
 def test_runs_are_deterministic() -> None:
-    a, b = run_team_offline(tiny()), run_team_offline(tiny())
+    a, b = run(tiny()), run(tiny())
     for name in ("obs", "cmds", "shares", "statuses"):
         left = [encode(m) for tick in getattr(a, name) for m in tick]
         right = [encode(m) for tick in getattr(b, name) for m in tick]
         assert left == right, name
 
 
-def test_agent_for_picks_the_team_mind_only_without_an_own_task() -> None:
+def test_mind_for_picks_the_team_mind_only_without_an_own_task() -> None:
     text = TINY.format(range0=3, range1=3).replace(
         'services = ["beta", "joint"]', 'services = ["beta", "joint"]\ntask = "F beta"'
     )
     text = text.replace('["alpha", "joint"]', '["alpha", "joint", "beta"]')
     scenario = parse_scenario(text, source="mixed.toml")
     assert scenario.team() == (0,)
-    assert isinstance(agent_for(scenario, 0).mind, TeamMind)
-    assert isinstance(agent_for(scenario, 1).mind, single.Mind)
+    assert isinstance(mind_for(scenario, 0), TeamMind)
+    assert isinstance(mind_for(scenario, 1), SingleMind)
+    assert [mind_for(scenario, i).kind for i in (0, 1)] == ["team", "single"]
 
 
 def test_local_dfa_distances_avoid_excluded_events() -> None:
@@ -237,7 +239,7 @@ def test_local_dfa_distances_avoid_excluded_events() -> None:
 
 def test_team16_example_satisfies_the_global_task() -> None:
     scenario = load_scenario(ROOT / "examples" / "team16.toml")
-    trace = run_team_offline(scenario)
+    trace = run(scenario)
     assert set(trace.outcomes.values()) == {"satisfied"}
     assert accepted_by_global_task(scenario.team_task, trace.word())
     assert all(s.robots == scenario.owners()[s.event] for s in trace.served)

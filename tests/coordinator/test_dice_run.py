@@ -11,7 +11,7 @@ import pytest
 from tests import cli
 from tlswarm.agents.scenario import load_scenario, parse_scenario
 from tlswarm.coordinator.determinism import check_determinism
-from tlswarm.coordinator.team_offline import run_team_offline
+from tlswarm.coordinator.harness import run as run_team_offline
 from tlswarm.core.scenario import ScenarioError
 from tlswarm.logs.reader import open_log
 from tlswarm.wire.codec import strip_wall

@@ -14,7 +14,7 @@ import pytest
 from tests.logs.test_replay import ROOT, one_line_error
 from tlswarm.agents.scenario import load_scenario
 from tlswarm.coordinator.determinism import check_determinism
-from tlswarm.coordinator.team_offline import run_team_offline
+from tlswarm.coordinator.harness import run as run_team_offline
 from tlswarm.logs.reader import open_log
 from tlswarm.wire.codec import strip_wall
 from tlswarm.wire.messages import to_dict

@@ -8,17 +8,38 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, ClassVar
 
 import psutil
 import pytest
 
 from tests.logs.test_replay import DATA, ROOT, one_line_error, rewrite, shared_three, tlswarm
-from tlswarm.agents.minds.team import Agent
+from tlswarm.agents.minds.base import Mind
 from tlswarm.logs.reader import RunLog, open_log
 from tlswarm.logs.robot_replay import REFERENCE, TRANSPOSED, Planner, _t_state, replay_robot
 from tlswarm.wire import keys
 from tlswarm.wire.messages import Event
+
+
+@dataclass(frozen=True)
+class Deaf:
+    """A mind that hears nothing: the inner mind stepped with an empty inbox."""
+
+    kind: ClassVar[str] = "single"
+    transposable: ClassVar[bool] = False
+    inner: Mind[Any]
+
+    @property
+    def robot(self) -> int:
+        return self.inner.robot
+
+    def initial(self) -> Any:
+        return self.inner.initial()
+
+    def step(self, state, obs, inbox):
+        return self.inner.step(state, obs, ())
 
 
 @pytest.fixture(scope="module")
@@ -59,11 +80,11 @@ def test_another_tie_break_is_detected(three):
 
 
 def test_transposing_twice_gives_the_same_knowledge(three):
-    from tlswarm.agents.minds.single import initial_state
+    from tlswarm.agents.minds.single import SingleMind
     from tlswarm.agents.scenario import parse_scenario
 
     scenario = parse_scenario(three.scenario)
-    state = initial_state(scenario.grid.shape, scenario.belief, scenario.known)
+    state = SingleMind.build(scenario, 0).initial()
     back = _t_state(_t_state(state))
     for name in ("known", "free", "labels"):
         assert (getattr(back.knowledge, name) == getattr(state.knowledge, name)).all()
@@ -79,14 +100,7 @@ def test_a_changed_task_is_detected(three):
 
 def test_the_inbox_is_what_the_robot_heard(three):
     # Without its neighbours' shares a robot that heard any knows less, and plans otherwise.
-    def deafen(agent: Agent) -> Agent:
-        return Agent(
-            mind=agent.mind,
-            state=agent.state,
-            step=lambda mind, state, obs, inbox: agent.step(mind, state, obs, ()),
-        )
-
-    deaf = Planner(name="deaf", wrap=deafen)
+    deaf = Planner(name="deaf", wrap=lambda mind: Deaf(inner=mind))
     heard = {
         m.message.robot
         for m in three.messages(three.topics("obs"))

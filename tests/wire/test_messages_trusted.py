@@ -9,10 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import tlswarm.coordinator.offline
 from tests.wire.strategies import doors, messages, readings
-from tlswarm.agents.minds.single import step as mind_step
+from tlswarm.agents.minds.single import SingleMind
 from tlswarm.agents.scenario import load_scenario
+from tlswarm.coordinator.harness import run
 from tlswarm.wire.codec import decode, decode_fast, encode
 from tlswarm.wire.messages import Cmd, Share, Status, WireError, to_dict
 
@@ -99,19 +99,14 @@ def test_decoding_stays_strict_for_what_the_trusted_path_lets_through() -> None:
     ("scenario", "ticks"),
     [(ROOT / "tests" / "data" / "three.toml", None), (ROOT / "examples" / "explore.toml", 150)],
 )
-def test_the_planner_messages_equal_the_checked_constructor(monkeypatch, scenario, ticks) -> None:
-    # agents.mind.step builds its Cmd, Share and Status with the trusted path: on real runs
-    # (three robots sharing, and exploration of an unknown building with frontier plans) each
-    # must be exactly what the checked constructor makes of the same values.
-    seen: list = []
-
-    def recording_step(*args):
-        out = mind_step(*args)
-        seen.extend(out[1:])
-        return out
-
-    monkeypatch.setattr(tlswarm.coordinator.offline, "step", recording_step)
-    tlswarm.coordinator.offline.run_offline(load_scenario(scenario), max_ticks=ticks)
+def test_the_planner_messages_equal_the_checked_constructor(scenario, ticks) -> None:
+    # The single-robot mind builds its Cmd, Share and Status with the trusted path: on real
+    # runs (three robots sharing, and exploration of an unknown building with frontier plans)
+    # each must be exactly what the checked constructor makes of the same values.
+    scenario = load_scenario(scenario)
+    minds = {r.id: SingleMind.build(scenario, r.id) for r in scenario.robots}
+    trace = run(scenario, ticks, minds=minds)
+    seen = [m for row in (*trace.cmds, *trace.shares, *trace.statuses) for m in row]
     kinds = {type(m) for m in seen}
     assert kinds == {Cmd, Share, Status}
     assert any(m.plan[1:] for m in seen if type(m) is Status)  # some real plans

@@ -1,0 +1,66 @@
+"""Which mind a robot runs: DICE, team, chapter-5 noisy or the single-robot mind, by scenario."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from tlswarm.agents.logic.traces import Distribution
+from tlswarm.agents.minds.base import Mind, MindClass
+from tlswarm.agents.minds.dice import DiceMind
+from tlswarm.agents.minds.noisy import NoisyMind
+from tlswarm.agents.minds.single import SingleMind
+from tlswarm.agents.minds.team import TeamMind
+from tlswarm.core.scenario import Scenario
+
+MINDS: dict[str, MindClass[Mind[Any]]] = {
+    "single": SingleMind,
+    "team": TeamMind,
+    "noisy": NoisyMind,
+    "dice": DiceMind,
+}
+"""Every mind class by its kind."""
+
+
+def kind_for(scenario: Scenario, robot: int) -> str:
+    """The kind of mind robot ``robot`` runs.
+
+    A [dice] table makes every robot the DICE mind (it executes the policy synthesised for the
+    CSL formula, docs/dice.md). A robot without its own task under a [task] formula is a team
+    robot, except one robot alone with noise, which is the chapter-5 robot. Otherwise noisy
+    sensing, slip or uncertain regions make the chapter-5 (MOMDP) robot, and the rest run the
+    single-robot mind of their own task.
+    """
+    if scenario.dice is not None:
+        return "dice"
+    alone = len(scenario.robots) == 1
+    if (
+        scenario.robots[robot].task is None
+        and scenario.team_task is not None
+        and not (alone and noisy(scenario))
+    ):
+        return "team"
+    return "noisy" if noisy(scenario) else "single"
+
+
+def mind_for(
+    scenario: Scenario, robot: int, *, distribution: Distribution | None = None
+) -> Mind[Any]:
+    """The mind robot ``robot`` of ``scenario`` runs (``kind_for``), built.
+
+    ``distribution``: the team task's, when the caller computed it already (it is the same for
+    every team robot of a scenario).
+    """
+    kind = kind_for(scenario, robot)
+    if kind == "team":
+        return TeamMind.build(scenario, robot, distribution=distribution)
+    return MINDS[kind].build(scenario, robot)
+
+
+def noisy(scenario: Scenario) -> bool:
+    """Whether the scenario has noisy sensing, slip or uncertain regions (chapter 5)."""
+    return bool(
+        scenario.uncertain
+        or scenario.sensing.false_positive
+        or scenario.sensing.false_negative
+        or scenario.motion.slip
+    )
