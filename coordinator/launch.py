@@ -14,9 +14,12 @@ import tempfile
 import threading
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import FrameType, TracebackType
+
+import zenoh
 
 from tlswarm.agents.scenario import load_scenario
 from tlswarm.coordinator.teams import check_team
@@ -25,7 +28,14 @@ from tlswarm.core.scenario import Scenario
 from tlswarm.wire import keys
 from tlswarm.wire.codec import decode, dumps
 from tlswarm.wire.messages import Clock, Control, Event, Meta
-from tlswarm.wire.session import check_endpoint, declare_publisher, open_router, watch_liveliness
+from tlswarm.wire.session import (
+    Publisher,
+    Router,
+    check_endpoint,
+    declare_publisher,
+    open_router,
+    watch_liveliness,
+)
 
 # Seconds to wait for every process's liveliness token: Python start-up (numpy, scipy, zenoh)
 # of N processes on 2 cores is the dominant cost.
@@ -34,7 +44,14 @@ TOKEN_PER_PROCESS_S = 1.5
 STOP_GRACE_S = 3.0
 # `tlswarm host` asks this key (a queryable of the coordinator) for the run to join.
 JOIN_KEY = "tlswarm/join"
+# The run's folder for its children's stderr files, under tempfile.gettempdir().
+WORKDIR_PREFIX = "tlswarm-"
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _PACKAGES = ("tlswarm", "eclipse-zenoh", "mcap", "numpy", "scipy", "networkx", "pymunk")
+
+Progress = Callable[[int, int, float], None]
+# What signal.signal takes and returns: a function, SIG_DFL/SIG_IGN, or None (not set by Python).
+Handler = Callable[[int, FrameType | None], object] | int | signal.Handlers | None
 
 
 @dataclass(frozen=True)
@@ -58,7 +75,7 @@ class RunConfig:
 class Child:
     role: str
     index: int
-    proc: subprocess.Popen
+    proc: subprocess.Popen[bytes]
     stderr_path: Path
 
     @property
@@ -106,14 +123,44 @@ def default_log_path(scenario: Scenario, out_dir: str) -> Path:
     return path
 
 
+@contextlib.contextmanager
+def routed_signals(handler: Callable[[int, FrameType | None], None]) -> Iterator[None]:
+    """SIGINT and SIGTERM go to ``handler`` inside the block; the previous handlers are back on
+    every way out. Off the main thread (where Python refuses handlers) nothing is routed."""
+    previous: dict[signal.Signals, Handler] = {}
+    try:
+        if threading.current_thread() is threading.main_thread():
+            for signum in STOP_SIGNALS:
+                previous[signum] = signal.signal(signum, handler)
+        yield
+    finally:
+        for signum, old in previous.items():
+            signal.signal(signum, old)
+
+
 class Supervisor:
-    """Owns the children of one run: spawns them, watches them, and always reaps them."""
+    """Owns the children of one run: spawns them, watches them, and always reaps them.
+
+    As a context manager it stops every child it spawned (by its Popen, so by our own PIDs)
+    on the way out of the block, however the block ends.
+    """
 
     def __init__(self, endpoint: str, run_id: str, workdir: Path) -> None:
         self.endpoint = endpoint
         self.run_id = run_id
         self.workdir = workdir
         self.children: list[Child] = []
+
+    def __enter__(self) -> Supervisor:
+        return self
+
+    def __exit__(
+        self,
+        _type: type[BaseException] | None,
+        _value: BaseException | None,
+        _tb: TracebackType | None,
+    ) -> None:
+        self.stop_all()
 
     def spawn(self, role: str, index: int, module: str, *args: str) -> Child:
         stderr_path = self.workdir / f"{role}-{index}.stderr"
@@ -173,168 +220,224 @@ class Supervisor:
                 self.wait_all(group, STOP_GRACE_S)
 
 
-def run(
-    config: RunConfig, on_progress: Callable[[int, int, float], None] | None = None
-) -> RunResult:
-    """Run one scenario to its end; raises TlswarmError for bad input or a failed run."""
+class _Watch:
+    """What the run's loop waits on: a stop asked by a signal, and the bus's ticks and events.
+
+    The callbacks run on Zenoh's threads (or in the signal handler): they only record and wake.
+    """
+
+    def __init__(self) -> None:
+        self.stop: list[str] = []
+        self.wake = threading.Event()
+        self.events: queue.Queue[Event] = queue.Queue()
+        self.last_tick = 0
+
+    def on_signal(self, signum: int, _frame: FrameType | None) -> None:
+        self.stop.append(signal.Signals(signum).name)
+        self.wake.set()
+
+    def on_event(self, sample: zenoh.Sample) -> None:
+        self.events.put(decode(Event, sample.payload.to_bytes()))
+
+    def on_clock(self, sample: zenoh.Sample) -> None:
+        self.last_tick = decode(Clock, sample.payload.to_bytes()).tick
+        self.wake.set()
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Bus:
+    """The coordinator's side of one run's bus (every part closed by the run's ExitStack)."""
+
+    session: zenoh.Session
+    endpoint: str
+    meta: Publisher
+    control: Publisher
+
+
+def run(config: RunConfig, on_progress: Progress | None = None) -> RunResult:
+    """Run one scenario to its end; raises TlswarmError for bad input or a failed run.
+
+    Every resource of the run (signal handlers, the temporary folder, the router, its
+    subscribers and publishers, the child processes) is held by one ExitStack, so an error
+    at any step, or a run called in-process, leaves none of them behind.
+    """
+    scenario, log_path = _prepare(config)
+    run_id = config.run_id or f"{scenario.name}-{uuid.uuid4().hex[:8]}"
+    result = RunResult(scenario=scenario, log=log_path, run_id=run_id)
+    watch = _Watch()
+    started = time.monotonic()
+    try:
+        with contextlib.ExitStack() as stack:
+            workdir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix=WORKDIR_PREFIX)))
+            stack.enter_context(routed_signals(watch.on_signal))
+            bus = _open_bus(stack, config, run_id, watch)
+            sup = stack.enter_context(Supervisor(bus.endpoint, run_id, workdir))
+            _start_processes(stack, bus, sup, config, scenario, log_path, watch)
+            _supervise(sup, bus, watch, result, on_progress, started)
+            # An orderly end: the sim and robots leave on the end event, the recorder closes
+            # the log after draining. Give them a moment before stop_all's signals.
+            sup.wait_all([c for c in sup.children if c.role != "recorder"], STOP_GRACE_S)
+            sup.wait_all(sup.of_role("recorder"), 2 * STOP_GRACE_S)
+            result.ticks = result.ticks or watch.last_tick
+    finally:
+        result.wall_s = time.monotonic() - started
+    return result
+
+
+def _prepare(config: RunConfig) -> tuple[Scenario, Path]:
+    """The run's scenario and log path, every check that needs no process done first."""
     scenario = load_scenario(config.scenario).with_overrides(
         seed=config.seed, max_ticks=config.max_ticks
     )
     check_team(scenario)  # a team task the robots cannot split is refused before any process
-    log_path = (
-        Path(config.log_path) if config.log_path else default_log_path(scenario, config.out_dir)
-    )
-    log_path.parent.mkdir(parents=True, exist_ok=True)
-    run_id = config.run_id or f"{scenario.name}-{uuid.uuid4().hex[:8]}"
-    result = RunResult(scenario=scenario, log=log_path, run_id=run_id)
-
-    stop_reason: list[str] = []
-    wake = threading.Event()
-
-    def on_signal(signum: int, _frame: object) -> None:
-        stop_reason.append(signal.Signals(signum).name)
-        wake.set()
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    started = time.monotonic()
-    workdir = Path(tempfile.mkdtemp(prefix="tlswarm-"))
     for robot in sorted(config.remote_robots):
         if not 0 <= robot < len(scenario.robots):
             raise TlswarmError(
                 f"--remote {robot}: the scenario has robots 0..{len(scenario.robots) - 1}"
             )
     if config.listen is not None:
-        host, port = check_endpoint(config.listen)
-        router = open_router(port, host=host)
-    else:
-        router = open_router(config.port)
-    sup = Supervisor(router.endpoint, run_id, workdir)
-    events: queue.Queue = queue.Queue()
-    last_tick = [0]
-    subs = []
-    joins: list = []
+        check_endpoint(config.listen)
+    log_path = (
+        Path(config.log_path) if config.log_path else default_log_path(scenario, config.out_dir)
+    )
     try:
-        session = router.session
-        subs.append(
-            session.declare_subscriber(
-                keys.event_key(run_id), lambda s: events.put(decode(Event, s.payload.to_bytes()))
-            )
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        option = "--log" if config.log_path else "--out"
+        raise TlswarmError(
+            f"{option}: cannot create the log's folder {log_path.parent} ({error.strerror})"
+        ) from None
+    return scenario, log_path
+
+
+def _open_bus(stack: contextlib.ExitStack, config: RunConfig, run_id: str, watch: _Watch) -> _Bus:
+    """The run's router with the coordinator's subscribers and publishers, held by ``stack``."""
+    router: Router
+    if config.listen is not None:
+        host, port = check_endpoint(config.listen)
+        router = stack.enter_context(open_router(port, host=host))
+    else:
+        router = stack.enter_context(open_router(config.port))
+    session = router.session
+    stack.enter_context(session.declare_subscriber(keys.event_key(run_id), watch.on_event))
+    stack.enter_context(session.declare_subscriber(keys.clock_key(run_id), watch.on_clock))
+    meta = declare_publisher(session, keys.meta_key(run_id))
+    stack.callback(meta.undeclare)
+    control = declare_publisher(session, keys.control_key(run_id))
+    stack.callback(control.undeclare)
+    return _Bus(session=session, endpoint=router.endpoint, meta=meta, control=control)
+
+
+def _start_processes(
+    stack: contextlib.ExitStack,
+    bus: _Bus,
+    sup: Supervisor,
+    config: RunConfig,
+    scenario: Scenario,
+    log_path: Path,
+    watch: _Watch,
+) -> None:
+    """Recorder, Meta, sim and robots (and the join offer for remote robots), then "start"."""
+    run_id, session = sup.run_id, bus.session
+    scen_args = ["--scenario", str(Path(config.scenario).resolve())]
+    scen_args += ["--seed", str(scenario.seed), "--max-ticks", str(scenario.max_ticks)]
+    recorder = sup.spawn("recorder", 0, "tlswarm.logs.recorder", "--out", str(log_path))
+    _wait_tokens(session, run_id, [recorder], watch.stop)
+    bus.meta.put(
+        Meta(
+            run_id=run_id,
+            name=scenario.name,
+            seed=scenario.seed,
+            scenario=scenario.text,
+            robots=tuple(r.id for r in scenario.robots),
+            versions=package_versions(),
+            wall_started=time.time(),
+            control_period=scenario.control_period,
         )
-
-        def on_clock(sample) -> None:
-            last_tick[0] = decode(Clock, sample.payload.to_bytes()).tick
-            wake.set()
-
-        subs.append(session.declare_subscriber(keys.clock_key(run_id), on_clock))
-        pub_meta = declare_publisher(session, keys.meta_key(run_id))
-        pub_control = declare_publisher(session, keys.control_key(run_id))
-        scen_args = ["--scenario", str(Path(config.scenario).resolve())]
-        scen_args += ["--seed", str(scenario.seed), "--max-ticks", str(scenario.max_ticks)]
-
-        recorder = sup.spawn("recorder", 0, "tlswarm.logs.recorder", "--out", str(log_path))
-        _wait_tokens(session, run_id, sup, [recorder], stop_reason)
-        pub_meta.put(
-            Meta(
-                run_id=run_id,
-                name=scenario.name,
-                seed=scenario.seed,
-                scenario=scenario.text,
-                robots=tuple(r.id for r in scenario.robots),
-                versions=package_versions(),
-                wall_started=time.time(),
-                control_period=scenario.control_period,
-            )
+    )
+    sup.spawn("sim", 0, "tlswarm.sim", *scen_args)
+    for spec in scenario.robots:
+        if spec.id not in config.remote_robots:
+            sup.spawn("robot", spec.id, "tlswarm.agents.robot", *scen_args, "--robot", str(spec.id))
+    _wait_tokens(session, run_id, sup.children, watch.stop)
+    if config.remote_robots:
+        # Answered for the rest of the run: the stack undeclares it when the run ends.
+        stack.enter_context(_offer_join(session, run_id, scenario, config.remote_robots))
+        remote = [keys.alive_key(run_id, "robot", i) for i in sorted(config.remote_robots)]
+        _wait_tokens(
+            session, run_id, sup.children, watch.stop, extra=remote, timeout=config.join_timeout
         )
-        sup.spawn("sim", 0, "tlswarm.sim", *scen_args)
-        for spec in scenario.robots:
-            if spec.id not in config.remote_robots:
-                sup.spawn(
-                    "robot", spec.id, "tlswarm.agents.robot", *scen_args, "--robot", str(spec.id)
-                )
-        _wait_tokens(session, run_id, sup, sup.children, stop_reason)
-        if config.remote_robots:
-            joins.append(_offer_join(session, run_id, scenario, config.remote_robots))
-            remote = [keys.alive_key(run_id, "robot", i) for i in sorted(config.remote_robots)]
-            _wait_tokens(
-                session,
-                run_id,
-                sup,
-                sup.children,
-                stop_reason,
-                extra=remote,
-                timeout=config.join_timeout,
-            )
-        pub_control.put(Control(tick=0, action="start", reason=""))
-
-        reported: set[int] = set()
-        while True:
-            wake.wait(0.1)
-            wake.clear()
-            if on_progress is not None:
-                on_progress(last_tick[0], len(reported), time.monotonic() - started)
-            ended = False
-            while not events.empty():
-                event = events.get()
-                if event.kind == "robot_failed" and event.robot is not None:
-                    result.failed_robots[event.robot] = event.detail
-                elif event.kind == "end":
-                    result.ended = event.detail
-                    result.ticks = event.tick
-                    ended = True
-            if ended:
-                break
-            if stop_reason:
-                result.interrupted = True
-                pub_control.put(Control(tick=last_tick[0], action="stop", reason=stop_reason[0]))
-                break
-            for child in sup.children:
-                code = child.proc.poll()
-                if code is None:
-                    continue
-                if child.role == "robot":
-                    if child.index not in reported:
-                        reported.add(child.index)
-                        result.failed_robots.setdefault(
-                            child.index, f"process exited with code {code}"
-                        )
-                    continue
-                if child.role == "sim" and code == 0:
-                    # The sim left in order (it publishes its end Event just before exiting;
-                    # that event may still be on its way here): the run is over.
-                    end = _await_end(events, timeout=2.0)
-                    result.ended = end.detail if end else "the simulator ended the run"
-                    result.ticks = end.tick if end else last_tick[0]
-                    ended = True
-                    break
-                tail = child.stderr_tail()
-                raise RuntimeFailure(
-                    f"the {child.name} process died (exit code {code}) at tick {last_tick[0]}"
-                    + (f": {tail}" if tail else "")
-                )
-            if ended:
-                break
-        # An orderly end: the sim and robots leave on the end event, the recorder closes the
-        # log after draining. Give them a moment before stop_all's signals.
-        sup.wait_all([c for c in sup.children if c.role != "recorder"], STOP_GRACE_S)
-        sup.wait_all(sup.of_role("recorder"), 2 * STOP_GRACE_S)
-        result.ticks = result.ticks or last_tick[0]
-        return result
-    finally:
-        for sub in [*subs, *joins]:
-            with contextlib.suppress(Exception):
-                sub.undeclare()
-        sup.stop_all()
-        router.close()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-        result.wall_s = time.monotonic() - started
-        if not any(c.proc.returncode not in (0, None) for c in sup.children if c.role != "robot"):
-            for path in workdir.iterdir():
-                path.unlink()
-            workdir.rmdir()
+    bus.control.put(Control(tick=0, action="start", reason=""))
 
 
-def _await_end(events: queue.Queue, timeout: float) -> Event | None:
+def _supervise(
+    sup: Supervisor,
+    bus: _Bus,
+    watch: _Watch,
+    result: RunResult,
+    on_progress: Progress | None,
+    started: float,
+) -> None:
+    """Watch the run until its end Event, a stop signal or the sim's exit; a dead sim or
+    recorder raises RuntimeFailure, a dead robot is recorded in ``result``."""
+    reported: set[int] = set()
+    while True:
+        watch.wake.wait(0.1)
+        watch.wake.clear()
+        if on_progress is not None:
+            on_progress(watch.last_tick, len(reported), time.monotonic() - started)
+        if _take_events(watch, result):
+            return
+        if watch.stop:
+            result.interrupted = True
+            bus.control.put(Control(tick=watch.last_tick, action="stop", reason=watch.stop[0]))
+            return
+        if _check_children(sup, watch, result, reported):
+            return
+
+
+def _take_events(watch: _Watch, result: RunResult) -> bool:
+    """Record the events that arrived (failed robots, the end); True once the run has ended."""
+    ended = False
+    while not watch.events.empty():
+        event = watch.events.get()
+        if event.kind == "robot_failed" and event.robot is not None:
+            result.failed_robots[event.robot] = event.detail
+        elif event.kind == "end":
+            result.ended = event.detail
+            result.ticks = event.tick
+            ended = True
+    return ended
+
+
+def _check_children(sup: Supervisor, watch: _Watch, result: RunResult, reported: set[int]) -> bool:
+    """Look at the children that exited: a robot is recorded once, a sim that left in order
+    ends the run (True), any other exit raises RuntimeFailure."""
+    for child in sup.children:
+        code = child.proc.poll()
+        if code is None:
+            continue
+        if child.role == "robot":
+            if child.index not in reported:
+                reported.add(child.index)
+                result.failed_robots.setdefault(child.index, f"process exited with code {code}")
+            continue
+        if child.role == "sim" and code == 0:
+            # The sim left in order (it publishes its end Event just before exiting; that
+            # event may still be on its way here): the run is over.
+            end = _await_end(watch.events, timeout=2.0)
+            result.ended = end.detail if end else "the simulator ended the run"
+            result.ticks = end.tick if end else watch.last_tick
+            return True
+        tail = child.stderr_tail()
+        raise RuntimeFailure(
+            f"the {child.name} process died (exit code {code}) at tick {watch.last_tick}"
+            + (f": {tail}" if tail else "")
+        )
+    return False
+
+
+def _await_end(events: queue.Queue[Event], timeout: float) -> Event | None:
     """The run's end Event if it arrives within ``timeout`` seconds."""
     deadline = time.monotonic() + timeout
     while (left := deadline - time.monotonic()) > 0:
@@ -347,7 +450,9 @@ def _await_end(events: queue.Queue, timeout: float) -> Event | None:
     return None
 
 
-def _offer_join(session, run_id: str, scenario: Scenario, remote: frozenset[int]):
+def _offer_join(
+    session: zenoh.Session, run_id: str, scenario: Scenario, remote: frozenset[int]
+) -> zenoh.Queryable[None]:
     """Answer `tlswarm host` on JOIN_KEY with what its robots need to join this run."""
     offer = dumps(
         {
@@ -359,24 +464,23 @@ def _offer_join(session, run_id: str, scenario: Scenario, remote: frozenset[int]
         }
     )
 
-    def on_query(query) -> None:
+    def on_query(query: zenoh.Query) -> None:
         query.reply(query.key_expr, offer)
 
     return session.declare_queryable(JOIN_KEY, on_query)
 
 
 def _wait_tokens(
-    session,
+    session: zenoh.Session,
     run_id: str,
-    sup: Supervisor,
     children: list[Child],
-    stop,
+    stop: list[str],
     *,
-    extra: list[str] = (),
+    extra: Sequence[str] = (),
     timeout: float | None = None,
 ) -> None:
     """Wait for the liveliness tokens of ``children`` and of the ``extra`` keys (robots on
-    other hosts), failing fast when one of the children exits."""
+    other hosts), failing fast when one of the children exits or a stop is asked."""
     expected: dict[str, Child | None] = {
         keys.alive_key(run_id, c.role, c.index): c for c in children
     }
@@ -388,11 +492,10 @@ def _wait_tokens(
         with lock:
             (alive.add if is_alive else alive.discard)(key)
 
-    watcher = watch_liveliness(session, keys.alive_wildcard(run_id), on_change)
     if timeout is None:
         timeout = TOKEN_BASE_S + TOKEN_PER_PROCESS_S * len(children)
     deadline = time.monotonic() + timeout
-    try:
+    with watch_liveliness(session, keys.alive_wildcard(run_id), on_change):
         while True:
             with lock:
                 missing = [k for k in expected if k not in alive]
@@ -400,23 +503,34 @@ def _wait_tokens(
                 return
             if stop:
                 raise RuntimeFailure(f"interrupted ({stop[0]}) while starting the processes")
-            for child in children:
-                code = child.proc.poll()
-                if code is not None:
-                    tail = child.stderr_tail()
-                    raise RuntimeFailure(
-                        f"the {child.name} process exited with code {code} during start-up"
-                        + (f": {tail}" if tail else "")
-                    )
+            _check_started(children)
             if time.monotonic() > deadline:
-                names = ", ".join(
-                    expected[k].name
-                    if expected[k]
-                    else f"remote {k.rsplit('/', 2)[-2]} "
-                    f"{k.rsplit('/', 1)[-1]} (no `tlswarm host` joined)"
-                    for k in missing
+                raise RuntimeFailure(
+                    f"no liveliness token in time from: {_names(expected, missing)}"
                 )
-                raise RuntimeFailure(f"no liveliness token in time from: {names}")
             time.sleep(0.05)
-    finally:
-        watcher.undeclare()
+
+
+def _check_started(children: list[Child]) -> None:
+    """RuntimeFailure if one of ``children`` has already exited."""
+    for child in children:
+        code = child.proc.poll()
+        if code is not None:
+            tail = child.stderr_tail()
+            raise RuntimeFailure(
+                f"the {child.name} process exited with code {code} during start-up"
+                + (f": {tail}" if tail else "")
+            )
+
+
+def _names(expected: dict[str, Child | None], missing: list[str]) -> str:
+    """The processes whose tokens are missing, by name (remote robots by their key)."""
+    names = []
+    for key in missing:
+        child = expected[key]
+        if child is not None:
+            names.append(child.name)
+        else:
+            role, index = key.rsplit("/", 2)[-2:]
+            names.append(f"remote {role} {index} (no `tlswarm host` joined)")
+    return ", ".join(names)
