@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import datetime as dt
 import importlib.metadata
@@ -16,13 +17,13 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-import zenoh
 from mcap.writer import CompressionType, Writer
 
 from tlswarm.core.errors import TlswarmError
 from tlswarm.core.exits import exit_code
 from tlswarm.wire import keys
 from tlswarm.wire.codec import dumps, encode
+from tlswarm.wire.lifeline import watch_parent
 from tlswarm.wire.messages import WireError, json_schema, schema_name
 from tlswarm.wire.session import Inbox, close_session, declare_token, open_client, sender_pid
 
@@ -85,12 +86,19 @@ class LogWriter:
     Meta's control period; a run normally publishes Meta before anything else.
     """
 
-    def __init__(self, path: Path, run_id: str, *, flush_ticks: int, flush_seconds: float):
+    def __init__(self, path: Path, run_id: str, *, flush_ticks: int, flush_seconds: float) -> None:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(path, "wb")  # noqa: SIM115 - closed in finish()
         except OSError as error:
             raise RecorderError(f"cannot write the log {path}: {error.strerror}") from None
+        try:
+            self._start(path, run_id, flush_ticks=flush_ticks, flush_seconds=flush_seconds)
+        except BaseException:
+            self._file.close()  # finish() will never be called on a writer that did not start
+            raise
+
+    def _start(self, path: Path, run_id: str, *, flush_ticks: int, flush_seconds: float) -> None:
         self.path = path
         self.run_id = run_id
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)
@@ -295,45 +303,45 @@ class _Stop:
 
 
 def main(config: RecorderConfig) -> int:
-    """Record the run until its end Event, a stop Control, SIGTERM/SIGINT or an orphaning."""
+    """Record the run until its end Event, a stop Control, SIGTERM/SIGINT or an orphaning.
+
+    The signal handlers, the log, the session, the subscription and the token are held by one
+    ExitStack. On the way out, in this order: the token goes, the samples already queued are
+    written, the session closes, the log is finished (whatever happened, it is complete and
+    says why it ended), and the previous signal handlers are back.
+    """
     stop = _Stop()
-    previous = {s: signal.signal(s, stop.signal) for s in (signal.SIGTERM, signal.SIGINT)}
-    writer = LogWriter(
-        config.out,
-        config.run_id,
-        flush_ticks=config.flush_ticks,
-        flush_seconds=config.flush_seconds,
-    )
-    session: zenoh.Session | None = None
-    inbox: Inbox | None = None
-    token = None
-    try:
+    with contextlib.ExitStack() as stack:
+        for signum in (signal.SIGTERM, signal.SIGINT):
+            stack.callback(signal.signal, signum, signal.signal(signum, stop.signal))
+        writer = LogWriter(
+            config.out,
+            config.run_id,
+            flush_ticks=config.flush_ticks,
+            flush_seconds=config.flush_seconds,
+        )
+        stack.callback(lambda: writer.finish(stop.reason or "recorder error"))
         if config.parent is not None:
-            from tlswarm.wire.lifeline import watch_parent
 
             def orphaned() -> None:
                 stop.reason, stop.immediate = "parent gone", True
 
             watch_parent(config.parent, orphaned)
         session = open_client(config.router, timeout_s=config.connect_timeout_s)
+        stack.callback(close_session, session)
         # Subscribe first, then announce: whoever waits for our token knows we hear everything.
         inbox = Inbox(session, keys.run_wildcard(config.run_id))
-        token = declare_token(session, keys.alive_key(config.run_id, "recorder"))
+        stack.callback(_drain, inbox, writer)
+        stack.enter_context(declare_token(session, keys.alive_key(config.run_id, "recorder")))
         _record(writer, inbox, stop, config)
-    finally:
-        if inbox is not None:
-            inbox.undeclare()
-            # Whatever was already queued is part of the run.
-            while (sample := inbox.get_nowait()) is not None:
-                writer.add(str(sample.key_expr), sample.payload.to_bytes(), sender_pid(sample))
-        writer.finish(stop.reason or "recorder error")
-        if token is not None:
-            token.undeclare()
-        if session is not None:
-            close_session(session)
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
     return 0
+
+
+def _drain(inbox: Inbox, writer: LogWriter) -> None:
+    """Stop listening, then write what was already queued: it is part of the run."""
+    inbox.undeclare()
+    while (sample := inbox.get_nowait()) is not None:
+        writer.add(str(sample.key_expr), sample.payload.to_bytes(), sender_pid(sample))
 
 
 def _record(writer: LogWriter, inbox: Inbox, stop: _Stop, config: RecorderConfig) -> None:

@@ -8,11 +8,15 @@ import json
 import queue
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import TracebackType
 from typing import Any
+
+import zenoh
 
 from tlswarm.agents.scenario import load_scenario
 from tlswarm.core.errors import RuntimeFailure, TlswarmError
@@ -166,11 +170,17 @@ def control_action(data: bytes) -> tuple[str, str]:
 class Bus:
     """The sim's Zenoh side: publishers, subscriptions and its liveliness token."""
 
-    def __init__(self, session: Any, run_id: str, robots: Iterable[int]) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        run_id: str,
+        robots: Iterable[int],
+        inputs: _Inputs | None = None,
+    ) -> None:
         self.session = session
         self.run_id = run_id
-        self.inputs = _Inputs()
-        self._subs: list[Any] = []
+        self.inputs = inputs if inputs is not None else _Inputs()
+        self._subs: list[zenoh.Subscriber[None]] = []
         self.clock = declare_publisher(session, keys.clock_key(run_id))
         self.event = declare_publisher(session, keys.event_key(run_id))
         self.obs = {i: declare_publisher(session, keys.obs_key(run_id, i)) for i in robots}
@@ -200,14 +210,25 @@ class Bus:
         first Obs is not dropped by write-side filtering before the interest has propagated."""
         deadline = time.monotonic() + timeout
         for i in robots:
-            zpub = getattr(self.obs[i], "_publisher", None)  # wire.session.Publisher's handle
-            status = getattr(zpub, "matching_status", None)
-            if status is None:
+            zpub: Any = getattr(self.obs[i], "_publisher", None)  # wire.session.Publisher's handle
+            if getattr(zpub, "matching_status", None) is None:
                 return
             while not zpub.matching_status.matching and time.monotonic() < deadline:
                 time.sleep(0.002)
 
+    def __enter__(self) -> Bus:
+        return self
+
+    def __exit__(
+        self,
+        _type: type[BaseException] | None,
+        _value: BaseException | None,
+        _tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
     def close(self) -> None:
+        """Undeclare the subscriptions, publishers and token (the session stays open)."""
         for sub in self._subs:
             with contextlib.suppress(Exception):
                 sub.undeclare()
@@ -374,7 +395,11 @@ class Lockstep:
 
 
 def main(config: SimConfig) -> int:
-    """Run the simulator of one run; returns the exit code (0 after any orderly end)."""
+    """Run the simulator of one run; returns the exit code (0 after any orderly end).
+
+    The signal handlers, the session and the bus are held by one ExitStack: released on
+    every way out, in the reverse order (bus, session, then the previous handlers).
+    """
     scenario = load_scenario(config.scenario).with_overrides(
         seed=config.seed, max_ticks=config.max_ticks
     )
@@ -382,17 +407,14 @@ def main(config: SimConfig) -> int:
     world = World.from_scenario(scenario)
     deadline = config.deadline if config.deadline is not None else float(scenario.deadline)
     first = config.first_deadline if config.first_deadline is not None else 3.0 * deadline
-    session = open_client(config.router)
-    bus = None
-    try:
-        bus = Bus(session, config.run_id, [r.id for r in scenario.robots])
-        inputs = bus.inputs
-
-        def on_signal(signum: int, _frame: object) -> None:
-            inputs.put("stop", signal.Signals(signum).name)
-
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, on_signal)
+    inputs = _Inputs()
+    with contextlib.ExitStack() as stack:
+        _route_signals(stack, lambda signum: inputs.put("stop", signal.Signals(signum).name))
+        session = open_client(config.router)
+        stack.callback(close_session, session)
+        bus = stack.enter_context(
+            Bus(session, config.run_id, [r.id for r in scenario.robots], inputs)
+        )
         watch_parent(config.parent, lambda: inputs.put("stop", "coordinator gone"))
         started, why = wait_for_start(inputs, config.start_timeout)
         if not started:
@@ -401,7 +423,13 @@ def main(config: SimConfig) -> int:
         outcome = Lockstep(world, scenario, bus, deadline=deadline, first_deadline=first).run()
         print(f"sim: {outcome.reason} at tick {outcome.ticks}", file=sys.stderr)
         return 0
-    finally:
-        if bus is not None:
-            bus.close()
-        close_session(session)
+
+
+def _route_signals(stack: contextlib.ExitStack, on_stop: Callable[[int], None]) -> None:
+    """SIGINT/SIGTERM call ``on_stop(signum)`` until ``stack`` closes, which puts the previous
+    handlers back (off the main thread, where Python refuses handlers, nothing is routed)."""
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        previous = signal.signal(signum, lambda sig, _frame: on_stop(sig))
+        stack.callback(signal.signal, signum, previous)

@@ -16,11 +16,15 @@ import pytest
 from mcap.reader import make_reader
 
 from tlswarm.logs.reader import CutLogWarning, open_log
+from tlswarm.logs.recorder import RecorderConfig, RecorderError
+from tlswarm.logs.recorder import main as recorder_main
 from tlswarm.wire import keys
 from tlswarm.wire.messages import Clock, Cmd, Control, Event, Meta, Obs, Share, Status
 from tlswarm.wire.session import (
+    BusFailure,
     close_session,
     declare_publisher,
+    free_port,
     open_client,
     open_router,
     wait_for_tokens,
@@ -307,3 +311,35 @@ def test_unreachable_router_is_exit_3_without_traceback(tmp_path):
     assert done.returncode == 3
     assert "Traceback" not in done.stderr
     assert done.stderr.strip().startswith("tlswarm recorder: cannot reach the Zenoh router")
+
+
+# ---- main() in-process: every way out restores the handlers, the log is finished -------------
+
+
+def _handlers() -> dict[int, object]:
+    return {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+
+def test_main_in_process_on_an_unreachable_router_finishes_the_log(tmp_path):
+    before = _handlers()
+    out = tmp_path / "x.mcap"
+    config = RecorderConfig(
+        router=f"tcp/127.0.0.1:{free_port()}", run_id="x", out=out, connect_timeout_s=0.5
+    )
+    with pytest.raises(BusFailure, match="cannot reach"):
+        recorder_main(config)
+    assert _handlers() == before
+    log = open_log(out, warn=False)
+    assert log.complete
+    assert log.metadata["state"] == "complete"
+    assert log.metadata["end_reason"] == "recorder error"
+
+
+def test_main_in_process_on_an_out_path_it_cannot_write(tmp_path):
+    before = _handlers()
+    folder = tmp_path / "a-folder.mcap"
+    folder.mkdir()
+    config = RecorderConfig(router="tcp/127.0.0.1:7447", run_id="x", out=folder)
+    with pytest.raises(RecorderError, match="cannot write the log"):
+        recorder_main(config)
+    assert _handlers() == before

@@ -17,13 +17,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tlswarm.core.errors import RuntimeFailure
 from tlswarm.sim import checks
-from tlswarm.sim.process import ObsEncoder
+from tlswarm.sim.process import ObsEncoder, SimConfig
+from tlswarm.sim.process import main as sim_main
 from tlswarm.sim.world import make_noise
 from tlswarm.wire import keys
 from tlswarm.wire.codec import decode, dumps, encode
 from tlswarm.wire.messages import Clock, Cmd, Event, Obs
 from tlswarm.wire.session import (
+    BusFailure,
     close_session,
     declare_publisher,
     declare_token,
@@ -31,6 +34,7 @@ from tlswarm.wire.session import (
     open_client,
     open_router,
     wait_for_tokens,
+    watch_liveliness,
 )
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -416,3 +420,53 @@ def test_the_fast_obs_encoder_gives_the_codec_bytes(noise):
     for o in seen:
         assert encoder.encode(o) == encode(o)
         assert decode(Obs, encoder.encode(o)) == o
+
+
+# ---- main() in-process: every way out restores the handlers and releases the bus ------------
+
+
+def _handlers() -> dict[int, object]:
+    return {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+
+def test_main_in_process_without_a_router_restores_the_handlers(tmp_path):
+    path = tmp_path / "ok.toml"
+    path.write_text(SCENARIO.format(seed=1, max_ticks=5, deadline=1.0))
+    before = _handlers()
+    config = SimConfig(router=f"tcp/127.0.0.1:{free_port()}", run_id="r1", scenario=path)
+    with pytest.raises(BusFailure, match="cannot reach"):
+        sim_main(config)
+    assert _handlers() == before
+
+
+@pytest.mark.parametrize("started", [False, True], ids=["no-start", "lockstep"])
+def test_main_in_process_releases_its_token_and_handlers(router, tmp_path, started):
+    """No Control 'start' (an error) or a whole lockstep (an orderly end): either way the
+    handlers from before are back and the sim's token has left the router."""
+    run_id = f"inproc-{uuid.uuid4().hex[:6]}"
+    path = tmp_path / "ok.toml"
+    path.write_text(SCENARIO.format(seed=1, max_ticks=5, deadline=2.0))
+    changes: queue.Queue[bool] = queue.Queue()
+    sim_key = keys.alive_key(run_id, "sim", 0)
+    watcher = watch_liveliness(router.session, sim_key, lambda _key, alive: changes.put(alive))
+    robots = Robots(router.endpoint, run_id, [0, 1], shuttle) if started else None
+    starter = threading.Thread(target=robots.start, daemon=True) if robots else None
+    before = _handlers()
+    config = SimConfig(router=router.endpoint, run_id=run_id, scenario=path, start_timeout=2.0)
+    try:
+        if starter is not None:
+            starter.start()
+            assert sim_main(config) == 0
+            assert robots is not None and robots.ended.wait(10)
+        else:
+            with pytest.raises(RuntimeFailure, match="no Control 'start'"):
+                sim_main(config)
+        assert _handlers() == before
+        assert changes.get(timeout=10) is True
+        assert changes.get(timeout=10) is False, "the sim's token outlived main()"
+    finally:
+        watcher.undeclare()
+        if starter is not None:
+            starter.join(timeout=10)
+        if robots is not None:
+            robots.close()
