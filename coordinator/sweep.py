@@ -15,10 +15,12 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import TracebackType
 from typing import Any
 
 import psutil
 
+from tlswarm.coordinator.launch import routed_signals
 from tlswarm.coordinator.sweep_metrics import (
     FACTS,
     METRICS,
@@ -67,7 +69,7 @@ class SweepResult:
 @dataclass
 class _Running:
     point: Point
-    proc: subprocess.Popen
+    proc: subprocess.Popen[bytes]
     started: float
     log: Path
     stdout: Path
@@ -111,16 +113,7 @@ def run_sweep(
         except OSError as error:
             raise SweepError(f"--out {out}: cannot create {out / sub} ({error.strerror})") from None
     journal_path = out / JOURNAL
-    done = read_journal(journal_path)
-    pending: list[Point] = []
-    stale = 0
-    for point in spec.points:
-        record = done.get(point.key)
-        if record is not None and record.get("scenario_sha") != point.scenario_sha:
-            stale += 1  # same parameters, but the base scenario changed: run it again
-        elif record is not None and not (options.retry_failed and record["status"] != "ok"):
-            continue
-        pending.append(point)
+    pending, stale = _pending(spec, read_journal(journal_path), options.retry_failed)
     total = len(spec.points)
     skipped = total - len(pending)
     say(
@@ -128,65 +121,12 @@ def run_sweep(
         f"{total} runs; {skipped} already done, {len(pending)} to run, {options.jobs} at a time"
         + (f" ({stale} rerun: their scenario changed)" if stale else "")
     )
-
     stop: list[str] = []
-    previous = {}
-    if threading.current_thread() is threading.main_thread():
-
-        def on_signal(signum: int, _frame: object) -> None:
-            stop.append(signal.Signals(signum).name)
-
-        previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    running: dict[str, _Running] = {}
-    lock = threading.Lock()
-    sampling = threading.Event()
-    sampler = threading.Thread(
-        target=_sample_memory, args=(running, lock, sampling), name="memory", daemon=True
-    )
-    sampler.start()
-    started = time.monotonic()
-    ran = failed = 0
-    queue = list(pending)
-    try:
-        while queue or running:
-            if stop and queue:
-                queue.clear()
-            while queue and len(running) < options.jobs:
-                point = queue.pop(0)
-                with lock:
-                    running[point.key] = _start(point, out, spec.timeout_s)
-            time.sleep(0.2)
-            now = time.monotonic()
-            for key, item in list(running.items()):
-                if stop and item.stop_sent is None:
-                    _signal(item, signal.SIGINT, "interrupt", now)
-                elif item.stop_sent is None and now > item.deadline:
-                    _signal(item, signal.SIGINT, "timeout", now)
-                elif item.stop_sent is not None and now - item.stop_sent > options.grace_s:
-                    with contextlib.suppress(ProcessLookupError):
-                        item.proc.kill()  # our own child, by its Popen; its robots follow it
-                if item.proc.poll() is None:
-                    continue
-                with lock:
-                    del running[key]
-                record = _finish(item, spec.timeout_s)
-                if record is None:
-                    continue  # interrupted by us: not a result, it runs again on resume
-                _append(journal_path, record)
-                ran += 1
-                failed += record["status"] != "ok"
-                say(_progress(spec, item, record, ran, len(pending), now - started))
-    finally:
-        sampling.set()
-        sampler.join(timeout=5)
-        for item in running.values():  # only on an unexpected error: leave no run behind
-            with contextlib.suppress(ProcessLookupError):
-                item.proc.kill()
-            item.proc.wait()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-    records = read_journal(journal_path)
-    rows = table_rows(spec, records)
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(routed_signals(lambda signum, _frame: stop.append(_name(signum))))
+        running = stack.enter_context(_Runs())
+        ran = _run_points(spec, options, pending, running, stop, journal_path, say)
+    rows = table_rows(spec, read_journal(journal_path))
     csv_path, json_path = write_tables(spec, rows, out)
     plots = (
         plot_sweep(rows, spec.grid, spec.swept, out / "plots", spec.name) if options.plots else []
@@ -203,6 +143,115 @@ def run_sweep(
         json=json_path,
         plots=tuple(plots),
     )
+
+
+def _name(signum: int) -> str:
+    return signal.Signals(signum).name
+
+
+def _pending(
+    spec: SweepSpec, done: dict[str, dict[str, Any]], retry_failed: bool
+) -> tuple[list[Point], int]:
+    """The points to run (not in the journal, or failed and retried, or stale) and how many of
+    them are stale: same parameters, but the base scenario changed."""
+    pending: list[Point] = []
+    stale = 0
+    for point in spec.points:
+        record = done.get(point.key)
+        if record is not None and record.get("scenario_sha") != point.scenario_sha:
+            stale += 1
+        elif record is not None and not (retry_failed and record["status"] != "ok"):
+            continue
+        pending.append(point)
+    return pending, stale
+
+
+class _Runs:
+    """The points running now, and the thread that samples their robots' memory.
+
+    As a context manager: on the way out the sampler is stopped and joined, and any run still
+    going (only after an unexpected error) is killed by its Popen and reaped.
+    """
+
+    def __init__(self) -> None:
+        self.items: dict[str, _Running] = {}
+        self.lock = threading.Lock()
+        self._stop = threading.Event()
+        self._sampler = threading.Thread(
+            target=_sample_memory, args=(self.items, self.lock, self._stop), name="memory"
+        )
+        self._sampler.daemon = True
+
+    def __enter__(self) -> _Runs:
+        self._sampler.start()
+        return self
+
+    def __exit__(
+        self,
+        _type: type[BaseException] | None,
+        _value: BaseException | None,
+        _tb: TracebackType | None,
+    ) -> None:
+        self._stop.set()
+        self._sampler.join(timeout=5)
+        for item in self.items.values():
+            with contextlib.suppress(ProcessLookupError):
+                item.proc.kill()
+            item.proc.wait()
+
+    def add(self, item: _Running) -> None:
+        with self.lock:
+            self.items[item.point.key] = item
+
+    def remove(self, key: str) -> None:
+        with self.lock:
+            del self.items[key]
+
+
+def _run_points(
+    spec: SweepSpec,
+    options: SweepOptions,
+    pending: list[Point],
+    running: _Runs,
+    stop: list[str],
+    journal_path: Path,
+    say: Callable[[str], None],
+) -> int:
+    """Keep ``options.jobs`` points running until every pending one is done (or a stop is
+    asked); each result goes to the journal as it comes. Returns how many points ran."""
+    started = time.monotonic()
+    ran = 0
+    queue = list(pending)
+    while queue or running.items:
+        if stop and queue:
+            queue.clear()
+        while queue and len(running.items) < options.jobs:
+            running.add(_start(queue.pop(0), options.out_dir, spec.timeout_s))
+        time.sleep(0.2)
+        now = time.monotonic()
+        for key, item in list(running.items.items()):
+            _nudge(item, stop, now, options.grace_s)
+            if item.proc.poll() is None:
+                continue
+            running.remove(key)
+            record = _finish(item, spec.timeout_s)
+            if record is None:
+                continue  # interrupted by us: not a result, it runs again on resume
+            _append(journal_path, record)
+            ran += 1
+            say(_progress(spec, item, record, ran, len(pending), now - started))
+    return ran
+
+
+def _nudge(item: _Running, stop: list[str], now: float, grace_s: float) -> None:
+    """Stop a run on a sweep stop or past its deadline (SIGINT), kill it after the grace."""
+    if stop and item.stop_sent is None:
+        _signal(item, signal.SIGINT, "interrupt", now)
+    elif item.stop_sent is None and now > item.deadline:
+        _signal(item, signal.SIGINT, "timeout", now)
+    elif item.stop_sent is not None and now - item.stop_sent > grace_s:
+        with contextlib.suppress(ProcessLookupError):
+            item.proc.kill()  # our own child, by its Popen; its robots follow it
 
 
 def _start(point: Point, out: Path, timeout_s: float) -> _Running:
@@ -238,7 +287,9 @@ def _signal(item: _Running, sig: int, reason: str, now: float) -> None:
         item.proc.send_signal(sig)
 
 
-def _sample_memory(running: dict[str, _Running], lock: threading.Lock, stop: threading.Event):
+def _sample_memory(
+    running: dict[str, _Running], lock: threading.Lock, stop: threading.Event
+) -> None:
     """Peak resident memory of each running point's robot processes (psutil, every SAMPLE_S)."""
     while not stop.wait(SAMPLE_S):
         with lock:
@@ -322,7 +373,7 @@ def _append(path: Path, record: dict[str, Any]) -> None:
 
 
 def _progress(
-    spec: SweepSpec, item: _Running, record: dict, n: int, of: int, elapsed: float
+    spec: SweepSpec, item: _Running, record: dict[str, Any], n: int, of: int, elapsed: float
 ) -> str:
     point = item.point
     if record["status"] == "ok":

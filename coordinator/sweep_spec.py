@@ -9,13 +9,15 @@ import json
 import math
 import re
 import tomllib
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
 from tlswarm.agents.scenario import parse_scenario
+from tlswarm.coordinator.worldgen import World as GeneratedWorld
 from tlswarm.coordinator.worldgen import WorldError, generate, parse_size
 from tlswarm.core.errors import TlswarmError
 from tlswarm.core.scenario import Scenario, ScenarioError
@@ -134,27 +136,8 @@ def parse_sweep(text: str, *, source: str = "<sweep>", directory: Path | None = 
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise SweepError(f"{source}: not valid TOML: {error}") from None
-    lines = text.splitlines()
-
-    def fail(table: str, key: str | None, message: str) -> None:
-        line = _line_of(lines, table, key)
-        raise SweepError(
-            f"{source}:{line}: [{table}]" + (f" {key}" if key else "") + f": {message}"
-        )
-
-    for table in data:
-        if table not in ("sweep", "grid"):
-            fail(table, None, "unknown table; expected [sweep] and [grid]")
-    sweep = data.get("sweep")
-    if not isinstance(sweep, dict):
-        fail("sweep", None, "missing: expected a [sweep] table with base (or scenario) and seeds")
-    grid_t = data.get("grid", {})
-    if not isinstance(grid_t, dict):
-        fail("grid", None, "expected a table of parameters")
-    for key in sweep:
-        if key not in _SWEEP_KEYS:
-            fail("sweep", key, f"unknown key; expected one of {sorted(_SWEEP_KEYS)}")
-
+    fail = _Fail(source, text)
+    sweep, grid_table = _tables(data, fail)
     name = sweep.get("name", Path(source).stem if source != "<sweep>" else "sweep")
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
         fail("sweep", "name", f"expected {_SWEEP_KEYS['name']}, got {name!r}")
@@ -162,7 +145,7 @@ def parse_sweep(text: str, *, source: str = "<sweep>", directory: Path | None = 
     try:
         base = parse_scenario(base_text, source=base_source)
     except ScenarioError as error:
-        where = _line_of(lines, "sweep", "base" if "base" in sweep else "scenario")
+        where = fail.line("sweep", "base" if "base" in sweep else "scenario")
         raise SweepError(f"{source}:{where}: [sweep] base scenario: {error}") from None
     seeds = _seeds(sweep.get("seeds", [base.seed]), fail)
     timeout_s = sweep.get("timeout_s", DEFAULT_TIMEOUT_S)
@@ -171,9 +154,61 @@ def parse_sweep(text: str, *, source: str = "<sweep>", directory: Path | None = 
     jobs = sweep.get("jobs")
     if jobs is not None and not _positive_int(jobs):
         fail("sweep", "jobs", f"expected {_SWEEP_KEYS['jobs']}, got {jobs!r}")
+    grid = _grid(grid_table, base, fail)
+    swept = tuple(k for k, v in grid.items() if len(v) > 1)
+    return SweepSpec(
+        name=name,
+        source=source,
+        base=base,
+        grid=grid,
+        swept=swept,
+        seeds=seeds,
+        timeout_s=float(timeout_s),
+        jobs=jobs,
+        points=_points(base, grid, swept, seeds, source),
+    )
 
+
+class _Fail:
+    """Raises the SweepError of a table (and key) of one sweep file, with its line number."""
+
+    def __init__(self, source: str, text: str) -> None:
+        self.source = source
+        self.lines = text.splitlines()
+
+    def line(self, table: str, key: str | None) -> int:
+        return _line_of(self.lines, table, key)
+
+    def __call__(self, table: str, key: str | None, message: str) -> NoReturn:
+        raise SweepError(
+            f"{self.source}:{self.line(table, key)}: [{table}]"
+            + (f" {key}" if key else "")
+            + f": {message}"
+        )
+
+
+def _tables(data: dict[str, Any], fail: _Fail) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The [sweep] and [grid] tables, with no unknown table or [sweep] key."""
+    for table in data:
+        if table not in ("sweep", "grid"):
+            fail(table, None, "unknown table; expected [sweep] and [grid]")
+    sweep = data.get("sweep")
+    if not isinstance(sweep, dict):
+        fail("sweep", None, "missing: expected a [sweep] table with base (or scenario) and seeds")
+    grid_table = data.get("grid", {})
+    if not isinstance(grid_table, dict):
+        fail("grid", None, "expected a table of parameters")
+    for key in sweep:
+        if key not in _SWEEP_KEYS:
+            fail("sweep", key, f"unknown key; expected one of {sorted(_SWEEP_KEYS)}")
+    return sweep, grid_table
+
+
+def _grid(table: dict[str, Any], base: Scenario, fail: _Fail) -> dict[str, tuple[Any, ...]]:
+    """Every [grid] parameter's values (checked), in PARAMETERS order, and their combinations
+    checked: the parameters some need, and none tied to the base map's own world."""
     grid: dict[str, tuple[Any, ...]] = {}
-    for key, value in grid_t.items():
+    for key, value in table.items():
         if key not in PARAMETERS:
             fail("grid", key, f"unknown parameter; expected one of {list(PARAMETERS)}")
         check, expected = PARAMETERS[key]
@@ -198,12 +233,22 @@ def parse_sweep(text: str, *, source: str = "<sweep>", directory: Path | None = 
         fail("grid", "task_family", "a task family needs 'task_size' in [grid]")
     if "world" in grid and base.uncertain:
         fail("grid", "world", "the base scenario has [uncertain] regions, tied to its own map")
-    swept = tuple(k for k, v in grid.items() if len(v) > 1)
-    spec_points = _expand(base, grid, seeds)
+    return grid
+
+
+def _points(
+    base: Scenario,
+    grid: dict[str, tuple[Any, ...]],
+    swept: tuple[str, ...],
+    seeds: tuple[int, ...],
+    source: str,
+) -> tuple[Point, ...]:
+    """Every point of the grid x seeds, its scenario built and parsed (a point the scenario
+    parser refuses is a SweepError naming the point)."""
     families = set(grid.get("task_family", ())) - {"base"}
     family_types = max(grid.get("task_size", (0,))) if families else 0
     points = []
-    for index, (params, seed) in enumerate(spec_points):
+    for index, (params, seed) in enumerate(_expand(base, grid, seeds)):
         label = _label(params, swept)
         try:
             scenario = build_point(
@@ -225,20 +270,10 @@ def parse_sweep(text: str, *, source: str = "<sweep>", directory: Path | None = 
                 scenario=scenario,
             )
         )
-    return SweepSpec(
-        name=name,
-        source=source,
-        base=base,
-        grid=grid,
-        swept=swept,
-        seeds=seeds,
-        timeout_s=float(timeout_s),
-        jobs=jobs,
-        points=tuple(points),
-    )
+    return tuple(points)
 
 
-def _base_text(sweep: dict[str, Any], directory: Path | None, fail) -> tuple[str, str]:
+def _base_text(sweep: dict[str, Any], directory: Path | None, fail: _Fail) -> tuple[str, str]:
     if ("base" in sweep) == ("scenario" in sweep):
         fail("sweep", None, "expected exactly one of 'base' (a scenario file) or 'scenario'")
     if "scenario" in sweep:
@@ -252,20 +287,21 @@ def _base_text(sweep: dict[str, Any], directory: Path | None, fail) -> tuple[str
         return path.read_text(encoding="utf-8"), str(path)
     except (OSError, UnicodeDecodeError) as error:
         fail("sweep", "base", f"cannot read {path} ({getattr(error, 'strerror', error)})")
-    raise AssertionError  # fail() raised
 
 
-def _seeds(value: Any, fail) -> tuple[int, ...]:
+def _seeds(value: Any, fail: _Fail) -> tuple[int, ...]:
     if _positive_int(value):
         return tuple(range(value))
-    ok = isinstance(value, list) and value
+    ok = isinstance(value, list) and bool(value)
     ok = ok and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in value)
     if not ok or len(set(value)) != len(value):
         fail("sweep", "seeds", f"expected {_SWEEP_KEYS['seeds']} (no repeats), got {value!r}")
     return tuple(value)
 
 
-def _expand(base: Scenario, grid: dict[str, tuple[Any, ...]], seeds: tuple[int, ...]):
+def _expand(
+    base: Scenario, grid: dict[str, tuple[Any, ...]], seeds: tuple[int, ...]
+) -> Iterator[tuple[dict[str, Any], int]]:
     """The grid's product in parameter order, seeds innermost."""
     names = list(grid)
     for combo in itertools.product(*(grid[n] for n in names)):
@@ -328,29 +364,53 @@ def build_point(
     run["seed"] = seed
     if "max_ticks" in params:
         run["max_ticks"] = params["max_ticks"]
-    family = params.get("task_family", "base")
-    size = params.get("task_size", 1)
     # Drawn from the seed (and nothing else), so points that differ in other parameters share
-    # a world and robot starts per seed: paired comparisons.
+    # a world and robot starts per seed: paired comparisons. The world draws first, then the
+    # robots' starts.
     rng = np.random.default_rng([seed, 7919])
     world = None
     if "world" in params:
-        rows, cols = parse_size(params["world"])
-        wanted = set(task_types(base, params, family_types))
-        if base_types:
-            wanted |= set(base.propositions())
-        per = params.get("requests_per_type", 1)
-        requests = [(name, per) for name in sorted(wanted)]
-        world = generate(
-            rows=rows, cols=cols, rooms=params.get("rooms"), requests=requests, rng=rng
-        )
-        section = data.setdefault("world", {})
-        section["map"] = world.text
-        if section.get("known", "start") != "all":
-            section["known"] = "start"  # a prior map of the base world means nothing here
-        data["labels"] = dict(world.labels)
+        world = _generated_world(data, base, params, family_types, base_types, rng)
     if "known" in params:
         data.setdefault("world", {})["known"] = params["known"]
+    _apply_noise(data, params)
+    robots = _robots(base, data.get("robot", []), params, world, rng)
+    family = params.get("task_family", "base")
+    if family != "base":
+        _apply_family(data, robots, base, params, family, world)
+    if "comm_range" in params:
+        for robot in robots:
+            robot["comm_range"] = float(params["comm_range"])
+    data["robot"] = robots
+    return dump_toml(data)
+
+
+def _generated_world(
+    data: dict[str, Any],
+    base: Scenario,
+    params: dict[str, Any],
+    family_types: int,
+    base_types: bool,
+    rng: np.random.Generator,
+) -> GeneratedWorld:
+    """A generated world of ``params["world"]``'s size, written into ``data``'s map and labels."""
+    rows, cols = parse_size(params["world"])
+    wanted = set(task_types(base, params, family_types))
+    if base_types:
+        wanted |= set(base.propositions())
+    per = params.get("requests_per_type", 1)
+    requests = [(name, per) for name in sorted(wanted)]
+    world = generate(rows=rows, cols=cols, rooms=params.get("rooms"), requests=requests, rng=rng)
+    section = data.setdefault("world", {})
+    section["map"] = world.text
+    if section.get("known", "start") != "all":
+        section["known"] = "start"  # a prior map of the base world means nothing here
+    data["labels"] = dict(world.labels)
+    return world
+
+
+def _apply_noise(data: dict[str, Any], params: dict[str, Any]) -> None:
+    """The sensing range, false positive/negative rates and motion slip of ``params``."""
     sensing = data.setdefault("sensing", {})
     for param, key in (
         ("sensing_range", "range"),
@@ -362,48 +422,53 @@ def build_point(
     if "slip" in params:
         data.setdefault("motion", {})["slip"] = params["slip"]
 
-    robots = _robots(base, data.get("robot", []), params, world, rng)
-    if family != "base":
-        types = task_types(base, params, size)[:size]
-        if len(types) < size:
-            raise ScenarioError(
-                f"task_size {size}: the base map has only {len(types)} request types "
-                f"{list(types)}; expected at least {size} (or generate a world)"
-            )
-        team = "task" in data and "formula" in data["task"] and any("task" not in r for r in robots)
-        if team:
-            data["task"]["formula"] = family_formula(family, types)
-            for i, robot in enumerate(robots):
-                # Round-robin alphabets: type j is robot (j mod n)'s; extra robots double up.
-                # Every request type in the world needs a server, not only the formula's.
-                present = sorted(set(world.requests) if world else set(base.propositions()))
-                alphabet = list(types) + [t for t in present if t not in types]
-                mine = [t for j, t in enumerate(alphabet) if j % len(robots) == i % len(robots)]
-                robot["services"] = mine or [alphabet[i % len(alphabet)]]
-                robot.pop("task", None)
-        else:
-            for i, robot in enumerate(robots):
-                robot.pop("services", None)  # the base's alphabets name the base's types
-                # Each robot starts the chain at a different request, so they spread out.
-                turn = i % len(types)
-                robot["task"] = family_formula(family, types[turn:] + types[:turn])
-    if "comm_range" in params:
-        for robot in robots:
-            robot["comm_range"] = float(params["comm_range"])
-    data["robot"] = robots
-    return dump_toml(data)
+
+def _apply_family(
+    data: dict[str, Any],
+    robots: list[dict[str, Any]],
+    base: Scenario,
+    params: dict[str, Any],
+    family: str,
+    world: GeneratedWorld | None,
+) -> None:
+    """The task family's formula: the team's (with round-robin alphabets), or each robot's."""
+    size = params.get("task_size", 1)
+    types = task_types(base, params, size)[:size]
+    if len(types) < size:
+        raise ScenarioError(
+            f"task_size {size}: the base map has only {len(types)} request types "
+            f"{list(types)}; expected at least {size} (or generate a world)"
+        )
+    team = "task" in data and "formula" in data["task"] and any("task" not in r for r in robots)
+    if team:
+        data["task"]["formula"] = family_formula(family, types)
+        for i, robot in enumerate(robots):
+            # Round-robin alphabets: type j is robot (j mod n)'s; extra robots double up.
+            # Every request type in the world needs a server, not only the formula's.
+            present = sorted(set(world.requests) if world else set(base.propositions()))
+            alphabet = list(types) + [t for t in present if t not in types]
+            mine = [t for j, t in enumerate(alphabet) if j % len(robots) == i % len(robots)]
+            robot["services"] = mine or [alphabet[i % len(alphabet)]]
+            robot.pop("task", None)
+    else:
+        for i, robot in enumerate(robots):
+            robot.pop("services", None)  # the base's alphabets name the base's types
+            # Each robot starts the chain at a different request, so they spread out.
+            turn = i % len(types)
+            robot["task"] = family_formula(family, types[turn:] + types[:turn])
 
 
 def _robots(
     base: Scenario,
     tables: list[dict[str, Any]],
     params: dict[str, Any],
-    world,
+    world: GeneratedWorld | None,
     rng: np.random.Generator,
 ) -> list[dict[str, Any]]:
     """``robots`` copies of the base robots (cycled); starts drawn where the base has none."""
     n = params.get("robots", len(tables))
     robots = [copy.deepcopy(tables[i % len(tables)]) for i in range(n)]
+    starts: Sequence[tuple[Any, ...]]
     if world is not None:
         starts = world.start_cells(n, rng)
     else:
