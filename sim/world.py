@@ -10,6 +10,7 @@ import numpy as np
 import pymunk
 
 from tlswarm.core.grid import MOVES, Cell, Grid
+from tlswarm.core.scenario import Scenario
 from tlswarm.sim.doors import SECONDS_PER_MINUTE, DoorChain, DoorSpec, door_edges, overlaps
 from tlswarm.sim.sensing import SensingSpec, Sensor, neighbours, unchecked
 from tlswarm.sim.streams import MOTION_STREAM, SENSING_STREAM, sim_stream
@@ -220,8 +221,8 @@ class World:
         self._build_space()
 
     @staticmethod
-    def from_scenario(scenario: object, physics: Physics | None = None) -> World:
-        """The world of a ``wire.scenario.Scenario`` (duck-typed: the fields are read by name)."""
+    def from_scenario(scenario: Scenario, physics: Physics | None = None) -> World:
+        """The world of a scenario: its map, robots, sensing, slip, doors and seed."""
         s = scenario
         return World(
             grid=s.grid,
@@ -242,8 +243,8 @@ class World:
             ),
             slip=float(s.motion.slip),
             physics=physics or Physics(),
-            propositions=s.propositions() if hasattr(s, "propositions") else None,
-            owners=s.owners() if hasattr(s, "owners") else None,
+            propositions=s.propositions(),
+            owners=s.owners(),
             doors=tuple(
                 DoorSpec(
                     name=d.name,
@@ -252,9 +253,9 @@ class World:
                     close_rate=float(d.close_rate),
                     open=bool(d.open),
                 )
-                for d in getattr(s, "doors", ())
+                for d in s.doors
             ),
-            seed=int(getattr(s, "seed", 0)),
+            seed=int(s.seed),
         )
 
     # ---------------------------------------------------------------- construction

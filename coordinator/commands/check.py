@@ -6,10 +6,14 @@ import argparse
 import itertools
 import json
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from tlswarm.core.errors import TlswarmError
+
+if TYPE_CHECKING:  # the module imports mcap only when a command runs (fast start-up)
+    from tlswarm.logs.reader import RunLog
 
 # Orderings of same-tick events checked at most; beyond it the check is reported as skipped.
 MAX_ORDERINGS = 5040
@@ -35,7 +39,7 @@ class ServedRecord:
         }
 
 
-def served_records(log: Any) -> list[ServedRecord]:
+def served_records(log: RunLog) -> list[ServedRecord]:
     """The log's served requests in tick order, one tick's by lowest serving robot id."""
     out = []
     for item in log.messages(decode="dict"):
@@ -67,14 +71,14 @@ def orderings(records: list[ServedRecord]) -> int:
     return total
 
 
-def reorderings(records: list[ServedRecord]):
+def reorderings(records: list[ServedRecord]) -> Iterator[tuple[str, ...]]:
     """Every word obtained by permuting the events of each tick (the tick order is kept)."""
     groups = [[r.event for r in g] for _, g in itertools.groupby(records, key=lambda r: r.tick)]
     for choice in itertools.product(*(itertools.permutations(g) for g in groups)):
         yield tuple(e for part in choice for e in part)
 
 
-def check(log: Any, formula: str | None = None) -> dict[str, Any]:
+def check(log: RunLog, formula: str | None = None) -> dict[str, Any]:
     """The verdict of the merged trace, with the trace and the same-tick ordering check."""
     from tlswarm.agents.scenario import parse_scenario
 
@@ -142,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
     return 0 if result["verdict"] == "good" else 1
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "check",
         help="global monitor verdict of a run's served requests (team runs)",

@@ -10,7 +10,7 @@ from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError
 from tlswarm.agents.ctmdp.synthesis import METHODS, SynthesisResult, synthesize
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "csl",
         help="synthesise a policy for a CSL formula on a CTMDP model (MODEL.json)",

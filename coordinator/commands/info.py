@@ -10,7 +10,7 @@ from typing import Any
 from tlswarm.logs.reader import RunLog, open_log
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "info",
         help="summarise a run log: channels, message counts, ticks, robots, outcome",

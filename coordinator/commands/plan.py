@@ -19,7 +19,7 @@ class PlanInputError(TlswarmError):
     """A `tlswarm plan` argument is unusable (map file, start cell)."""
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "plan",
         help="shortest path on a text map whose word satisfies an scLTL task",

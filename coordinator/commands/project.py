@@ -18,7 +18,7 @@ from tlswarm.agents.logic.traces import (
 _SPEC = re.compile(r"\s*([^=\s]*)\s*=(.*)\Z")
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "project",
         help="check a team task against the robots' alphabets and print each local DFA",

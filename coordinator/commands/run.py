@@ -8,7 +8,7 @@ import sys
 import time
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser("run", help="run a scenario: one process per robot, an MCAP log")
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--out", default="runs", help="directory for the log (default: runs/)")
