@@ -13,7 +13,7 @@ from tlswarm.coordinator.harness import run as run_offline
 from tlswarm.wire.codec import encode
 from tlswarm.wire.messages import Obs, Reading
 
-DATA = Path(__file__).resolve().parents[1] / "data"
+DATA = Path(__file__).resolve().parents[2] / "data"
 
 
 def test_three_robots_satisfy_their_tasks() -> None:

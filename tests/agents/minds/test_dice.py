@@ -16,7 +16,7 @@ from tlswarm.coordinator.harness import run
 from tlswarm.core.scenario import ScenarioError
 from tlswarm.wire.messages import Door, Obs
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 EXAMPLE = ROOT / "examples" / "dice" / "dice.toml"
 
 

@@ -15,7 +15,7 @@ from tlswarm.agents.scenario import load_scenario, parse_scenario
 from tlswarm.coordinator.harness import Trace, run
 from tlswarm.wire.codec import encode
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 TINY = '''
 [run]

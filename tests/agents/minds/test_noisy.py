@@ -16,7 +16,7 @@ from tlswarm.sim.world import World, make_noise
 from tlswarm.wire.codec import encode
 from tlswarm.wire.messages import Obs, Reading
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 EXPLORE = '''[run]
 name = "exact"
