@@ -24,6 +24,8 @@ from typing import Any
 import numpy as np
 import pytest
 
+from tests.agents.minds.test_noisy import FALLBACK
+from tests.agents.minds.test_team import TINY
 from tlswarm.agents.minds.base import Mind
 from tlswarm.agents.minds.common import STATUS_PLAN_CELLS
 from tlswarm.agents.minds.select import MINDS, kind_for, mind_for
@@ -38,77 +40,22 @@ MINDS_DIR = ROOT / "agents" / "minds"
 
 # -- the scenarios -------------------------------------------------------------------------------
 
-TEAM = '''
-[run]
-name = "team"
-seed = 1
-max_ticks = 60
-[world]
-map = """
-###########
-#a.......j#
-#.........#
-#b........#
-###########
-"""
-known = "start"
-[labels]
-a = "alpha"
-b = "beta"
-j = "joint"
-[sensing]
-range = 2
-[task]
-formula = "F (alpha & F joint) & F (beta & F joint)"
-[[robot]]
-start = [2, 1]
-services = ["alpha", "joint"]
-comm_range = 3
-[[robot]]
-start = [2, 8]
-services = ["beta", "joint"]
-comm_range = 3
-'''
-
-NOISY = '''
-[run]
-name = "noisy"
-max_ticks = 12
-[world]
-map = """
+TEAM = TINY.format(range0=3, range1=3)
+FALLBACK_MAP = """
 #########
 #b......#
 #.#####.#
 #...x...#
 #########
-"""
-known = """
+"""[1:]
+FALLBACK_KNOWN = """
 #########
 #b..????#
 #.#####?#
 #...????#
 #########
-"""
-[labels]
-b = "base"
-x = "exit"
-v = "void"
-[sensing]
-range = 1
-false_positive = 0.1
-false_negative = 0.1
-[task]
-formula = "!void U exit"
-threshold = 0.9
-[uncertain.void]
-candidates = [[1, 3], [3, 3]]
-prior = [0.7, 0.3]
-[uncertain.exit]
-candidates = [[3, 4], [1, 6]]
-prior = [0.5, 0.5]
-[[robot]]
-start = [1, 1]
-'''
+"""[1:]
+assert FALLBACK_MAP in FALLBACK and FALLBACK_KNOWN in FALLBACK
 
 # A corridor 80 cells long: the way to its far end is longer than a Status may carry.
 _WALL = "#" * 82
@@ -134,38 +81,15 @@ start = [1, 80]
 '''
 LONG_SINGLE = LONG.format(extra="", robot='task = "F alpha"')
 LONG_TEAM = LONG.format(extra='[task]\nformula = "F alpha"', robot='services = ["alpha", "beta"]')
-# The chapter-5 robot below its threshold heads for the frontier, 66 moves away.
-LONG_NOISY = f'''
-[run]
-name = "long-noisy"
-max_ticks = 5
-[world]
-map = """
-{_WALL}
-#b{"." * 75}xv#
-{_WALL}
-"""
-known = """
-{_WALL}
-#b{"." * 66}{"?" * 11}#
-{_WALL}
-"""
-[labels]
-b = "base"
-x = "exit"
-v = "void"
-[sensing]
-range = 1
-false_positive = 0.1
-[task]
-formula = "!void U exit"
-threshold = 0.9
-[uncertain.exit]
-candidates = [[1, 77], [1, 78]]
-prior = [0.5, 0.5]
-[[robot]]
-start = [1, 1]
-'''
+# The chapter-5 robot of test_noisy's FALLBACK below its threshold heads for the frontier; in
+# this corridor the frontier is 66 moves away.
+LONG_NOISY = (
+    FALLBACK.replace("max_ticks = 50", "max_ticks = 5")
+    .replace(FALLBACK_MAP, f"{_WALL}\n#b{'.' * 75}xv#\n{_WALL}\n")
+    .replace(FALLBACK_KNOWN, f"{_WALL}\n#b{'.' * 66}{'?' * 11}#\n{_WALL}\n")
+    .replace("[[1, 3], [3, 3]]", "[[1, 3], [1, 5]]")
+    .replace("[[3, 4], [1, 6]]", "[[1, 77], [1, 78]]")
+)
 
 
 @dataclass(frozen=True)
@@ -182,7 +106,7 @@ class Case:
 CASES = [
     Case("single", lambda: load_scenario(ROOT / "tests" / "data" / "three.toml"), 25, LONG_SINGLE),
     Case("team", lambda: parse_scenario(TEAM, source="team.toml"), 40, LONG_TEAM),
-    Case("noisy", lambda: parse_scenario(NOISY, source="noisy.toml"), 8, LONG_NOISY),
+    Case("noisy", lambda: parse_scenario(FALLBACK, source="noisy.toml"), 8, LONG_NOISY),
     # DICE routes cross one region of the fixed layout (at most 13 cells): no long plan; the
     # cap is still checked on its runs and by test_every_status_goes_through_the_cap.
     Case("dice", lambda: load_scenario(ROOT / "examples" / "dice" / "dice.toml"), 20, None),
