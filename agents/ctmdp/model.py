@@ -9,11 +9,18 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import Any, TypeVar
 
 import numpy as np
+import numpy.typing as npt
 import scipy.sparse as sp
 
 from tlswarm.core.errors import TlswarmError
+
+Floats = npt.NDArray[np.float64]  # rates, probabilities, values
+Ints = npt.NDArray[np.int64]  # state, pair and action indices
+Mask = npt.NDArray[np.bool_]  # a set of states (labels) or of pairs
+_Scalar = TypeVar("_Scalar", bound=np.generic)
 
 # Relative tolerance for "the exit rates of two actions are equal" (local uniformity, Def. 2.2).
 UNIFORM_RTOL = 1e-9
@@ -33,7 +40,7 @@ class Transition:
     rate: float
 
 
-def _readonly(array: np.ndarray) -> np.ndarray:
+def _readonly(array: npt.NDArray[_Scalar]) -> npt.NDArray[_Scalar]:
     array = np.ascontiguousarray(array)
     array.setflags(write=False)
     return array
@@ -51,10 +58,10 @@ class CTMDP:
 
     n_states: int
     initial: int
-    labels: Mapping[str, np.ndarray]
+    labels: Mapping[str, Mask]
     actions: tuple[str, ...]
-    pair_state: np.ndarray
-    pair_action: np.ndarray
+    pair_state: Ints
+    pair_action: Ints
     rates: sp.csr_matrix = field(repr=False)
 
     def __post_init__(self) -> None:
@@ -107,13 +114,13 @@ class CTMDP:
         return int(self.pair_state.size)
 
     @cached_property
-    def pair_ptr(self) -> np.ndarray:
+    def pair_ptr(self) -> Ints:
         """Pairs of state s are ``pair_ptr[s]:pair_ptr[s+1]`` (CSR-style row groups)."""
         counts = np.bincount(self.pair_state, minlength=self.n_states)
         return _readonly(np.concatenate([[0], np.cumsum(counts)]))
 
     @cached_property
-    def exit_rates(self) -> np.ndarray:
+    def exit_rates(self) -> Floats:
         """E(s, a) per pair (Def. 2.2), self-loops included."""
         return _readonly(np.asarray(self.rates.sum(axis=1)).ravel())
 
@@ -134,7 +141,7 @@ class CTMDP:
         bad = np.flatnonzero(hi - lo > UNIFORM_RTOL * hi)
         return int(bad[0]) if bad.size else None
 
-    def state_exit_rates(self, *, method: str) -> np.ndarray:
+    def state_exit_rates(self, *, method: str) -> Floats:
         """E(s) per state for a locally uniform CTMDP; a clear error naming the state otherwise."""
         s = self.nonuniform_state()
         if s is not None:
@@ -149,7 +156,7 @@ class CTMDP:
             )
         return _readonly(self.exit_rates[self.pair_ptr[:-1]])
 
-    def label(self, name: str) -> np.ndarray:
+    def label(self, name: str) -> Mask:
         try:
             return self.labels[name]
         except KeyError:
@@ -178,74 +185,16 @@ class CTMDP:
         transitions: Sequence[Transition | tuple[int, str, int, float]],
     ) -> CTMDP:
         """Build from rate entries (src, action, dst, rate); duplicate entries are errors."""
-        rows: dict[tuple[int, str], int] = {}
-        seen: dict[tuple[int, str, int], int] = {}
-        r_idx, c_idx, vals = [], [], []
-        for i, tr in enumerate(transitions):
-            src, action, dst, rate = (
-                (tr.src, tr.action, tr.dst, tr.rate) if isinstance(tr, Transition) else tr
-            )
-            where = f"transitions[{i}]"
-            for key, v in (("from", src), ("to", dst)):
-                if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
-                    raise CTMDPError(f"{where}: {key!r} must be a state number, got {v!r}")
-                if not 0 <= v < n_states:
-                    raise CTMDPError(f"{where}: {key!r} = {v} is not a state in 0..{n_states - 1}")
-            if not isinstance(action, str) or not action:
-                raise CTMDPError(f"{where}: 'action' must be a non-empty string, got {action!r}")
-            if (
-                isinstance(rate, bool)
-                or not isinstance(rate, (int, float, np.floating, np.integer))
-                or not math.isfinite(rate)
-                or rate <= 0
-            ):
-                raise CTMDPError(
-                    f"{where}: rate {rate!r} (from {src}, action {action!r}, to {dst}) must be "
-                    "a positive finite number"
-                )
-            key3 = (int(src), action, int(dst))
-            if key3 in seen:
-                raise CTMDPError(
-                    f"{where} repeats transitions[{seen[key3]}] (from {src}, action {action!r}, "
-                    f"to {dst}); give each (from, action, to) once"
-                )
-            seen[key3] = i
-            rows.setdefault((int(src), action), len(rows))
-            r_idx.append(rows[(int(src), action)])
-            c_idx.append(int(dst))
-            vals.append(float(rate))
-        action_names = tuple(sorted({a for _, a in rows}))
-        a_index = {a: j for j, a in enumerate(action_names)}
-        order = sorted(rows, key=lambda sa: (sa[0], a_index[sa[1]]))
-        new_row = np.empty(len(rows), dtype=np.int64)
-        for k, sa in enumerate(order):
-            new_row[rows[sa]] = k
-        pair_state = np.array([s for s, _ in order], dtype=np.int64)
-        pair_action = np.array([a_index[a] for _, a in order], dtype=np.int64)
-        missing = np.setdiff1d(np.arange(n_states), pair_state)
-        if missing.size:
-            raise CTMDPError(
-                f"state {int(missing[0])} has no outgoing transition (blocking); every state "
-                "needs at least one (give absorbing states a self-loop)"
-            )
+        rows, r_idx, c_idx, vals = _rate_entries(transitions, n_states)
+        action_names, new_row, pair_state, pair_action = _pair_layout(rows, n_states)
         rates = sp.csr_matrix(
             (vals, (new_row[np.asarray(r_idx, dtype=np.int64)], c_idx)),
-            shape=(len(order), n_states),
+            shape=(len(rows), n_states),
         )
-        masks = {}
-        for name, states in labels.items():
-            mask = np.zeros(n_states, dtype=bool)
-            for s in states:
-                if isinstance(s, bool) or not isinstance(s, (int, np.integer)):
-                    raise CTMDPError(f"labels[{name!r}]: {s!r} is not a state number")
-                if not 0 <= s < n_states:
-                    raise CTMDPError(f"labels[{name!r}]: state {s} is not in 0..{n_states - 1}")
-                mask[s] = True
-            masks[name] = mask
         return cls(
             n_states=n_states,
             initial=initial,
-            labels=masks,
+            labels=_label_masks(labels, n_states),
             actions=action_names,
             pair_state=pair_state,
             pair_action=pair_action,
@@ -320,7 +269,7 @@ class CTMDP:
             ) from None
         return cls.from_json(data, source=str(path))
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         return {
             "states": self.n_states,
             "initial": self.initial,
@@ -332,7 +281,7 @@ class CTMDP:
         }
 
 
-def padded_pairs(model: CTMDP, states: np.ndarray) -> np.ndarray:
+def padded_pairs(model: CTMDP, states: Ints) -> Ints:
     """A (len(states), max actions) matrix of pair indices; -1 pads states with fewer actions.
 
     Vectorised max/argmax over each state's actions is a dense row operation on this table.
@@ -348,7 +297,7 @@ def padded_pairs(model: CTMDP, states: np.ndarray) -> np.ndarray:
 
 
 def markov_automaton_drn(
-    model: CTMDP, labels: Mapping[str, np.ndarray], *, late: bool = True
+    model: CTMDP, labels: Mapping[str, Mask], *, late: bool = True
 ) -> str:
     """The CTMDP as a Markov automaton in Storm's explicit DRN text (for checking against Storm).
 
@@ -417,3 +366,88 @@ def markov_automaton_drn(
         "@model",
     ]
     return "\n".join(head + body) + "\n"
+
+
+# ---- from_transitions' parts ---------------------------------------------------------------
+
+
+def _rate_entries(
+    transitions: Sequence[Transition | tuple[int, str, int, float]], n_states: int
+) -> tuple[dict[tuple[int, str], int], list[int], list[int], list[float]]:
+    """Checked entries: (state, action) -> row in first-seen order, and each entry's row,
+    destination and rate."""
+    rows: dict[tuple[int, str], int] = {}
+    seen: dict[tuple[int, str, int], int] = {}
+    r_idx: list[int] = []
+    c_idx: list[int] = []
+    vals: list[float] = []
+    for i, tr in enumerate(transitions):
+        src, action, dst, rate = (
+            (tr.src, tr.action, tr.dst, tr.rate) if isinstance(tr, Transition) else tr
+        )
+        where = f"transitions[{i}]"
+        for key, v in (("from", src), ("to", dst)):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                raise CTMDPError(f"{where}: {key!r} must be a state number, got {v!r}")
+            if not 0 <= v < n_states:
+                raise CTMDPError(f"{where}: {key!r} = {v} is not a state in 0..{n_states - 1}")
+        if not isinstance(action, str) or not action:
+            raise CTMDPError(f"{where}: 'action' must be a non-empty string, got {action!r}")
+        if (
+            isinstance(rate, bool)
+            or not isinstance(rate, (int, float, np.floating, np.integer))
+            or not math.isfinite(rate)
+            or rate <= 0
+        ):
+            raise CTMDPError(
+                f"{where}: rate {rate!r} (from {src}, action {action!r}, to {dst}) must be "
+                "a positive finite number"
+            )
+        key3 = (int(src), action, int(dst))
+        if key3 in seen:
+            raise CTMDPError(
+                f"{where} repeats transitions[{seen[key3]}] (from {src}, action {action!r}, "
+                f"to {dst}); give each (from, action, to) once"
+            )
+        seen[key3] = i
+        rows.setdefault((int(src), action), len(rows))
+        r_idx.append(rows[(int(src), action)])
+        c_idx.append(int(dst))
+        vals.append(float(rate))
+    return rows, r_idx, c_idx, vals
+
+
+def _pair_layout(
+    rows: dict[tuple[int, str], int], n_states: int
+) -> tuple[tuple[str, ...], Ints, Ints, Ints]:
+    """Sorted action names, and the pairs sorted by (state, action): each first-seen row's
+    new place, and the pairs' states and action indices. Every state needs a pair."""
+    action_names = tuple(sorted({a for _, a in rows}))
+    a_index = {a: j for j, a in enumerate(action_names)}
+    order = sorted(rows, key=lambda sa: (sa[0], a_index[sa[1]]))
+    new_row = np.empty(len(rows), dtype=np.int64)
+    for k, sa in enumerate(order):
+        new_row[rows[sa]] = k
+    pair_state = np.array([s for s, _ in order], dtype=np.int64)
+    pair_action = np.array([a_index[a] for _, a in order], dtype=np.int64)
+    missing = np.setdiff1d(np.arange(n_states), pair_state)
+    if missing.size:
+        raise CTMDPError(
+            f"state {int(missing[0])} has no outgoing transition (blocking); every state "
+            "needs at least one (give absorbing states a self-loop)"
+        )
+    return action_names, new_row, pair_state, pair_action
+
+
+def _label_masks(labels: Mapping[str, Iterable[int]], n_states: int) -> dict[str, Mask]:
+    masks = {}
+    for name, states in labels.items():
+        mask = np.zeros(n_states, dtype=bool)
+        for s in states:
+            if isinstance(s, bool) or not isinstance(s, (int, np.integer)):
+                raise CTMDPError(f"labels[{name!r}]: {s!r} is not a state number")
+            if not 0 <= s < n_states:
+                raise CTMDPError(f"labels[{name!r}]: state {s} is not in 0..{n_states - 1}")
+            mask[s] = True
+        masks[name] = mask
+    return masks
