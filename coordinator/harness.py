@@ -63,6 +63,13 @@ def minds_of(scenario: Scenario) -> dict[int, Mind[Any]]:
     return {r.id: mind_for(scenario, r.id, distribution=distribution) for r in scenario.robots}
 
 
+def _world(scenario: Scenario, own_cell_exact: bool) -> World:
+    world = World.from_scenario(scenario)
+    if own_cell_exact:
+        world.sensor = OwnCellExact(world.grid, world.sensing, world.propositions)
+    return world
+
+
 def run(
     scenario: Scenario,
     max_ticks: int | None = None,
@@ -82,16 +89,18 @@ def run(
     stepped robot is done, none is left, or at ``max_ticks`` (default: the scenario's).
     """
     fail = dict(fail or {})
-    world = World.from_scenario(scenario)
-    if own_cell_exact:
-        world.sensor = OwnCellExact(world.grid, world.sensing, world.propositions)
+    world = _world(scenario, own_cell_exact)
     noise = make_noise(scenario.seed, [r.id for r in scenario.robots])
     wstate, obs = world.reset(noise)
     minds = dict(minds_of(scenario) if minds is None else minds)
     states = {i: m.initial() for i, m in minds.items()}
     idle = {r.id: "stay" for r in scenario.robots if r.id not in minds}
     shares: dict[int, Share] = {}
-    all_obs, all_cmds, all_shares, all_status, served = [], [], [], [], []
+    all_obs: list[tuple[Obs, ...]] = []
+    all_cmds: list[tuple[Cmd, ...]] = []
+    all_shares: list[tuple[Share, ...]] = []
+    all_status: list[tuple[Status, ...]] = []
+    served: list[Served] = []
     last_status: dict[int, Status] = {}
     limit = scenario.max_ticks if max_ticks is None else max_ticks
     tick = 0
@@ -132,21 +141,23 @@ def run(
         if done or not cmds or tick >= limit:
             break
     failed = set(wstate.failed)
-    outcomes = {
-        i: "failed" if i in failed else last_status[i].outcome if i in last_status else "undecided"
-        for i in minds
-    }
     return Trace(
         obs=tuple(all_obs),
         cmds=tuple(all_cmds),
         shares=tuple(all_shares),
         statuses=tuple(all_status),
         served=tuple(served),
-        outcomes=outcomes,
+        outcomes={i: _outcome(i, failed, last_status) for i in minds},
         reasons={i: last_status[i].reason if i in last_status else "" for i in minds},
         ticks=tick,
         states=states,
     )
+
+
+def _outcome(robot: int, failed: set[int], last: Mapping[int, Status]) -> str:
+    if robot in failed:
+        return "failed"
+    return last[robot].outcome if robot in last else "undecided"
 
 
 @dataclass(frozen=True)

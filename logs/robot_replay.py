@@ -17,6 +17,7 @@ from tlswarm.agents.minds.select import mind_for
 from tlswarm.agents.minds.single import RobotState, SingleMind
 from tlswarm.agents.planning.explore import Knowledge
 from tlswarm.agents.scenario import parse_scenario
+from tlswarm.core.scenario import Scenario
 from tlswarm.logs.reader import RunLog
 from tlswarm.logs.replay import NOTHING, Divergence, ReplayError, channel_of, payload_difference
 from tlswarm.wire.codec import WALL_FIELDS, decode_fast, strip_wall
@@ -365,59 +366,18 @@ def replay_robot(
     Obs(k).neighbours, taken from the log. ``task`` replaces the robot's task formula (another
     way to make the check fail on purpose). The comparison stops at the first divergence.
     """
-    if robot not in log.robots:
-        listed = ", ".join(map(str, log.robots)) or "none"
-        raise ReplayError(f"{log.path}: no robot {robot} in this log (robots: {listed})")
-    if not log.scenario:
-        raise ReplayError(
-            f"{log.path}: the log has no scenario text in its metadata (the run ended before "
-            "its Meta message was recorded); cannot build the robot's planner"
-        )
-    scenario = parse_scenario(log.scenario, source=f"{log.path} (scenario)")
-    if not any(r.id == robot for r in scenario.robots):
-        raise ReplayError(f"{log.path}: robot {robot} is not in the logged scenario")
+    scenario = _scenario_of(log, robot)
     started = time.perf_counter()
-    # The robot process builds its mind with mind_for: the same call here.
-    mind = mind_for(scenario, robot)
-    if task is not None:
-        if mind.kind != "single":
-            raise ReplayError(
-                f"robot {robot} runs the {mind.kind} mind; a task override applies only to a "
-                "robot with its own task and an exact sensor (the single-robot mind)"
-            )
-        mind = SingleMind.build(scenario, robot, task=task)
-    mind = planner.wrap(mind)
+    mind = _mind_of(scenario, robot, planner, task)
+    logged = _Logged.of(log, robot)
     state = mind.initial()
-
-    obs_topic = log.topics("obs", robot)
-    out_topics = {name: log.topics(name, robot) for name in _OUTPUTS}
-    share_topics = set(log.topics("share"))
-    obs_data: dict[int, bytes] = {}
-    outputs: dict[str, dict[int, bytes]] = {name: {} for name in _OUTPUTS}
-    shares: dict[tuple[int, int], bytes] = {}
-    robot_of_share = {t: log.channels[t].robot for t in share_topics}
-    topic_kind = {t: name for name, ts in out_topics.items() for t in ts}
-    for record in log.records:
-        topic = record.topic
-        if topic in topic_kind:
-            outputs[topic_kind[topic]].setdefault(record.tick, record.data)
-        if topic in share_topics:
-            shares.setdefault((record.tick, robot_of_share[topic]), record.data)
-        elif obs_topic and topic == obs_topic[0]:
-            obs_data.setdefault(record.tick, record.data)
-
-    last_out = max((t for per in outputs.values() for t in per), default=-1)
-    channels = {
-        name: channel_of(log, ts[0]) if ts else f"robot/{robot}/{name}"
-        for name, ts in out_topics.items()
-    }
     decoded_shares: dict[tuple[int, int], Share] = {}
     memo: dict = {}  # wire.codec.decode_fast's memo for this log's payloads
     plans: dict[bytes, str] = {}  # _same_bytes's texts of this replay's plans
     steps = compared = 0
     divergence: Divergence | None = None
-    for tick in range(last_out + 1):
-        data = obs_data.get(tick)
+    for tick in range(logged.last_out + 1):
+        data = logged.obs.get(tick)
         if data is None:
             raise ReplayError(
                 f"{log.path}: robot {robot}'s obs of tick {tick} is missing from the log, "
@@ -431,33 +391,19 @@ def replay_robot(
                     continue
                 key = (tick - 1, j)
                 heard = decoded_shares.get(key)
-                if heard is None and key in shares:
+                if heard is None and key in logged.shares:
+                    what = f"robot {j}'s share of tick {tick - 1}"
                     heard = decoded_shares[key] = _decode(
-                        log, Share, shares[key], f"robot {j}'s share of tick {tick - 1}", memo
+                        log, Share, logged.shares[key], what, memo
                     )
                 if heard is not None:
                     inbox.append(heard)
         state, cmd, share, status = mind.step(state, obs, tuple(inbox))
         steps += 1
-        for name, value in (("share", share), ("status", status), ("cmd", cmd)):
-            logged = outputs[name].get(tick)
-            if logged is None:
-                if not log.complete and tick == last_out:
-                    continue  # the cut fell inside this tick
-                divergence = Divergence(
-                    tick=tick,
-                    channel=channels[name],
-                    field="(message)",
-                    logged=NOTHING,
-                    replayed=strip_wall(to_dict(value)),
-                )
-                break
-            compared += 1
-            if _same_bytes(value, logged, plans):
-                continue
-            divergence = payload_difference(channels[name], tick, logged, to_dict(value))
-            if divergence is not None:
-                break
+        n, divergence = logged.compare(
+            tick, (("share", share), ("status", status), ("cmd", cmd)), plans
+        )
+        compared += n
         if divergence is not None:
             break
         # Shares older than the previous tick are never needed again.
@@ -474,3 +420,95 @@ def replay_robot(
         wall_s=time.perf_counter() - started,
         note=note,
     )
+
+
+def _scenario_of(log: RunLog, robot: int) -> Scenario:
+    """The logged scenario, for a robot it has; a log that cannot give it is refused."""
+    if robot not in log.robots:
+        listed = ", ".join(map(str, log.robots)) or "none"
+        raise ReplayError(f"{log.path}: no robot {robot} in this log (robots: {listed})")
+    if not log.scenario:
+        raise ReplayError(
+            f"{log.path}: the log has no scenario text in its metadata (the run ended before "
+            "its Meta message was recorded); cannot build the robot's planner"
+        )
+    scenario = parse_scenario(log.scenario, source=f"{log.path} (scenario)")
+    if not any(r.id == robot for r in scenario.robots):
+        raise ReplayError(f"{log.path}: robot {robot} is not in the logged scenario")
+    return scenario
+
+
+def _mind_of(scenario: Scenario, robot: int, planner: Planner, task: str | None) -> Mind[Any]:
+    """The mind the robot process built (``mind_for``), with the task override and the
+    planner's change applied."""
+    mind = mind_for(scenario, robot)
+    if task is not None:
+        if mind.kind != "single":
+            raise ReplayError(
+                f"robot {robot} runs the {mind.kind} mind; a task override applies only to a "
+                "robot with its own task and an exact sensor (the single-robot mind)"
+            )
+        mind = SingleMind.build(scenario, robot, task=task)
+    return planner.wrap(mind)
+
+
+@dataclass(frozen=True)
+class _Logged:
+    """One robot's logged payloads by tick: its obs and outputs, and every robot's shares."""
+
+    log: RunLog
+    obs: dict[int, bytes]
+    outputs: dict[str, dict[int, bytes]]
+    shares: dict[tuple[int, int], bytes]
+    channels: dict[str, str]
+    last_out: int
+
+    @staticmethod
+    def of(log: RunLog, robot: int) -> _Logged:
+        obs_topic = log.topics("obs", robot)
+        out_topics = {name: log.topics(name, robot) for name in _OUTPUTS}
+        share_topics = set(log.topics("share"))
+        obs_data: dict[int, bytes] = {}
+        outputs: dict[str, dict[int, bytes]] = {name: {} for name in _OUTPUTS}
+        shares: dict[tuple[int, int], bytes] = {}
+        robot_of_share = {t: log.channels[t].robot for t in share_topics}
+        topic_kind = {t: name for name, ts in out_topics.items() for t in ts}
+        for record in log.records:
+            topic = record.topic
+            if topic in topic_kind:
+                outputs[topic_kind[topic]].setdefault(record.tick, record.data)
+            if topic in share_topics:
+                shares.setdefault((record.tick, robot_of_share[topic]), record.data)
+            elif obs_topic and topic == obs_topic[0]:
+                obs_data.setdefault(record.tick, record.data)
+        channels = {
+            name: channel_of(log, ts[0]) if ts else f"robot/{robot}/{name}"
+            for name, ts in out_topics.items()
+        }
+        last_out = max((t for per in outputs.values() for t in per), default=-1)
+        return _Logged(log, obs_data, outputs, shares, channels, last_out)
+
+    def compare(
+        self, tick: int, replayed: tuple[tuple[str, Any], ...], plans: dict[bytes, str]
+    ) -> tuple[int, Divergence | None]:
+        """How many of this tick's outputs were compared, and the first divergence."""
+        compared = 0
+        for name, value in replayed:
+            logged = self.outputs[name].get(tick)
+            if logged is None:
+                if not self.log.complete and tick == self.last_out:
+                    continue  # the cut fell inside this tick
+                return compared, Divergence(
+                    tick=tick,
+                    channel=self.channels[name],
+                    field="(message)",
+                    logged=NOTHING,
+                    replayed=strip_wall(to_dict(value)),
+                )
+            compared += 1
+            if _same_bytes(value, logged, plans):
+                continue
+            divergence = payload_difference(self.channels[name], tick, logged, to_dict(value))
+            if divergence is not None:
+                return compared, divergence
+        return compared, None

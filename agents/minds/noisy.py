@@ -168,9 +168,10 @@ def _paths(knowledge: Knowledge, start: Cell) -> dict[Cell, list[Cell]]:
             if inside and knowledge.free[nxt] and nxt not in prev:
                 prev[nxt] = cell
                 queue.append(nxt)
-    out = {}
+    out: dict[Cell, list[Cell]] = {}
     for cell in prev:
-        path, at = [], cell
+        path: list[Cell] = []
+        at: Cell | None = cell
         while at is not None:
             path.append(at)
             at = prev[at]

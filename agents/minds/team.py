@@ -111,7 +111,7 @@ class TeamMind:
             team=tuple(team),
             owners=MappingProxyType(owners),
             local=MappingProxyType({i: dist.local[agent_name(i)] for i in team}),
-            homes=MappingProxyType({i: tuple(scenario.robots[i].start) for i in team}),
+            homes=MappingProxyType({i: scenario.robots[i].start for i in team}),
             partners=tuple(partners),
             group=tuple(sorted(group)),
             zone=min(ranges) / 2.0,
@@ -177,7 +177,10 @@ def step(
 class _Tick:
     """The working values of one step (a function split into parts, not an object with a life).
 
-    It is the ``team_deal.Tick`` the joint-service protocol reads.
+    It is the ``team_deal.Tick`` the joint-service protocol reads. One class of ~300 lines
+    rather than free functions: its parts (choosing the move, the gossip, the shares) share a
+    dozen working values of the tick, which as parameters would be longer than the parts; no
+    method is over 40 lines.
     """
 
     def __init__(self, mind: TeamMind, state: TeamState, obs: Obs, inbox: tuple[Share, ...]):
@@ -189,7 +192,7 @@ class _Tick:
             (s for s in inbox if s.robot in near and s.robot != self.me and s.tick == obs.tick - 1),
             key=lambda s: s.robot,
         )
-        self.heard = {s.robot: Heard.of(s) for s in shares}
+        self.heard: Mapping[int, Heard] = {s.robot: Heard.of(s) for s in shares}
         self.near = near
         self.failed = frozenset(obs.failed)
         knowledge = merge(state.knowledge, shares, obs.readings).knowledge
@@ -209,7 +212,7 @@ class _Tick:
         self.state = replace(state, knowledge=knowledge, cell=self.cell, q=q, word=word)
         self.deal: Deal | None = state.deal
         self.notes: list[dict[str, Any]] = []
-        self.requests = _requests(knowledge)
+        self.requests: Mapping[str, list[Cell]] = _requests(knowledge)
         self.frontier = knowledge.frontier_mask()
         self._fields: dict[tuple[Cell, bool], Field] = {}
 

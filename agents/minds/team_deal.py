@@ -153,8 +153,8 @@ def maintain(t: Tick, deal: Deal | None) -> Deal | None:
     return deal
 
 
-def cancel(t: Tick, deal: Deal, why: str) -> None:
-    """No agreement any more: a cancel note for the partners says which and why."""
+def cancel(t: Tick, deal: Deal, why: str) -> Deal | None:
+    """No agreement any more (None): a cancel note for the partners says which and why."""
     t.notes.append({"kind": "cancel", "id": deal.id, "reason": why})
     return None
 
