@@ -9,7 +9,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.stats import poisson
 
-from tlswarm.agents.ctmdp.model import CTMDP, padded_pairs
+from tlswarm.agents.ctmdp.model import CTMDP, Floats, Ints, Mask, padded_pairs
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -22,17 +22,17 @@ class BoundedResult:
     (goal and failed states). ``steps`` counts matrix-vector products (the work done).
     """
 
-    values: np.ndarray
-    lower: np.ndarray
-    upper: np.ndarray
-    breakpoints: np.ndarray
-    decisions: np.ndarray
+    values: Floats
+    lower: Floats
+    upper: Floats
+    breakpoints: Floats
+    decisions: Ints
     error_bound: float
     steps: int
     method: str
 
 
-def row_opt(g: np.ndarray, op) -> np.ndarray:
+def row_opt(g: Floats, op: np.ufunc) -> Floats:
     """Row-wise max/min of a (states x actions) table, column by column: numpy's reduction
     along a short axis is ~30x slower than a few elementwise passes, and it is the inner loop
     of every uniformisation step."""
@@ -42,7 +42,7 @@ def row_opt(g: np.ndarray, op) -> np.ndarray:
     return out
 
 
-def row_argmax(g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def row_argmax(g: Floats) -> tuple[Floats, Ints]:
     """Row-wise (max, first index of the max) of a (states x actions) table, column by
     column like ``row_opt`` (numpy's argmax along the short axis is ~2x slower)."""
     top = g[:, 0].copy()
@@ -57,7 +57,7 @@ def row_argmax(g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class Choices:
     """The undecided states' pairs as a sparse operator plus vectorised per-state max/min."""
 
-    def __init__(self, model: CTMDP, undecided: np.ndarray, maximise: bool):
+    def __init__(self, model: CTMDP, undecided: Mask, maximise: bool) -> None:
         self.und = np.flatnonzero(undecided)
         self.maximise = maximise
         table = padded_pairs(model, self.und)  # global pair indices, -1 padding
@@ -78,36 +78,35 @@ class Choices:
         )
         self.fill = -np.inf if maximise else np.inf
 
-    def grid(self, q: np.ndarray, fill: float | None = None) -> np.ndarray:
+    def grid(self, q: Floats, fill: float | None = None) -> Floats:
         """q per (undecided state, action); missing actions padded with ``fill`` (default:
         the objective's worst value)."""
         if self.dense:
             return q.reshape(self.und.size, -1)
         return np.append(q, self.fill if fill is None else fill)[self.table]
 
-    def opt(self, q: np.ndarray) -> np.ndarray:
+    def opt(self, q: Floats) -> Floats:
         return row_opt(self.grid(q), np.maximum if self.maximise else np.minimum)
 
-    def opt_max(self, q: np.ndarray) -> np.ndarray:
+    def opt_max(self, q: Floats) -> Floats:
         """Per-state maximum whatever the objective (error bounds propagate adversarially)."""
         return row_opt(self.grid(q, -np.inf), np.maximum)
 
-    def argopt(self, q: np.ndarray) -> np.ndarray:
+    def argopt(self, q: Floats) -> Ints:
         """Local pair index of the best action per undecided state (first on ties)."""
         g = self.grid(q)
         k = g.argmax(axis=1) if self.maximise else g.argmin(axis=1)
-        return self.table[np.arange(self.und.size), k]
+        best: Ints = self.table[np.arange(self.und.size), k]
+        return best
 
 
-def split_masks(model: CTMDP, safe: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def split_masks(model: CTMDP, safe: Mask, goal: Mask) -> tuple[Mask, Mask]:
     goal = np.asarray(goal, dtype=bool)
     undecided = np.asarray(safe, dtype=bool) & ~goal
     return goal, undecided
 
 
-def compress(
-    breaks: list[float], decisions: list[np.ndarray], n_states: int
-) -> tuple[np.ndarray, np.ndarray]:
+def compress(breaks: list[float], decisions: list[Ints], n_states: int) -> tuple[Floats, Ints]:
     """Merge consecutive intervals with identical decisions."""
     if not decisions:
         return np.array(breaks, dtype=np.float64), np.full((0, n_states), -1, dtype=np.int64)
@@ -121,13 +120,13 @@ def compress(
     return np.array(out_b, dtype=np.float64), np.array(out_d, dtype=np.int64)
 
 
-def decisions_of(model: CTMDP, ch: Choices, local_best: np.ndarray) -> np.ndarray:
+def decisions_of(model: CTMDP, ch: Choices, local_best: Ints) -> Ints:
     d = np.full(model.n_states, -1, dtype=np.int64)
     d[ch.und] = ch.pairs[local_best]
     return d
 
 
-def poisson_weights(lam: float, delta: float) -> tuple[np.ndarray, float]:
+def poisson_weights(lam: float, delta: float) -> tuple[Floats, float]:
     """Poisson(lam) probabilities of 0..R and the tail P(N > R) <= delta (read-only array).
 
     Remembered: one interval of the uniformisation method asks for the same weights for
@@ -137,13 +136,13 @@ def poisson_weights(lam: float, delta: float) -> tuple[np.ndarray, float]:
 
 
 @lru_cache(maxsize=64)
-def _poisson_weights(lam: float, delta: float) -> tuple[np.ndarray, float]:
+def _poisson_weights(lam: float, delta: float) -> tuple[Floats, float]:
     w, tail = _poisson_table(lam, delta)
     w.flags.writeable = False
     return w, tail
 
 
-def _poisson_table(lam: float, delta: float) -> tuple[np.ndarray, float]:
+def _poisson_table(lam: float, delta: float) -> tuple[Floats, float]:
     """Poisson(lam) probabilities of 0..R and the tail P(N > R) <= delta.
 
     lam < 400: the product recurrence w_n = w_{n-1} lam / n from e^{-lam} in plain floats

@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
+import numpy.typing as npt
 import scipy.sparse as sp
 
 try:  # scipy's own kernels: the operator adds ~3-10 us of checks per product
     from scipy.sparse._sparsetools import csc_matvec, csr_matvec, csr_matvecs, csr_row_index
 except ImportError:  # pragma: no cover - a scipy without them uses the operator
     csc_matvec = csr_matvec = csr_matvecs = csr_row_index = None
+
+Floats = npt.NDArray[np.float64]
+Index = npt.NDArray[np.signedinteger[Any]]  # scipy's index arrays: int32 or int64
 
 # Up to this many stored entries one multi-vector call beats a product per column (the
 # call overhead dominates); beyond, scipy's multi-vector kernel is the slower one.
@@ -24,20 +30,35 @@ class Csr:
 
     __slots__ = ("data", "indices", "indptr", "shape")
 
-    def __init__(self, mat: sp.csr_matrix | None = None, *, parts=None, shape=None):
+    indptr: Index
+    indices: Index
+    data: Floats
+    shape: tuple[int, int]
+
+    def __init__(
+        self,
+        mat: sp.csr_matrix | None = None,
+        *,
+        parts: tuple[Index, Index, Floats] | None = None,
+        shape: tuple[int, int] | None = None,
+    ) -> None:
+        """From a scipy matrix, or from CSR ``parts`` (indptr, indices, data) and ``shape``."""
         if mat is not None:
             mat = sp.csr_matrix(mat)
             parts, shape = (mat.indptr, mat.indices, mat.data.astype(np.float64)), mat.shape
+        if parts is None or shape is None:
+            raise TypeError("Csr needs a matrix, or parts and shape")
         self.indptr, self.indices, self.data = parts
         self.shape = (int(shape[0]), int(shape[1]))
 
     def to_scipy(self) -> sp.csr_matrix:
         return sp.csr_matrix((self.data, self.indices, self.indptr), shape=self.shape)
 
-    def __matmul__(self, z: np.ndarray) -> np.ndarray:
+    def __matmul__(self, z: Floats) -> Floats:
         rows, cols = self.shape
         if csr_matvec is None:
-            return self.to_scipy() @ z
+            product: Floats = self.to_scipy() @ z
+            return product
         if z.ndim == 1:
             out = np.zeros(rows)
             csr_matvec(rows, cols, self.indptr, self.indices, self.data, _dense(z), out)
@@ -55,7 +76,7 @@ class Csr:
             csr_matvec(rows, cols, self.indptr, self.indices, self.data, _dense(z[:, j]), out[:, j])
         return out
 
-    def rows(self, idx: np.ndarray) -> Csr:
+    def rows(self, idx: npt.NDArray[np.integer[Any]]) -> Csr:
         """The submatrix of rows ``idx`` (in that order)."""
         idx = np.asarray(idx, dtype=self.indptr.dtype)
         start = self.indptr[idx]
@@ -65,22 +86,23 @@ class Csr:
         if csr_row_index is None:
             count = np.diff(indptr)
             take = np.repeat(start - indptr[:-1], count) + np.arange(nnz)
-            parts = (indptr, self.indices[take], self.data[take])
+            parts: tuple[Index, Index, Floats] = (indptr, self.indices[take], self.data[take])
         else:
             indices, data = np.empty(nnz, dtype=self.indices.dtype), np.empty(nnz)
             csr_row_index(idx.size, idx, self.indptr, self.indices, self.data, indices, data)
             parts = (indptr, indices, data)
         return Csr(parts=parts, shape=(idx.size, self.shape[1]))
 
-    def rmatvec(self, z: np.ndarray) -> np.ndarray:
+    def rmatvec(self, z: Floats) -> Floats:
         """A^T z: the CSR arrays of A are the CSC arrays of A^T (no transpose is built)."""
         rows, cols = self.shape
         if csc_matvec is None:
-            return self.to_scipy().T @ z
+            product: Floats = self.to_scipy().T @ z
+            return product
         out = np.zeros(cols)
         csc_matvec(cols, rows, self.indptr, self.indices, self.data, _dense(z), out)
         return out
 
 
-def _dense(z: np.ndarray) -> np.ndarray:
+def _dense(z: Floats) -> Floats:
     return z if z.flags.c_contiguous and z.dtype == np.float64 else np.ascontiguousarray(z, float)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,9 +16,11 @@ from tlswarm.agents.ctmdp.choices import (
     poisson_weights,
     split_masks,
 )
-from tlswarm.agents.ctmdp.model import CTMDP
+from tlswarm.agents.ctmdp.model import CTMDP, Floats, Ints, Mask
 from tlswarm.agents.ctmdp.unif_bounds import (
     Generator,
+    PairBound,
+    PolicyRows,
     Spread,
     carry,
     choose,
@@ -48,10 +51,10 @@ PROPHET_SKIP = 64
 class _Sweep:
     """One backward pass: the policy's value x, the per-state bound B and the decisions."""
 
-    x: np.ndarray
-    bound: np.ndarray
+    x: Floats
+    bound: Floats
     breaks: list[float]
-    best: list[np.ndarray]
+    best: list[Ints]
     steps: int
     predicted: float = 0.0
 
@@ -62,7 +65,7 @@ def _sweep(
     *,
     epsilon: float,
     maximise: bool,
-    weight=None,
+    weight: Callable[[float], Floats] | None = None,
 ) -> _Sweep:
     """Backwards over remaining time with step control; ``weight(tau)`` (or None) see below.
 
@@ -74,120 +77,206 @@ def _sweep(
     With it, while the interval's increments weighted by the occupation measure weight(tau)
     of the focus state (how likely the controlled process is in each state at remaining
     time tau) add up to at most that budget - a prediction of e(focus), checked exactly
-    afterwards.
+    afterwards. Each interval is proposed, possibly cut at a switch, then bounded and
+    accepted or shrunk by ``_Stepper``.
     """
-    spread = Spread(gen)
-    sign = 1.0 if maximise else -1.0
-    q = gen.q
-    x = np.zeros(gen.ch.und.size)  # on the undecided states (see Generator)
-    bound = np.zeros_like(x)
-    out = _Sweep(x=x, bound=bound, breaks=[0.0], best=[], steps=0)
-    tau, prev = 0.0, 0.0
-    skip, idle = 0, 0
-    h = min(t, 1.0 / q)
-    h_min = t * 1e-9
-    while tau < t * (1 - 1e-12):
-        h = min(h, t - tau)
-        qw = gen.values(x)
-        best, pol, n = choose(gen, qw, sign)
-        delta = TAIL_SHARE * epsilon * h / t
-        gamma, at_h, pb, n2 = loss_rates(gen, spread, qw, best, h, sign, delta)
+    run = _Stepper(gen, t, epsilon=epsilon, maximise=maximise)
+    while run.tau < t * (1 - 1e-12):
+        iv = run.propose(weight)
+        if weight is None:
+            run.all_states(iv)
+        else:
+            if run.skip > 0:
+                run.cut_at_switch(iv, weight)
+            run.weighted(iv)
+    return run.out
+
+
+@dataclass(eq=False)
+class _Interval:
+    """One proposed interval: its length h, Poisson tail share and budget, the policy chosen
+    at its start (from ``qw`` = Q_a x), the losses other actions could cause within it, and
+    the occupation measure at its end (weighted mode)."""
+
+    h: float
+    delta: float
+    budget: float
+    qw: Floats
+    best: Ints
+    pol: PolicyRows
+    gamma: Floats
+    at_h: Floats
+    pb: PairBound
+    mu: Floats | None
+
+
+class _Stepper:
+    """One sweep's state between intervals: the value and bound so far (in ``out``), the
+    remaining time covered, the next step length and the prophet's idle count."""
+
+    def __init__(self, gen: Generator, t: float, *, epsilon: float, maximise: bool) -> None:
+        self.gen, self.t, self.epsilon, self.maximise = gen, t, epsilon, maximise
+        self.spread = Spread(gen)
+        self.sign = 1.0 if maximise else -1.0
+        x = np.zeros(gen.ch.und.size)  # on the undecided states (see Generator)
+        self.out = _Sweep(x=x, bound=np.zeros_like(x), breaks=[0.0], best=[], steps=0)
+        self.tau, self.prev = 0.0, 0.0
+        self.skip, self.idle = 0, 0
+        self.h = min(t, 1.0 / gen.q)
+        self.h_min = t * 1e-9
+
+    def propose(self, weight: Callable[[float], Floats] | None) -> _Interval:
+        """The next interval at the current step length: the derivative greedy and its losses."""
+        gen, t, out = self.gen, self.t, self.out
+        h = min(self.h, t - self.tau)
+        qw = gen.values(out.x)
+        best, pol, n = choose(gen, qw, self.sign)
+        delta = TAIL_SHARE * self.epsilon * h / t
+        gamma, at_h, pb, n2 = loss_rates(gen, self.spread, qw, best, h, self.sign, delta)
         out.steps += 1 + n + n2
-        budget = epsilon * (tau + h) / t
-        mu = weight(tau + h) if weight is not None else None
-        # Switch location: where another action overtakes the policy inside the interval
-        # (in a state that matters), end the interval just before it, or switch at once if
-        # it overtakes immediately; then that pair's loss is zero instead of shrinking h
-        # until the loss of a late switch fits the budget.
-        # (only in the weighted mode while the prophet's bound is idle: at loose epsilon it
-        # covers such switches with long intervals, and cutting would only shorten them)
-        for _ in range(2 if skip > 0 else 0):
-            hot = _hot_pairs(gen, at_h, gamma, mu, h, budget - out.predicted)
+        budget = self.epsilon * (self.tau + h) / t
+        mu = weight(self.tau + h) if weight is not None else None
+        return _Interval(
+            h=h,
+            delta=delta,
+            budget=budget,
+            qw=qw,
+            best=best,
+            pol=pol,
+            gamma=gamma,
+            at_h=at_h,
+            pb=pb,
+            mu=mu,
+        )
+
+    def cut_at_switch(self, iv: _Interval, weight: Callable[[float], Floats]) -> None:
+        """Switch location: where another action overtakes the policy inside the interval (in
+        a state that matters), end the interval just before it, or switch at once if it
+        overtakes immediately; then that pair's loss is zero instead of shrinking h until the
+        loss of a late switch fits the budget. (Only in the weighted mode while the prophet's
+        bound is idle: at loose epsilon it covers such switches with long intervals, and
+        cutting would only shorten them.)"""
+        gen, t = self.gen, self.t
+        for _ in range(2):
+            assert iv.mu is not None  # the weighted mode always has the occupation measure
+            hot = _hot_pairs(gen, iv.at_h, iv.gamma, iv.mu, iv.h, iv.budget - self.out.predicted)
             if hot.size == 0:
                 break
-            cross = pb.crossing(hot, h)
-            now = hot[cross < 0.05 * h]
+            cross = iv.pb.crossing(hot, iv.h)
+            now = hot[cross < 0.05 * iv.h]
             if now.size:
                 # overtaking at once: the overtaking action is the better one to start with
-                best = best.copy()
-                best[gen.row[now]] = now
-                pol = gen.select(best)
+                iv.best = iv.best.copy()
+                iv.best[gen.row[now]] = now
+                iv.pol = gen.select(iv.best)
             else:
-                h = float(cross.min())
-                delta = TAIL_SHARE * epsilon * h / t
-            gamma, at_h, pb, n2 = loss_rates(gen, spread, qw, best, h, sign, delta)
-            out.steps += n2
-            budget = epsilon * (tau + h) / t
-            mu = weight(tau + h)
-        local, n = local_loss(gen, gamma, h, delta)
-        out.steps += n
-        edge = x + sign * bound  # the current bound on the optimum
-        # The prophet's chain costs as much as the rest; in the weighted mode it is skipped
-        # for a while after it has not been the tighter bound several times running.
-        use_p = weight is None or skip == 0
-        if use_p:
-            proph, n = prophet(gen, edge, h, delta, maximise)
-            out.steps += n
-        else:
-            skip -= 1
-        if weight is None:
-            nxt, tail, n = evolve(pol, q, x, h, delta, value=True)
-            out.steps += n
-        else:
-            inc = float(mu @ local)
-            if use_p:
-                # the policy's evolution of x and of the bound together (one matrix product)
-                both, tail, n = evolve(pol, q, np.column_stack((x, edge)), h, delta, value=True)
-                nxt, mine = both[:, 0].copy(), both[:, 1]
-                inc_p = float(mu @ (sign * (proph - mine)))
-                idle = idle + 1 if inc_p >= PROPHET_USEFUL * inc else 0
-                if idle >= 4:
-                    skip, idle = PROPHET_SKIP, 0
-                inc = min(inc, inc_p)
-            else:
-                nxt, tail, n = evolve(pol, q, x, h, delta, value=True)
-            out.steps += n
-            inc += delta
-            worst = out.predicted + inc
-        if not maximise:
-            nxt += tail  # the policy's value is an upper bound for min
+                iv.h = float(cross.min())
+                iv.delta = TAIL_SHARE * self.epsilon * iv.h / t
+            iv.gamma, iv.at_h, iv.pb, n2 = loss_rates(
+                gen, self.spread, iv.qw, iv.best, iv.h, self.sign, iv.delta
+            )
+            self.out.steps += n2
+            iv.budget = self.epsilon * (self.tau + iv.h) / t
+            iv.mu = weight(self.tau + iv.h)
 
-        if weight is None:
-            carried, n = carry(gen, spread, bound, local, at_h, best, h, delta, pol)
+    def all_states(self, iv: _Interval) -> None:
+        """Bound the interval (B intersected with the prophet's bound) and accept it while
+        max_s e(s) fits the budget, else shrink it."""
+        gen, out, sign = self.gen, self.out, self.sign
+        local, n = local_loss(gen, iv.gamma, iv.h, iv.delta)
+        out.steps += n
+        edge = out.x + sign * out.bound  # the current bound on the optimum
+        proph, n = prophet(gen, edge, iv.h, iv.delta, self.maximise)
+        out.steps += n
+        nxt, tail, n = evolve(iv.pol, gen.q, out.x, iv.h, iv.delta, value=True)
+        out.steps += n
+        if not self.maximise:
+            nxt += tail  # the policy's value is an upper bound for min
+        carried, n = carry(
+            gen, self.spread, out.bound, local, iv.at_h, iv.best, iv.h, iv.delta, iv.pol
+        )
+        out.steps += n
+        combined = _tighten(local + carried, tail, proph, nxt, sign)
+        worst = float(combined.max()) + iv.delta
+        inc = worst - self.prev
+        if worst <= iv.budget or iv.h <= self.h_min:
+            self.accept(iv, nxt, combined, worst, inc)
+        else:
+            self.shrink(iv, self.prev, inc)
+
+    def weighted(self, iv: _Interval) -> None:
+        """Predict the focus state's bound from the occupation-weighted increments and accept
+        the interval while the prediction fits the budget (B is carried only then), else
+        shrink it. The prophet's chain costs as much as the rest; it is skipped for a while
+        after it has not been the tighter bound several times running."""
+        gen, out, sign = self.gen, self.out, self.sign
+        assert iv.mu is not None  # the weighted mode always has the occupation measure
+        local, n = local_loss(gen, iv.gamma, iv.h, iv.delta)
+        out.steps += n
+        edge = out.x + sign * out.bound  # the current bound on the optimum
+        proph: Floats | None = None
+        if self.skip == 0:
+            proph, n = prophet(gen, edge, iv.h, iv.delta, self.maximise)
+            out.steps += n
+        else:
+            self.skip -= 1
+        inc = float(iv.mu @ local)
+        if proph is not None:
+            # the policy's evolution of x and of the bound together (one matrix product)
+            both, tail, n = evolve(
+                iv.pol, gen.q, np.column_stack((out.x, edge)), iv.h, iv.delta, value=True
+            )
+            nxt, mine = both[:, 0].copy(), both[:, 1]
+            inc_p = float(iv.mu @ (sign * (proph - mine)))
+            self.idle = self.idle + 1 if inc_p >= PROPHET_USEFUL * inc else 0
+            if self.idle >= 4:
+                self.skip, self.idle = PROPHET_SKIP, 0
+            inc = min(inc, inc_p)
+        else:
+            nxt, tail, n = evolve(iv.pol, gen.q, out.x, iv.h, iv.delta, value=True)
+        out.steps += n
+        inc += iv.delta
+        worst = out.predicted + inc
+        if not self.maximise:
+            nxt += tail  # the policy's value is an upper bound for min
+        if worst <= iv.budget or iv.h <= self.h_min:
+            # only an accepted interval pays for carrying B
+            carried, n = carry(
+                gen, self.spread, out.bound, local, iv.at_h, iv.best, iv.h, iv.delta, iv.pol
+            )
             out.steps += n
             combined = _tighten(local + carried, tail, proph, nxt, sign)
-            worst = float(combined.max()) + delta
-            inc = worst - prev
-        if worst <= budget or h <= h_min:
-            if weight is not None:
-                # in the weighted mode only an accepted interval pays for carrying B
-                carried, n = carry(gen, spread, bound, local, at_h, best, h, delta, pol)
-                out.steps += n
-                combined = _tighten(local + carried, tail, proph if use_p else None, nxt, sign)
-                out.predicted = worst
-            x, bound = nxt, combined
-            tau += h
-            out.breaks.append(tau)
-            out.best.append(best)
-            if inc <= 0.25 * epsilon * h / t:  # this interval used under a quarter of its slice
-                h *= 2.0
-            prev = worst
+            out.predicted = worst
+            self.accept(iv, nxt, combined, worst, inc)
         else:
-            # the loss grows at least quadratically in h near a switch
-            room = budget - (out.predicted if weight is not None else prev)
-            ratio = room / inc if inc > 0 and room > 0 else 0.0
-            h *= min(0.5, max(0.1, 0.9 * math.sqrt(ratio)))
-    out.x, out.bound = x, bound
-    return out
+            self.shrink(iv, out.predicted, inc)
+
+    def accept(
+        self, iv: _Interval, nxt: Floats, combined: Floats, worst: float, inc: float
+    ) -> None:
+        out = self.out
+        out.x, out.bound = nxt, combined
+        self.tau += iv.h
+        out.breaks.append(self.tau)
+        out.best.append(iv.best)
+        # this interval used under a quarter of its slice: try one twice as long
+        self.h = iv.h * 2.0 if inc <= 0.25 * self.epsilon * iv.h / self.t else iv.h
+        self.prev = worst
+
+    def shrink(self, iv: _Interval, spent: float, inc: float) -> None:
+        # the loss grows at least quadratically in h near a switch
+        room = iv.budget - spent
+        ratio = room / inc if inc > 0 and room > 0 else 0.0
+        self.h = iv.h * min(0.5, max(0.1, 0.9 * math.sqrt(ratio)))
 
 
 def _tighten(
-    new_b: np.ndarray,
+    new_b: Floats,
     tail: float,
-    proph: np.ndarray | None,
-    nxt: np.ndarray,
+    proph: Floats | None,
+    nxt: Floats,
     sign: float,
-) -> np.ndarray:
+) -> Floats:
     """The new bound: B (carried plus local loss) plus the Poisson tail on undecided states
     (decided ones stay exact), intersected with the prophet's bound where it ran."""
     new_b += tail
@@ -198,12 +287,12 @@ def _tighten(
 
 def _hot_pairs(
     gen: Generator,
-    at_h: np.ndarray,
-    gamma: np.ndarray,
-    mu: np.ndarray,
+    at_h: Floats,
+    gamma: Floats,
+    mu: Floats,
     h: float,
     room: float,
-) -> np.ndarray:
+) -> Ints:
     """Local pairs whose possible gain, weighted by the occupation mu, would take a
     noticeable share of the room left."""
     if not gamma.any():
@@ -214,8 +303,8 @@ def _hot_pairs(
 
 
 def _occupation(
-    gen: Generator, breaks: list[float], best: list[np.ndarray], start: int
-) -> tuple[list[np.ndarray], int]:
+    gen: Generator, breaks: list[float], best: list[Ints], start: int
+) -> tuple[list[Floats], int]:
     """The distribution of the process from undecided state ``start`` (its index) under a
     piecewise policy, on the undecided states, at each breakpoint of remaining time (forward
     in time: from remaining t down to 0). Mass that reaches a decided state stays there."""
@@ -231,10 +320,10 @@ def _occupation(
     return out, steps
 
 
-def _lookup(breaks: list[float], table: list[np.ndarray]):
+def _lookup(breaks: list[float], table: list[Floats]) -> Callable[[float], Floats]:
     b = np.asarray(breaks)
 
-    def weight(tau: float) -> np.ndarray:
+    def weight(tau: float) -> Floats:
         return table[min(int(np.searchsorted(b, tau - 1e-12 * b[-1])), len(table) - 1)]
 
     return weight
@@ -242,8 +331,8 @@ def _lookup(breaks: list[float], table: list[np.ndarray]):
 
 def until_uniformised(
     model: CTMDP,
-    safe: np.ndarray,
-    goal: np.ndarray,
+    safe: Mask,
+    goal: Mask,
     t: float,
     *,
     epsilon: float,
@@ -275,39 +364,59 @@ def until_uniformised(
     """
     goal, undecided = split_masks(model, safe, goal)
     ch = Choices(model, undecided, maximise)
-    sign = 1.0 if maximise else -1.0
     nu = ch.und.size
     res = _Sweep(x=np.zeros(nu), bound=np.zeros(nu), breaks=[0.0], best=[], steps=0)
     spot = int(np.searchsorted(ch.und, focus)) if focus is not None and undecided[focus] else None
     if nu and t > 0:
         gen = Generator(ch, goal)
-        done = False
-        if spot is not None:
-            steps = 0
-            guide = _rough(gen, t, sign)
-            steps += guide.steps
-            scale = FOCUS_SCALE
-            for _ in range(3):
-                table, n = _occupation(gen, guide.breaks, guide.best, spot)
-                steps += n
-                run = _sweep(
-                    gen,
-                    t,
-                    epsilon=epsilon * scale,
-                    maximise=maximise,
-                    weight=_lookup(guide.breaks, table),
-                )
-                steps += run.steps
-                if run.bound[spot] <= epsilon:
-                    run.steps = steps
-                    res, done = run, True
-                    break
-                # the run's own policy guides the next pass, whose prediction is then close
-                # (within ~10% on the benchmark models); the budget is cut by the miss
-                ratio = float(run.bound[spot]) / (epsilon * scale)
-                guide, scale = run, max(0.05, min(0.8, 0.9 / ratio)) * scale
-        if not done:
-            res = _sweep(gen, t, epsilon=epsilon, maximise=maximise)
+        run = None if spot is None else _focused(gen, t, spot, epsilon=epsilon, maximise=maximise)
+        res = run if run is not None else _sweep(gen, t, epsilon=epsilon, maximise=maximise)
+    return _result(model, ch, goal, res, focus=focus, spot=spot, maximise=maximise)
+
+
+def _focused(
+    gen: Generator, t: float, spot: int, *, epsilon: float, maximise: bool
+) -> _Sweep | None:
+    """The focus mode's passes (see ``until_uniformised``): a sweep whose bound at the
+    undecided state ``spot`` is within epsilon, or None after three misses. Its ``steps``
+    count the guide and every pass."""
+    steps = 0
+    guide = _rough(gen, t, 1.0 if maximise else -1.0)
+    steps += guide.steps
+    scale = FOCUS_SCALE
+    for _ in range(3):
+        table, n = _occupation(gen, guide.breaks, guide.best, spot)
+        steps += n
+        run = _sweep(
+            gen,
+            t,
+            epsilon=epsilon * scale,
+            maximise=maximise,
+            weight=_lookup(guide.breaks, table),
+        )
+        steps += run.steps
+        if run.bound[spot] <= epsilon:
+            run.steps = steps
+            return run
+        # the run's own policy guides the next pass, whose prediction is then close
+        # (within ~10% on the benchmark models); the budget is cut by the miss
+        ratio = float(run.bound[spot]) / (epsilon * scale)
+        guide, scale = run, max(0.05, min(0.8, 0.9 / ratio)) * scale
+    return None
+
+
+def _result(
+    model: CTMDP,
+    ch: Choices,
+    goal: Mask,
+    res: _Sweep,
+    *,
+    focus: int | None,
+    spot: int | None,
+    maximise: bool,
+) -> BoundedResult:
+    """The sweep's value and bound on all states, the bracket and the compressed policy."""
+    sign = 1.0 if maximise else -1.0
     x = goal.astype(np.float64)
     x[ch.und] = res.x
     bound = np.zeros(model.n_states)

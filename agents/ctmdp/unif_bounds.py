@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 
 from tlswarm.agents.ctmdp.choices import Choices, poisson_weights, row_argmax, row_opt
+from tlswarm.agents.ctmdp.model import Floats, Ints, Mask
 from tlswarm.agents.ctmdp.sparse import Csr
 
 # Order of the Taylor bound on the policy's loss within one interval.
@@ -25,7 +27,7 @@ class Generator:
     and ``jump`` the uniformised rows P_a = I + Q_a / q, each product one kernel call.
     """
 
-    def __init__(self, ch: Choices, goal: np.ndarray):
+    def __init__(self, ch: Choices, goal: Mask) -> None:
         self.ch = ch
         self.q = float(ch.exit.max())
         m, nu = ch.pairs.size, ch.und.size
@@ -39,19 +41,19 @@ class Generator:
         gen = sp.csr_matrix(into - own.multiply(ch.exit[:, None]))
         self.gen = Csr(gen)
         self.jump = Csr(sp.csr_matrix(own + gen / self.q))
-        self.into_goal = np.asarray(rates[:, np.flatnonzero(goal)].sum(axis=1)).ravel()
+        self.into_goal: Floats = np.asarray(rates[:, np.flatnonzero(goal)].sum(axis=1)).ravel()
         self.jump_goal = self.into_goal / self.q
-        self._last: tuple[np.ndarray, PolicyRows] | None = None
+        self._last: tuple[Ints, PolicyRows] | None = None
 
-    def values(self, x: np.ndarray) -> np.ndarray:
+    def values(self, x: Floats) -> Floats:
         """Q_a x per pair for a value x (goal states at 1)."""
         return self.gen @ x + self.into_goal
 
-    def apply(self, b: np.ndarray) -> np.ndarray:
+    def apply(self, b: Floats) -> Floats:
         """Q_a b per pair for a vector that is zero on decided states (derivatives, bounds)."""
         return self.gen @ b
 
-    def select(self, best: np.ndarray) -> PolicyRows:
+    def select(self, best: Ints) -> PolicyRows:
         """The rows of one pair per undecided state (the last choice is remembered: policies
         repeat over most consecutive intervals)."""
         if self._last is not None and np.array_equal(self._last[0], best):
@@ -66,9 +68,9 @@ class PolicyRows:
     """One pair per undecided state: its uniformised jump rows and their rates into the goal."""
 
     jump: Csr
-    jump_goal: np.ndarray
+    jump_goal: Floats
 
-    def step(self, u: np.ndarray, value: bool) -> np.ndarray:
+    def step(self, u: Floats, value: bool) -> Floats:
         """P_pi u: one uniformised jump under the policy (u one vector or columns)."""
         out = self.jump @ u
         if value:
@@ -76,7 +78,7 @@ class PolicyRows:
         return out
 
 
-def choose(gen: Generator, qw: np.ndarray, sign: float):
+def choose(gen: Generator, qw: Floats, sign: float) -> tuple[Ints, PolicyRows, int]:
     """The next interval's policy: greedy on the derivative qw = Q_a w, ties broken by the second
     derivative (Miller's lexicographic rule). Returns (local pairs, policy rows, products)."""
     ch = gen.ch
@@ -99,12 +101,12 @@ def choose(gen: Generator, qw: np.ndarray, sign: float):
 def loss_rates(
     gen: Generator,
     spread: Spread,
-    qw: np.ndarray,
-    best: np.ndarray,
+    qw: Floats,
+    best: Ints,
     h: float,
     sign: float,
     delta: float,
-) -> tuple[np.ndarray, np.ndarray, PairBound, int]:
+) -> tuple[Floats, Floats, PairBound, int]:
     """gamma(s) >= max_a sign (Q_a - Q_pi) x(u)(s) for all u in [0, h], x(u) = e^{Q_pi u} w.
 
     Also returns the per-pair bound at h (``at_h``) that gamma is the per-state maximum of,
@@ -141,33 +143,36 @@ def loss_rates(
     return np.maximum(ch.opt_max(at_h), 0.0), at_h, bound, TAYLOR_ORDER
 
 
-def _powers(u: np.ndarray, k1: int) -> np.ndarray:
+def _powers(u: Floats, k1: int) -> Floats:
     """u^k / k! for k = 1 .. k1 - 1, one row per entry of u."""
     k = np.arange(1, k1)
-    return u[:, None] ** k / np.array([math.factorial(int(j)) for j in k])
+    powers: Floats = u[:, None] ** k / np.array([math.factorial(int(j)) for j in k])
+    return powers
 
 
 @dataclass(frozen=True, eq=False)
 class PairBound:
     """The non-decreasing per-pair bound c_0 + sum_k c_k^+ u^k / k! + rem u^{K+1} on g(u)."""
 
-    base: np.ndarray
-    plus: np.ndarray
-    rem: np.ndarray
+    base: Floats
+    plus: Floats
+    rem: Floats
 
-    def values(self, u: np.ndarray, pairs: np.ndarray | slice = slice(None)) -> np.ndarray:
+    def values(self, u: Floats, pairs: Ints | slice = slice(None)) -> Floats:
         """The bound at each time in u (rows) for the given pairs (columns)."""
         k1 = self.plus.shape[0] + 1
-        return (
+        out: Floats = (
             self.base[pairs]
             + _powers(u, k1) @ self.plus[:, pairs]
             + (u**k1)[:, None] * self.rem[pairs]
         )
+        return out
 
-    def at(self, u: float) -> np.ndarray:
-        return self.values(np.array([u]))[0]
+    def at(self, u: float) -> Floats:
+        at_u: Floats = self.values(np.array([u]))[0]
+        return at_u
 
-    def crossing(self, pairs: np.ndarray, h: float, points: int = 64) -> np.ndarray:
+    def crossing(self, pairs: Ints, h: float, points: int = 64) -> Floats:
         """Per pair, the largest grid time in [0, h] where the bound is still <= 0 (until
         then the pair gains nothing over the policy); 0 where it is positive at once."""
         grid = h * np.arange(1, points + 1) / points
@@ -183,7 +188,7 @@ class Spread:
     ``reach`` needs.
     """
 
-    def __init__(self, gen: Generator):
+    def __init__(self, gen: Generator) -> None:
         ch = gen.ch
         nu = ch.und.size
         pos = np.full(ch.rates.shape[1], nu, dtype=np.int64)
@@ -207,13 +212,13 @@ class Spread:
         self.table = table
         self._buf = np.zeros(nu + 1)
 
-    def __call__(self, m: np.ndarray) -> np.ndarray:
+    def __call__(self, m: Floats) -> Floats:
         buf = self._buf
         buf[:-1] = m
         return row_opt(buf[self.table], np.maximum)
 
 
-def local_loss(gen: Generator, gamma: np.ndarray, h: float, tol: float) -> tuple[np.ndarray, int]:
+def local_loss(gen: Generator, gamma: Floats, h: float, tol: float) -> tuple[Floats, int]:
     """b(h) for b' = g + max_a Q_a b, b(0) = 0, g <= gamma on [0, h] (a supersolution).
 
     c(u) = sum_{k<=K} u^{k+1}/(k+1)! m_k + u^{K+2}/(K+2)! M with m_0 = gamma,
@@ -245,7 +250,7 @@ def local_loss(gen: Generator, gamma: np.ndarray, h: float, tol: float) -> tuple
 _MAX_ORDER = 24
 
 
-def reach(spread: Spread, b: np.ndarray, h: float, q: float, tol: float) -> np.ndarray:
+def reach(spread: Spread, b: Floats, h: float, q: float, tol: float) -> Floats:
     """d >= b1(u) for all u in [0, h], b1' = max_a Q_a b1, b1(0) = b >= 0.
 
     d(u) = sum_n Poisson(q u; n) N^n(b) solves d' >= q (N(d) - d) >= max_a Q_a d (the max of a
@@ -263,18 +268,20 @@ def reach(spread: Spread, b: np.ndarray, h: float, q: float, tol: float) -> np.n
     return m + (rest[n + 1] if n + 1 < rest.size else tail) * top
 
 
-def poisson_sum(v: np.ndarray, jump, weights: np.ndarray) -> np.ndarray:
+def poisson_sum(v: Floats, jump: Callable[[Floats], Floats], weights: Floats) -> Floats:
     """sum_n weights[n] u_n with u_0 = v and u_n = jump(u_{n-1}) (one uniformised jump of
     whichever scheduler)."""
     u = v
-    acc = weights[0] * u
+    acc: Floats = weights[0] * u
     for n in range(1, weights.size):
         u = jump(u)
         acc += weights[n] * u
     return acc
 
 
-def evolve(pol: PolicyRows, q: float, w: np.ndarray, h: float, delta: float, *, value: bool):
+def evolve(
+    pol: PolicyRows, q: float, w: Floats, h: float, delta: float, *, value: bool
+) -> tuple[Floats, float, int]:
     """e^{Q_pi h} w by uniformisation; returns (vector without tail, tail mass, products).
     ``value``: w is a value (goal states at 1), else zero on decided states."""
     weights, tail = poisson_weights(q * h, delta)
@@ -283,8 +290,8 @@ def evolve(pol: PolicyRows, q: float, w: np.ndarray, h: float, delta: float, *, 
 
 
 def propagate(
-    gen: Generator, pol: PolicyRows, b: np.ndarray, h: float, delta: float, extra: np.ndarray
-) -> tuple[np.ndarray, int]:
+    gen: Generator, pol: PolicyRows, b: Floats, h: float, delta: float, extra: Ints
+) -> tuple[Floats, int]:
     """An upper bound at h on b' = max_{a allowed} Q_a b (b >= 0, zero on decided states).
 
     The allowed actions are the policy's and the local pairs ``extra``: those that may be
@@ -302,13 +309,13 @@ def propagate(
     if extra.size:
         rows, owner = gen.jump.rows(extra), gen.row[extra]
 
-        def jump(u: np.ndarray) -> np.ndarray:
+        def jump(u: Floats) -> Floats:
             out = pol.jump @ u
             np.maximum.at(out, owner, rows @ u)
             return out
     else:
 
-        def jump(u: np.ndarray) -> np.ndarray:
+        def jump(u: Floats) -> Floats:
             return pol.jump @ u
 
     acc = poisson_sum(b, jump, weights)
@@ -318,14 +325,14 @@ def propagate(
 def carry(
     gen: Generator,
     spread: Spread,
-    bound: np.ndarray,
-    local: np.ndarray,
-    at_h: np.ndarray,
-    best: np.ndarray,
+    bound: Floats,
+    local: Floats,
+    at_h: Floats,
+    best: Ints,
     h: float,
     delta: float,
     pol: PolicyRows,
-) -> tuple[np.ndarray, int]:
+) -> tuple[Floats, int]:
     """The old bound carried over the interval, steered only by actions that may be optimal.
 
     An action a can be optimal at s during the interval only if (Q_a - Q_pi) v* >= 0 there;
@@ -343,7 +350,9 @@ def carry(
     return propagate(gen, pol, bound, h, delta, np.flatnonzero(extra))
 
 
-def prophet(gen: Generator, v: np.ndarray, h: float, delta: float, maximise: bool):
+def prophet(
+    gen: Generator, v: Floats, h: float, delta: float, maximise: bool
+) -> tuple[Floats, int]:
     """A bound on the optimum at h from the bound v at 0 (upper for max, lower for min).
 
     The action is chosen afresh at every uniformisation jump knowing how many jumps remain
