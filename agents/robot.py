@@ -11,9 +11,13 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
+import zenoh
+
+from tlswarm.agents.minds.base import Mind
 from tlswarm.agents.minds.select import mind_for
 from tlswarm.agents.scenario import load_scenario
 from tlswarm.core.errors import TlswarmError
@@ -23,6 +27,7 @@ from tlswarm.wire.codec import decode, encode
 from tlswarm.wire.lifeline import watch_parent
 from tlswarm.wire.messages import Clock, Control, Event, Obs, Reading, Share
 from tlswarm.wire.session import (
+    Publisher,
     close_session,
     declare_publisher,
     declare_token,
@@ -39,6 +44,9 @@ SHARE_WAIT_S = 5.0
 SHARE_GRACE_S = 0.05
 SHARE_KEEP = 4  # ticks of own shares kept for such queries
 
+Inbox = queue.Queue[tuple[str, bytes]]
+"""What the subscriptions hand the main loop: (kind, payload), kind "obs", "event", ..."""
+
 
 @dataclass(frozen=True)
 class RobotConfig:
@@ -54,14 +62,14 @@ class RobotConfig:
 class _Bus:
     """The robot's subscriptions: its obs, the run's event/control, and neighbours' shares."""
 
-    def __init__(self, session, run_id: str, robot: int) -> None:
+    def __init__(self, session: zenoh.Session, run_id: str, robot: int) -> None:
         self.session = session
         self.run_id = run_id
         self.robot = robot
-        self.inbox: queue.Queue = queue.Queue()
+        self.inbox: Inbox = queue.Queue()
         self.shares: dict[tuple[int, int], Share] = {}
         self.share_ready = threading.Condition()
-        self.share_subs: dict[int, object] = {}
+        self.share_subs: dict[int, zenoh.Subscriber[None]] = {}
         self.sent: dict[int, bytes] = {}
         self.queryable = session.declare_queryable(
             keys.robot_key(run_id, robot, "share"), self._on_query
@@ -93,7 +101,7 @@ class _Bus:
                     keys.robot_key(self.run_id, j, "share"), self._on_share
                 )
 
-    def _on_share(self, sample) -> None:
+    def _on_share(self, sample: zenoh.Sample) -> None:
         self._store(decode(Share, bytes(sample.payload.to_bytes())))
 
     def _store(self, share: Share) -> None:
@@ -101,7 +109,7 @@ class _Bus:
             self.shares[(share.tick, share.robot)] = share
             self.share_ready.notify_all()
 
-    def publish_share(self, publisher, share: Share) -> None:
+    def publish_share(self, publisher: Publisher, share: Share) -> None:
         """Keep the share for late queries (newest few ticks), then publish it."""
         data = encode(share)
         with self.share_ready:
@@ -110,7 +118,7 @@ class _Bus:
                 del self.sent[tick]
         publisher.put_bytes(data)
 
-    def _on_query(self, query) -> None:
+    def _on_query(self, query: zenoh.Query) -> None:
         # A robot that just came into range missed our share on its (new) subscription:
         # answer from what we kept. Our share of tick k exists before our cmd of tick k, and
         # the asker only asks after the sim listed us, i.e. after our cmd arrived.
@@ -158,12 +166,18 @@ class _Bus:
                     self._store(decode(Share, bytes(reply.ok.payload.to_bytes())))
 
     def close(self) -> None:
-        for sub in [*self.subs, *self.share_subs.values(), self.queryable]:
-            with contextlib.suppress(Exception):
-                sub.undeclare()
+        for sub in [*self.subs, *self.share_subs.values()]:
+            _quietly(sub.undeclare)
+        _quietly(self.queryable.undeclare)
 
 
-def _watch_sim(session, run_id: str, inbox: queue.Queue):
+def _quietly(undeclare: Callable[[], Any]) -> None:
+    """Undeclare at the end of a run: the router may already be gone, which is no error here."""
+    with contextlib.suppress(Exception):
+        undeclare()
+
+
+def _watch_sim(session: zenoh.Session, run_id: str, inbox: Inbox) -> zenoh.Subscriber[None]:
     """Queue a 'sim_gone' when the sim's token, once seen, disappears.
 
     A robot cut off from the run (a partition, or declared failed and then the run ended
@@ -182,6 +196,8 @@ def _watch_sim(session, run_id: str, inbox: queue.Queue):
 
 
 def main(config: RobotConfig) -> int:
+    """Run robot ``config.robot`` until the run ends for it; every bus resource is released on
+    every way out (an ExitStack, last declared first released)."""
     scenario = load_scenario(config.scenario).with_overrides(
         seed=config.seed, max_ticks=config.max_ticks
     )
@@ -191,7 +207,7 @@ def main(config: RobotConfig) -> int:
     if task is None:
         raise TlswarmError(f"robot {config.robot} has no task")
     # Every mind has the one interface of agents/minds/base.py (minds.select picks which).
-    mind = mind_for(scenario, config.robot)
+    mind: Mind[Any] = mind_for(scenario, config.robot)
     state = mind.initial()
     # Warm-up: the first step pays for lazy imports and caches (~0.5 s); do it before the
     # clock starts so tick 0 is as fast as the rest. step is pure, so the result is dropped.
@@ -200,54 +216,70 @@ def main(config: RobotConfig) -> int:
     warm = Obs(tick=0, robot=config.robot, pose=(0.0, 0.0, 0.0), cell=start, readings=(here,))
     mind.step(state, warm, ())
 
-    session = open_client(config.router)
-    stop = threading.Event()
-    bus = _Bus(session, config.run_id, config.robot)
-    watch_parent(config.parent, lambda: (stop.set(), bus.inbox.put(("orphan", b""))))
     run_id, i = config.run_id, config.robot
-    pub_share = declare_publisher(session, keys.robot_key(run_id, i, "share"))
-    pub_status = declare_publisher(session, keys.robot_key(run_id, i, "status"))
-    pub_cmd = declare_publisher(session, keys.robot_key(run_id, i, "cmd"))
-    # The token comes last: once the coordinator sees it, every subscription is in place.
-    token = declare_token(session, keys.alive_key(run_id, "robot", i))
-    sim_watch = _watch_sim(session, run_id, bus.inbox)
-    try:
-        while not stop.is_set():
-            kind, data = bus.inbox.get()
-            if kind == "obs":
-                obs = decode(Obs, data)
-                if obs.final:
-                    break  # the run's last observation: recorded, never answered
-                bus.follow(obs.neighbours)
-                inbox = bus.collect(obs.tick - 1, obs.neighbours) if obs.tick > 0 else ()
-                started = time.perf_counter()
-                state, cmd, share, status = mind.step(state, obs, inbox)
-                elapsed_ms = (time.perf_counter() - started) * 1000.0
-                status = dataclasses.replace(status, wall_planning_ms=round(elapsed_ms, 3))
-                bus.publish_share(pub_share, share)
-                pub_status.put(status)
-                pub_cmd.put(cmd)
-            elif kind == "event":
-                if decode(Event, data).kind == "end":
-                    break
-            elif kind == "control":
-                if decode(Control, data).action == "stop":
-                    break
-            elif kind == "clock":
-                if decode(Clock, data).final:
-                    break
-            else:
-                break
-    finally:
-        with contextlib.suppress(Exception):
-            sim_watch.undeclare()
-        bus.close()
-        for pub in (pub_share, pub_status, pub_cmd):
-            pub.undeclare()
-        with contextlib.suppress(Exception):
-            token.undeclare()
-        close_session(session)
+    with contextlib.ExitStack() as held:
+        session = open_client(config.router)
+        held.callback(close_session, session)
+        stop = threading.Event()
+        bus = _Bus(session, run_id, i)
+        held.callback(bus.close)
+
+        def orphaned() -> None:
+            stop.set()
+            bus.inbox.put(("orphan", b""))
+
+        watch_parent(config.parent, orphaned)
+        pubs = _Outputs(
+            share=declare_publisher(session, keys.robot_key(run_id, i, "share")),
+            status=declare_publisher(session, keys.robot_key(run_id, i, "status")),
+            cmd=declare_publisher(session, keys.robot_key(run_id, i, "cmd")),
+        )
+        for pub in (pubs.share, pubs.status, pubs.cmd):
+            held.callback(pub.undeclare)
+        # The token comes last: once the coordinator sees it, every subscription is in place.
+        token = declare_token(session, keys.alive_key(run_id, "robot", i))
+        held.callback(_quietly, token.undeclare)
+        sim_watch = _watch_sim(session, run_id, bus.inbox)
+        held.callback(_quietly, sim_watch.undeclare)
+        _serve(mind, state, bus, pubs, stop)
     return 0
+
+
+@dataclass(frozen=True)
+class _Outputs:
+    share: Publisher
+    status: Publisher
+    cmd: Publisher
+
+
+def _serve(mind: Mind[Any], state: Any, bus: _Bus, pubs: _Outputs, stop: threading.Event) -> None:
+    """The lockstep loop: answer every Obs with Share, Status, Cmd; leave on the run's end."""
+    while not stop.is_set():
+        kind, data = bus.inbox.get()
+        if kind == "obs":
+            obs = decode(Obs, data)
+            if obs.final:
+                return  # the run's last observation: recorded, never answered
+            bus.follow(obs.neighbours)
+            inbox = bus.collect(obs.tick - 1, obs.neighbours) if obs.tick > 0 else ()
+            started = time.perf_counter()
+            state, cmd, share, status = mind.step(state, obs, inbox)
+            elapsed_ms = (time.perf_counter() - started) * 1000.0
+            status = dataclasses.replace(status, wall_planning_ms=round(elapsed_ms, 3))
+            bus.publish_share(pubs.share, share)
+            pubs.status.put(status)
+            pubs.cmd.put(cmd)
+        elif kind == "event":
+            if decode(Event, data).kind == "end":
+                return
+        elif kind == "control":
+            if decode(Control, data).action == "stop":
+                return
+        elif kind == "clock":
+            if decode(Clock, data).final:
+                return
+        else:
+            return  # "sim_gone" or "orphan": the run is over for this robot
 
 
 def parse_args(argv: Sequence[str] | None = None) -> RobotConfig:

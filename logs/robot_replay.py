@@ -21,7 +21,7 @@ from tlswarm.core.scenario import Scenario
 from tlswarm.logs.reader import RunLog
 from tlswarm.logs.replay import NOTHING, Divergence, ReplayError, channel_of, payload_difference
 from tlswarm.wire.codec import WALL_FIELDS, decode_fast, strip_wall
-from tlswarm.wire.messages import Cell, Obs, Reading, Share, WireError, to_dict
+from tlswarm.wire.messages import Action, Cell, Obs, Reading, Share, WireError, to_dict
 
 
 def _same(mind: Mind[Any]) -> Mind[Any]:
@@ -52,7 +52,14 @@ REFERENCE = Planner(name="tlswarm.agents.minds.select.mind_for")
 # expands moves in the order N, S, W, E. Running the same planner on the transposed map (rows
 # and columns swapped) and mapping the answer back keeps every decision rule except those tie
 # breaks: frontiers then rank by (col, row) and moves expand W, E, N, S.
-_T_ACTION = {"N": "W", "W": "N", "S": "E", "E": "S", "stay": "stay", "serve": "serve"}
+_T_ACTION: dict[str, Action] = {
+    "N": "W",
+    "W": "N",
+    "S": "E",
+    "E": "S",
+    "stay": "stay",
+    "serve": "serve",
+}
 
 
 def _t(cell: Any) -> tuple[int, int]:
@@ -190,7 +197,7 @@ _ENCODER = json.JSONEncoder(
 
 
 try:  # the C encoder made once: JSONEncoder.encode builds a new one on every call (~3 us)
-    from json.encoder import c_make_encoder as _c_make_encoder
+    from json.encoder import c_make_encoder as _c_make_encoder  # type: ignore[attr-defined]
     from json.encoder import encode_basestring_ascii as _ascii
 except ImportError:  # pragma: no cover - CPython always has it
     _c_make_encoder = None
@@ -471,7 +478,11 @@ class _Logged:
         obs_data: dict[int, bytes] = {}
         outputs: dict[str, dict[int, bytes]] = {name: {} for name in _OUTPUTS}
         shares: dict[tuple[int, int], bytes] = {}
-        robot_of_share = {t: log.channels[t].robot for t in share_topics}
+        robot_of_share: dict[str, int] = {}
+        for t in share_topics:
+            sender = log.channels[t].robot
+            assert sender is not None  # a share topic is robot/<i>/share: it names its robot
+            robot_of_share[t] = sender
         topic_kind = {t: name for name, ts in out_topics.items() for t in ts}
         for record in log.records:
             topic = record.topic

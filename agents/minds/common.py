@@ -4,26 +4,27 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
 from tlswarm.agents.planning.explore import Knowledge
 from tlswarm.core.grid import MOVES, Cell
 from tlswarm.core.scenario import Scenario
-from tlswarm.wire.messages import Obs, Reading, Share
+from tlswarm.wire.messages import Action, Obs, Outcome, Reading, Share, Verdict
 
 # -- moves ------------------------------------------------------------------------------------
 
-ACTION_OF: dict[Cell, str] = {offset: move for move, offset in MOVES.items()}
+ACTION_OF: dict[Cell, Action] = {offset: cast(Action, move) for move, offset in MOVES.items()}
 """The motion primitive of each unit offset (row, col), the inverse of ``core.grid.MOVES``."""
 
 
-def action_towards(cell: Cell, nxt: Cell) -> str:
+def action_towards(cell: Cell, nxt: Cell) -> Action:
     """The move from ``cell`` into the neighbouring ``nxt``; "stay" when it is not a neighbour."""
     return ACTION_OF.get((nxt[0] - cell[0], nxt[1] - cell[1]), "stay")
 
 
-def action_along(path: Sequence[Cell]) -> str:
+def action_along(path: Sequence[Cell]) -> Action:
     """The move that takes the first step of ``path`` ("stay" for a path of fewer than 2)."""
     return action_towards(path[0], path[1]) if len(path) > 1 else "stay"
 
@@ -35,13 +36,13 @@ def cell_of(obs: Obs) -> Cell:
 
 # -- verdicts and outcomes --------------------------------------------------------------------
 
-_OUTCOME_OF = {"good": "satisfied", "bad": "unsatisfiable"}
-_VERDICT_OF = {"satisfied": "good", "unsatisfiable": "bad"}
-REASON_OF = {"good": "task satisfied", "bad": "the word so far is a bad prefix"}
+_OUTCOME_OF: dict[Verdict, Outcome] = {"good": "satisfied", "bad": "unsatisfiable"}
+_VERDICT_OF: dict[Outcome, Verdict] = {"satisfied": "good", "unsatisfiable": "bad"}
+REASON_OF: dict[Verdict, str] = {"good": "task satisfied", "bad": "the word so far is a bad prefix"}
 """The reason a mind gives for an outcome its monitor's verdict decided."""
 
 
-def outcome_of(verdict: str) -> str | None:
+def outcome_of(verdict: Verdict) -> Outcome | None:
     """The outcome a verdict decides: good -> satisfied, bad -> unsatisfiable, else None.
 
     A decided robot stays decided (its Cmd says done from then on): every mind applies this
@@ -50,12 +51,12 @@ def outcome_of(verdict: str) -> str | None:
     return _OUTCOME_OF.get(verdict)
 
 
-def verdict_of(outcome: str) -> str:
+def verdict_of(outcome: Outcome) -> Verdict:
     """The verdict a decided outcome stands for ("inconclusive" while running)."""
     return _VERDICT_OF.get(outcome, "inconclusive")
 
 
-def verdict_in(q: int, accepting: frozenset[int], rejecting: frozenset[int]) -> str:
+def verdict_in(q: int, accepting: frozenset[int], rejecting: frozenset[int]) -> Verdict:
     """The LTL3 verdict of DFA state ``q``: good in an accepting state, bad in a rejecting one."""
     return "good" if q in accepting else "bad" if q in rejecting else "inconclusive"
 

@@ -14,13 +14,13 @@ from tlswarm.agents.ctmdp import dice
 from tlswarm.agents.ctmdp.dice_layout import LAYOUT, DiceLayout, check_world, route
 from tlswarm.agents.ctmdp.model import CTMDP
 from tlswarm.agents.ctmdp.synthesis import Policy, synthesize
-from tlswarm.agents.logic.csl import ProbQuery, SteadyQuery, parse_csl
+from tlswarm.agents.logic.csl import CslUntil, ProbQuery, SteadyQuery, parse_csl
 from tlswarm.agents.minds.base import MindKind, StepResult
 from tlswarm.agents.minds.common import action_along, capped, cell_of, verdict_of
 from tlswarm.core.errors import TlswarmError
 from tlswarm.core.grid import Cell
 from tlswarm.core.scenario import Scenario
-from tlswarm.wire.messages import Cmd, Door, Obs, Share, Status
+from tlswarm.wire.messages import Action, Cmd, Door, Obs, Outcome, Share, Status
 
 # Clock slack when comparing elapsed minutes with the bound (ticks * period is a float sum).
 TIME_SLACK = 1e-9
@@ -63,7 +63,7 @@ def synthesise(doors: tuple[str, ...], formula: str, epsilon: float) -> tuple[CT
         fallback = tuple(model.pair_name(int(k)) for k in model.pair_ptr[:-1])
         if isinstance(tree, ProbQuery):
             p = tree.path
-            if not hasattr(p, "left") or not math.isfinite(getattr(p, "bound", math.inf)):
+            if not isinstance(p, CslUntil) or not math.isfinite(p.bound):
                 raise DiceError(f"[dice] formula {formula!r}: expected a time-bounded until")
             plan = Plan(
                 formula=formula,
@@ -109,15 +109,15 @@ class DiceMind:
         s = scenario
         if s.dice is None:
             raise DiceError("the scenario has no [dice] table", where=s.source)
-        door_cells = {d.name: tuple(tuple(c) for c in d.cells) for d in s.doors}
+        door_cells = {d.name: tuple((int(c[0]), int(c[1])) for c in d.cells) for d in s.doors}
         rates = {d.name: (d.open_rate, d.close_rate) for d in s.doors}
-        free = map(tuple, np.argwhere(s.grid.free).tolist())
+        free = [(int(r), int(c)) for r, c in np.argwhere(s.grid.free).tolist()]
         problem = check_world(free, door_cells, rates)
         if problem is not None:
             raise DiceError(f"{s.source}: [dice]: {problem}")
         doors = tuple(n for n in dice.DOOR_NAMES if n in door_cells)
         model, plan = synthesise(doors, s.dice.formula, s.dice.epsilon)
-        start = tuple(s.robots[robot].start)
+        start = (int(s.robots[robot].start[0]), int(s.robots[robot].start[1]))
         open_at_start = {d.name for d in s.doors if d.open}
         bits = sum(1 << i for i, n in enumerate(doors) if n in open_at_start)
         s0 = dice.state_index(LAYOUT.region_of[start], bits, len(doors))
@@ -145,7 +145,7 @@ class DiceState:
 
     region: str | None = None
     via: bool = False  # an intersection's centre / a room's far end reached since entering
-    outcome: str = "running"
+    outcome: Outcome = "running"
     reason: str = ""
     decided_tick: int | None = None
 
@@ -200,7 +200,7 @@ def step(
     plan = mind.plan
     elapsed = obs.tick * mind.minutes_per_tick
     remaining = plan.bound - elapsed
-    if state.outcome == "running" and plan.goal is not None:
+    if state.outcome == "running" and plan.goal is not None and plan.safe is not None:
         if plan.goal[s]:
             state = _decide(
                 state, "satisfied", f"goal reached in {region} at {elapsed:.3f} min", obs
@@ -210,7 +210,7 @@ def step(
         elif remaining <= TIME_SLACK:
             state = _decide(state, "unsatisfiable", f"the bound {plan.bound:g} min passed", obs)
     path: tuple[Cell, ...] = (cell,)
-    action = "stay"
+    action: Action = "stay"
     choice = ""
     if state.outcome == "running":
         choice = choose(mind, s, remaining)
@@ -240,5 +240,5 @@ def step(
     return state, cmd, Share(tick=obs.tick, robot=mind.robot, cells=()), status
 
 
-def _decide(state: DiceState, outcome: str, reason: str, obs: Obs) -> DiceState:
+def _decide(state: DiceState, outcome: Outcome, reason: str, obs: Obs) -> DiceState:
     return replace(state, outcome=outcome, reason=reason, decided_tick=obs.tick)

@@ -22,9 +22,10 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, replace
-from typing import ClassVar
+from typing import ClassVar, cast
 
 import numpy as np
+import numpy.typing as npt
 
 from tlswarm.agents.logic.dfa import DFA
 from tlswarm.agents.logic.monitor import Monitor
@@ -37,7 +38,7 @@ from tlswarm.agents.planning.explore import Knowledge
 from tlswarm.core.errors import TlswarmError
 from tlswarm.core.grid import MOVES, Cell
 from tlswarm.core.scenario import Scenario
-from tlswarm.wire.messages import Cmd, Obs, Share, Status
+from tlswarm.wire.messages import Action, Cmd, Mode, Obs, Outcome, Share, Status, Verdict
 
 DEFAULT_HORIZON = 30
 DEFAULT_BELIEFS = 1500
@@ -140,7 +141,7 @@ class NoisyState:
     bounds: Bounds | None = None
     probability: float | None = None
     replans: int = 0
-    outcome: str = "running"
+    outcome: Outcome = "running"
     reason: str = ""
     decided_tick: int | None = None
 
@@ -149,8 +150,8 @@ class NoisyState:
 class _Move:
     """This tick's choice: the move, the Status mode, plan and frontier."""
 
-    action: str = "stay"
-    mode: str = "idle"
+    action: Action = "stay"
+    mode: Mode = "idle"
     plan: tuple[Cell, ...] = ()
     frontier: Cell | None = None
 
@@ -179,7 +180,9 @@ def _paths(knowledge: Knowledge, start: Cell) -> dict[Cell, list[Cell]]:
     return out
 
 
-def _frontier(mind: NoisyMind, state: NoisyState, i_cell: Cell, q: int, b: np.ndarray):
+def _frontier(
+    mind: NoisyMind, state: NoisyState, i_cell: Cell, q: int, b: npt.NDArray[np.float64]
+) -> tuple[tuple[float, float, int, Cell], list[Cell], float] | None:
     """The frontier that keeps the best probability of satisfaction, and its nominal path."""
     model = state.model
     assert model is not None
@@ -190,7 +193,7 @@ def _frontier(mind: NoisyMind, state: NoisyState, i_cell: Cell, q: int, b: np.nd
             for k in range(mind.dfa.num_states)
         ]
     )
-    best = None
+    best: tuple[tuple[float, float, int, Cell], list[Cell], float] | None = None
     for r, c in np.argwhere(state.knowledge.frontier_mask()).tolist():
         path = paths.get((r, c))
         if path is None:
@@ -202,7 +205,7 @@ def _frontier(mind: NoisyMind, state: NoisyState, i_cell: Cell, q: int, b: np.nd
         keep = float(b[~bad].sum())
         asp = aspect[qs]
         fut = float((b * np.where(np.isfinite(asp), asp, 1e6)).sum())
-        key = (-keep, -fut, len(path), (r, c))
+        key = (-keep, -fut, len(path), (int(r), int(c)))
         if best is None or key < best[0]:
             best = (key, path, keep)
     return best
@@ -234,7 +237,7 @@ def step(
     else:
         note = "; readings contradict the model (belief kept)"
     state = replace(state, knowledge=knowledge, cell=cell, dfa_state=q, belief=belief)
-    verdict = str(mind.monitor.verdict[q])
+    verdict = cast(Verdict, str(mind.monitor.verdict[q]))
     move = _Move(plan=(cell,))
     if state.outcome == "running" and (decided := common.outcome_of(verdict)) is not None:
         state = replace(
@@ -322,4 +325,4 @@ def _plan(
     reason = f"MOMDP policy: {where}"
     if below:
         reason += f", below the threshold {mind.threshold} and no frontier left"
-    return state, _Move(action, "plan", plan), reason
+    return state, _Move(cast(Action, action), "plan", plan), reason

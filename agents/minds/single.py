@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import operator
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, cast
 
 from tlswarm.agents.logic.dfa import DFA
 from tlswarm.agents.logic.monitor import Monitor
@@ -23,7 +23,7 @@ from tlswarm.agents.planning.explore import Knowledge, decide
 from tlswarm.core.errors import TlswarmError
 from tlswarm.core.grid import Cell
 from tlswarm.core.scenario import Scenario
-from tlswarm.wire.messages import Cmd, Obs, Share, Status
+from tlswarm.wire.messages import Action, Cmd, Mode, Obs, Outcome, Share, Status, Verdict
 
 
 @dataclass(frozen=True, eq=False)
@@ -33,13 +33,13 @@ class RobotState:
     knowledge: Knowledge
     cell: Cell | None = None
     dfa_state: int | None = None
-    outcome: str = "running"
+    outcome: Outcome = "running"
     reason: str = ""
     decided_tick: int | None = None
     # The decision being followed: the remaining path from the current cell, its mode and
     # target frontier. Reused while nothing new is learnt (see ``step``).
     plan: tuple[Cell, ...] = ()
-    mode: str = "idle"
+    mode: Mode = "idle"
     frontier: Cell | None = None
 
 
@@ -101,10 +101,10 @@ def step(
     if q is None or cell != state.cell:
         labels = knowledge.labels[cell] if knowledge.known[cell] else frozenset()
         q = mind.dfa.step(mind.dfa.initial if q is None else q, mind.dfa.letter(labels))
-    verdict = str(mind.monitor.verdict[q])
+    verdict = cast(Verdict, str(mind.monitor.verdict[q]))
     state = _decide(mind, state, knowledge, cell, q, verdict, obs.tick, merged.learnt)
     outcome, plan = state.outcome, state.plan
-    action = "stay"
+    action: Action = "stay"
     if outcome == "running" and len(plan) > 1:
         action = action_towards(cell, plan[1])
     # The messages are built with the trusted constructor: every value is of its wire shape
@@ -135,7 +135,7 @@ def _decide(
     knowledge: Knowledge,
     cell: Cell,
     q: int,
-    verdict: str,
+    verdict: Verdict,
     tick: int,
     learnt: bool,
 ) -> RobotState:
@@ -144,7 +144,7 @@ def _decide(
     outcome, reason, decided_tick = state.outcome, state.reason, state.decided_tick
     plan: tuple[Cell, ...] = (cell,)
     frontier: Cell | None = None
-    mode = "idle"
+    mode: Mode = "idle"
     if outcome == "running":
         if (decided := outcome_of(verdict)) is not None:
             outcome, reason, decided_tick = decided, REASON_OF[verdict], tick

@@ -42,7 +42,7 @@ from tlswarm.agents.planning.explore import Knowledge
 from tlswarm.core.errors import TlswarmError
 from tlswarm.core.grid import MOVES, Cell
 from tlswarm.core.scenario import Scenario
-from tlswarm.wire.messages import Cmd, Obs, Reading, Share, Status
+from tlswarm.wire.messages import Action, Cmd, Obs, Outcome, Reading, Share, Status
 
 Gossip = tuple[int, int, str, Cell]
 """robot -> (tick, local DFA state, outcome, cell): the newest heard, directly or relayed."""
@@ -156,7 +156,7 @@ class TeamState:
     cell: Cell | None = None
     q: int | None = None
     word: tuple[str, ...] = ()
-    outcome: str = "running"
+    outcome: Outcome = "running"
     reason: str = ""
     decided_tick: int | None = None
     gossip: Mapping[int, Gossip] = field(default_factory=lambda: MappingProxyType({}))
@@ -164,7 +164,7 @@ class TeamState:
     deal: Deal | None = None
     blocked: int = 0
     yielding: int = 0
-    last_action: str = "stay"
+    last_action: Action = "stay"
 
 
 def step(
@@ -249,7 +249,7 @@ class _Tick:
         dfa = self.mind.local[robot]
         return dfa.step(q, event) not in dfa.rejecting
 
-    def decide(self, outcome: str, reason: str) -> None:
+    def decide(self, outcome: Outcome, reason: str) -> None:
         if self.state.outcome == "running":
             self.state = replace(self.state, outcome=outcome, reason=reason, decided_tick=self.tick)
 

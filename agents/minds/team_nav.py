@@ -6,12 +6,14 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import cast
 
 import numpy as np
 
 from tlswarm.agents.minds.common import action_along
 from tlswarm.agents.planning.explore import Knowledge
 from tlswarm.core.grid import MOVES, Cell
+from tlswarm.wire.messages import Action, Mode
 
 _OFFSETS = tuple(MOVES.values())  # N, S, W, E: the tie-breaking order everywhere
 
@@ -21,22 +23,22 @@ class Move:
     """A team robot's choice for one tick: the action (and events to serve), and what its
     Status says of it (mode, plan from its cell, frontier, reason)."""
 
-    action: str
+    action: Action
     serve: tuple[str, ...] = ()
-    mode: str
+    mode: Mode
     plan: Sequence[Cell]
     frontier: Cell | None = None
     reason: str
 
     @staticmethod
-    def along(path: Sequence[Cell], mode: str, reason: str, frontier: Cell | None = None) -> Move:
+    def along(path: Sequence[Cell], mode: Mode, reason: str, frontier: Cell | None = None) -> Move:
         """The first step of ``path`` (a stay when it has none)."""
         return Move(
             action=action_along(path), mode=mode, plan=path, frontier=frontier, reason=reason
         )
 
 
-def stay(cell: Cell, mode: str, reason: str) -> Move:
+def stay(cell: Cell, mode: Mode, reason: str) -> Move:
     """Standing still at ``cell``."""
     return Move(action="stay", mode=mode, plan=(cell,), reason=reason)
 
@@ -119,7 +121,7 @@ def optimistic(knowledge: Knowledge) -> np.ndarray:
     return knowledge.free | ~knowledge.known
 
 
-def sidestep(knowledge: Knowledge, cell: Cell, avoid: Cell | None, turn: int) -> str:
+def sidestep(knowledge: Knowledge, cell: Cell, avoid: Cell | None, turn: int) -> Action:
     """A move into a known free neighbour other than ``avoid``, the first in MOVES order
     rotated by ``turn`` (robot id + tick): two robots pushing head-on in a doorway part ways
     deterministically. "stay" when there is none."""
@@ -131,7 +133,7 @@ def sidestep(knowledge: Knowledge, cell: Cell, avoid: Cell | None, turn: int) ->
         if nxt == avoid or not (0 <= nxt[0] < rows and 0 <= nxt[1] < cols):
             continue
         if knowledge.free[nxt]:
-            return move
+            return cast(Action, move)  # MOVES' keys are the four moves of Action
     return "stay"
 
 
