@@ -15,7 +15,7 @@ from tlswarm.agents.ctmdp.choices import (
     poisson_weights,
     split_masks,
 )
-from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError
+from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError, Floats, Ints, Mask
 from tlswarm.agents.ctmdp.unif import until_uniformised
 
 __all__ = [
@@ -33,9 +33,7 @@ __all__ = [
 DEFAULT_MAX_STEPS = 20_000_000
 
 
-def next_bounded(
-    model: CTMDP, target: np.ndarray, t: float, *, maximise: bool
-) -> tuple[np.ndarray, np.ndarray]:
+def next_bounded(model: CTMDP, target: Mask, t: float, *, maximise: bool) -> tuple[Floats, Ints]:
     """P_opt[X<=t target] per state by eq. 3.1 and the stationary optimal pair per state.
 
     The jump happens within t with probability 1 - exp(-E(s, a) t) and lands in the target
@@ -57,8 +55,8 @@ def discretisation_steps(model: CTMDP, t: float, epsilon: float) -> int:
 
 def until_discretised(
     model: CTMDP,
-    safe: np.ndarray,
-    goal: np.ndarray,
+    safe: Mask,
+    goal: Mask,
     t: float,
     *,
     epsilon: float,
@@ -82,13 +80,13 @@ def until_discretised(
     p = goal.astype(np.float64)
     ch = Choices(model, undecided, maximise)
     breaks: list[float] = [0.0]
-    decisions: list[np.ndarray] = []
+    decisions: list[Ints] = []
     if ch.und.size and t > 0:
         step = t / k
         jump = -np.expm1(-e_state[ch.src] * step)  # P(at least one jump in T), per pair
         probs = sp.csr_matrix(sp.diags(jump / ch.exit) @ ch.rates)
         stay = 1.0 - jump
-        current = None
+        current: Ints | None = None
         for i in range(1, k + 1):
             q = probs @ p + stay * p[ch.src]
             best = ch.argopt(q)
@@ -99,6 +97,7 @@ def until_discretised(
                     decisions.append(decisions_of(model, ch, current))
                 current = best
         breaks.append(t)
+        assert current is not None  # k >= 1 steps ran
         decisions.append(decisions_of(model, ch, current))
     bp, dec = compress(breaks, decisions, model.n_states)
     err = (model.max_exit_rate * t) ** 2 / (2.0 * k) if ch.und.size else 0.0
@@ -116,8 +115,8 @@ def until_discretised(
 
 def until_bounded(
     model: CTMDP,
-    safe: np.ndarray,
-    goal: np.ndarray,
+    safe: Mask,
+    goal: Mask,
     t: float,
     *,
     epsilon: float,

@@ -10,8 +10,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 
-from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError
+from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError, Floats, Ints, Mask
 from tlswarm.agents.ctmdp.synthesis import Policy
 
 # ---- the map ------------------------------------------------------------------------------
@@ -188,7 +189,7 @@ def build_dice(doors: tuple[str, ...] = DOOR_NAMES) -> CTMDP:
 class _Sampler:
     """Vectorised jump sampling: one row of the rate matrix per (run, chosen pair)."""
 
-    def __init__(self, model: CTMDP):
+    def __init__(self, model: CTMDP) -> None:
         r = model.rates.tocsr()
         self.exit = np.asarray(model.exit_rates, dtype=float)
         self.dst = r.indices
@@ -202,12 +203,13 @@ class _Sampler:
         }
         self.first_pair = np.asarray(model.pair_ptr[:-1])
 
-    def jump(self, pairs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def jump(self, pairs: Ints, rng: np.random.Generator) -> Ints:
         u = rng.random(pairs.size)
-        return self.dst[np.searchsorted(self.key, pairs + u, side="right")]
+        dst: Ints = self.dst[np.searchsorted(self.key, pairs + u, side="right")]
+        return dst
 
 
-def policy_table(model: CTMDP, policy: Policy, sampler: _Sampler | None = None) -> np.ndarray:
+def policy_table(model: CTMDP, policy: Policy, sampler: _Sampler | None = None) -> Ints:
     """Pair index per (policy piece, state); states the policy leaves open use their first pair."""
     sampler = sampler or _Sampler(model)
     table = np.tile(sampler.first_pair, (len(policy.actions), 1))
@@ -221,14 +223,14 @@ def policy_table(model: CTMDP, policy: Policy, sampler: _Sampler | None = None) 
 def simulate_until(
     model: CTMDP,
     policy: Policy,
-    safe: np.ndarray,
-    goal: np.ndarray,
+    safe: Mask,
+    goal: Mask,
     bound: float,
     *,
     runs: int,
     rng: np.random.Generator,
     start: int | None = None,
-) -> np.ndarray:
+) -> Mask:
     """Runs of ``safe U<=bound goal`` from ``start`` under the policy: a bool per run.
 
     Piecewise policies switch action at their breakpoints of remaining time even in the
@@ -246,7 +248,7 @@ def simulate_until(
     # the piece is tracked, not recomputed from the clock, so rounding cannot repeat a switch
     piece_of = np.full(runs, min(int(np.searchsorted(inner, bound, side="left")), len(table) - 1))
     done = goal[state] | ~safe[state]
-    success = goal[state].copy()
+    success: Mask = goal[state].copy()
     live = np.flatnonzero(~done)
     while live.size:
         s, t = state[live], clock[live]
@@ -274,13 +276,13 @@ def simulate_until(
 def simulate_fraction(
     model: CTMDP,
     policy: Policy,
-    target: np.ndarray,
+    target: Mask,
     *,
     burn_in: float,
     horizon: float,
     runs: int,
     rng: np.random.Generator,
-) -> np.ndarray:
+) -> Floats:
     """Time fraction in ``target`` over [burn_in, burn_in + horizon], stationary policy."""
     sampler = _Sampler(model)
     pairs_of = policy_table(model, policy, sampler)[0]
@@ -301,7 +303,7 @@ def simulate_fraction(
     return inside / horizon
 
 
-def mean_interval(samples: np.ndarray) -> tuple[float, float, float]:
+def mean_interval(samples: npt.ArrayLike) -> tuple[float, float, float]:
     """Sample mean and its normal 95% interval."""
     x = np.asarray(samples, dtype=float)
     m = float(x.mean())

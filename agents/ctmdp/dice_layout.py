@@ -112,8 +112,10 @@ def route(
         cell = todo.popleft()
         if cell in goals:
             out = [cell]
-            while prev[out[-1]] is not None:
-                out.append(prev[out[-1]])
+            back = prev[cell]
+            while back is not None:
+                out.append(back)
+                back = prev[back]
             return tuple(reversed(out))
         r, c = cell
         for n in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):

@@ -10,7 +10,7 @@ from scipy.optimize import linprog
 from scipy.sparse.csgraph import connected_components
 
 from tlswarm.agents.ctmdp.longrun_iter import mec_gain_iterate, stop_interval
-from tlswarm.agents.ctmdp.model import CTMDP, padded_pairs
+from tlswarm.agents.ctmdp.model import CTMDP, Floats, Ints, Mask, padded_pairs
 from tlswarm.core.errors import RuntimeFailure
 
 # Values closer than this count as equal when picking optimal actions from an LP solution.
@@ -34,13 +34,13 @@ LP_OPTIONS = {"primal_feasibility_tolerance": 1e-9, "dual_feasibility_tolerance"
 class StationaryResult:
     """Optimal values per state and a stationary policy: ``choice[s]`` a pair index or -1."""
 
-    values: np.ndarray
-    choice: np.ndarray
+    values: Floats
+    choice: Ints
     # proven bound on |values - optimum| where iteration was used; 0 for LP (its tolerance)
     error_bound: float = 0.0
 
 
-def _successor_graph(model: CTMDP, pair_mask: np.ndarray) -> sp.csr_matrix:
+def _successor_graph(model: CTMDP, pair_mask: Mask) -> sp.csr_matrix:
     """State graph of the pairs in pair_mask (an edge s -> s' where some kept pair can jump)."""
     coo = model.rates.tocoo()
     keep = pair_mask[coo.row]
@@ -50,7 +50,7 @@ def _successor_graph(model: CTMDP, pair_mask: np.ndarray) -> sp.csr_matrix:
     return sp.csr_matrix((np.ones(src.size), (src, dst)), shape=(n, n))
 
 
-def maximal_end_components(model: CTMDP) -> tuple[np.ndarray, np.ndarray]:
+def maximal_end_components(model: CTMDP) -> tuple[Ints, Mask]:
     """MECs by iterated SCC refinement (de Alfaro 1998).
 
     Returns (mec id per state, -1 outside every MEC; mask of pairs that stay inside their MEC).
@@ -81,9 +81,7 @@ def maximal_end_components(model: CTMDP) -> tuple[np.ndarray, np.ndarray]:
     return mec, pairs
 
 
-def _attractor_policy(
-    model: CTMDP, values: np.ndarray, optimal: np.ndarray, base: np.ndarray
-) -> np.ndarray:
+def _attractor_policy(model: CTMDP, values: Floats, optimal: Mask, base: Mask) -> Ints:
     """Pick, among optimal pairs, ones that make progress towards the base states.
 
     Backward breadth-first search: a state joins when one of its optimal pairs reaches an
@@ -105,19 +103,22 @@ def _attractor_policy(
     return choice
 
 
-def _solve(c, a_ub, b_ub, bounds, what: str) -> np.ndarray:
+def _solve(
+    c: Floats, a_ub: sp.csr_matrix, b_ub: Floats, bounds: list[tuple[float, float]], what: str
+) -> Floats:
     res = linprog(c, A_ub=a_ub, b_ub=b_ub, bounds=bounds, method="highs", options=LP_OPTIONS)
     if res.status != 0:
         raise RuntimeFailure(f"the {what} linear program failed: {res.message}")
-    return res.x
+    x: Floats = res.x
+    return x
 
 
 def _reach_lp(
     model: CTMDP,
-    undecided: np.ndarray,
-    fixed: np.ndarray,
+    undecided: Mask,
+    fixed: Floats,
     maximise: bool,
-) -> np.ndarray:
+) -> Floats:
     """Least (max) / greatest (min) fixed point of x = opt_a P_a x on the undecided states.
 
     ``fixed`` holds the values of all other states. Max: minimise sum x with x >= P_a x for
@@ -152,7 +153,7 @@ def _reach_lp(
     return x
 
 
-def _can_reach(model: CTMDP, sources: np.ndarray, pair_mask: np.ndarray) -> np.ndarray:
+def _can_reach(model: CTMDP, sources: Mask, pair_mask: Mask) -> Mask:
     """States from which some kept pair path (through any states) reaches sources."""
     reached = sources.copy()
     probs = model.probabilities
@@ -165,9 +166,7 @@ def _can_reach(model: CTMDP, sources: np.ndarray, pair_mask: np.ndarray) -> np.n
         reached = new
 
 
-def until_unbounded(
-    model: CTMDP, safe: np.ndarray, goal: np.ndarray, *, maximise: bool
-) -> StationaryResult:
+def until_unbounded(model: CTMDP, safe: Mask, goal: Mask, *, maximise: bool) -> StationaryResult:
     """P_opt[safe U goal] (no time bound) by graph precomputation and one HiGHS LP."""
     goal = np.asarray(goal, dtype=bool)
     safe = np.asarray(safe, dtype=bool) & ~goal
@@ -215,15 +214,16 @@ def until_unbounded(
     return StationaryResult(values=values, choice=choice)
 
 
-def _best_pairs(model: CTMDP, q: np.ndarray, values: np.ndarray, maximise: bool) -> np.ndarray:
+def _best_pairs(model: CTMDP, q: Floats, values: Floats, maximise: bool) -> Mask:
     table = padded_pairs(model, np.arange(model.n_states))
     fill = -np.inf if maximise else np.inf
     grid = np.append(q, fill)[table]
     opt = grid.max(axis=1) if maximise else grid.min(axis=1)
-    return np.abs(q - opt[model.pair_state]) <= TIE
+    best: Mask = np.abs(q - opt[model.pair_state]) <= TIE
+    return best
 
 
-def _first(model: CTMDP, pair_mask: np.ndarray, states: np.ndarray) -> np.ndarray:
+def _first(model: CTMDP, pair_mask: Mask, states: Mask) -> Ints:
     choice = np.full(model.n_states, -1, dtype=np.int64)
     ks = np.flatnonzero(pair_mask & states[model.pair_state])
     s, first = np.unique(model.pair_state[ks], return_index=True)
@@ -231,7 +231,7 @@ def _first(model: CTMDP, pair_mask: np.ndarray, states: np.ndarray) -> np.ndarra
     return choice
 
 
-def _mec_value(model: CTMDP, states: np.ndarray, pairs: np.ndarray, reward: np.ndarray):
+def _mec_value(model: CTMDP, states: Mask, pairs: Mask, reward: Mask) -> tuple[float, Floats]:
     """Best long-run fraction of time in reward states inside one MEC, and its frequencies.
 
     Variables y_k = long-run fraction of time spent in pair k's state with pair k's action.
@@ -269,7 +269,7 @@ def _mec_value(model: CTMDP, states: np.ndarray, pairs: np.ndarray, reward: np.n
 
 def long_run_average(
     model: CTMDP,
-    target: np.ndarray,
+    target: Mask,
     *,
     maximise: bool,
     method: str = "auto",
@@ -335,8 +335,8 @@ def long_run_average(
 
 
 def _stop_values(
-    model: CTMDP, mec: np.ndarray, inside: np.ndarray, floor: np.ndarray, method: str, tol: float
-) -> tuple[np.ndarray, float]:
+    model: CTMDP, mec: Ints, inside: Mask, floor: Floats, method: str, tol: float
+) -> tuple[Floats, float]:
     """The optimal stopping problem over MEC gains, on the states where it is not trivial.
 
     A MEC whose gain is the best reachable from it keeps its gain (leaving cannot help); on
@@ -363,9 +363,7 @@ def _stop_values(
     return stop_interval(model, mec, inside, floor, undecided, x, tol)
 
 
-def _stop_lp_restricted(
-    model: CTMDP, undecided: np.ndarray, floor: np.ndarray, fixed: np.ndarray
-) -> np.ndarray:
+def _stop_lp_restricted(model: CTMDP, undecided: Mask, floor: Floats, fixed: Floats) -> Floats:
     """_stop_lp on the undecided states only, the decided ones as constants."""
     und = np.flatnonzero(undecided)
     col = np.full(model.n_states, -1, dtype=np.int64)
@@ -390,7 +388,7 @@ def _stop_lp_restricted(
     return x
 
 
-def _stop_lp(model: CTMDP, floor: np.ndarray) -> np.ndarray:
+def _stop_lp(model: CTMDP, floor: Floats) -> Floats:
     """Least x with x >= P_a x (all pairs) and x >= floor: optimal stopping over MEC values."""
     n = model.n_states
     p = model.probabilities

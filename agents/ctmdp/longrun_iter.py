@@ -7,7 +7,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg  # noqa: F401  (sp.linalg.spsolve)
 from scipy.sparse.csgraph import connected_components
 
-from tlswarm.agents.ctmdp.model import CTMDP
+from tlswarm.agents.ctmdp.model import CTMDP, Floats, Ints, Mask
 from tlswarm.core.errors import RuntimeFailure
 
 # After CLASS_FIRST_CHECK value-iteration steps, and again each time the count doubles, the
@@ -18,7 +18,7 @@ CLASS_FIRST_CHECK = 2000
 CLASS_MAX_STATES = 20000
 
 
-def mec_gain_iterate(model: CTMDP, ks: np.ndarray, reward: np.ndarray, tol: float):
+def mec_gain_iterate(model: CTMDP, ks: Ints, reward: Mask, tol: float) -> tuple[float, float, Ints]:
     """Gain of one MEC (pairs ks, all inside it) by relative value iteration with proven bounds.
 
     Uniformised at rate q > max E (a self-loop everywhere makes the chain aperiodic), the
@@ -77,7 +77,7 @@ def mec_gain_iterate(model: CTMDP, ks: np.ndarray, reward: np.ndarray, tol: floa
     return 0.5 * (lo + hi), 0.5 * (hi - lo), ks[_greedy_local(d_pair, d, src)]
 
 
-def _greedy_local(d_pair: np.ndarray, d: np.ndarray, src: np.ndarray) -> np.ndarray:
+def _greedy_local(d_pair: Floats, d: Floats, src: Ints) -> Ints:
     """Per local state, the first of its pairs attaining d(s) (pairs grouped by state)."""
     hit = np.flatnonzero(d_pair >= d[src])
     _, first = np.unique(src[hit], return_index=True)
@@ -85,8 +85,8 @@ def _greedy_local(d_pair: np.ndarray, d: np.ndarray, src: np.ndarray) -> np.ndar
 
 
 def _best_closed_class(
-    loc: sp.csr_matrix, exits: np.ndarray, gain_rate: np.ndarray, pick: np.ndarray
-) -> tuple[float, np.ndarray]:
+    loc: sp.csr_matrix, exits: Floats, gain_rate: Floats, pick: Ints
+) -> tuple[float, Mask]:
     """Best exact gain over the closed classes (bottom SCCs) of the policy ``pick`` with at
     most CLASS_MAX_STATES states each: the stationary distribution of each by a sparse solve.
     Returns (-inf, empty mask) when there is none that small."""
@@ -118,9 +118,7 @@ def _best_closed_class(
     return best, best_members
 
 
-def _bias(
-    loc: sp.csr_matrix, exits: np.ndarray, gain_rate: np.ndarray, pick: np.ndarray, gain: float
-) -> np.ndarray:
+def _bias(loc: sp.csr_matrix, exits: Floats, gain_rate: Floats, pick: Ints, gain: float) -> Floats:
     """Relative values h of an irreducible policy: Q_pi h = gain - r, h(0) = 0."""
     n = loc.shape[1]
     gen = (loc[pick] - sp.diags(exits[pick])).tolil()
@@ -132,9 +130,7 @@ def _bias(
     return h if np.all(np.isfinite(h)) else np.zeros(n)
 
 
-def _steer_local(
-    loc: sp.csr_matrix, src: np.ndarray, pick: np.ndarray, members: np.ndarray
-) -> np.ndarray:
+def _steer_local(loc: sp.csr_matrix, src: Ints, pick: Ints, members: Mask) -> Ints:
     """The policy on a closed class, and elsewhere an attractor into it over the MEC's pairs:
     each state joins with a pair that reaches joined states, so the class is reached almost
     surely and its gain is every state's."""
@@ -154,13 +150,13 @@ def _steer_local(
 
 def stop_interval(
     model: CTMDP,
-    mec: np.ndarray,
-    inside: np.ndarray,
-    floor: np.ndarray,
-    undecided: np.ndarray,
-    fixed: np.ndarray,
+    mec: Ints,
+    inside: Mask,
+    floor: Floats,
+    undecided: Mask,
+    fixed: Floats,
     tol: float,
-) -> tuple[np.ndarray, float]:
+) -> tuple[Floats, float]:
     """Interval iteration (Haddad & Monmege 2018) for the stopping problem, width <= tol.
 
     Each undecided MEC collapses to one node that may stop (its gain) or take a pair of its
@@ -193,7 +189,7 @@ def stop_interval(
     has[pnode] = True
     starts = np.searchsorted(pnode, np.flatnonzero(has))
 
-    def step(y: np.ndarray) -> np.ndarray:
+    def step(y: Floats) -> Floats:
         out = stop_val.copy()
         if ks.size:
             best = np.maximum.reduceat(mat @ y + const, starts)

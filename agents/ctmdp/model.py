@@ -296,9 +296,7 @@ def padded_pairs(model: CTMDP, states: Ints) -> Ints:
     return table
 
 
-def markov_automaton_drn(
-    model: CTMDP, labels: Mapping[str, Mask], *, late: bool = True
-) -> str:
+def markov_automaton_drn(model: CTMDP, labels: Mapping[str, Mask], *, late: bool = True) -> str:
     """The CTMDP as a Markov automaton in Storm's explicit DRN text (for checking against Storm).
 
     ``late=True`` (needs local uniformity): state s becomes a Markovian state with exit rate

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from tlswarm.agents.ctmdp.bounded import next_bounded, until_bounded
 from tlswarm.agents.ctmdp.longrun import long_run_average, until_unbounded
-from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError
+from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError, Floats, Ints, Mask
 from tlswarm.agents.logic.csl import (
     CslAnd,
     CSLError,
@@ -55,8 +57,8 @@ class Policy:
         k = int(np.searchsorted(np.asarray(self.breakpoints[1:-1]), remaining, side="left"))
         return self.actions[min(k, len(self.actions) - 1)][state]
 
-    def to_json(self) -> dict:
-        out: dict = {"formula": self.formula, "kind": self.kind, "reset": self.reset}
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"formula": self.formula, "kind": self.kind, "reset": self.reset}
         if self.kind == "stationary":
             out["actions"] = list(self.actions[0])
         else:
@@ -72,7 +74,7 @@ class SynthesisResult:
     """The answer to one CSL formula: values per state, the policy and the error bound."""
 
     formula: str
-    values: np.ndarray
+    values: Floats | Mask  # truth values for a state formula
     initial: int
     policy: Policy | None
     nested: tuple[Policy, ...] = field(default=())
@@ -85,7 +87,7 @@ class SynthesisResult:
         v = self.values[self.initial]
         return bool(v) if self.values.dtype == bool else float(v)
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         vals = self.values.tolist()
         return {
             "formula": self.formula,
@@ -99,23 +101,30 @@ class SynthesisResult:
         }
 
 
-def _pair_names(model: CTMDP, pairs: np.ndarray) -> tuple:
-    """Action names of pair indices (None for -1), row by row: one object-array lookup, since
+def _named(model: CTMDP, pairs: Ints) -> npt.NDArray[np.object_]:
+    """Action names of pair indices (None for -1): one object-array lookup, since
     per-element calls took half of a DICE run (hundreds of intervals x 6912 states)."""
     table = np.array([*(model.actions[a] for a in model.pair_action), None], dtype=object)
-    named = table[np.asarray(pairs, dtype=np.int64)]  # index -1 is the trailing None
-    if named.ndim == 1:
-        return tuple(named.tolist())
-    return tuple(tuple(row) for row in named.tolist())
+    return table[np.asarray(pairs, dtype=np.int64)]  # index -1 is the trailing None
 
 
-def _stationary(model: CTMDP, formula: str, choice: np.ndarray, reset: bool) -> Policy:
+def _pair_names(model: CTMDP, pairs: Ints) -> tuple[str | None, ...]:
+    """The action names of one pair per state."""
+    return tuple(_named(model, pairs).tolist())
+
+
+def _pair_name_rows(model: CTMDP, pairs: Ints) -> tuple[tuple[str | None, ...], ...]:
+    """The action names of a (intervals x states) table of pairs, row by row."""
+    return tuple(tuple(row) for row in _named(model, pairs).tolist())
+
+
+def _stationary(model: CTMDP, formula: str, choice: Ints, reset: bool) -> Policy:
     names = _pair_names(model, choice)
     return Policy(formula=formula, kind="stationary", breakpoints=(), actions=(names,), reset=reset)
 
 
 class _Checker:
-    def __init__(self, model: CTMDP, *, epsilon: float, method: str, text: str):
+    def __init__(self, model: CTMDP, *, epsilon: float, method: str, text: str) -> None:
         self.model = model
         self.epsilon = epsilon
         self.method = method
@@ -125,7 +134,7 @@ class _Checker:
 
     # ---- state formulas, bottom-up --------------------------------------------------------
 
-    def sat(self, f: object) -> np.ndarray:
+    def sat(self, f: object) -> Mask:
         n = self.model.n_states
         if isinstance(f, TrueF):
             return np.ones(n, dtype=bool)
@@ -160,7 +169,7 @@ class _Checker:
 
     def path(
         self, p: PathFormula, maximise: bool, text: str, *, reset: bool, focus: int | None = None
-    ) -> tuple[np.ndarray, Policy]:
+    ) -> tuple[Floats, Policy]:
         m = self.model
         if isinstance(p, CslNext):
             values, choice = next_bounded(m, self.sat(p.operand), p.bound, maximise=maximise)
@@ -191,7 +200,7 @@ class _Checker:
                 focus=focus,
             )
             self.error = max(self.error, r.error_bound)
-            names = _pair_names(m, r.decisions) if len(r.decisions) else ()
+            names = _pair_name_rows(m, r.decisions) if len(r.decisions) else ()
             if not names:  # nothing to decide (t = 0 or no undecided state)
                 return r.values, _stationary(m, text, np.full(m.n_states, -1), reset)
             policy = Policy(
@@ -204,15 +213,13 @@ class _Checker:
             return r.values, policy
         raise TypeError(f"not a path formula: {p!r}")
 
-    def steady(
-        self, f: object, maximise: bool, text: str, *, reset: bool
-    ) -> tuple[np.ndarray, Policy]:
+    def steady(self, f: object, maximise: bool, text: str, *, reset: bool) -> tuple[Floats, Policy]:
         res = long_run_average(self.model, self.sat(f), maximise=maximise)
         self.error = max(self.error, res.error_bound)  # proven where MECs were iterated
         return res.values, _stationary(self.model, text, res.choice, reset)
 
 
-def _compare(values: np.ndarray, op: str, p: float) -> np.ndarray:
+def _compare(values: Floats, op: str, p: float) -> Mask:
     if op == ">=":
         return values >= p
     if op == ">":
@@ -241,6 +248,7 @@ def synthesize(
     text = formula if isinstance(formula, str) else str(formula)
     tree = parse_csl(formula) if isinstance(formula, str) else formula
     c = _Checker(model, epsilon=epsilon, method=method, text=text)
+    values: Floats | Mask
     if isinstance(tree, ProbQuery):
         # A query reports the initial state's value: epsilon is guaranteed there (the other
         # states' values are within their own brackets); a nested operator's truth set needs
