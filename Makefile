@@ -16,14 +16,32 @@ setup: $(BIN)/tlswarm
 demo: setup
 	$(BIN)/tlswarm run examples/swarm.toml --out runs
 
+# mypy cannot see pyproject's package-dir through the editable install's import hook, so it
+# reads the package from a tree of links to the folders (pyproject's mypy_path; build/ is
+# gitignored). Every tlswarm.<name> = "<folder>" entry of package-dir becomes one link.
+TYPETREE := build/typecheck/tlswarm
+# The strict part; the rest of the package joins when its rewrite lands (then: -p tlswarm).
+MYPY_TARGETS ?= -m tlswarm -p tlswarm.core -p tlswarm.wire -m tlswarm.agents \
+	-p tlswarm.agents.logic -p tlswarm.agents.planning -p tlswarm.agents.ctmdp \
+	-p tlswarm.agents.momdp -m tlswarm.agents.scenario
+MYPY := rm -rf $(TYPETREE) && mkdir -p $(TYPETREE) \
+	&& for f in tlswarm/*.py tlswarm/py.typed; do ln -s ../../../$$f $(TYPETREE)/; done \
+	&& $(BIN)/python -c 'import tomllib; d = tomllib.load(open("pyproject.toml", "rb")); \
+	print(*(k + " " + v for k, v in d["tool"]["setuptools"]["package-dir"].items() \
+	if k.count(".") == 1), sep="\n")' \
+	| while read pkg dir; do ln -s ../../../$$dir $(TYPETREE)/$${pkg\#tlswarm.}; done \
+	&& $(BIN)/python -m mypy $(MYPY_TARGETS)
+
 test: setup
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(MYPY)
 	$(BIN)/python -m pytest -q
 
 lint: setup
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(MYPY)
 
 format: setup
 	$(BIN)/ruff format .
