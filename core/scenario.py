@@ -568,7 +568,16 @@ class _Builder:
                     self.fail(where, "candidates", f"{cand} is not a free cell of the map")
                 cells.append((int(cand[0]), int(cand[1])))
             prior = table.get("prior", [1.0 / len(cells)] * len(cells))
-            if len(prior) != len(cells) or abs(sum(prior) - 1.0) > 1e-9 or min(prior) < 0:
+            numbers = isinstance(prior, list) and all(
+                isinstance(p, int | float) and not isinstance(p, bool) and math.isfinite(p)
+                for p in prior
+            )
+            if (
+                not numbers
+                or len(prior) != len(cells)
+                or abs(sum(prior) - 1.0) > 1e-9
+                or min(prior) < 0
+            ):
                 self.fail(where, "prior", "expected one probability per candidate, summing to 1")
             out.append(
                 Uncertain(name=name, candidates=tuple(cells), prior=tuple(map(float, prior)))

@@ -127,3 +127,17 @@ def test_known_map_with_unknown_cells() -> None:
 def test_duplicate_starts() -> None:
     text = GOOD + '\n[[robot]]\nstart = [1, 2]\ntask = "F beta"\n'
     assert "also robot 0's start" in _bad(text)
+
+
+@pytest.mark.parametrize("prior", ['"half"', "0.5", "true", "[0.5, true]", "[nan, 1.0]", "[0.5]"])
+def test_bad_prior_is_one_located_message(prior: str) -> None:
+    """A prior that is not one finite probability per candidate is refused, never a crash."""
+    text = GOOD + f"\n[uncertain.alpha]\ncandidates = [[1, 1], [1, 3]]\nprior = {prior}\n"
+    message = _bad(text)
+    assert "[uncertain.alpha] prior: expected one probability per candidate" in message
+
+
+def test_good_prior() -> None:
+    text = GOOD + "\n[uncertain.alpha]\ncandidates = [[1, 1], [1, 3]]\nprior = [0.25, 0.75]\n"
+    (region,) = parse_scenario(text, "u.toml").uncertain
+    assert region.candidates == ((1, 1), (1, 3)) and region.prior == (0.25, 0.75)
