@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
-import shutil
 import sys
 import tempfile
 import time
@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from tlswarm.agents.scenario import load_scenario
+from tlswarm.coordinator.launch import RunConfig, run
 from tlswarm.core.errors import TlswarmError
 from tlswarm.core.exits import exit_code
 from tlswarm.logs.reader import open_log
@@ -68,13 +69,10 @@ def check_determinism(
     its own router on a free port, one after the other. With ``keep`` (a directory), the two
     logs are left there as ``first.mcap`` and ``second.mcap``.
     """
-    from tlswarm.coordinator.launch import RunConfig, run
-
     parsed = load_scenario(scenario).with_overrides(seed=seed, max_ticks=max_ticks)
     run_id = f"{parsed.name}-det-{uuid.uuid4().hex[:8]}"
-    folder = Path(keep) if keep is not None else Path(tempfile.mkdtemp(prefix="tlswarm-det-"))
-    folder.mkdir(parents=True, exist_ok=True)
-    try:
+    with contextlib.ExitStack() as stack:
+        folder = _folder(stack, keep)
         paths = (folder / "first.mcap", folder / "second.mcap")
         walls = []
         for path in paths:
@@ -106,9 +104,21 @@ def check_determinism(
             problem=problem,
             logs=paths if keep is not None else None,
         )
-    finally:
-        if keep is None:
-            shutil.rmtree(folder, ignore_errors=True)
+
+
+def _folder(stack: contextlib.ExitStack, keep: str | Path | None) -> Path:
+    """``keep`` (made if needed), or a temporary folder that ``stack`` removes."""
+    if keep is None:
+        made = tempfile.TemporaryDirectory(prefix="tlswarm-det-", ignore_cleanup_errors=True)
+        return Path(stack.enter_context(made))
+    folder = Path(keep)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise TlswarmError(
+            f"--keep {folder}: cannot create the folder ({error.strerror})"
+        ) from None
+    return folder
 
 
 def main(argv: Sequence[str] | None = None) -> int:

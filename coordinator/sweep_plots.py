@@ -31,7 +31,7 @@ def t_interval(values: Sequence[float], level: float = 0.95) -> tuple[float, flo
 
 def aggregate(rows: list[dict[str, Any]], swept: Sequence[str]) -> list[dict[str, Any]]:
     """One entry per combination of swept values: every metric's mean, ci95 and n over seeds."""
-    groups: dict[tuple, list[dict[str, Any]]] = {}
+    groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
     for row in rows:
         if row["status"] == "ok":
             groups.setdefault(tuple(row[p] for p in swept), []).append(row)

@@ -8,6 +8,7 @@ import dataclasses
 import datetime as dt
 import importlib.metadata
 import json
+import math
 import os
 import platform
 import signal
@@ -348,7 +349,7 @@ def _record(writer: LogWriter, inbox: Inbox, stop: _Stop, config: RecorderConfig
     end_key = keys.event_key(config.run_id)
     control_key = keys.control_key(config.run_id)
     drain_until: float | None = None
-    drain_limit: float | None = None
+    drain_limit = math.inf  # set with drain_until: the drain never outlasts this
     while not stop.immediate:
         now = time.monotonic()
         if drain_until is not None and (now >= drain_until or now >= drain_limit):

@@ -95,4 +95,4 @@ def handle(args: argparse.Namespace) -> int:
 
 
 def _is_toml(output: str | None) -> bool:
-    return bool(output) and output.lower().endswith(".toml")
+    return output is not None and output.lower().endswith(".toml")
