@@ -20,10 +20,8 @@ demo: setup
 # reads the package from a tree of links to the folders (pyproject's mypy_path; build/ is
 # gitignored). Every tlswarm.<name> = "<folder>" entry of package-dir becomes one link.
 TYPETREE := build/typecheck/tlswarm
-# The strict part; the rest of the package joins when its rewrite lands (then: -p tlswarm).
-MYPY_TARGETS ?= -m tlswarm -p tlswarm.core -p tlswarm.wire -m tlswarm.agents \
-	-p tlswarm.agents.logic -p tlswarm.agents.planning -p tlswarm.agents.ctmdp \
-	-p tlswarm.agents.momdp -m tlswarm.agents.scenario
+# The whole package: strict on core, wire and agents, default checks elsewhere (pyproject).
+MYPY_TARGETS ?= -p tlswarm
 MYPY := rm -rf $(TYPETREE) && mkdir -p $(TYPETREE) \
 	&& for f in tlswarm/*.py tlswarm/py.typed; do ln -s ../../../$$f $(TYPETREE)/; done \
 	&& $(BIN)/python -c 'import tomllib; d = tomllib.load(open("pyproject.toml", "rb")); \

@@ -17,13 +17,9 @@ from typing import Any
 
 import zenoh
 
-from tlswarm.coordinator.launch import (
-    JOIN_KEY,
-    STOP_GRACE_S,
-    Supervisor,
-    routed_signals,
-)
+from tlswarm.coordinator.launch import JOIN_KEY, STOP_GRACE_S, Supervisor
 from tlswarm.core.errors import RuntimeFailure, TlswarmError
+from tlswarm.core.signals import routed_signals
 from tlswarm.wire import keys
 from tlswarm.wire.codec import decode
 from tlswarm.wire.messages import Control, Event

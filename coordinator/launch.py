@@ -14,7 +14,7 @@ import tempfile
 import threading
 import time
 import uuid
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType, TracebackType
@@ -25,6 +25,7 @@ from tlswarm.agents.scenario import load_scenario
 from tlswarm.coordinator.teams import check_team
 from tlswarm.core.errors import RuntimeFailure, TlswarmError
 from tlswarm.core.scenario import Scenario
+from tlswarm.core.signals import routed_signals
 from tlswarm.wire import keys
 from tlswarm.wire.codec import decode, dumps
 from tlswarm.wire.messages import Clock, Control, Event, Meta
@@ -46,12 +47,9 @@ STOP_GRACE_S = 3.0
 JOIN_KEY = "tlswarm/join"
 # The run's folder for its children's stderr files, under tempfile.gettempdir().
 WORKDIR_PREFIX = "tlswarm-"
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _PACKAGES = ("tlswarm", "eclipse-zenoh", "mcap", "numpy", "scipy", "networkx", "pymunk")
 
 Progress = Callable[[int, int, float], None]
-# What signal.signal takes and returns: a function, SIG_DFL/SIG_IGN, or None (not set by Python).
-Handler = Callable[[int, FrameType | None], object] | int | signal.Handlers | None
 
 
 @dataclass(frozen=True)
@@ -121,21 +119,6 @@ def default_log_path(scenario: Scenario, out_dir: str) -> Path:
         path = Path(out_dir) / f"{scenario.name}-{scenario.seed}-{stamp}-{n}.mcap"
         n += 1
     return path
-
-
-@contextlib.contextmanager
-def routed_signals(handler: Callable[[int, FrameType | None], None]) -> Iterator[None]:
-    """SIGINT and SIGTERM go to ``handler`` inside the block; the previous handlers are back on
-    every way out. Off the main thread (where Python refuses handlers) nothing is routed."""
-    previous: dict[signal.Signals, Handler] = {}
-    try:
-        if threading.current_thread() is threading.main_thread():
-            for signum in STOP_SIGNALS:
-                previous[signum] = signal.signal(signum, handler)
-        yield
-    finally:
-        for signum, old in previous.items():
-            signal.signal(signum, old)
 
 
 class Supervisor:

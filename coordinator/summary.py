@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -52,7 +53,7 @@ class RunSummary:
 
 
 def summarise(log: RunLog, *, failure: str | None = None) -> RunSummary:
-    last_status: dict[int, object] = {}
+    last_status: dict[int, dict[str, Any]] = {}
     decided: dict[int, int] = {}
     planning: dict[int, list[float]] = {}
     distance: dict[int, float] = {}
@@ -98,7 +99,7 @@ def summarise(log: RunLog, *, failure: str | None = None) -> RunSummary:
             RobotSummary(
                 id=robot,
                 outcome=outcome,
-                ticks=decided.get(robot, (status or {}).get("tick", 0)),
+                ticks=int(decided.get(robot, (status or {}).get("tick", 0)) or 0),
                 distance=distance.get(robot, 0.0),
                 planning_p50_ms=_pct(times, 50),
                 planning_p99_ms=_pct(times, 99),

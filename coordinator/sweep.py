@@ -20,7 +20,6 @@ from typing import Any
 
 import psutil
 
-from tlswarm.coordinator.launch import routed_signals
 from tlswarm.coordinator.sweep_metrics import (
     FACTS,
     METRICS,
@@ -31,6 +30,7 @@ from tlswarm.coordinator.sweep_metrics import (
 from tlswarm.coordinator.sweep_plots import aggregate, plot_sweep
 from tlswarm.coordinator.sweep_spec import Point, SweepError, SweepSpec
 from tlswarm.core.errors import TlswarmError
+from tlswarm.core.signals import routed_signals
 from tlswarm.logs.reader import open_log
 
 JOURNAL = "journal.jsonl"

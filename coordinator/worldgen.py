@@ -186,8 +186,8 @@ def generate(
     placed = _place_requests(free, leaves, set(doors), items, rng)
     chars = np.where(free, ".", "#").astype("<U1")
     by_name = {name: letter for letter, name in letters.items()}
-    for name, cells in placed.items():
-        for cell in cells:
+    for name, cells_of_name in placed.items():
+        for cell in cells_of_name:
             chars[cell] = by_name[name]
     text = "\n".join("".join(row) for row in chars)
     return World(

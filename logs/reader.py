@@ -284,9 +284,9 @@ def _collect(
 ) -> tuple[dict[str, ChannelInfo], tuple[Record, ...]]:
     pids_text = None
     pids: dict[str, list[int]] = {}
-    for record in scan.meta_records:
-        if record.get("pids"):
-            pids_text = record["pids"]
+    for meta_record in scan.meta_records:
+        if meta_record.get("pids"):
+            pids_text = meta_record["pids"]
     if pids_text:
         try:
             pids = json.loads(pids_text)

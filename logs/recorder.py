@@ -22,6 +22,7 @@ from mcap.writer import CompressionType, Writer
 
 from tlswarm.core.errors import TlswarmError
 from tlswarm.core.exits import exit_code
+from tlswarm.core.signals import routed_signals
 from tlswarm.wire import keys
 from tlswarm.wire.codec import dumps, encode
 from tlswarm.wire.lifeline import watch_parent
@@ -313,8 +314,7 @@ def main(config: RecorderConfig) -> int:
     """
     stop = _Stop()
     with contextlib.ExitStack() as stack:
-        for signum in (signal.SIGTERM, signal.SIGINT):
-            stack.callback(signal.signal, signum, signal.signal(signum, stop.signal))
+        stack.enter_context(routed_signals(stop.signal))
         writer = LogWriter(
             config.out,
             config.run_id,

@@ -8,7 +8,6 @@ import json
 import queue
 import signal
 import sys
-import threading
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -21,6 +20,7 @@ import zenoh
 from tlswarm.agents.scenario import load_scenario
 from tlswarm.core.errors import RuntimeFailure, TlswarmError
 from tlswarm.core.scenario import Scenario
+from tlswarm.core.signals import routed_signals
 from tlswarm.sim.world import Service, World, make_noise
 from tlswarm.wire import keys
 from tlswarm.wire.codec import decode, decode_json, dumps, encode
@@ -409,7 +409,9 @@ def main(config: SimConfig) -> int:
     first = config.first_deadline if config.first_deadline is not None else 3.0 * deadline
     inputs = _Inputs()
     with contextlib.ExitStack() as stack:
-        _route_signals(stack, lambda signum: inputs.put("stop", signal.Signals(signum).name))
+        stack.enter_context(
+            routed_signals(lambda signum, _frame: inputs.put("stop", signal.Signals(signum).name))
+        )
         session = open_client(config.router)
         stack.callback(close_session, session)
         bus = stack.enter_context(
@@ -423,13 +425,3 @@ def main(config: SimConfig) -> int:
         outcome = Lockstep(world, scenario, bus, deadline=deadline, first_deadline=first).run()
         print(f"sim: {outcome.reason} at tick {outcome.ticks}", file=sys.stderr)
         return 0
-
-
-def _route_signals(stack: contextlib.ExitStack, on_stop: Callable[[int], None]) -> None:
-    """SIGINT/SIGTERM call ``on_stop(signum)`` until ``stack`` closes, which puts the previous
-    handlers back (off the main thread, where Python refuses handlers, nothing is routed)."""
-    if threading.current_thread() is not threading.main_thread():
-        return
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        previous = signal.signal(signum, lambda sig, _frame: on_stop(sig))
-        stack.callback(signal.signal, signum, previous)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 import numpy as np
 
@@ -28,7 +28,7 @@ def unchecked(cls: type[T], **fields: Any) -> T:
     if defaults is None:
         defaults = _DEFAULTS[cls] = {
             f.name: f.default
-            for f in dataclasses.fields(cls)
+            for f in dataclasses.fields(cast("type[Any]", cls))  # T is a wire record class
             if f.default is not dataclasses.MISSING
         }
     for name, value in defaults.items():  # defaults first: a field added later is never unset
