@@ -29,7 +29,7 @@ RESULTS = Path(__file__).resolve().parent / "results"
 ROOT = Path(__file__).resolve().parent.parent
 TARGET = 50.0  # per-robot replay at least this many times faster than the original run
 REPEATS = 3  # each per-robot replay is timed this many times; the best counts
-_SETUP = "planner set-up (scenario, agent_for: task -> DFA)"
+_SETUP = "planner set-up (scenario, mind_for: task -> DFA)"
 _DECODE = "decoding logged obs and heard shares (wire.codec.decode_fast, with a memo)"
 _COMPARE = "comparing share, status and cmd with the log (as bytes, plan texts remembered)"
 _STEPS = "planner steps (agent.step with the heard shares, every tick)"
@@ -85,7 +85,7 @@ def _cold_replay(log, robot: int):
 
 def _phases(log, robot: int) -> dict[str, float]:
     """The per-robot replay's parts, each timed alone, best of REPEATS (seconds)."""
-    from tlswarm.agents.minds.select import mind_for as agent_for
+    from tlswarm.agents.minds.select import mind_for
     from tlswarm.agents.scenario import parse_scenario
     from tlswarm.logs.robot_replay import _same_bytes
     from tlswarm.wire.codec import decode_fast
@@ -95,7 +95,7 @@ def _phases(log, robot: int) -> dict[str, float]:
 
     def set_up():
         _forget_parses()
-        return agent_for(parse_scenario(log.scenario), robot)
+        return mind_for(parse_scenario(log.scenario), robot)
 
     setup, agent = _best(set_up)
 
@@ -356,7 +356,7 @@ def _markdown(d: dict) -> str:
             "",
             f"Per tick: the original lockstep took {tick_ms:.1f} ms for the whole swarm; a "
             f"replayed tick costs {1000 * prof['total_s'] / steps:.2f} ms, of which the planner "
-            f"step itself is {step_ms:.2f} ms (agents.mind.step, including the "
+            f"step itself is {step_ms:.2f} ms (minds.single step, including the "
             "construction of its Cmd, Share and Status). The original run's per-tick cost grows "
             "with the swarm (every robot's obs, cmd, share and status cross the bus and the "
             "recorder); a robot's replay grows only with the robots it hears (each heard Share "

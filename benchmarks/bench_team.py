@@ -10,7 +10,7 @@ Writes benchmarks/out/bench_team.json and benchmarks/results/bench_team.md.
   obs, cmd, share, status, events); ticks/s from the log's publish times (start-up excluded).
   Ratios are against the 4-robot team of the same run.
 * Range: ``examples/team4.toml`` with every robot's comm_range set to each value, run in
-  process (agents.team_offline, the same step functions and world); ticks until every robot is
+  process (coordinator.harness, the same step functions and world); ticks until every robot is
   satisfied, as a ratio to unlimited range.
 """
 

@@ -1,4 +1,4 @@
-"""`python -m coordinator` is the `tlswarm` command."""
+"""`python -m tlswarm.coordinator` is the `tlswarm` command (as is `python -m tlswarm`)."""
 
 import sys
 

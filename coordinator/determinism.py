@@ -123,7 +123,7 @@ def _folder(stack: contextlib.ExitStack, keep: str | Path | None) -> Path:
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(
-        prog="python -m logs.determinism",
+        prog="python -m tlswarm.coordinator.determinism",
         description="Run a scenario twice through the real processes and compare the logs "
         "(every payload except wall_* fields). Exit 0 identical, 1 different, 2 bad input.",
     )

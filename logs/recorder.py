@@ -377,7 +377,7 @@ def _record(writer: LogWriter, inbox: Inbox, stop: _Stop, config: RecorderConfig
 
 def parse_args(argv: Sequence[str] | None = None) -> RecorderConfig:
     parser = argparse.ArgumentParser(
-        prog="python -m logs.recorder", description="Record a tlswarm run to an MCAP file."
+        prog="python -m tlswarm.logs.recorder", description="Record a tlswarm run to an MCAP file."
     )
     parser.add_argument("--router", required=True, help="router endpoint, tcp/127.0.0.1:PORT")
     parser.add_argument("--run-id", required=True)

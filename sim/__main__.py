@@ -1,4 +1,4 @@
-"""`python -m sim`: the simulator process of one run (spawned by `tlswarm run`)."""
+"""`python -m tlswarm.sim`: the simulator process of one run (spawned by `tlswarm run`)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from tlswarm.sim.process import START_TIMEOUT_S, SimConfig, main
 
 
 def parse_args(argv: Sequence[str] | None = None) -> SimConfig:
-    p = argparse.ArgumentParser(prog="python -m sim", description=__doc__)
+    p = argparse.ArgumentParser(prog="python -m tlswarm.sim", description=__doc__)
     p.add_argument("--router", required=True, help="router endpoint, tcp/127.0.0.1:PORT")
     p.add_argument("--run-id", required=True, help="the run's key chunk (tlswarm/<run-id>/...)")
     p.add_argument("--scenario", required=True, type=Path, help="scenario TOML file")

@@ -82,7 +82,7 @@ def first_divergence(a: Sequence[bytes], b: Sequence[bytes]) -> int | None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sim.checks", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m tlswarm.sim.checks", description=__doc__)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--ticks", type=int, default=200)
     parser.add_argument("--action-seed", type=int, default=0)

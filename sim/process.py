@@ -40,7 +40,7 @@ MATCH_TIMEOUT_S = 2.0  # how long tick 0 waits for every robot's obs subscriptio
 
 @dataclass(frozen=True, kw_only=True)
 class SimConfig:
-    """What ``python -m sim`` needs; ``None`` fields fall back to the scenario's values."""
+    """What ``python -m tlswarm.sim`` needs; ``None`` fields fall back to the scenario's values."""
 
     router: str
     run_id: str

@@ -1,4 +1,4 @@
-"""The real command line, as a user runs it: `python -m coordinator ...` from the project root."""
+"""The real command line as a user runs it: `python -m tlswarm.coordinator ...` from the root."""
 
 from __future__ import annotations
 

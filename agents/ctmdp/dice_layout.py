@@ -162,14 +162,14 @@ def check_world(
 
 HEADER = """\
 # DICE (seed chapter 3, docs/dice.md): one robot in our corridor/intersection/door map executes
-# the policy synthesised for a CSL specification on the CTMDP of agents/planning/dice.py, built
+# the policy synthesised for a CSL specification on the CTMDP of agents/ctmdp/dice.py, built
 # for the doors of this world (the others of the model stay open).
 # Time scaling: the CTMDP's unit is the minute. A move takes one control period of 20/3 s; an
 # intersection (a plus: centre and arms) is crossed in 3 moves = 20 s = 1 / (3 per minute), a
 # corridor of 6 cells in 6 moves = 40 s = 1 / (1.5 per minute), a room is driven to its end and
 # back (5 moves = 33 s). Door rates are per minute of simulated time (as in dice.DOORS).
-# Map and doors: agents/dice_layout.py (a = C14, destination A; b = C15, destination B);
-# regenerate with `python -m agents.dice_layout`.
+# Map and doors: agents/ctmdp/dice_layout.py (a = C14, destination A; b = C15, destination B);
+# regenerate with `python -m tlswarm.agents.ctmdp.dice_layout`.
 """
 CONTROL_PERIOD = "6.666666666666667"  # 20/3 s: TOML has no fractions
 
