@@ -171,18 +171,18 @@ def open_log(path: str | Path, *, warn: bool = True) -> RunLog:
     try:
         stream = open(path, "rb")  # noqa: SIM115 - closed below
     except OSError as error:
-        raise LogError(f"cannot open {path}: {error.strerror}") from None
+        raise LogError(f"cannot open it ({error.strerror})", where=str(path)) from None
     with stream:
         head = stream.read(len(MCAP_MAGIC))
         if head != MCAP_MAGIC:
             if MCAP_MAGIC.startswith(head) and head:
-                raise LogError(f"{path}: truncated MCAP file, nothing readable")
-            raise LogError(f"{path}: not an MCAP file (expected the MCAP magic bytes)")
+                raise LogError("truncated MCAP file, nothing readable", where=str(path))
+            raise LogError("not an MCAP file", where=str(path), expected="the MCAP magic bytes")
         stream.seek(0)
         scan = _scan(path, stream)
     nothing = scan.header is None or (not scan.meta_records and not scan.messages)
     if nothing and scan.cut:
-        raise LogError(f"{path}: truncated MCAP file, nothing readable ({scan.cut})")
+        raise LogError(f"truncated MCAP file, nothing readable ({scan.cut})", where=str(path))
     metadata: dict[str, str] = {}
     for record in scan.meta_records:
         metadata.update(record)

@@ -5,14 +5,14 @@ from __future__ import annotations
 from typing import Any
 
 from tlswarm.agents.logic.traces import Distribution
-from tlswarm.agents.minds.base import Mind, MindClass
+from tlswarm.agents.minds.base import Mind, MindClass, MindKind
 from tlswarm.agents.minds.dice import DiceMind
 from tlswarm.agents.minds.noisy import NoisyMind
 from tlswarm.agents.minds.single import SingleMind
 from tlswarm.agents.minds.team import TeamMind
 from tlswarm.core.scenario import Scenario
 
-MINDS: dict[str, MindClass[Mind[Any]]] = {
+MINDS: dict[MindKind, MindClass[Mind[Any]]] = {
     "single": SingleMind,
     "team": TeamMind,
     "noisy": NoisyMind,
@@ -21,7 +21,7 @@ MINDS: dict[str, MindClass[Mind[Any]]] = {
 """Every mind class by its kind."""
 
 
-def kind_for(scenario: Scenario, robot: int) -> str:
+def kind_for(scenario: Scenario, robot: int) -> MindKind:
     """The kind of mind robot ``robot`` runs.
 
     A [dice] table makes every robot the DICE mind (it executes the policy synthesised for the
