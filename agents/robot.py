@@ -166,6 +166,7 @@ class _Bus:
                     self._store(decode(Share, bytes(reply.ok.payload.to_bytes())))
 
     def close(self) -> None:
+        """Undeclare every subscription and the queryable (again: nothing happens)."""
         for sub in [*self.subs, *self.share_subs.values()]:
             _quietly(sub.undeclare)
         _quietly(self.queryable.undeclare)
@@ -242,6 +243,12 @@ def main(config: RobotConfig) -> int:
         sim_watch = _watch_sim(session, run_id, bus.inbox)
         held.callback(_quietly, sim_watch.undeclare)
         _serve(mind, state, bus, pubs, stop)
+        # Leaving in order, the subscriptions go first (the stack then releases the rest; a
+        # second undeclare is harmless): the router stops forwarding the run's last messages
+        # to this robot before its links close. A BLOCK queue towards a closing link stalls
+        # the router's forwarding (to the recorder too) until the link's lease ends.
+        _quietly(sim_watch.undeclare)
+        bus.close()
     return 0
 
 
