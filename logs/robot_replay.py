@@ -13,8 +13,9 @@ from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
 from tlswarm.agents.minds.base import Mind, MindKind, StepResult
-from tlswarm.agents.minds.select import mind_for
+from tlswarm.agents.minds.select import in_traffic, mind_for
 from tlswarm.agents.minds.single import RobotState, SingleMind
+from tlswarm.agents.minds.steered import Steered
 from tlswarm.agents.planning.explore import Knowledge
 from tlswarm.agents.scenario import parse_scenario
 from tlswarm.core.scenario import Scenario
@@ -119,7 +120,9 @@ def _transposed(mind: Mind[Any]) -> Mind[Any]:
             "the transposed planner applies to robots with their own task and an exact sensor "
             f"(the single-robot mind), not to this robot's {mind.kind} mind"
         )
-    return Transposed(inner=mind)
+    # The traffic rule stays outside the transposition: it reads and writes true cells.
+    inner = mind.inner if isinstance(mind, Steered) else mind
+    return in_traffic(Transposed(inner=inner))
 
 
 TRANSPOSED = Planner(name="transposed tie-breaking", wrap=_transposed)
@@ -455,7 +458,7 @@ def _mind_of(scenario: Scenario, robot: int, planner: Planner, task: str | None)
                 f"robot {robot} runs the {mind.kind} mind; a task override applies only to a "
                 "robot with its own task and an exact sensor (the single-robot mind)"
             )
-        mind = SingleMind.build(scenario, robot, task=task)
+        mind = in_traffic(SingleMind.build(scenario, robot, task=task))
     return planner.wrap(mind)
 
 

@@ -25,7 +25,7 @@ from tlswarm.sim.world import Service, World, make_noise
 from tlswarm.wire import keys
 from tlswarm.wire.codec import decode, decode_json, dumps, encode
 from tlswarm.wire.lifeline import watch_parent
-from tlswarm.wire.messages import Clock, Cmd, Event, Obs, Reading, WireError, to_dict
+from tlswarm.wire.messages import Clock, Cmd, Event, Obs, Reading, Seen, WireError, to_dict
 from tlswarm.wire.session import (
     close_session,
     declare_publisher,
@@ -132,7 +132,7 @@ class ObsEncoder:
             f'"final":{"true" if obs.final else "false"},'
             f'"neighbours":{_ints(obs.neighbours)},"pose":[{x!r},{y!r},{t!r}],'
             f'"readings":[{self._fragment(obs.readings)}],"robot":{obs.robot!r},'
-            f'"served":{json.dumps(list(obs.served))},"tick":{obs.tick!r}}}'
+            f'"robots":[{_seen(obs.robots)}],"served":{json.dumps(list(obs.served))},"tick":{obs.tick!r}}}'
         )
         return text.encode()
 
@@ -141,6 +141,14 @@ def served_event(tick: int, service: Service) -> Event:
     """The log's record of a served request: ``tick`` is the tick whose Obs report it."""
     detail = {"event": service.event, "cell": list(service.cell), "robots": list(service.robots)}
     return Event(tick=tick, kind="served", robot=service.robots[0], detail=dumps(detail).decode())
+
+
+def _seen(robots: tuple[Seen, ...]) -> str:
+    return ",".join(
+        f'{{"cell":[{s.cell[0]!r},{s.cell[1]!r}],"contact":{"true" if s.contact else "false"},'
+        f'"robot":{s.robot!r}}}'
+        for s in robots
+    )
 
 
 def _ints(values: tuple[int, ...]) -> str:

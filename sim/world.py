@@ -14,7 +14,7 @@ from tlswarm.core.scenario import Scenario
 from tlswarm.sim.doors import SECONDS_PER_MINUTE, DoorChain, DoorSpec, door_edges, overlaps
 from tlswarm.sim.sensing import SensingSpec, Sensor, neighbours, unchecked
 from tlswarm.sim.streams import MOTION_STREAM, SENSING_STREAM, sim_stream
-from tlswarm.wire.messages import Door, Obs
+from tlswarm.wire.messages import Door, Obs, Seen
 
 Pose = tuple[float, float, float]
 
@@ -23,6 +23,7 @@ Pose = tuple[float, float, float]
 HEADINGS: dict[str, float] = {"E": 0.0, "S": math.pi / 2, "W": math.pi, "N": -math.pi / 2}
 ACTIONS = ("stay", "N", "S", "E", "W", "serve")
 
+CONTACT_SLACK = 0.02  # cells: bodies this much beyond touching still count as in contact
 POSE_DIGITS = 6  # poses on the wire are rounded to the micrometre (cell_size 1 = 1 m)
 # pymunk collision types, set only in worlds with doors (a world without doors is unchanged)
 ROBOT_TYPE = 1
@@ -523,6 +524,7 @@ class World:
             Door(cell=d.cells[0], open=bool(flag))
             for d, flag in zip(self.doors, state.doors, strict=True)
         )
+        seen = self._seen(state)
         out = []
         for r in state.robots:
             if r.failed:
@@ -539,9 +541,40 @@ class World:
                     served=r.served,
                     doors=doors,
                     failed=failed,
+                    robots=seen[r.id],
                 )
             )
         return tuple(out)
+
+    def _seen(self, state: WorldState) -> dict[int, tuple[Seen, ...]]:
+        """Every robot's view of the bodies within two cells (failed ones too), id order.
+
+        Two cells: every robot that could enter a cell next to this robot is that close, which
+        is what the traffic rule needs. ``contact``: the bodies' centres are closer than two
+        radii plus a little (pymunk's slop and the rounding of poses).
+        """
+        robots = state.robots
+        out: dict[int, list[Seen]] = {r.id: [] for r in robots}
+        if len(robots) < 2:
+            return {i: () for i in out}
+        cells = np.array([r.cell for r in robots], dtype=np.int64)
+        xy = np.array([r.pose[:2] for r in robots], dtype=float)
+        d2 = ((cells[:, None, :] - cells[None, :, :]) ** 2).sum(axis=2)
+        touch = (2.0 * self.physics.radius + CONTACT_SLACK) * self.cell_size
+        c2 = ((xy[:, None, :] - xy[None, :, :]) ** 2).sum(axis=2) < touch * touch
+        near = d2 <= 4
+        np.fill_diagonal(near, False)
+        for a, b in zip(*np.nonzero(near), strict=True):
+            other = robots[b]
+            out[robots[a].id].append(
+                unchecked(
+                    Seen,
+                    robot=int(other.id),
+                    cell=(int(other.cell[0]), int(other.cell[1])),
+                    contact=bool(c2[a, b]),
+                )
+            )
+        return {i: tuple(v) for i, v in out.items()}
 
     @staticmethod
     def _round(xy: tuple[float, float]) -> tuple[float, float]:

@@ -83,6 +83,16 @@ class Door(_Validated):
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
+class Seen(_Validated):
+    """Another robot's body within two cells of this one (exact: a proximity ring, not the
+    radio); ``contact``: the two bodies touch after this tick's period."""
+
+    robot: int
+    cell: Cell
+    contact: bool = False
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
 class Meta(_Validated):
     """Coordinator -> all: what this run is (also written as the MCAP metadata record)."""
 
@@ -121,6 +131,9 @@ class Obs(_Validated):
     doors: tuple[Door, ...] = ()
     served: tuple[str, ...] = ()
     failed: tuple[int, ...] = ()
+    # Bodies within two cells (failed ones included: they are obstacles), in robot-id order:
+    # what the traffic rule (agents/minds/traffic.py) needs to know who could contest a cell.
+    robots: tuple[Seen, ...] = ()
     # The last observation of the run (the state after the last commands): logged for the
     # record, never answered, so every log of a run holds the same messages.
     final: bool = False
@@ -146,6 +159,15 @@ class Share(_Validated):
     cells: tuple[Reading, ...] = ()
     served: tuple[str, ...] = ()
     proposals: tuple[JSONObject, ...] = ()
+    # The traffic rule's announcement for the next tick (agents/minds/traffic.py): the cell
+    # the robot expects to hold then, the cells it then means to enter, its priority, the
+    # robot it gives way to, the cell it means to share with partners (joint service), and
+    # whether it gives way with nowhere to go.
+    intent: tuple[Cell, ...] = ()
+    priority: int = 0
+    yields: int | None = None
+    meet: Cell | None = None
+    stuck: bool = False
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
@@ -193,7 +215,7 @@ MESSAGE_TYPES: dict[str, type[_Validated]] = {
 }
 """Top-level message types by class name (the schema name is ``tlswarm.<name>``)."""
 
-_RECORD_TYPES: tuple[type[_Validated], ...] = (Reading, Door, *MESSAGE_TYPES.values())
+_RECORD_TYPES: tuple[type[_Validated], ...] = (Reading, Door, Seen, *MESSAGE_TYPES.values())
 for _cls in _RECORD_TYPES:
     _cls.schema_name = SCHEMA_PREFIX + _cls.__name__
 

@@ -9,6 +9,7 @@ from tlswarm.agents.minds.base import Mind, MindClass, MindKind
 from tlswarm.agents.minds.dice import DiceMind
 from tlswarm.agents.minds.noisy import NoisyMind
 from tlswarm.agents.minds.single import SingleMind
+from tlswarm.agents.minds.steered import Steered
 from tlswarm.agents.minds.team import TeamMind
 from tlswarm.core.scenario import Scenario
 
@@ -45,15 +46,20 @@ def kind_for(scenario: Scenario, robot: int) -> MindKind:
 def mind_for(
     scenario: Scenario, robot: int, *, distribution: Distribution | None = None
 ) -> Mind[Any]:
-    """The mind robot ``robot`` of ``scenario`` runs (``kind_for``), built.
+    """The mind robot ``robot`` of ``scenario`` runs (``kind_for``), built, in traffic.
 
     ``distribution``: the team task's, when the caller computed it already (it is the same for
     every team robot of a scenario).
     """
     kind = kind_for(scenario, robot)
     if kind == "team":
-        return TeamMind.build(scenario, robot, distribution=distribution)
-    return MINDS[kind].build(scenario, robot)
+        return in_traffic(TeamMind.build(scenario, robot, distribution=distribution))
+    return in_traffic(MINDS[kind].build(scenario, robot))
+
+
+def in_traffic(mind: Mind[Any]) -> Mind[Any]:
+    """``mind`` moving through the traffic rule (``minds.steered``), as every robot does."""
+    return Steered(inner=mind, team=mind.kind == "team")
 
 
 def noisy(scenario: Scenario) -> bool:

@@ -37,10 +37,10 @@ from tlswarm.agents.minds.team_deal import (
     respond,
     team_record,
 )
-from tlswarm.agents.minds.team_nav import Field, Move, flood, optimistic, rally, sidestep, stay
+from tlswarm.agents.minds.team_nav import Field, Move, flood, optimistic, rally, stay
 from tlswarm.agents.planning.explore import Knowledge
 from tlswarm.core.errors import TlswarmError
-from tlswarm.core.grid import MOVES, Cell
+from tlswarm.core.grid import Cell
 from tlswarm.core.scenario import Scenario
 from tlswarm.wire.messages import Action, Cmd, Obs, Outcome, Reading, Share, Status
 
@@ -162,8 +162,6 @@ class TeamState:
     gossip: Mapping[int, Gossip] = field(default_factory=lambda: MappingProxyType({}))
     neighbours: tuple[int, ...] = ()
     deal: Deal | None = None
-    blocked: int = 0
-    yielding: int = 0
     last_action: Action = "stay"
 
 
@@ -207,8 +205,6 @@ class _Tick:
                 q = dfa.step(q, e)
                 word = (*word, e)
         self.q: int = q
-        moved = state.cell is not None and self.cell != state.cell
-        self.blocked = state.blocked + 1 if state.last_action in MOVES and not moved else 0
         self.state = replace(state, knowledge=knowledge, cell=self.cell, q=q, word=word)
         self.deal: Deal | None = state.deal
         self.notes: list[dict[str, Any]] = []
@@ -265,15 +261,14 @@ class _Tick:
             self.decide("satisfied", "local task satisfied: " + _word(self.state.word))
         elif not math.isfinite(mind.dist(me, excluded)[q]):
             self.decide("unsatisfiable", self.why_unsatisfiable(excluded))
-        move, yielding = self.unblock(self.act(excluded))
+        # Getting past other robots is the traffic rule's (minds.traffic), around every mind.
+        move = self.act(excluded)
         done = self.state.outcome != "running" and not self.waiting_for()
         self.state = replace(
             self.state,
             deal=self.deal,
             neighbours=tuple(sorted(self.near)),
             gossip=self.gossip(),
-            blocked=self.blocked,
-            yielding=yielding,
             last_action=move.action,
         )
         cmd = Cmd(tick=self.tick, robot=me, action=move.action, serve=move.serve, done=done)
@@ -296,26 +291,6 @@ class _Tick:
             reason=self.state.reason if self.state.outcome != "running" else move.reason,
         )
         return self.state, cmd, share, status
-
-    def unblock(self, move: Move) -> tuple[Move, int]:
-        """The move after giving way, and how many more ticks to give way. Two bodies pushing
-        head-on both stay put: the higher id steps aside and holds for two ticks, the lower id
-        waits one tick, then goes on."""
-        yielding = max(0, self.state.yielding - 1)
-        if move.action not in MOVES:
-            return move, yielding
-        if self.state.yielding > 0:
-            return replace(move, action="stay", reason=move.reason + "; giving way"), yielding
-        if self.blocked < 2:
-            return move, yielding
-        close = [j for j, h in self.heard.items() if h.cell and math.dist(h.cell, self.cell) < 1.5]
-        if any(j < self.me for j in close):
-            nxt = move.plan[1] if len(move.plan) > 1 else None
-            action = sidestep(self.knowledge, self.cell, nxt, self.me + self.tick)
-            why = f"; blocked {self.blocked} ticks, stepping aside {action}"
-            return replace(move, action=action, reason=move.reason + why), 2
-        why = f"; blocked {self.blocked} ticks, waiting"
-        return replace(move, action="stay", reason=move.reason + why), yielding
 
     def why_unsatisfiable(self, excluded: frozenset[str]) -> str:
         mind, q = self.mind, self.q

@@ -6,7 +6,6 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import cast
 
 import numpy as np
 
@@ -119,22 +118,6 @@ def optimistic(knowledge: Knowledge) -> np.ndarray:
     is at least one cell) and replans, so a wrong guess costs moves, never a collision.
     """
     return knowledge.free | ~knowledge.known
-
-
-def sidestep(knowledge: Knowledge, cell: Cell, avoid: Cell | None, turn: int) -> Action:
-    """A move into a known free neighbour other than ``avoid``, the first in MOVES order
-    rotated by ``turn`` (robot id + tick): two robots pushing head-on in a doorway part ways
-    deterministically. "stay" when there is none."""
-    moves = list(MOVES.items())
-    rows, cols = knowledge.shape
-    for k in range(len(moves)):
-        move, (dr, dc) = moves[(k + turn) % len(moves)]
-        nxt = (cell[0] + dr, cell[1] + dc)
-        if nxt == avoid or not (0 <= nxt[0] < rows and 0 <= nxt[1] < cols):
-            continue
-        if knowledge.free[nxt]:
-            return cast(Action, move)  # MOVES' keys are the four moves of Action
-    return "stay"
 
 
 def rally(

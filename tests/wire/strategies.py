@@ -13,6 +13,7 @@ from tlswarm.wire.messages import (
     Meta,
     Obs,
     Reading,
+    Seen,
     Share,
     Status,
 )
@@ -28,6 +29,7 @@ readings = st.builds(
     Reading, cell=cells, free=st.booleans(), labels=st.lists(names, **small).map(tuple)
 )
 doors = st.builds(Door, cell=cells, open=st.booleans())
+seen = st.builds(Seen, robot=ints, cell=cells, contact=st.booleans())
 json_values = st.recursive(
     st.none() | st.booleans() | st.integers() | floats | text,
     lambda inner: st.lists(inner, max_size=3) | st.dictionaries(text, inner, max_size=3),
@@ -59,6 +61,7 @@ messages = st.one_of(
         doors=st.lists(doors, **small).map(tuple),
         served=st.lists(names, **small).map(tuple),
         failed=st.lists(ints, **small).map(tuple),
+        robots=st.lists(seen, **small).map(tuple),
     ),
     st.builds(
         Cmd,
@@ -75,6 +78,11 @@ messages = st.one_of(
         cells=st.lists(readings, **small).map(tuple),
         served=st.lists(names, **small).map(tuple),
         proposals=st.lists(st.dictionaries(text, json_values, max_size=3), **small).map(tuple),
+        intent=st.lists(cells, **small).map(tuple),
+        priority=ints,
+        yields=st.none() | ints,
+        meet=st.none() | cells,
+        stuck=st.booleans(),
     ),
     st.builds(
         Status,

@@ -38,6 +38,7 @@ def _obs_dict(**changes):
         "doors": [{"cell": [2, 2], "open": False}],
         "served": [],
         "failed": [],
+        "robots": [{"robot": 0, "cell": [1, 3], "contact": False}],
         "final": False,
     }
     data.update(changes)
@@ -68,9 +69,9 @@ def test_fields_match_architecture():
     expected = {
         "Meta": "tick run_id name seed scenario robots versions wall_started control_period",
         "Clock": "tick time final",
-        "Obs": "tick robot pose cell readings neighbours doors served failed final",
+        "Obs": "tick robot pose cell readings neighbours doors served failed robots final",
         "Cmd": "tick robot action serve done",
-        "Share": "tick robot cells served proposals",
+        "Share": "tick robot cells served proposals intent priority yields meet stuck",
         "Status": (
             "tick robot dfa_state verdict outcome mode plan frontier reason wall_planning_ms "
             "probability"

@@ -29,6 +29,7 @@ from tests.agents.minds.test_team import TINY
 from tlswarm.agents.minds.base import Mind
 from tlswarm.agents.minds.common import STATUS_PLAN_CELLS
 from tlswarm.agents.minds.select import MINDS, kind_for, mind_for
+from tlswarm.agents.minds.steered import Steered
 from tlswarm.agents.scenario import load_scenario, parse_scenario
 from tlswarm.coordinator.harness import run
 from tlswarm.core.scenario import Scenario
@@ -160,7 +161,8 @@ def test_the_mind_has_the_interface(case) -> None:
     for r in scenario.robots:
         mind = mind_for(scenario, r.id)
         assert mind.kind == c.kind and mind.robot == r.id
-        assert type(mind).build(scenario, r.id).kind == c.kind  # type: ignore[attr-defined]
+        assert isinstance(mind, Steered)  # every mind moves through the traffic rule
+        assert type(mind.inner).build(scenario, r.id).kind == c.kind  # type: ignore[attr-defined]
         assert isinstance(mind.transposable, bool)
         with pytest.raises(AttributeError):  # frozen: a mind never changes
             mind.robot = 99  # type: ignore[misc]

@@ -225,8 +225,8 @@ def test_mind_for_picks_the_team_mind_only_without_an_own_task() -> None:
     text = text.replace('["alpha", "joint"]', '["alpha", "joint", "beta"]')
     scenario = parse_scenario(text, source="mixed.toml")
     assert scenario.team() == (0,)
-    assert isinstance(mind_for(scenario, 0), TeamMind)
-    assert isinstance(mind_for(scenario, 1), SingleMind)
+    assert isinstance(mind_for(scenario, 0).inner, TeamMind)
+    assert isinstance(mind_for(scenario, 1).inner, SingleMind)
     assert [mind_for(scenario, i).kind for i in (0, 1)] == ["team", "single"]
 
 
