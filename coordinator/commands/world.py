@@ -19,7 +19,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
             "any other name, the bare map (its letter table is printed)."
         ),
     )
-    p.add_argument("--size", required=True, metavar="ROWSxCOLS", help="map size, e.g. 30x40")
+    p.add_argument(
+        "--size",
+        metavar="ROWSxCOLS",
+        help="map size, e.g. 30x40 (required without --robots; with it, ~40 free cells a robot)",
+    )
     p.add_argument(
         "--rooms", type=int, help="number of rooms (default: one per ~80 cells, as many as fit)"
     )
@@ -30,6 +34,24 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="labelled request cells, e.g. sample=2,base=1 (TYPE a proposition name)",
     )
     p.add_argument("--seed", type=int, default=0, help="generator seed (default 0)")
+    swarm = p.add_argument_group(
+        "a whole swarm scenario",
+        "--robots N writes a complete scenario instead: a building with one-cell doors, N robots "
+        "at distinct free start cells, each with its own random task over --types request types, "
+        "checked satisfiable on the full map (tlswarm.coordinator.swarmgen); --json adds each "
+        "robot's lower bound (its shortest satisfying path alone on the full map)",
+    )
+    swarm.add_argument("--robots", type=int, metavar="N", help="number of robots")
+    swarm.add_argument(
+        "--known", choices=("all", "start"), default="all", help="the robots' prior map"
+    )
+    swarm.add_argument(
+        "--types", type=int, default=4, metavar="K", help="request types a..; default 4"
+    )
+    swarm.add_argument(
+        "--comm-range", type=float, default=6.0, metavar="CELLS", help="default 6 (at least 2)"
+    )
+    swarm.add_argument("--max-ticks", type=int, metavar="T", help="default 20 x (rows + cols)")
     p.add_argument("-o", "--output", metavar="MAP.txt", help="output file (default: stdout)")
     p.add_argument("--json", action="store_true", help="print a JSON description on stdout")
     p.set_defaults(handler=handle)
@@ -47,6 +69,10 @@ def handle(args: argparse.Namespace) -> int:
 
     from tlswarm.coordinator.worldgen import WorldError, generate, parse_requests, parse_size
 
+    if args.robots is not None:
+        return _swarm(args)
+    if args.size is None:
+        raise WorldError("--size: missing", expected="ROWSxCOLS, e.g. 30x40 (or --robots N)")
     rows, cols = parse_size(args.size)
     requests = parse_requests(args.requests)
     if args.seed < 0:
@@ -91,6 +117,64 @@ def handle(args: argparse.Namespace) -> int:
         sys.stdout.write(body)
         if world.labels:
             print("\n" + fragment("", world.labels).split("\n\n", 1)[1], file=sys.stderr)
+    return 0
+
+
+def _swarm(args: argparse.Namespace) -> int:
+    """``--robots N``: a whole swarm scenario (TOML) on stdout or in ``-o``."""
+    from tlswarm.coordinator.swarmgen import generate_swarm, size_for
+    from tlswarm.coordinator.worldgen import WorldError, parse_size
+
+    if args.requests:
+        raise WorldError(
+            "--requests: not with --robots", expected="--types K (the swarm's request types)"
+        )
+    rows, cols = size_for(args.robots) if args.size is None else parse_size(args.size)
+    swarm = generate_swarm(
+        rows=rows,
+        cols=cols,
+        robots=args.robots,
+        seed=args.seed,
+        known=args.known,
+        types=args.types,
+        rooms=args.rooms,
+        comm_range=args.comm_range,
+        max_ticks=args.max_ticks,
+    )
+    if args.output:
+        path = Path(args.output)
+        try:
+            path.write_text(swarm.text, encoding="utf-8")
+        except OSError as error:
+            raise WorldError(f"-o {path}: cannot write the scenario ({error.strerror})") from None
+    if args.json:
+        description = {
+            "scenario": args.output,
+            "rows": rows,
+            "cols": cols,
+            "rooms": len(swarm.world.rooms),
+            "doors": len(swarm.world.doors),
+            "robots": [
+                {"id": i, "start": list(start), "task": task, "lower_bound": bound}
+                for i, (start, task, bound) in enumerate(
+                    zip(swarm.starts, swarm.tasks, swarm.bounds, strict=True)
+                )
+            ],
+            "makespan_lower_bound": max(swarm.bounds),
+            "sum_of_costs_lower_bound": sum(swarm.bounds),
+            "seed": args.seed,
+        }
+        if not args.output:
+            description["text"] = swarm.text
+        print(json.dumps(description, sort_keys=True))
+    elif args.output:
+        print(
+            f"wrote {args.output}: {rows}x{cols}, {len(swarm.world.rooms)} rooms, "
+            f"{len(swarm.world.doors)} doors, {args.robots} robots; lower bounds: makespan "
+            f"{max(swarm.bounds)}, sum of costs {sum(swarm.bounds)}"
+        )
+    else:
+        sys.stdout.write(swarm.text)
     return 0
 
 
