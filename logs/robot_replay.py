@@ -114,6 +114,10 @@ class Transposed:
         return state, cmd, share, status
 
 
+def _true_free(state: RobotState) -> Any:
+    return state.knowledge.free.T  # the transposed mind's map, in true cells
+
+
 def _transposed(mind: Mind[Any]) -> Mind[Any]:
     if not mind.transposable:
         raise ReplayError(
@@ -122,7 +126,7 @@ def _transposed(mind: Mind[Any]) -> Mind[Any]:
         )
     # The traffic rule stays outside the transposition: it reads and writes true cells.
     inner = mind.inner if isinstance(mind, Steered) else mind
-    return in_traffic(Transposed(inner=inner))
+    return Steered(inner=Transposed(inner=inner), free_of=_true_free)
 
 
 TRANSPOSED = Planner(name="transposed tie-breaking", wrap=_transposed)

@@ -161,13 +161,14 @@ class Share(_Validated):
     proposals: tuple[JSONObject, ...] = ()
     # The traffic rule's announcement for the next tick (agents/minds/traffic.py): the cell
     # the robot expects to hold then, the cells it then means to enter, its priority, the
-    # robot it gives way to, the cell it means to share with partners (joint service), and
-    # whether it gives way with nowhere to go.
+    # robot it gives way to, the cell it means to share with partners (joint service),
+    # whether it gives way with no side cell to go to, and then the way it wants to go.
     intent: tuple[Cell, ...] = ()
     priority: int = 0
     yields: int | None = None
     meet: Cell | None = None
     stuck: bool = False
+    wants: tuple[Cell, ...] = ()
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True, slots=True)

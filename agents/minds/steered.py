@@ -9,8 +9,11 @@ single, team, noisy and DICE robots all move through the same rule.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from typing import Any, Generic, TypeVar
+
+import numpy as np
 
 from tlswarm.agents.minds.base import Mind, MindKind, StepResult
 from tlswarm.agents.minds.common import cell_of
@@ -54,6 +57,10 @@ class Steered(Generic[S]):
 
     inner: Mind[S]
     team: bool = False
+    # The free-cell map (row-major bool array, True = known free) of an inner state; by
+    # default its ``knowledge.free`` (the single, team and noisy minds), else None and the
+    # rule only knows this tick's readings.
+    free_of: Callable[[Any], np.ndarray | None] | None = None
 
     @property
     def kind(self) -> MindKind:
@@ -74,8 +81,9 @@ class Steered(Generic[S]):
         self, state: SteeredState[S], obs: Obs, inbox: tuple[Share, ...]
     ) -> StepResult[SteeredState[S]]:
         inner, cmd, share, status = self.inner.step(state.inner, obs, inbox)
+        free_map = (self.free_of or _knowledge_free)(inner)
         steering, cmd, share, status = steer(
-            state.steering, obs, inbox, cmd, share, status, team=self.team
+            state.steering, obs, inbox, cmd, share, status, team=self.team, free_map=free_map
         )
         return SteeredState(inner=inner, steering=steering), cmd, share, status
 
@@ -89,6 +97,7 @@ def steer(
     status: Status,
     *,
     team: bool = False,
+    free_map: np.ndarray | None = None,
 ) -> tuple[Steering, Cmd, Share, Status]:
     """The inner mind's messages after the traffic rule (pure)."""
     cell = cell_of(obs)
@@ -111,14 +120,14 @@ def steer(
     # A team robot arriving at (or waiting at) the end of its plan means to meet there.
     meet = (int(plan[-1][0]), int(plan[-1][1])) if team and 0 < len(plan) <= 2 else None
     want = Want(path=path, priority=priority, meet=meet, hold=cmd.action == "serve")
-    free = _free_cells(obs)
+    free = _free_test(obs, free_map)
     decision = decide(
         robot=cmd.robot,
         cell=cell,
         want=want,
         others=others_of(obs.robots, {s.robot: s for s in inbox}, frozenset(obs.failed)),
         announced=st.announced,
-        free=free.__contains__,
+        free=free,
     )
     steering = Steering(
         announced=Announced(
@@ -141,6 +150,7 @@ def steer(
         yields=decision.yields,
         meet=decision.meet,
         stuck=decision.stuck,
+        wants=decision.wants,
     )
     if decision.note and running:
         reason = f"{status.reason}; {decision.note}" if status.reason else decision.note
@@ -160,9 +170,27 @@ def _wanted(cell: Cell, cmd: Cmd, status: Status) -> tuple[Cell, ...]:
     return (cell, nxt)
 
 
-def _free_cells(obs: Obs) -> frozenset[Cell]:
-    """The free cells of this tick's readings (the robot's neighbours among them)."""
-    return frozenset((int(r.cell[0]), int(r.cell[1])) for r in obs.readings if r.free)
+def _knowledge_free(state: Any) -> np.ndarray | None:
+    knowledge = getattr(state, "knowledge", None)
+    free = getattr(knowledge, "free", None)
+    return free if isinstance(free, np.ndarray) else None
+
+
+def _free_test(obs: Obs, free_map: np.ndarray | None) -> Callable[[Cell], bool]:
+    """Whether a cell is free: by the robot's map when it has one, else by this tick's
+    readings (which hold the robot's neighbours)."""
+    if free_map is None:
+        return frozenset(
+            (int(r.cell[0]), int(r.cell[1])) for r in obs.readings if r.free
+        ).__contains__
+    rows, cols = free_map.shape
+    item = free_map.item
+
+    def free(cell: Cell) -> bool:
+        r, c = cell
+        return 0 <= r < rows and 0 <= c < cols and bool(item(r, c))
+
+    return free
 
 
 def _with(msg: Any, **changes: Any) -> Any:

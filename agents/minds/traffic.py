@@ -76,10 +76,15 @@ class Other:
     yields: int | None = None
     meet: Cell | None = None
     stuck: bool = False
+    wants: tuple[Cell, ...] = ()  # the way a stuck robot wants to go
     failed: bool = False
 
     def rank(self) -> tuple[int, int]:
         return (self.priority, -self.robot)
+
+    def way(self) -> tuple[Cell, ...]:
+        """The cells it means to enter and, when stuck, the cells it wants to get to."""
+        return self.path + self.wants if self.wants else self.path
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -103,6 +108,7 @@ class Decision:
     yields: int | None
     meet: Cell | None
     stuck: bool
+    wants: tuple[Cell, ...]
     note: str  # starts with NOTE_PREFIX
     contested: bool  # a cell this robot wanted was contested or held this tick
 
@@ -137,6 +143,7 @@ def others_of(
                 yields=None if share.yields is None else int(share.yields),
                 meet=None if meet is None else (int(meet[0]), int(meet[1])),
                 stuck=bool(share.stuck),
+                wants=tuple((int(c[0]), int(c[1])) for c in share.wants),
             )
         )
     return tuple(out)
@@ -198,22 +205,18 @@ def decide(
     note = ""
     priority = want.priority
     yields: int | None = None
+    wanted = path
     if pushers:
-        sticky = [o for o in pushers if o.robot == announced.yields]
-        top = sticky[0] if sticky else max(pushers, key=Other.rank)
+        top = max(pushers, key=Other.rank)
         yields = top.robot
         # Inherited: a robot giving way may make the robot in its way give way in turn.
         priority = max(priority, top.priority)
-        escape = _escape(view, pushers, path[1] if len(path) > 1 else None)
-        if escape is None:
-            stuck = True
-            note = f"traffic: giving way to robot {top.robot}, no free cell to back into (a dead end)"
-            # The wanted path stays announced: the robot it gives way to learns that this one
-            # needs to come through, and gives way itself if it can.
+        if cell not in top.way():
+            note = f"traffic: waiting for robot {top.robot} to pass"
+            path = (cell,)
         else:
-            note = f"traffic: giving way to robot {top.robot}"
-            path = (cell, escape)
-    desired = path[1] if len(path) > 1 and not stuck else cell
+            path, stuck, note = _give_way(view, top, path)
+    desired = path[1] if len(path) > 1 else cell
     moved: Cell | None = None
     contested = False
     if desired != cell:
@@ -250,57 +253,123 @@ def decide(
         yields=yields,
         meet=want.meet,
         stuck=stuck,
+        wants=wanted[1:INTENT_CELLS] if stuck else (),
         note=note,
         contested=contested,
     )
 
 
+def _give_way(
+    view: _View, top: Other, path: tuple[Cell, ...]
+) -> tuple[tuple[Cell, ...], bool, str]:
+    """The path out of ``top``'s way, whether the robot is stuck (no side cell), and why."""
+    cell = view.cell
+    refuge, retreat = _way_out(view, top, path[1] if len(path) > 1 else None)
+    if refuge is not None:
+        return (cell, refuge), False, f"traffic: giving way to robot {top.robot}"
+    # Backing off before a robot that gave way to this one with no side cell: only into a
+    # side cell, else both stand (a dead end that no rule can solve: say so).
+    if retreat is not None and not (top.stuck and top.yields == view.robot):
+        # Back down the way, stuck: the pusher backs off itself if it has a side cell.
+        why = f"traffic: giving way to robot {top.robot}, backing down (no side cell)"
+        return (cell, retreat), True, why
+    why = f"traffic: giving way to robot {top.robot}, no cell to back into (a dead end)"
+    return (cell,), True, why
+
+
 def _pushers(view: _View, path: tuple[Cell, ...]) -> list[Other]:
-    """The robots this one gives way to: those that mean to enter its cell soon and do not
-    give way to it, when they outrank it, or it gave way to them last tick and they are still
-    in its way (a decided give-way holds until they have passed), or they gave way to it with
-    nowhere to go (then this one backs off instead)."""
+    """The robots this one gives way to (none gives way to it, unless stuck):
+
+    * one that outranks it and means to enter its cell soon;
+    * one that gave way to it with no side cell (stuck) and needs to come through: this
+      robot backs off instead;
+    * the one it gave way to last tick, while they are still in each other's way (a decided
+      give-way holds until that robot has passed).
+    """
     mine = view.rank()
     cell = view.cell
+    ahead = path[1:]
     out = []
     for o in view.others:
         if not o.known or o.failed or (o.yields == view.robot and not o.stuck):
             continue
         if o.meet == cell and view.announced.meet == cell:
             continue  # partners meeting here
-        if o.stuck and o.yields == view.robot:
-            if cell in o.path or o.cell in path:
-                out.append(o)
-        elif cell in o.path and (o.rank() > mine or o.robot == view.announced.yields):
+        in_way = cell in o.way() or o.cell in ahead
+        if o.stuck and o.yields == view.robot and in_way:
             out.append(o)
-        elif o.robot == view.announced.yields and o.cell in path[1:3]:
-            out.append(o)  # still in each other's way: keep giving way until it has passed
+        elif _follows(o, cell, ahead):
+            continue  # it comes after this robot the same way: this one leads, not gives way
+        elif (cell in o.path and o.rank() > mine) or (o.robot == view.announced.yields and in_way):
+            out.append(o)
     return out
 
 
-def _escape(view: _View, pushers: list[Other], own: Cell | None) -> Cell | None:
-    """The cell to back into: the robot's own next cell when it is not a pusher's (a robot
-    pushed from behind just goes on), else one free of bodies and off the pushers' paths, then
-    free (farthest from the pushers), then held by a robot that can give way; None if none."""
+def _follows(o: Other, cell: Cell, ahead: tuple[Cell, ...]) -> bool:
+    """Whether ``o`` means to go through ``cell`` and then where this robot goes next."""
+    if not ahead or cell not in o.path:
+        return False
+    return ahead[0] in o.path[o.path.index(cell) + 1 :]
+
+
+REFUGE_DEPTH = 10
+"""How far (moves) a robot giving way looks for a side cell off the path of the robot it
+gives way to."""
+
+
+def _way_out(view: _View, top: Other, own: Cell | None) -> tuple[Cell | None, Cell | None]:
+    """How to get out of ``top``'s way: (the first move towards the nearest side cell, the
+    best move back down the way); either may be None.
+
+    A side cell is free of bodies and off ``top``'s announced path, found breadth first
+    through free cells not held by a body that cannot give way (failed, or unheard). The own
+    next cell counts as the way out when it leads away from ``top`` (a robot pushed from
+    behind just goes on). The move back: empty first, off ``top``'s path, far from it, few
+    bodies around, then N, S, W, E; a cell held by a robot that can give way in turn is
+    allowed (the inherited priority outranks it, as in PIBT).
+    """
     cell = view.cell
-    blocked = {o.cell for o in pushers}
-    on_path = {c for o in pushers for c in o.path}
-    here = min(abs(cell[0] - o.cell[0]) + abs(cell[1] - o.cell[1]) for o in pushers)
+    way = top.way()
+
+    def passable(c: Cell) -> bool:
+        if c == top.cell or not view.free(c):
+            return False
+        return not any(o.failed or not o.known for o in view.holder(c))
+
+    def dist(c: Cell) -> int:
+        return abs(c[0] - top.cell[0]) + abs(c[1] - top.cell[1])
+
+    if (
+        own is not None
+        and adjacent(own, cell)
+        and passable(own)
+        and not view.holder(own)
+        and dist(own) > dist(cell)
+    ):
+        return own, None
+    first: dict[Cell, Cell] = {}
+    layer = [cell]
+    seen = {cell}
+    for _ in range(REFUGE_DEPTH):
+        nxt_layer = []
+        for c in layer:
+            for dr, dc in _OFFSETS:
+                n = (c[0] + dr, c[1] + dc)
+                if n in seen or not passable(n):
+                    continue
+                seen.add(n)
+                first[n] = n if c == cell else first[c]
+                if n not in way and not view.holder(n):
+                    return first[n], None
+                nxt_layer.append(n)
+        layer = nxt_layer
+        if not layer:
+            break
     options = []
     for order, (dr, dc) in enumerate(_OFFSETS):
-        nxt = (cell[0] + dr, cell[1] + dc)
-        if nxt in blocked or not view.free(nxt):
+        n = (cell[0] + dr, cell[1] + dc)
+        if not passable(n):
             continue
-        holders = view.holder(nxt)
-        if any(o.failed or o.stuck or not o.known for o in holders):
-            continue
-        near = min(abs(nxt[0] - o.cell[0]) + abs(nxt[1] - o.cell[1]) for o in pushers)
-        # The own next cell is a way out only when it leads away from the pushers.
-        own_ok = nxt == own and near > here
-        # Lower is better: empty first, then off every pusher's path, then far from the
-        # pushers, then fewer bodies around it, then N, S, W, E.
-        crowd = sum(1 for o in view.others if adjacent(o.cell, nxt))
-        options.append((not own_ok, bool(holders), nxt in on_path, -near, crowd, order, nxt))
-    if not options:
-        return None
-    return min(options)[-1]
+        crowd = sum(1 for o in view.others if adjacent(o.cell, n))
+        options.append((bool(view.holder(n)), n in way, -dist(n), crowd, order, n))
+    return None, (min(options)[-1] if options else None)

@@ -83,6 +83,7 @@ messages = st.one_of(
         yields=st.none() | ints,
         meet=st.none() | cells,
         stuck=st.booleans(),
+        wants=st.lists(cells, **small).map(tuple),
     ),
     st.builds(
         Status,

@@ -71,7 +71,7 @@ def test_fields_match_architecture():
         "Clock": "tick time final",
         "Obs": "tick robot pose cell readings neighbours doors served failed robots final",
         "Cmd": "tick robot action serve done",
-        "Share": "tick robot cells served proposals intent priority yields meet stuck",
+        "Share": "tick robot cells served proposals intent priority yields meet stuck wants",
         "Status": (
             "tick robot dfa_state verdict outcome mode plan frontier reason wall_planning_ms "
             "probability"
