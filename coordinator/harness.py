@@ -12,6 +12,7 @@ from tlswarm.agents.minds.select import mind_for
 from tlswarm.agents.minds.team import team_distribution
 from tlswarm.core.grid import Cell
 from tlswarm.core.scenario import Scenario
+from tlswarm.sim.jam import Jam, JamWatch
 from tlswarm.sim.sensing import Sensor
 from tlswarm.sim.world import World, make_noise
 from tlswarm.wire.messages import Cmd, Obs, Reading, Share, Status
@@ -30,7 +31,7 @@ class Served:
 @dataclass(frozen=True)
 class Trace:
     """Every message of the run, tick by tick, the served requests, how each robot ended, and
-    each mind's last state."""
+    each mind's last state; ``jam`` when the run ended jammed (sim/jam.py), as the sim ends it."""
 
     obs: tuple[tuple[Obs, ...], ...]
     cmds: tuple[tuple[Cmd, ...], ...]
@@ -41,6 +42,17 @@ class Trace:
     reasons: dict[int, str]
     ticks: int
     states: Mapping[int, Any]
+    jam: Jam | None = None
+
+    @property
+    def outcome(self) -> str:
+        """The run's outcome as the run summary names it: "jammed", "satisfied" (every
+        stepped robot satisfied) or "unsatisfied"."""
+        if self.jam is not None:
+            return "jammed"
+        if self.outcomes and all(o == "satisfied" for o in self.outcomes.values()):
+            return "satisfied"
+        return "unsatisfied"
 
     def word(self) -> tuple[str, ...]:
         """The global word: served events in tick order, one tick's by lowest robot id."""
@@ -86,12 +98,16 @@ def run(
     only. ``fail`` maps a tick to robots declared failed at that tick (as the sim does when a
     robot dies): they send no Cmd for it and hold still from then on. ``own_cell_exact``: the
     sensor reads each robot's own cell exactly (``OwnCellExact``). The run ends when every
-    stepped robot is done, none is left, or at ``max_ticks`` (default: the scenario's).
+    stepped robot is done, none is left, when no robot made progress for the scenario's
+    ``jam_ticks`` while a stepped robot is not done (``Trace.jam``), or at ``max_ticks``
+    (default: the scenario's), in the sim's order.
     """
     fail = dict(fail or {})
     world = _world(scenario, own_cell_exact)
     noise = make_noise(scenario.seed, [r.id for r in scenario.robots])
     wstate, obs = world.reset(noise)
+    watch = JamWatch.start(scenario.jam_ticks, wstate)
+    jam: Jam | None = None
     minds = dict(minds_of(scenario) if minds is None else minds)
     states = {i: m.initial() for i, m in minds.items()}
     idle = {r.id: "stay" for r in scenario.robots if r.id not in minds}
@@ -138,7 +154,11 @@ def run(
             Served(tick=wstate.tick, event=s.event, cell=s.cell, robots=s.robots)
             for s in wstate.services
         )
-        if done or not cmds or tick >= limit:
+        watch, jam = watch.observe(wstate, {c.robot: c.done for c in cmds})
+        if done or not cmds:
+            jam = None
+            break
+        if jam is not None or tick >= limit:
             break
     failed = set(wstate.failed)
     return Trace(
@@ -151,6 +171,7 @@ def run(
         reasons={i: last_status[i].reason if i in last_status else "" for i in minds},
         ticks=tick,
         states=states,
+        jam=jam,
     )
 
 

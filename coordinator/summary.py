@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from tlswarm.logs.reader import RunLog
+from tlswarm.sim.jam import Jam, parse_detail
 
 
 @dataclass(frozen=True)
@@ -25,15 +26,17 @@ class RobotSummary:
 
 @dataclass(frozen=True)
 class RunSummary:
-    outcome: str  # satisfied | unsatisfied | failed
+    outcome: str  # satisfied | unsatisfied | jammed | failed
     ticks: int
     log: str
     robots: tuple[RobotSummary, ...]
     warning: str | None
+    jam: Jam | None = None  # the sim's jammed event: the robots that were not done, their cells
 
     def to_json(self) -> dict:
         return {
             "outcome": self.outcome,
+            "jam": jam_json(self.jam),
             "ticks": self.ticks,
             "log": self.log,
             "robots": [
@@ -60,6 +63,7 @@ def summarise(log: RunLog, *, failure: str | None = None) -> RunSummary:
     last_pose: dict[int, tuple[float, float]] = {}
     failed: dict[int, str] = {}
     probability: dict[int, float] = {}
+    jam: Jam | None = None
     for item in log.messages(decode="dict"):
         topic, data = item.topic, item.message
         if topic.endswith("/status"):
@@ -83,6 +87,8 @@ def summarise(log: RunLog, *, failure: str | None = None) -> RunSummary:
             and data.get("robot") is not None
         ):
             failed[data["robot"]] = data.get("detail", "")
+        elif topic.endswith("/event") and data.get("kind") == "jammed":
+            jam = parse_detail(str(data.get("detail", "")), int(data.get("tick", 0)))
     robots = []
     for robot in log.robots:
         status = last_status.get(robot)
@@ -107,8 +113,11 @@ def summarise(log: RunLog, *, failure: str | None = None) -> RunSummary:
                 probability=probability.get(robot),
             )
         )
+    # The run's outcome; each robot's stays what it reported ("jammed" is the run's, not theirs).
     if failure is not None:
         overall = "failed"
+    elif jam is not None:
+        overall = "jammed"
     elif robots and all(r.outcome == "satisfied" for r in robots):
         overall = "satisfied"
     else:
@@ -119,7 +128,19 @@ def summarise(log: RunLog, *, failure: str | None = None) -> RunSummary:
         log=str(log.path),
         robots=tuple(robots),
         warning=log.warning,
+        jam=jam,
     )
+
+
+def jam_json(jam: Jam | None) -> dict[str, Any] | None:
+    """A jam as the summary's JSON has it: the tick, the ticks without progress, the robots."""
+    if jam is None:
+        return None
+    return {
+        "tick": jam.tick,
+        "ticks": jam.ticks,
+        "robots": [{"id": i, "cell": list(cell)} for i, cell in jam.robots],
+    }
 
 
 def _pct(values: list[float], q: float) -> float | None:
@@ -138,5 +159,7 @@ def format_table(summary: RunSummary) -> str:
         lines.append(
             f"{r.id:>5}  {r.outcome:<13} {r.ticks:>6} {r.distance:>8.1f}m {p50:>9} {p99:>9}"
         )
+    if summary.jam is not None:
+        lines.append(f"jammed at tick {summary.jam.tick}: {summary.jam.detail()}")
     lines.append(f"outcome: {summary.outcome} after {summary.ticks} ticks; log: {summary.log}")
     return "\n".join(lines)

@@ -380,6 +380,8 @@ def _progress(
         m = record["metrics"]
         if m["ticks_to_satisfaction"] is not None:
             what = f"satisfied at tick {m['ticks_to_satisfaction']}"
+        elif m.get("jam"):
+            what = f"jammed after {m['ticks']} ticks ({m['jam']})"
         else:
             what = f"{m['outcome']} after {m['ticks']} ticks"
     else:

@@ -14,6 +14,7 @@ from tlswarm.logs.reader import RunLog
 # Metric -> axis label, in table and plot order. Every value is a number or None.
 METRICS: dict[str, str] = {
     "satisfied": "fraction of runs satisfied",
+    "jammed": "fraction of runs jammed",
     "ticks": "ticks run",
     "ticks_to_satisfaction": "ticks to satisfaction",
     "wall_to_satisfaction_s": "wall time to satisfaction (s)",
@@ -26,7 +27,7 @@ METRICS: dict[str, str] = {
     "rss_mean_mb": "peak memory per robot, mean (MB)",
 }
 # Facts about the run that are not plotted.
-FACTS = ("outcome", "robots", "robots_satisfied", "robots_failed", "log_complete")
+FACTS = ("outcome", "jam", "robots", "robots_satisfied", "robots_failed", "log_complete")
 
 
 def memory_sidecar(log_path: Path) -> Path:
@@ -65,11 +66,14 @@ def point_metrics(log: RunLog, memory: dict[str, Any] | None = None) -> dict[str
     peaks = [int(v) for v in (memory or {}).get("robots", {}).values()]
     return {
         "outcome": summary.outcome,
+        # The jammed robots and their cells (sim/jam.py's text), None unless the run jammed.
+        "jam": None if summary.jam is None else summary.jam.detail(),
         "robots": len(summary.robots),
         "robots_satisfied": sum(r.outcome == "satisfied" for r in summary.robots),
         "robots_failed": sum(r.outcome == "failed" for r in summary.robots),
         "log_complete": log.complete,
         "satisfied": 1.0 if satisfied else 0.0,
+        "jammed": 1.0 if summary.outcome == "jammed" else 0.0,
         "ticks": summary.ticks,
         "ticks_to_satisfaction": ticks_to_sat,
         "wall_to_satisfaction_s": wall_to_sat,

@@ -130,6 +130,9 @@ class Scenario:
     source: str
     doors: tuple[DoorDef, ...] = ()
     dice: Dice | None = None
+    # End the run "jammed" when no robot made progress for this many ticks (sim/jam.py);
+    # 0 turns the check off.
+    jam_ticks: int = 100
 
     def with_overrides(self, *, seed: int | None = None, max_ticks: int | None = None) -> Scenario:
         return replace(
@@ -169,6 +172,7 @@ _SCHEMA: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
         "name": ((str,), False),
         "seed": ((int,), False),
         "max_ticks": ((int,), False),
+        "jam_ticks": ((int,), False),
         "control_period": (_NUM, False),
         "deadline": (_NUM, False),
     },
@@ -302,7 +306,7 @@ class _Builder:
         sensing_t = self.table(data, "sensing")
         motion_t = self.table(data, "motion")
         task_t = self.table(data, "task")
-        name, seed, max_ticks, control_period, deadline = self.run(run)
+        name, seed, max_ticks, jam_ticks, control_period, deadline = self.run(run)
         grid, known_mode, known, belief, cell_size = self.world(world, labels)
         sensing = self.sensing(sensing_t)
         motion = Motion(slip=self.number("motion", "slip", motion_t.get("slip", 0.0), 0.0, 1.0))
@@ -340,6 +344,7 @@ class _Builder:
             source=self.source,
             doors=doors,
             dice=dice,
+            jam_ticks=jam_ticks,
         )
 
     def top_tables(self, data: dict[str, Any]) -> None:
@@ -352,8 +357,8 @@ class _Builder:
                     f"{sorted(known_tables)}"
                 )
 
-    def run(self, run: dict[str, Any]) -> tuple[str, int, int, float, float]:
-        """``[run]``: name, seed, max_ticks, control_period, deadline."""
+    def run(self, run: dict[str, Any]) -> tuple[str, int, int, int, float, float]:
+        """``[run]``: name, seed, max_ticks, jam_ticks, control_period, deadline."""
         name = run.get("name", Path(self.source).stem if self.source != "<scenario>" else "run")
         if not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
             self.fail("run", "name", "expected letters, digits, '_', '-' or '.' (a file name part)")
@@ -363,11 +368,18 @@ class _Builder:
         max_ticks = run.get("max_ticks", 1000)
         if max_ticks < 1:
             self.fail("run", "max_ticks", f"expected a positive integer, got {max_ticks}")
+        jam_ticks = run.get("jam_ticks", 100)
+        if jam_ticks < 0:
+            self.fail(
+                "run",
+                "jam_ticks",
+                f"expected an integer >= 0 (0 turns the jam check off), got {jam_ticks}",
+            )
         control_period = self.number(
             "run", "control_period", run.get("control_period", 0.5), 1e-3, 60
         )
         deadline = self.number("run", "deadline", run.get("deadline", 10.0), 0.01, 3600)
-        return name, seed, max_ticks, control_period, deadline
+        return name, seed, max_ticks, jam_ticks, control_period, deadline
 
     def world(
         self, world: dict[str, Any], labels: dict[str, str]

@@ -21,6 +21,7 @@ from tlswarm.agents.scenario import load_scenario
 from tlswarm.core.errors import RuntimeFailure, TlswarmError
 from tlswarm.core.scenario import Scenario
 from tlswarm.core.signals import routed_signals
+from tlswarm.sim.jam import JamWatch
 from tlswarm.sim.world import Service, World, make_noise
 from tlswarm.wire import keys
 from tlswarm.wire.codec import decode, decode_json, dumps, encode
@@ -317,6 +318,7 @@ class Lockstep:
         bus.wait_matched(state.live, MATCH_TIMEOUT_S)
         failed: dict[int, str] = {}
         max_ticks = self.scenario.max_ticks
+        watch = JamWatch.start(self.scenario.jam_ticks, state)
         reason = ""
         while True:
             tick = state.tick
@@ -339,6 +341,7 @@ class Lockstep:
             state, obs = world.step(state, actions, self.noise, fail=sorted(lost), serve=serve)
             for service in state.services:
                 bus.event.put(served_event(state.tick, service))
+            watch, jam = watch.observe(state, {i: cmds[i].done for i in survivors if i in cmds})
             if stop is not None:
                 reason = stop
                 break
@@ -347,6 +350,14 @@ class Lockstep:
                 break
             if all(i in cmds and cmds[i].done for i in survivors):
                 reason = "every live robot is done"
+                break
+            if jam is not None:
+                # After the done check, before the next tick's max_ticks check: a replay with
+                # max_ticks = K (logs/replay.py) ends at the same tick the same way.
+                bus.event.put(
+                    Event(tick=state.tick, kind="jammed", robot=None, detail=jam.detail())
+                )
+                reason = f"jammed: {jam.detail()}"
                 break
         # The final tick K: Clock(K, final) first (robots leave on it), then Obs(K) so the log
         # holds every robot's final pose and cell, then the end event.

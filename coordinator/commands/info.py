@@ -8,6 +8,7 @@ import sys
 from typing import Any
 
 from tlswarm.logs.reader import RunLog, open_log
+from tlswarm.sim.jam import parse_detail
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -36,6 +37,7 @@ def describe(log: RunLog) -> dict[str, Any]:
     for r in log.robots:
         entry(r)
     end: dict[str, Any] | None = None
+    jam: dict[str, Any] | None = None
     failures: list[dict[str, Any]] = []
     for topic in log.topics("status"):
         # Decoded to dataclasses: a payload that does not fit its type is a LogError, not a crash.
@@ -50,6 +52,14 @@ def describe(log: RunLog) -> dict[str, Any]:
         event = item.message
         if event.kind == "end":
             end = {"tick": item.tick, "detail": event.detail}
+        elif event.kind == "jammed":
+            found = parse_detail(event.detail, item.tick)
+            robots_at = [] if found is None else found.robots
+            jam = {
+                "tick": item.tick,
+                "detail": event.detail,
+                "robots": [{"id": i, "cell": list(cell)} for i, cell in robots_at],
+            }
         elif event.robot is not None and "fail" in event.kind:
             failures.append({"tick": item.tick, "robot": event.robot, "detail": event.detail})
             entry(event.robot)["outcome"] = "failed"
@@ -57,7 +67,10 @@ def describe(log: RunLog) -> dict[str, Any]:
         if info.robot is not None and info.robot in robots:
             robots[info.robot]["messages"] += info.count
     outcomes = [r["outcome"] for r in robots.values()]
-    if not robots:
+    # "jammed" is how the run ended (the sim's jammed event); each robot keeps its own outcome.
+    if jam is not None:
+        overall = "jammed"
+    elif not robots:
         overall = "unknown"
     elif all(o == "satisfied" for o in outcomes):
         overall = "satisfied"
@@ -84,6 +97,7 @@ def describe(log: RunLog) -> dict[str, Any]:
         "robots": [robots[r] for r in sorted(robots)],
         "failures": failures,
         "end": end,
+        "jam": jam,
         "outcome": overall,
     }
 
@@ -108,8 +122,10 @@ def _text(facts: dict[str, Any]) -> str:
         f"ticks     {facts['ticks']}   messages {facts['messages']}",
         f"outcome   {facts['outcome']}"
         + (f"  (run ended at tick {facts['end']['tick']})" if facts["end"] else ""),
-        "",
     ]
+    if facts["jam"]:
+        lines.append(f"jammed    at tick {facts['jam']['tick']}: {facts['jam']['detail']}")
+    lines.append("")
     width = max([len("topic"), *(len(c["topic"]) for c in facts["channels"])])
     lines.append(f"{'topic':<{width}}  {'schema':<16} {'count':>7}")
     for c in facts["channels"]:
@@ -120,4 +136,5 @@ def _text(facts: dict[str, Any]) -> str:
             lines.append(f"{r['id']:>5}  {r['outcome']:<14} {r['ticks']:>6} {r['messages']:>9}")
     for f in facts["failures"]:
         lines.append(f"robot {f['robot']} failed at tick {f['tick']}: {f['detail']}")
+
     return "\n".join(lines)

@@ -84,4 +84,6 @@ def handle(args: argparse.Namespace) -> int:
         print(f"{result.ticks} ticks in {result.wall_s:.1f} s ({result.ended or 'ended'})")
     if result.interrupted:
         print(f"tlswarm run: interrupted; log kept at {result.log}", file=sys.stderr)
+    # satisfied -> 0; unsatisfied, jammed (no robot made progress: sim/jam.py) or a failed
+    # robot -> 1 (a well-formed run whose answer is "no"); bad input and run failures raise.
     return 0 if summary.outcome == "satisfied" else 1
