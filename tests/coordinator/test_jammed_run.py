@@ -1,0 +1,162 @@
+"""A run that jams ends "jammed" (issue 14 part 5): in the harness and as a real `tlswarm run`.
+
+Two robots in a one-cell corridor closed at both ends, each one's goal behind the other: the
+traffic rule cannot let them swap (it says so in their Status). They push each other back and
+forth, so no configuration is new for long; the run must end at the tick the definition of
+docs/sim.md "Jams" gives, computed here from a run with the check off.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from functools import partial
+from pathlib import Path
+
+import pytest
+
+from tests import cli
+from tlswarm.agents.minds.traffic import NOTE_PREFIX
+from tlswarm.agents.scenario import load_scenario
+from tlswarm.coordinator.harness import Trace, run
+from tlswarm.coordinator.summary import summarise
+from tlswarm.logs.reader import open_log
+
+JAM_TICKS = 20
+DEAD_END = """\
+[run]
+name = "deadend"
+seed = 0
+max_ticks = 400
+control_period = 0.5
+jam_ticks = {jam_ticks}
+
+[world]
+map = \"\"\"
+#######
+#a...b#
+#######
+\"\"\"
+known = "all"
+
+[labels]
+a = "alpha"
+b = "beta"
+
+[sensing]
+range = 2
+
+[[robot]]
+start = [1, 2]
+task = "F beta"
+
+[[robot]]
+start = [1, 4]
+task = "F alpha"
+"""
+
+tlswarm = partial(cli.tlswarm, timeout=180)
+
+
+def scenario_file(directory: Path, jam_ticks: object) -> Path:
+    path = directory / "deadend.toml"
+    path.write_text(DEAD_END.format(jam_ticks=jam_ticks))
+    return path
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    on = scenario_file(tmp_path_factory.mktemp("on"), JAM_TICKS)
+    off = scenario_file(tmp_path_factory.mktemp("off"), 0)
+    return {"on": on, "off": off}
+
+
+@pytest.fixture(scope="module")
+def jammed(files: dict[str, Path]) -> Trace:
+    return run(load_scenario(files["on"]))
+
+
+def expected_jam(trace: Trace, window: int) -> int | None:
+    """The first tick K >= window at which none of the last ``window`` ticks made progress,
+    from a run with the check off: tick t progresses iff a request was served at it, the done
+    set changed, or its cells are not among those of ticks t-window .. t-1 (no doors here)."""
+    cells = [tuple(o.cell for o in obs) for obs in trace.obs]
+    done = [frozenset(c.robot for c in cmds if c.done) for cmds in trace.cmds]
+    served = {s.tick for s in trace.served}
+
+    def still(t: int) -> bool:
+        changed = done[t - 1] != (done[t - 2] if t >= 2 else frozenset())
+        return t not in served and not changed and cells[t] in cells[max(0, t - window) : t]
+
+    for k in range(window, len(cells)):
+        if all(still(t) for t in range(k - window + 1, k + 1)):
+            return k
+    return None
+
+
+def test_the_harness_ends_a_dead_end_swap_jammed(files: dict[str, Path], jammed: Trace) -> None:
+    free = run(load_scenario(files["off"]), max_ticks=jammed.ticks + 10)
+    assert free.jam is None and free.ticks == jammed.ticks + 10  # off: it would go on
+    tick = expected_jam(free, JAM_TICKS)
+    assert tick is not None and jammed.ticks == tick
+    assert jammed.jam is not None and jammed.jam.tick == tick and jammed.jam.ticks == JAM_TICKS
+    at_jam = {o.robot: o.cell for o in free.obs[tick]}
+    assert jammed.jam.robots == ((0, at_jam[0]), (1, at_jam[1]))
+    assert all(cell[0] == 1 and 1 <= cell[1] <= 5 for _, cell in jammed.jam.robots)
+    assert jammed.outcome == "jammed"
+    assert jammed.outcomes == {0: "running", 1: "running"}  # the robots' own, as reported
+    # Identical up to the jam: the check only ends the run.
+    assert jammed.cmds == free.cmds[: jammed.ticks]
+    # The robots were in each other's way: the traffic rule made them give way (its wording
+    # is the rule's own, agents/minds/traffic.py).
+    reasons = [s.reason for statuses in jammed.statuses for s in statuses]
+    assert any(r.startswith(f"{NOTE_PREFIX}giving way to robot") for r in reasons)
+
+
+def test_tlswarm_run_reports_the_jam_and_exits_1(
+    files: dict[str, Path], jammed: Trace, tmp_path: Path
+) -> None:
+    done = tlswarm("run", str(files["on"]), "--out", str(tmp_path), "--quiet")
+    assert done.returncode == 1, done.stderr
+    assert "Traceback" not in done.stderr
+    jam = jammed.jam
+    assert jam is not None
+    line = f"jammed at tick {jam.tick}: {jam.detail()}"
+    assert line in done.stdout.splitlines()
+    assert f"outcome: jammed after {jam.tick} ticks" in done.stdout
+    assert f"({'jammed: ' + jam.detail()})" in done.stdout
+    (log_path,) = tmp_path.glob("*.mcap")
+    summary = summarise(open_log(log_path))
+    assert summary.outcome == "jammed" and summary.jam == jam
+    assert [r.outcome for r in summary.robots] == ["undecided", "undecided"]
+    assert summary.to_json()["jam"] == {
+        "tick": jam.tick,
+        "ticks": JAM_TICKS,
+        "robots": [{"id": i, "cell": list(c)} for i, c in jam.robots],
+    }
+    info = tlswarm("info", str(log_path))
+    assert info.returncode == 0, info.stderr
+    assert f"outcome   jammed  (run ended at tick {jam.tick})" in info.stdout
+    assert f"jammed    at tick {jam.tick}: {jam.detail()}" in info.stdout
+    facts = json.loads(tlswarm("info", str(log_path), "--json").stdout)
+    assert facts["outcome"] == "jammed"
+    assert facts["end"] == {"tick": jam.tick, "detail": f"jammed: {jam.detail()}"}
+    assert facts["jam"]["robots"] == [{"id": i, "cell": list(c)} for i, c in jam.robots]
+
+
+@pytest.mark.parametrize(
+    ("value", "expected"),
+    [
+        ("-1", "expected an integer >= 0 (0 turns the jam check off), got -1"),
+        ('"x"', "expected int, got str"),
+    ],
+)
+def test_a_bad_jam_ticks_is_one_clear_line(tmp_path: Path, value: str, expected: str) -> None:
+    path = scenario_file(tmp_path, value)
+    done = tlswarm("run", str(path), "--out", str(tmp_path / "runs"))
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1, done.stderr
+    assert re.fullmatch(rf"tlswarm run: {re.escape(str(path))}:6: \[run\] jam_ticks: .*", lines[0])
+    assert lines[0].endswith(expected)
+    assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").glob("*.mcap"))
