@@ -1,7 +1,9 @@
 """Swarm benchmark: robots with their own tasks in generated buildings with one-cell doors.
 
-Run: .venv/bin/python -m benchmarks.bench_swarm [--robots 1,2,4,8,16,32,64] [--seeds 1,2,3]
+Run: .venv/bin/python -m benchmarks.bench_swarm [--robots 1,2,4,8,16] [--seeds 1,2,3]
      [--known all|start] [--harness] [--keep DIR]
+The default (1 to 16 robots, three seeds, real processes) takes about 3 minutes on the 2-core
+box; the whole range is --robots 1,2,4,8,16,32,64 (32 and 64 real: many minutes each).
 Writes benchmarks/out/bench_swarm.json (bench_swarm_harness.json with --harness) and the
 matching section of benchmarks/results/bench_swarm.md (each mode rewrites only its own).
 
@@ -45,7 +47,7 @@ import numpy as np
 OUT = Path(__file__).resolve().parent / "out"
 RESULTS = Path(__file__).resolve().parent / "results"
 ROOT = Path(__file__).resolve().parents[1]
-SIZES = (1, 2, 4, 8, 16, 32, 64)
+SIZES = (1, 2, 4, 8, 16)  # the default; issue 14's range goes to 64 (--robots)
 MOVE_ACTIONS = frozenset({"N", "S", "E", "W"})
 
 
