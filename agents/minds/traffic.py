@@ -307,9 +307,10 @@ def _pushers(view: _View, path: tuple[Cell, ...]) -> list[Other]:
 
 def _follows(o: Other, cell: Cell, ahead: tuple[Cell, ...]) -> bool:
     """Whether ``o`` means to go through ``cell`` and then where this robot goes next."""
-    if not ahead or cell not in o.path:
+    if not ahead or cell not in o.path or ahead[0] == o.cell:
         return False
-    return ahead[0] in o.path[o.path.index(cell) + 1 :]
+    at = o.path.index(cell)
+    return o.path[at + 1 : at + 2] == ahead[:1]
 
 
 REFUGE_DEPTH = 10
