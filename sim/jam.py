@@ -3,12 +3,20 @@
 Fed once per tick with the world state after the step and each commanding robot's done flag.
 A tick makes *progress* when a request was served, the set of done robots changed, or the
 *configuration* (every live robot's cell and every door's state) is not one of the last
-``jam_ticks`` configurations (the start's included). Standing still repeats the last one; a
-livelock in which robots shuffle back and forth with a period of at most ``jam_ticks`` ticks
-repeats one too, while a single robot walking back along its own path repeats the
-configuration of 2j ticks before at step j, so it is never still for ``jam_ticks`` ticks.
-After ``jam_ticks`` consecutive ticks without progress while some live robot's Cmd said not
-done, the watch reports a ``Jam``: those robots and their cells. docs/sim.md "Jams".
+``jam_ticks`` configurations (the start's included). After ``jam_ticks`` ticks in a row without
+progress, while some live robot's Cmd said not done, the watch reports a ``Jam`` (those robots
+and their cells) when either
+
+* nothing changed in the last ``jam_ticks`` of them (every robot stood still), or
+* two live robots were in each other's way (in one cell or in neighbouring cells) at one of
+  them: robots pushing each other back and forth in a dead end repeat their configurations
+  within a few ticks.
+
+A robot that walks back along its own path repeats, at its j-th step back, the configuration of
+2j ticks before, so it is never without progress for ``jam_ticks`` ticks; robots shuttling on
+their own between two places (a task like ``F (a & F (b & F (a ...))))``) repeat with their
+trip's period but never meet, so they are not reported. A livelock whose period is longer than
+``jam_ticks`` is not caught. docs/sim.md "Jams".
 """
 
 from __future__ import annotations
@@ -29,8 +37,9 @@ _ROBOT = re.compile(r"robot (\d+) at \[(-?\d+), (-?\d+)\]")
 
 @dataclass(frozen=True, kw_only=True)
 class Jam:
-    """A reported jam: the tick it was declared at, how long nobody had made progress, and the
-    live robots that were not done, with their cells, in id order."""
+    """A reported jam: the tick it was declared at, for how many ticks nobody had made progress
+    (``jam_ticks`` unless robots shuttled on their own for a while first), and the live robots
+    that were not done, with their cells, in id order."""
 
     tick: int
     ticks: int
@@ -65,6 +74,8 @@ class JamWatch:
     history: tuple[Config, ...] = ()  # the last jam_ticks configurations, oldest first
     done: frozenset[int] = frozenset()  # robots whose last Cmd said done
     still: int = 0  # consecutive ticks without progress
+    standing: int = 0  # of those, the last ticks in a row at which nothing changed
+    met: bool = False  # whether two live robots were in each other's way at one of them
 
     def __post_init__(self) -> None:
         if self.jam_ticks < 0:
@@ -79,17 +90,28 @@ class JamWatch:
     def observe(self, state: WorldState, done: Mapping[int, bool]) -> tuple[JamWatch, Jam | None]:
         """Take the state after one step (its ``services`` are the step's) and the done flag
         of each robot that sent a Cmd for the step; a jam is reported on the tick the
-        ``jam_ticks``-th tick without progress ends (and on every later one while it lasts)."""
+        ``jam_ticks``-th tick without progress ends, or later when the robots then meet (and
+        on every later tick while it lasts)."""
         if self.jam_ticks == 0:
             return self, None
         config = configuration(state)
         done_now = frozenset(i for i, flag in done.items() if flag)
         progress = bool(state.services) or done_now != self.done or config not in self.history
-        still = 0 if progress else self.still + 1
         keep = max(0, len(self.history) - self.jam_ticks + 1)
         history = (*self.history[keep:], config)
-        watch = replace(self, history=history, done=done_now, still=still)
-        if still < self.jam_ticks:
+        if progress:
+            return replace(
+                self, history=history, done=done_now, still=0, standing=0, met=False
+            ), None
+        watch = replace(
+            self,
+            history=history,
+            done=done_now,
+            still=self.still + 1,
+            standing=self.standing + 1 if config == self.history[-1] else 0,
+            met=self.met or in_each_others_way(config[0]),
+        )
+        if watch.still < self.jam_ticks or (watch.standing < self.jam_ticks and not watch.met):
             return watch, None
         failed = set(state.failed)
         waiting = tuple(
@@ -99,7 +121,17 @@ class JamWatch:
         )
         if not waiting:
             return watch, None
-        return watch, Jam(tick=state.tick, ticks=self.jam_ticks, robots=waiting)
+        return watch, Jam(tick=state.tick, ticks=watch.still, robots=waiting)
+
+
+def in_each_others_way(robots: tuple[tuple[int, Cell], ...]) -> bool:
+    """Whether two of these robots hold one cell or two cells that share an edge."""
+    seen: set[Cell] = set()
+    for _, (r, c) in robots:
+        if {(r, c), (r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)} & seen:
+            return True
+        seen.add((r, c))
+    return False
 
 
 def configuration(state: WorldState) -> Config:

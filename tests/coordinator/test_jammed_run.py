@@ -76,10 +76,12 @@ def jammed(files: dict[str, Path]) -> Trace:
     return run(load_scenario(files["on"]))
 
 
-def expected_jam(trace: Trace, window: int) -> int | None:
-    """The first tick K >= window at which none of the last ``window`` ticks made progress,
-    from a run with the check off: tick t progresses iff a request was served at it, the done
-    set changed, or its cells are not among those of ticks t-window .. t-1 (no doors here)."""
+def expected_jam(trace: Trace, window: int) -> tuple[int, int] | None:
+    """(tick, ticks without progress) of the first jam by docs/sim.md "Jams", from a run with
+    the check off: tick t progresses iff a request was served at it, the done set changed, or
+    its cells are not among those of ticks t-window .. t-1 (no doors here); a jam at k needs
+    a stall (no progress) of at least ``window`` ticks ending at k and either no change in its
+    last ``window`` ticks or two robots in one or neighbouring cells at one of its ticks."""
     cells = [tuple(o.cell for o in obs) for obs in trace.obs]
     done = [frozenset(c.robot for c in cmds if c.done) for cmds in trace.cmds]
     served = {s.tick for s in trace.served}
@@ -88,18 +90,29 @@ def expected_jam(trace: Trace, window: int) -> int | None:
         changed = done[t - 1] != (done[t - 2] if t >= 2 else frozenset())
         return t not in served and not changed and cells[t] in cells[max(0, t - window) : t]
 
-    for k in range(window, len(cells)):
-        if all(still(t) for t in range(k - window + 1, k + 1)):
-            return k
+    def near(at: tuple[tuple[int, int], ...]) -> bool:
+        return any(abs(a[0] - b[0]) + abs(a[1] - b[1]) <= 1 for a in at for b in at if a < b)
+
+    for k in range(1, len(cells)):
+        start = k + 1
+        while start > 1 and still(start - 1):
+            start -= 1
+        if k + 1 - start < window:
+            continue
+        standing = all(cells[t] == cells[t - 1] for t in range(k - window + 1, k + 1))
+        if standing or any(near(cells[t]) for t in range(start, k + 1)):
+            return k, k + 1 - start
     return None
 
 
 def test_the_harness_ends_a_dead_end_swap_jammed(files: dict[str, Path], jammed: Trace) -> None:
     free = run(load_scenario(files["off"]), max_ticks=jammed.ticks + 10)
     assert free.jam is None and free.ticks == jammed.ticks + 10  # off: it would go on
-    tick = expected_jam(free, JAM_TICKS)
-    assert tick is not None and jammed.ticks == tick
-    assert jammed.jam is not None and jammed.jam.tick == tick and jammed.jam.ticks == JAM_TICKS
+    expected = expected_jam(free, JAM_TICKS)
+    assert expected is not None
+    tick, stall = expected
+    assert jammed.ticks == tick
+    assert jammed.jam is not None and (jammed.jam.tick, jammed.jam.ticks) == (tick, stall)
     at_jam = {o.robot: o.cell for o in free.obs[tick]}
     assert jammed.jam.robots == ((0, at_jam[0]), (1, at_jam[1]))
     assert all(cell[0] == 1 and 1 <= cell[1] <= 5 for _, cell in jammed.jam.robots)
@@ -131,7 +144,7 @@ def test_tlswarm_run_reports_the_jam_and_exits_1(
     assert [r.outcome for r in summary.robots] == ["undecided", "undecided"]
     assert summary.to_json()["jam"] == {
         "tick": jam.tick,
-        "ticks": JAM_TICKS,
+        "ticks": jam.ticks,
         "robots": [{"id": i, "cell": list(c)} for i, c in jam.robots],
     }
     info = tlswarm("info", str(log_path))

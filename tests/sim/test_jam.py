@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tlswarm.core.grid import Cell
-from tlswarm.sim.jam import Jam, JamWatch, parse_detail
+from tlswarm.sim.jam import Jam, JamWatch, in_each_others_way, parse_detail
 from tlswarm.sim.world import RobotState, Service, WorldState
 
 
@@ -75,13 +75,42 @@ def test_back_and_forth_within_the_window_is_no_progress() -> None:
 
 
 def test_a_cycle_longer_than_the_window_is_not_a_jam() -> None:
-    cycle = [((1, c), (3, 3)) for c in (1, 2, 3, 4)]
+    # Robot 0 goes round four cells of row 1; robot 1 stands below (1, 3): they meet there.
+    cycle = [((1, c), (2, 3)) for c in (1, 2, 3, 4)]
     start = state(0, cycle[0])
     states = [state(k, cycle[k % 4]) for k in range(1, 40)]
     assert feed(JamWatch.start(3, start), states) == [None] * 39
     # ... but one of period 4 is, once the window holds four ticks.
     jams = feed(JamWatch.start(4, start), states)
-    assert next(j.tick for j in jams if j) == 7
+    assert next(j for j in jams if j) == Jam(tick=7, ticks=4, robots=((0, (1, 4)), (1, (2, 3))))
+
+
+def test_robots_shuttling_on_their_own_are_not_jammed() -> None:
+    # The same period-4 cycle with robot 1 far away: things repeat, but nobody is in anyone's
+    # way (a task that goes back and forth between two places does this).
+    cycle = [((1, c), (5, 3)) for c in (1, 2, 3, 4)]
+    states = [state(k, cycle[k % 4]) for k in range(1, 60)]
+    assert feed(JamWatch.start(4, state(0, cycle[0])), states) == [None] * 59
+
+
+def test_standing_still_after_shuttling_is_a_jam() -> None:
+    # The shuttle above for 20 ticks (no jam), then robot 0 stops at (1, 1) for good: the
+    # stall goes on, and once the robots have stood still for 4 ticks it is a jam.
+    cycle = [((1, c), (5, 3)) for c in (1, 2, 3, 4)]
+    states = [state(k, cycle[k % 4]) for k in range(1, 21)]
+    states += [state(k, cycle[0]) for k in range(21, 30)]
+    jams = feed(JamWatch.start(4, state(0, cycle[0])), states)
+    # tick 20 is cycle[0], as are 21.. (still 1 at tick 21): the fourth still tick is 24
+    assert next(j for j in jams if j) == Jam(tick=24, ticks=21, robots=((0, (1, 1)), (1, (5, 3))))
+
+
+def test_in_each_others_way() -> None:
+    assert in_each_others_way(((0, (1, 1)), (1, (1, 2))))
+    assert in_each_others_way(((0, (1, 1)), (1, (2, 1))))
+    assert in_each_others_way(((0, (1, 1)), (1, (1, 1))))  # one cell (joint service)
+    assert not in_each_others_way(((0, (1, 1)), (1, (2, 2))))  # diagonal
+    assert not in_each_others_way(((0, (1, 1)), (1, (1, 3)), (2, (3, 1))))
+    assert not in_each_others_way(((0, (1, 1)),))
 
 
 def test_services_done_changes_and_doors_are_progress() -> None:
@@ -131,35 +160,64 @@ def oracle(
     served: Sequence[bool],
     done: Sequence[frozenset[int]],
     window: int,
-) -> int | None:
-    """The first tick that ends ``window`` ticks in a row without progress, by the definition:
-    tick t (>= 1) progresses iff served, done set changed, or configs[t] not in the previous
-    ``window`` configurations. Not incremental, so independent of the watch's bookkeeping."""
+) -> tuple[int, int] | None:
+    """(tick, ticks without progress) of the first jam by the definition, recomputed from the
+    whole sequence at every tick (not incrementally): tick t >= 1 progresses iff served, the
+    done set changed, or configs[t] is not among the previous ``window`` configurations. At
+    tick k the stall is the run of ticks without progress ending at k; a jam needs it to be at
+    least ``window`` long, some robot not done, and either no change in its last ``window``
+    ticks or two robots in one or neighbouring cells at one of its ticks."""
     if window == 0:
         return None
-    robots = len(configs[0])
-    for k in range(window, len(configs)):
-        if len(done[k]) == robots:
-            continue
-        still = all(
-            not served[t]
-            and done[t] == done[t - 1]
-            and configs[t] in configs[max(0, t - window) : t]
-            for t in range(k - window + 1, k + 1)
+
+    def still(t: int) -> bool:
+        seen = configs[max(0, t - window) : t]
+        return not served[t] and done[t] == done[t - 1] and configs[t] in seen
+
+    def near(config: tuple[Cell, ...]) -> bool:
+        return any(
+            abs(a[0] - b[0]) + abs(a[1] - b[1]) <= 1
+            for i, a in enumerate(config)
+            for b in config[i + 1 :]
         )
-        if still:
-            return k
+
+    for k in range(1, len(configs)):
+        start = k + 1
+        while start > 1 and still(start - 1):
+            start -= 1
+        stall = range(start, k + 1)
+        if len(stall) < window or len(done[k]) == len(configs[k]):
+            continue
+        standing = all(configs[t] == configs[t - 1] for t in range(k - window + 1, k + 1))
+        if standing or any(near(configs[t]) for t in stall):
+            return k, len(stall)
     return None
 
 
-cells = st.sampled_from([(1, 1), (1, 2), (1, 3), (2, 1)])
+cells = st.sampled_from([(1, 1), (1, 2), (1, 3), (2, 1), (5, 5)])
+configs_of = st.tuples(cells, cells)
 
 
-@settings(max_examples=300, deadline=None)
-@given(
-    st.integers(0, 6),
-    st.lists(st.tuples(cells, cells, st.booleans(), st.integers(0, 3)), min_size=1, max_size=40),
-)
+@st.composite
+def runs(draw):
+    """A few configurations, then a run that picks among them (so that they repeat), with
+    services and done flags now and then."""
+    palette = draw(st.lists(configs_of, min_size=1, max_size=4))
+    n = draw(st.integers(1, 40))
+    picks = draw(st.lists(st.integers(0, len(palette) - 1), min_size=n, max_size=n))
+    served = draw(st.lists(st.integers(0, 9).map(lambda v: v == 0), min_size=n, max_size=n))
+    # The done bits (1 robot 0, 2 robot 1) change now and then, as robots finish.
+    switches = draw(st.lists(st.integers(0, 3), min_size=n, max_size=n))
+    values = draw(st.lists(st.integers(0, 3), min_size=n, max_size=n))
+    done, bits = [], 0
+    for switch, value in zip(switches, values, strict=True):
+        bits = value if switch == 0 else bits
+        done.append(bits)
+    return [(*palette[p], s, d) for p, s, d in zip(picks, served, done, strict=True)]
+
+
+@settings(max_examples=250, deadline=None)
+@given(st.integers(0, 6), runs())
 def test_matches_the_brute_force_oracle(window: int, steps) -> None:
     configs = [((1, 1), (1, 3))] + [(a, b) for a, b, _, _ in steps]
     served = [False] + [s for _, _, s, _ in steps]
@@ -171,7 +229,7 @@ def test_matches_the_brute_force_oracle(window: int, steps) -> None:
         s = state(t, configs[t], served=served[t])
         watch, jam = watch.observe(s, {i: i in done[t] for i in (0, 1)})
         if jam is not None:
-            first = jam.tick
+            first = (jam.tick, jam.ticks)
             assert jam.robots == tuple((i, configs[t][i]) for i in (0, 1) if i not in done[t])
             break
     assert first == oracle(configs, served, done, window)
