@@ -326,16 +326,18 @@ def _num(value: float | None, digits: int = 2) -> str:
     )
 
 
-def section(mode: str, command: str, rows: list[dict[str, Any]], runs: list[dict]) -> str:
-    """The markdown section of one mode: machine, command, table, failures."""
+def section(mode: str, rows: list[dict[str, Any]], runs: list[dict]) -> str:
+    """The markdown section of one mode: machine, commands (and code), table, failures."""
     title = "In process (`--harness`)" if mode == "harness" else "Real processes"
-    lines = [
-        f"## {title}",
-        "",
-        f"Machine: {_machine()}. Code: {_revision()}. Command:",
-        "",
-        f"    {command}",
-        "",
+    commands: dict[tuple[str, str], list[int]] = {}
+    for r in runs:
+        sizes = commands.setdefault((r.get("command", "?"), r.get("code", "?")), [])
+        if r["robots"] not in sizes:
+            sizes.append(r["robots"])
+    lines = [f"## {title}", "", f"Machine: {_machine()}. Commands:", ""]
+    for (command, code), sizes in commands.items():
+        lines += [f"    {command}", "", f"  (robots {sizes}; code {code})", ""]
+    lines += [
         "Makespan and sum of costs are ratios to their lower bounds (each robot's own shortest "
         "satisfying path on the full map, alone): means over the runs where every robot was "
         "satisfied, max in brackets. Conflicts: statuses with a traffic-rule note, per tick; "
@@ -435,21 +437,40 @@ def main() -> int:
     p.add_argument("--known", choices=("all", "start"), default="all")
     p.add_argument("--harness", action="store_true", help="in process, no bus (quick)")
     p.add_argument("--keep", type=Path, help="keep the scenarios (and logs) in this folder")
+    p.add_argument(
+        "--merge",
+        action="store_true",
+        help="keep the last JSON's other runs (robot count, seed): large sizes run separately",
+    )
     args = p.parse_args()
     sizes, seeds = _ints(args.robots, "--robots"), _ints(args.seeds, "--seeds")
     mode = "harness" if args.harness else "processes"
-    runs = bench(sizes, seeds, args.known, args.harness, args.keep)
-    rows = aggregate(runs)
-    command = ".venv/bin/python -m benchmarks.bench_swarm " + " ".join(sys.argv[1:])
-    OUT.mkdir(parents=True, exist_ok=True)
-    RESULTS.mkdir(parents=True, exist_ok=True)
     name = "bench_swarm_harness.json" if args.harness else "bench_swarm.json"
-    report = {"mode": mode, "command": command, "machine": _machine(), "sizes": rows, "runs": runs}
-    (OUT / name).write_text(json.dumps(report, indent=2, sort_keys=True))
-    text = section(mode, command.strip(), rows, runs)
-    write_markdown(mode, text)
-    print(text)
+    command = ".venv/bin/python -m benchmarks.bench_swarm " + " ".join(sys.argv[1:])
+    code = _revision()
+    runs = [
+        r | {"command": command.strip(), "code": code}
+        for r in bench(sizes, seeds, args.known, args.harness, args.keep)
+    ]
+    if args.merge and (OUT / name).exists():
+        old = json.loads((OUT / name).read_text()).get("runs", [])
+        done = {(r["robots"], r["seed"]) for r in runs}
+        runs = [r for r in old if (r["robots"], r["seed"]) not in done] + runs
+    print(report(mode, runs, OUT / name))
     return 0
+
+
+def report(mode: str, runs: list[dict[str, Any]], out: Path) -> str:
+    """Write the JSON and this mode's markdown section for ``runs``; the section's text."""
+    runs = sorted(runs, key=lambda r: (r["robots"], r["seed"]))
+    rows = aggregate(runs)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    data = {"mode": mode, "machine": _machine(), "sizes": rows, "runs": runs}
+    out.write_text(json.dumps(data, indent=2, sort_keys=True))
+    text = section(mode, rows, runs)
+    write_markdown(mode, text)
+    return text
 
 
 if __name__ == "__main__":
