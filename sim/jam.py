@@ -72,6 +72,7 @@ class JamWatch:
 
     jam_ticks: int
     history: tuple[Config, ...] = ()  # the last jam_ticks configurations, oldest first
+    hashes: tuple[int, ...] = ()  # their hashes: most ticks compare only these (64 robots)
     done: frozenset[int] = frozenset()  # robots whose last Cmd said done
     still: int = 0  # consecutive ticks without progress
     standing: int = 0  # of those, the last ticks in a row at which nothing changed
@@ -85,7 +86,7 @@ class JamWatch:
     def start(cls, jam_ticks: int, state: WorldState) -> JamWatch:
         """The watch before tick 0, given the state ``World.reset`` returned."""
         history = (configuration(state),) if jam_ticks > 0 else ()
-        return cls(jam_ticks=jam_ticks, history=history)
+        return cls(jam_ticks=jam_ticks, history=history, hashes=tuple(map(hash, history)))
 
     def observe(self, state: WorldState, done: Mapping[int, bool]) -> tuple[JamWatch, Jam | None]:
         """Take the state after one step (its ``services`` are the step's) and the done flag
@@ -96,16 +97,28 @@ class JamWatch:
             return self, None
         config = configuration(state)
         done_now = frozenset(i for i, flag in done.items() if flag)
-        progress = bool(state.services) or done_now != self.done or config not in self.history
+        key = hash(config)
+        seen = key in self.hashes and any(
+            c == config for h, c in zip(self.hashes, self.history, strict=True) if h == key
+        )
+        progress = bool(state.services) or done_now != self.done or not seen
         keep = max(0, len(self.history) - self.jam_ticks + 1)
         history = (*self.history[keep:], config)
+        hashes = (*self.hashes[keep:], key)
         if progress:
             return replace(
-                self, history=history, done=done_now, still=0, standing=0, met=False
+                self,
+                history=history,
+                hashes=hashes,
+                done=done_now,
+                still=0,
+                standing=0,
+                met=False,
             ), None
         watch = replace(
             self,
             history=history,
+            hashes=hashes,
             done=done_now,
             still=self.still + 1,
             standing=self.standing + 1 if config == self.history[-1] else 0,

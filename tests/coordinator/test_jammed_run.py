@@ -20,6 +20,7 @@ from tlswarm.agents.minds.traffic import NOTE_PREFIX
 from tlswarm.agents.scenario import load_scenario
 from tlswarm.coordinator.harness import Trace, run
 from tlswarm.coordinator.summary import summarise
+from tlswarm.coordinator.sweep_metrics import point_metrics
 from tlswarm.logs.reader import open_log
 
 JAM_TICKS = 20
@@ -147,6 +148,10 @@ def test_tlswarm_run_reports_the_jam_and_exits_1(
         "ticks": jam.ticks,
         "robots": [{"id": i, "cell": list(c)} for i, c in jam.robots],
     }
+    # A sweep point counts it as its own outcome (sweep_metrics: the jammed metric, jam column).
+    metrics = point_metrics(open_log(log_path))
+    assert (metrics["outcome"], metrics["jammed"], metrics["satisfied"]) == ("jammed", 1.0, 0.0)
+    assert metrics["jam"] == jam.detail()
     info = tlswarm("info", str(log_path))
     assert info.returncode == 0, info.stderr
     assert f"outcome   jammed  (run ended at tick {jam.tick})" in info.stdout
