@@ -18,16 +18,20 @@ import numpy as np
 from tlswarm.agents.minds.base import Mind, MindKind, StepResult
 from tlswarm.agents.minds.common import cell_of
 from tlswarm.agents.minds.traffic import (
-    DONE_PRIORITY,
     Announced,
     Want,
     decide,
     others_of,
+    priority_of,
 )
 from tlswarm.core.grid import MOVES, Cell
 from tlswarm.wire.messages import Cmd, Obs, Share, Status
 
 S = TypeVar("S")
+
+ASIDE_TICKS = 3
+"""Ticks a robot that gave way into a side cell waits there (unless pushed again): the robot it
+made room for needs that long to pass; going back at once locked doorways into loops."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,6 +44,7 @@ class Steering:
     cell: Cell | None = None
     dfa_state: int | None = None
     goal: Cell | None = None
+    aside: int = 0  # ticks left to wait in the side cell it gave way into
 
 
 @dataclass(frozen=True, eq=False)
@@ -115,10 +120,12 @@ def steer(
     # A robot that does not mean to move (decided, waiting at its goal, at a rally cell) has
     # the lowest priority: it gives way to any robot that wants its cell, and comes back.
     moving = len(path) > 1 or cmd.action == "serve"
-    priority = tick - since if running and moving else DONE_PRIORITY
+    priority = priority_of(cmd.robot, tick - since if running and moving else None)
     plan = status.plan
     # A team robot arriving at (or waiting at) the end of its plan means to meet there.
     meet = (int(plan[-1][0]), int(plan[-1][1])) if team and 0 < len(plan) <= 2 else None
+    if st.aside > 0 and cmd.action != "serve":
+        path = (cell,)  # let the robot it gave way to pass before going back into its way
     want = Want(path=path, priority=priority, meet=meet, hold=cmd.action == "serve")
     free = _free_test(obs, free_map)
     decision = decide(
@@ -137,6 +144,7 @@ def steer(
             meet=decision.meet,
         ),
         since=since,
+        aside=ASIDE_TICKS if decision.aside else max(0, st.aside - 1),
         cell=cell,
         dfa_state=status.dfa_state,
         goal=(int(plan[-1][0]), int(plan[-1][1])) if len(plan) > 1 else st.goal,

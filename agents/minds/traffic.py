@@ -39,6 +39,20 @@ INTENT_CELLS = 4
 DONE_PRIORITY = -1
 """The priority of a decided robot: below every running one (a running robot's is >= 0)."""
 
+ID_SLOTS = 4096
+"""A priority is ``waited * ID_SLOTS + (ID_SLOTS - 1 - id % ID_SLOTS)``: the robot id breaks
+ties inside the number, so a priority inherited down a chain of robots giving way keeps the
+rank of the robot it came from (PIBT's priorities are unique for the same reason)."""
+
+
+def priority_of(robot: int, waited: int | None) -> int:
+    """The priority of ``robot`` after ``waited`` ticks without progress (None: it does not
+    mean to move, or is decided: below every robot that does)."""
+    if waited is None:
+        return DONE_PRIORITY
+    return waited * ID_SLOTS + (ID_SLOTS - 1 - robot % ID_SLOTS)
+
+
 NOTE_PREFIX = "traffic: "
 """How every note of the rule starts in a Status reason (benchmarks count them)."""
 
@@ -111,6 +125,7 @@ class Decision:
     wants: tuple[Cell, ...]
     note: str  # starts with NOTE_PREFIX
     contested: bool  # a cell this robot wanted was contested or held this tick
+    aside: bool = False  # it stepped off the way of the robot it gives way to
 
 
 def others_of(
@@ -206,11 +221,14 @@ def decide(
     priority = want.priority
     yields: int | None = None
     wanted = path
+    top: Other | None = None
     if pushers:
         top = max(pushers, key=Other.rank)
         yields = top.robot
         # Inherited: a robot giving way may make the robot in its way give way in turn.
-        priority = max(priority, top.priority)
+        # top's priority was announced last tick: one tick of waiting later it is this much
+        # more (a decided one's stays), on the same clock as this robot's own.
+        priority = max(priority, top.priority + ID_SLOTS if top.priority >= 0 else top.priority)
         if cell not in top.way():
             note = f"traffic: waiting for robot {top.robot} to pass"
             path = (cell,)
@@ -256,6 +274,7 @@ def decide(
         wants=wanted[1:INTENT_CELLS] if stuck else (),
         note=note,
         contested=contested,
+        aside=top is not None and moved is not None and moved not in top.way(),
     )
 
 
