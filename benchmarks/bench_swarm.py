@@ -4,8 +4,9 @@ Run: .venv/bin/python -m benchmarks.bench_swarm [--robots 1,2,4,8,16] [--seeds 1
      [--known all|start] [--harness] [--keep DIR]
 The default (1 to 16 robots, three seeds, real processes) takes about 3 minutes on the 2-core
 box; the whole range is --robots 1,2,4,8,16,32,64 (32 and 64 real: many minutes each).
-Writes benchmarks/out/bench_swarm.json (bench_swarm_harness.json with --harness) and the
-matching section of benchmarks/results/bench_swarm.md (each mode rewrites only its own).
+Writes benchmarks/out/bench_swarm.json (bench_swarm_harness.json with --harness, ..._start with
+--known start) and the matching section of benchmarks/results/bench_swarm.md (each mode and
+prior map rewrites only its own).
 
 For each robot count n: a building of ``swarmgen.size_for(n)`` (~40 free cells per robot), n
 robots at random free starts, each with its own random satisfiable scLTL task
@@ -49,6 +50,7 @@ RESULTS = Path(__file__).resolve().parent / "results"
 ROOT = Path(__file__).resolve().parents[1]
 SIZES = (1, 2, 4, 8, 16)  # the default; issue 14's range goes to 64 (--robots)
 MOVE_ACTIONS = frozenset({"N", "S", "E", "W"})
+MODES = ("processes", "harness", "processes-start", "harness-start")  # the results' sections
 
 
 @dataclass
@@ -328,7 +330,9 @@ def _num(value: float | None, digits: int = 2) -> str:
 
 def section(mode: str, rows: list[dict[str, Any]], runs: list[dict]) -> str:
     """The markdown section of one mode: machine, commands (and code), table, failures."""
-    title = "In process (`--harness`)" if mode == "harness" else "Real processes"
+    title = "In process (`--harness`)" if mode.startswith("harness") else "Real processes"
+    if mode.endswith("-start"):
+        title += ", robots know only what they sense (`--known start`)"
     commands: dict[tuple[str, str], list[int]] = {}
     for r in runs:
         sizes = commands.setdefault((r.get("command", "?"), r.get("code", "?")), [])
@@ -383,7 +387,7 @@ def write_markdown(mode: str, text: str) -> None:
     begin, end = f"<!-- {mode} -->", f"<!-- /{mode} -->"
     old = path.read_text() if path.exists() else ""
     sections = {}
-    for m in ("processes", "harness"):
+    for m in MODES:
         b, e = f"<!-- {m} -->", f"<!-- /{m} -->"
         if b in old and e in old:
             sections[m] = old[old.index(b) : old.index(e) + len(e)]
@@ -395,7 +399,7 @@ def write_markdown(mode: str, text: str) -> None:
         "robot is decided, the run is jammed, or max_ticks = 20 x (rows + cols). Target: "
         "satisfied 1.000 and no jam at every size (issue 14).\n"
     )
-    body = "\n\n".join(sections[m] for m in ("processes", "harness") if m in sections)
+    body = "\n\n".join(sections[m] for m in MODES if m in sections)
     path.write_text(f"{head}\n{body}\n")
 
 
@@ -444,8 +448,9 @@ def main() -> int:
     )
     args = p.parse_args()
     sizes, seeds = _ints(args.robots, "--robots"), _ints(args.seeds, "--seeds")
-    mode = "harness" if args.harness else "processes"
-    name = "bench_swarm_harness.json" if args.harness else "bench_swarm.json"
+    # Each (mode, prior map) has its own JSON and markdown section.
+    mode = ("harness" if args.harness else "processes") + ("" if args.known == "all" else "-start")
+    name = "bench_swarm.json" if mode == "processes" else f"bench_swarm_{mode}.json"
     command = ".venv/bin/python -m benchmarks.bench_swarm " + " ".join(sys.argv[1:])
     code = _revision()
     runs = [
