@@ -9,9 +9,11 @@ docs/sim.md "Jams" gives, computed here from a run with the check off.
 from __future__ import annotations
 
 import json
-import re
+import subprocess
+import sys
 from functools import partial
 from pathlib import Path
+from subprocess import PIPE
 
 import pytest
 
@@ -162,19 +164,34 @@ def test_tlswarm_run_reports_the_jam_and_exits_1(
     assert facts["jam"]["robots"] == [{"id": i, "cell": list(c)} for i, c in jam.robots]
 
 
-@pytest.mark.parametrize(
-    ("value", "expected"),
-    [
-        ("-1", "expected an integer >= 0 (0 turns the jam check off), got -1"),
-        ('"x"', "expected int, got str"),
-    ],
-)
-def test_a_bad_jam_ticks_is_one_clear_line(tmp_path: Path, value: str, expected: str) -> None:
-    path = scenario_file(tmp_path, value)
-    done = tlswarm("run", str(path), "--out", str(tmp_path / "runs"))
-    assert done.returncode == 2
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1, done.stderr
-    assert re.fullmatch(rf"tlswarm run: {re.escape(str(path))}:6: \[run\] jam_ticks: .*", lines[0])
-    assert lines[0].endswith(expected)
-    assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").glob("*.mcap"))
+BAD = {
+    "-1": "expected an integer >= 0 (0 turns the jam check off), got -1",
+    '"x"': "expected int, got str",
+}
+
+
+def test_a_bad_jam_ticks_is_one_clear_line(tmp_path: Path) -> None:
+    # Both at once (two processes): each is only the CLI's start-up and the scenario check.
+    runs = {}
+    for n, value in enumerate(BAD):
+        (tmp_path / str(n)).mkdir()
+        path = scenario_file(tmp_path / str(n), value)
+        command = [sys.executable, "-m", "tlswarm.coordinator", "run", str(path)]
+        command += ["--out", str(tmp_path / str(n) / "runs")]
+        runs[value] = (
+            path,
+            subprocess.Popen(command, cwd=cli.ROOT, text=True, stdout=PIPE, stderr=PIPE),
+        )
+    try:
+        for value, (path, proc) in runs.items():
+            _, err = proc.communicate(timeout=120)
+            assert proc.returncode == 2, err
+            lines = err.strip().splitlines()
+            assert len(lines) == 1, err
+            assert lines[0] == f"tlswarm run: {path}:6: [run] jam_ticks: {BAD[value]}"
+            assert not list((path.parent / "runs").glob("*.mcap"))
+    finally:
+        for _, proc in runs.values():  # only ours, by their handles, if an assertion came first
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
