@@ -18,20 +18,24 @@ import numpy as np
 from tlswarm.agents.minds.base import Mind, MindKind, StepResult
 from tlswarm.agents.minds.common import cell_of
 from tlswarm.agents.minds.traffic import (
+    INTENT_CELLS,
+    REFUGE_DEPTH,
     Announced,
     Want,
     decide,
     others_of,
     priority_of,
+    route,
 )
 from tlswarm.core.grid import MOVES, Cell
 from tlswarm.wire.messages import Cmd, Obs, Share, Status
 
 S = TypeVar("S")
 
-ASIDE_TICKS = 3
-"""Ticks a robot that gave way into a side cell waits there (unless pushed again): the robot it
-made room for needs that long to pass; going back at once locked doorways into loops."""
+SIDE_TICKS = 12
+"""Ticks a robot that gives way into a side cell keeps at it (unless pushed again): going back
+into the way at once, or when the robot it made room for went out of sight, locked corridors
+and doorways into loops."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,7 +48,13 @@ class Steering:
     cell: Cell | None = None
     dfa_state: int | None = None
     goal: Cell | None = None
-    aside: int = 0  # ticks left to wait in the side cell it gave way into
+    # The side cell it gives way into, for whom, ticks left, and whether that robot was seen
+    # from there: it goes on to the cell and waits until that robot has passed (seen, then
+    # gone) or the time is up, even when the robot is out of sight.
+    side: Cell | None = None
+    side_for: int | None = None
+    side_ttl: int = 0
+    side_seen: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -124,10 +134,11 @@ def steer(
     plan = status.plan
     # A team robot arriving at (or waiting at) the end of its plan means to meet there.
     meet = (int(plan[-1][0]), int(plan[-1][1])) if team and 0 < len(plan) <= 2 else None
-    if st.aside > 0 and cmd.action != "serve":
-        path = (cell,)  # let the robot it gave way to pass before going back into its way
-    want = Want(path=path, priority=priority, meet=meet, hold=cmd.action == "serve")
     free = _free_test(obs, free_map)
+    side = _side(st, obs, cell, free) if cmd.action != "serve" else None
+    if side is not None:
+        path = side[0]
+    want = Want(path=path, priority=priority, meet=meet, hold=cmd.action == "serve")
     decision = decide(
         robot=cmd.robot,
         cell=cell,
@@ -144,7 +155,18 @@ def steer(
             meet=decision.meet,
         ),
         since=since,
-        aside=ASIDE_TICKS if decision.aside else max(0, st.aside - 1),
+        **(
+            {"side": decision.side, "side_for": decision.yields, "side_ttl": SIDE_TICKS}
+            if decision.side is not None
+            else {
+                "side": st.side,
+                "side_for": st.side_for,
+                "side_ttl": side[1],
+                "side_seen": side[2],
+            }
+            if side is not None
+            else {}
+        ),
         cell=cell,
         dfa_state=status.dfa_state,
         goal=(int(plan[-1][0]), int(plan[-1][1])) if len(plan) > 1 else st.goal,
@@ -166,6 +188,22 @@ def steer(
     return steering, cmd, share, status
 
 
+def _side(
+    st: Steering, obs: Obs, cell: Cell, free: Callable[[Cell], bool]
+) -> tuple[tuple[Cell, ...], int, bool] | None:
+    """While giving way into a side cell: (the path to it, or to stay there; ticks left;
+    whether the robot it gives way to was seen from it); None when that is over."""
+    if st.side is None or st.side_ttl <= 0:
+        return None
+    near = any(s.robot == st.side_for for s in obs.robots)
+    if cell == st.side:
+        if st.side_seen and not near:
+            return None  # it came by and is gone
+        return (cell,), st.side_ttl - 1, st.side_seen or near
+    path = route(free, cell, st.side, REFUGE_DEPTH + 2)
+    return (path, st.side_ttl - 1, st.side_seen) if path else None
+
+
 def _wanted(cell: Cell, cmd: Cmd, status: Status) -> tuple[Cell, ...]:
     """The inner mind's wanted path from ``cell``: its move, then its plan beyond that."""
     offset = MOVES.get(cmd.action)
@@ -174,7 +212,7 @@ def _wanted(cell: Cell, cmd: Cmd, status: Status) -> tuple[Cell, ...]:
     nxt = (cell[0] + offset[0], cell[1] + offset[1])
     plan = status.plan
     if len(plan) > 2 and tuple(plan[0]) == cell and tuple(plan[1]) == nxt:
-        return (cell, nxt, *((int(c[0]), int(c[1])) for c in plan[2:5]))
+        return (cell, nxt, *((int(c[0]), int(c[1])) for c in plan[2 : INTENT_CELLS + 1]))
     return (cell, nxt)
 
 

@@ -33,8 +33,9 @@ from tlswarm.agents.minds.common import action_towards
 from tlswarm.core.grid import MOVES, Cell
 from tlswarm.wire.messages import Action, Seen, Share
 
-INTENT_CELLS = 4
-"""Cells an announcement carries: the cell the robot expects to hold, then three of its path."""
+INTENT_CELLS = 8
+"""Cells an announcement carries: the cell the robot expects to hold, then seven of its path
+(what a robot giving way needs to tell a side cell from the rest of a corridor)."""
 
 DONE_PRIORITY = -1
 """The priority of a decided robot: below every running one (a running robot's is >= 0)."""
@@ -125,7 +126,7 @@ class Decision:
     wants: tuple[Cell, ...]
     note: str  # starts with NOTE_PREFIX
     contested: bool  # a cell this robot wanted was contested or held this tick
-    aside: bool = False  # it stepped off the way of the robot it gives way to
+    side: Cell | None = None  # the side cell it heads for, giving way
 
 
 def others_of(
@@ -222,6 +223,7 @@ def decide(
     yields: int | None = None
     wanted = path
     top: Other | None = None
+    side: Cell | None = None
     if pushers:
         top = max(pushers, key=Other.rank)
         yields = top.robot
@@ -233,7 +235,7 @@ def decide(
             note = f"traffic: waiting for robot {top.robot} to pass"
             path = (cell,)
         else:
-            path, stuck, note = _give_way(view, top, path)
+            path, stuck, note, side = _give_way(view, top, path)
     desired = path[1] if len(path) > 1 else cell
     moved: Cell | None = None
     contested = False
@@ -271,29 +273,30 @@ def decide(
         yields=yields,
         meet=want.meet,
         stuck=stuck,
-        wants=wanted[1:INTENT_CELLS] if stuck else (),
+        wants=wanted[:INTENT_CELLS] if stuck else (),
         note=note,
         contested=contested,
-        aside=top is not None and moved is not None and moved not in top.way(),
+        side=side,
     )
 
 
 def _give_way(
     view: _View, top: Other, path: tuple[Cell, ...]
-) -> tuple[tuple[Cell, ...], bool, str]:
-    """The path out of ``top``'s way, whether the robot is stuck (no side cell), and why."""
+) -> tuple[tuple[Cell, ...], bool, str, Cell | None]:
+    """The path out of ``top``'s way, whether the robot is stuck (no side cell), why, and the
+    side cell it heads for."""
     cell = view.cell
-    refuge, retreat = _way_out(view, top, path[1] if len(path) > 1 else None)
-    if refuge is not None:
-        return (cell, refuge), False, f"traffic: giving way to robot {top.robot}"
+    step, side, retreat = _way_out(view, top, path[1] if len(path) > 1 else None)
+    if step is not None:
+        return (cell, step), False, f"traffic: giving way to robot {top.robot}", side
     # Backing off before a robot that gave way to this one with no side cell: only into a
     # side cell, else both stand (a dead end that no rule can solve: say so).
     if retreat is not None and not (top.stuck and top.yields == view.robot):
         # Back down the way, stuck: the pusher backs off itself if it has a side cell.
         why = f"traffic: giving way to robot {top.robot}, backing down (no side cell)"
-        return (cell, retreat), True, why
+        return (cell, retreat), True, why, None
     why = f"traffic: giving way to robot {top.robot}, no cell to back into (a dead end)"
-    return (cell,), True, why
+    return (cell,), True, why, None
 
 
 def _pushers(view: _View, path: tuple[Cell, ...]) -> list[Other]:
@@ -337,9 +340,34 @@ REFUGE_DEPTH = 10
 gives way to."""
 
 
-def _way_out(view: _View, top: Other, own: Cell | None) -> tuple[Cell | None, Cell | None]:
-    """How to get out of ``top``'s way: (the first move towards the nearest side cell, the
-    best move back down the way); either may be None.
+def route(free: Callable[[Cell], bool], start: Cell, goal: Cell, limit: int) -> tuple[Cell, ...]:
+    """A shortest path from ``start`` to ``goal`` through free cells (breadth first, N, S, W,
+    E), both included; () when there is none within ``limit`` moves."""
+    parent: dict[Cell, Cell | None] = {start: None}
+    layer = [start]
+    for _ in range(limit):
+        nxt_layer = []
+        for c in layer:
+            for dr, dc in _OFFSETS:
+                n = (c[0] + dr, c[1] + dc)
+                if n in parent or not free(n):
+                    continue
+                parent[n] = c
+                if n == goal:
+                    out = [n]
+                    while (p := parent[out[-1]]) is not None:
+                        out.append(p)
+                    return tuple(reversed(out))
+                nxt_layer.append(n)
+        layer = nxt_layer
+    return (start,) if start == goal else ()
+
+
+def _way_out(
+    view: _View, top: Other, own: Cell | None
+) -> tuple[Cell | None, Cell | None, Cell | None]:
+    """How to get out of ``top``'s way: (the first move towards the nearest side cell, that
+    side cell, the best move back down the way); each may be None.
 
     A side cell is free of bodies and off ``top``'s announced path, found breadth first
     through free cells not held by a body that cannot give way (failed, or unheard). The own
@@ -366,7 +394,7 @@ def _way_out(view: _View, top: Other, own: Cell | None) -> tuple[Cell | None, Ce
         and not view.holder(own)
         and dist(own) > dist(cell)
     ):
-        return own, None
+        return own, None, None
     first: dict[Cell, Cell] = {}
     layer = [cell]
     seen = {cell}
@@ -380,7 +408,7 @@ def _way_out(view: _View, top: Other, own: Cell | None) -> tuple[Cell | None, Ce
                 seen.add(n)
                 first[n] = n if c == cell else first[c]
                 if n not in way and not view.holder(n):
-                    return first[n], None
+                    return first[n], n, None
                 nxt_layer.append(n)
         layer = nxt_layer
         if not layer:
@@ -392,4 +420,4 @@ def _way_out(view: _View, top: Other, own: Cell | None) -> tuple[Cell | None, Ce
             continue
         crowd = sum(1 for o in view.others if adjacent(o.cell, n))
         options.append((bool(view.holder(n)), n in way, -dist(n), crowd, order, n))
-    return None, (min(options)[-1] if options else None)
+    return None, None, (min(options)[-1] if options else None)
