@@ -305,8 +305,8 @@ def _pushers(view: _View, path: tuple[Cell, ...]) -> list[Other]:
     * one that outranks it and means to enter its cell soon;
     * one that gave way to it with no side cell (stuck) and needs to come through: this
       robot backs off instead;
-    * the one it gave way to last tick, while they are still in each other's way (a decided
-      give-way holds until that robot has passed).
+    * the one it gave way to last tick, while this robot is still in its way (a decided
+      give-way holds; waiting in a side cell for it to pass is ``steered``'s).
     """
     mine = view.rank()
     cell = view.cell
@@ -322,8 +322,10 @@ def _pushers(view: _View, path: tuple[Cell, ...]) -> list[Other]:
             out.append(o)
         elif _follows(o, cell, ahead):
             continue  # it comes after this robot the same way: this one leads, not gives way
-        elif (cell in o.path and o.rank() > mine) or (o.robot == view.announced.yields and in_way):
+        elif cell in o.path and o.rank() > mine:
             out.append(o)
+        elif o.robot == view.announced.yields and cell in o.way():
+            out.append(o)  # a decided give-way holds while this robot is still in its way
     return out
 
 
