@@ -72,9 +72,10 @@ def test_another_tie_break_is_detected(three):
     assert diverged, [r.describe() for r in results]
     for r in diverged:
         d = r.divergence
-        assert d.channel in (f"robot/{r.robot}/status", f"robot/{r.robot}/cmd")
-        assert d.field in ("plan", "frontier", "action") or d.field.startswith(
-            ("plan[", "frontier[")
+        # The share carries the plan's next cells (the traffic rule's intent) since issue 14.
+        assert d.channel in (f"robot/{r.robot}/{c}" for c in ("status", "cmd", "share"))
+        assert d.field in ("plan", "frontier", "action", "intent") or d.field.startswith(
+            ("plan[", "frontier[", "intent[")
         )
         assert r.describe().startswith(f"robot {r.robot}: tick {d.tick}, channel {d.channel}")
 
@@ -94,7 +95,7 @@ def test_a_changed_task_is_detected(three):
     # Robot 1's task is F (beta & F alpha); with F alpha it heads elsewhere from the start.
     result = replay_robot(three, 1, task="F alpha")
     assert not result.identical
-    assert result.divergence.channel in ("robot/1/status", "robot/1/cmd")
+    assert result.divergence.channel in ("robot/1/status", "robot/1/cmd", "robot/1/share")
     assert replay_robot(three, 1, task="F (beta & F alpha)").identical
 
 
