@@ -14,12 +14,12 @@ from __future__ import annotations
 import inspect
 import itertools
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
-from hypothesis import given, seed, settings
+from hypothesis import Phase, given, seed, settings
 from hypothesis import strategies as st
 
 from tlswarm.agents.minds.steered import Steering, steer
@@ -31,6 +31,7 @@ Cell = tuple[int, int]
 # The oracle's own geometry (deliberately not core.grid.MOVES or minds.common).
 _STEP: dict[str, Cell] = {"N": (-1, 0), "S": (1, 0), "W": (0, -1), "E": (0, 1), "stay": (0, 0)}
 _ACTION_OF = {v: k for k, v in _STEP.items() if k != "stay"}
+NO_SHRINK = (Phase.explicit, Phase.reuse, Phase.generate)
 SENSE_D2 = 4  # Obs.robots: bodies whose cells are within Euclidean distance 2 (squared <= 4)
 
 
@@ -127,9 +128,10 @@ def target(cell: Cell, action: str) -> Cell:
     return (cell[0] + dr, cell[1] + dc)
 
 
-def violations(t: Tick, got: Mapping[int, str]) -> list[str]:
+def violations(t: Tick, got: Mapping[int, str], *, wants: bool = True) -> list[str]:
     """What the stated guarantee forbids, checked from positions and actions alone
-    (``got``: every deciding robot's action)."""
+    (``got``: every deciding robot's action). ``wants``: the Bots' paths are the rule's
+    Want, so staying and progress are checked too (not when a wrapper may change them)."""
     bad: list[str] = []
     by = {b.robot: b for b in t.bots}
     for i, a in got.items():
@@ -142,17 +144,21 @@ def violations(t: Tick, got: Mapping[int, str]) -> list[str]:
             bad.append(f"robot {i}: moves from {by[i].cell} into non-free {to[i]}")
     for i, j in itertools.combinations(sorted(to), 2):
         a, b = by[i], by[j]
-        partners = a.want_meet == b.want_meet == a.meet == b.meet == to[i]
-        if to[i] == to[j] and (i in moving or j in moving) and not partners:
+
+        def partners(cell: Cell, a: Bot = a, b: Bot = b) -> bool:
+            # The exception, to the letter: both announced (at k-1) that they meet there.
+            return a.meet == b.meet == cell
+
+        if to[i] == to[j] and (i in moving or j in moving) and not partners(to[i]):
             bad.append(f"robots {i}, {j}: both end in {to[i]}")
-        if i in moving and to[i] == b.cell and not partners:
+        if i in moving and to[i] == b.cell and not partners(b.cell):
             bad.append(f"robot {i}: moves into {b.cell} held by robot {j}")
-        if j in moving and to[j] == a.cell and not partners:
+        if j in moving and to[j] == a.cell and not partners(a.cell):
             bad.append(f"robot {j}: moves into {a.cell} held by robot {i}")
         if i in moving and j in moving and to[i] == b.cell and to[j] == a.cell:
             bad.append(f"robots {i}, {j}: swap {a.cell} <-> {b.cell}")
     for b in t.bots:
-        if b.robot not in got:
+        if b.robot not in got or not wants:
             continue
         near = [o for o in t.bots if o.robot != b.robot and _d2(o.cell, b.cell) <= SENSE_D2]
         heard = [o for o in near if frozenset((o.robot, b.robot)) not in t.deaf and not o.failed]
@@ -167,7 +173,9 @@ def violations(t: Tick, got: Mapping[int, str]) -> list[str]:
         if len(b.path) > 1 and not b.hold:
             nxt = b.path[1]
             clear = all(o.cell != nxt and _d2(o.cell, nxt) != 1 for o in near)
-            sticky = b.yields is not None and any(o.robot == b.yields for o in near)
+            # Bonds from last tick: it gave way to a robot near, or one near gave way to it
+            # with nowhere to go (then it backs off instead: the rule's stated choice).
+            sticky = any(o.robot == b.yields or (o.stuck and o.yields == b.robot) for o in heard)
             if (not near or (clear and not pushed and not sticky)) and to[b.robot] != nxt:
                 bad.append(f"robot {b.robot}: free to take {nxt} but goes to {to[b.robot]}")
     return bad
@@ -191,82 +199,142 @@ def check(t: Tick) -> None:
 # -- strategies ------------------------------------------------------------------------------
 
 
-@st.composite
-def walks(draw: st.DrawFn, free: frozenset[Cell], start: Cell, most: int) -> tuple[Cell, ...]:
-    """A path of adjacent free cells from ``start`` (``start`` first, up to ``most`` cells)."""
+def _walk(free: frozenset[Cell], start: Cell, turns: Sequence[int]) -> tuple[Cell, ...]:
+    """A path of adjacent free cells from ``start``: each turn picks a direction (N, S, W, E),
+    the next free one when that one is a wall; it ends where no neighbour is free."""
     out = [start]
-    for _ in range(draw(st.integers(0, most - 1))):
+    for turn in turns:
         options = [n for n in _nbrs(out[-1]) if n in free]
         if not options:
             break
-        out.append(draw(st.sampled_from(options)))
+        out.append(options[turn % len(options)])
     return tuple(out)
 
 
-@st.composite
-def intents(
-    draw: st.DrawFn, free: frozenset[Cell], cell: Cell, rows: int, cols: int
-) -> tuple[Cell, ...]:
-    """A previous announcement: as the wrapper makes it (first cell = the robot's cell), after a
-    slip (first cell a neighbour or anywhere), empty, or arbitrary cells."""
-    kind = draw(st.sampled_from(["held", "held", "slipped", "elsewhere", "empty", "arbitrary"]))
+def _encoded(robot: int, waited: int) -> int:
+    """The wrapper's priority form (traffic.ID_SLOTS = 4096: ticks waited, then the id)."""
+    return waited * 4096 + 4095 - robot % 4096
+
+
+def _bits(mask: int, n: int) -> list[bool]:
+    return [bool(mask >> k & 1) for k in range(n)]
+
+
+# Strategies built once (hypothesis validates every new strategy object: building them inside
+# the draws cost most of the run time); the draws index into the tick's own lists.
+_INDEX = st.integers(0, 255)
+_TURNS = st.lists(st.integers(0, 3), max_size=3)
+_MASK = st.integers(0, 2**25 - 1)
+_SMALL = st.integers(0, 6)
+_ANYWHERE = st.lists(st.tuples(st.integers(-1, 5), st.integers(-1, 5)), min_size=1, max_size=4)
+
+
+def _pick(draw: st.DrawFn, options: Sequence[object]) -> object:
+    return options[draw(_INDEX) % len(options)]
+
+
+def _priority(draw: st.DrawFn, robot: int, ids: Sequence[int]) -> int:
+    """Decided (-1), any small number (safety may not depend on the form), the wrapper's
+    form, or one inherited from another robot."""
+    kind = draw(_INDEX) % 4
+    if kind == 0:
+        return -1
+    if kind == 1:
+        return draw(_SMALL)
+    origin = robot if kind == 2 else int(_pick(draw, ids))  # type: ignore[call-overload]
+    return _encoded(origin, draw(_SMALL))
+
+
+def _intent(draw: st.DrawFn, free: frozenset[Cell], path: tuple[Cell, ...]) -> tuple[Cell, ...]:
+    """A previous announcement: the path wanted now (the wrapper's steady state: it waited
+    last tick with this path), another path from the robot's cell (as the wrapper makes
+    them), after a slip (first cell a neighbour or anywhere), empty, or arbitrary cells."""
+    cell = path[0]
+    kind = ("path", "path", "held", "held", "slipped", "elsewhere", "empty", "arbitrary")[
+        draw(_INDEX) % 8
+    ]
+    if kind == "path":
+        return path
     if kind == "held":
-        return draw(walks(free, cell, 4))
+        return _walk(free, cell, draw(_TURNS))
     if kind == "slipped":
         options = [n for n in _nbrs(cell) if n in free] or [cell]
-        return draw(walks(free, draw(st.sampled_from(options)), 4))
+        return _walk(free, _pick(draw, options), draw(_TURNS))  # type: ignore[arg-type]
     if kind == "elsewhere":
-        return draw(walks(free, draw(st.sampled_from(sorted(free))), 4))
+        return _walk(free, _pick(draw, sorted(free)), draw(_TURNS))  # type: ignore[arg-type]
     if kind == "empty":
         return ()
-    anywhere = st.tuples(st.integers(-1, rows), st.integers(-1, cols))
-    return tuple(draw(st.lists(anywhere, min_size=1, max_size=4)))
+    return tuple(draw(_ANYWHERE))
 
 
 @st.composite
-def ticks(draw: st.DrawFn, *, deaf: bool = False, failed: bool = False, meet: bool = False) -> Tick:
-    rows = draw(st.integers(2, 5))
-    cols = draw(st.integers(2, 5))
-    density = draw(st.sampled_from([0.0, 0.15, 0.3]))
+def ticks(
+    draw: st.DrawFn,
+    *,
+    deaf: bool = False,
+    failed: bool = False,
+    meet: bool = False,
+    meet_changes: bool = False,
+) -> Tick:
+    """One tick: a grid of at most 5x5, 2..8 robots on distinct free cells (ids 0..12, any
+    order), each with a wanted path of 1..4 cells and a previous announcement. ``meet``:
+    team robots meeting in cells near them, the same cell last tick and now, or (also
+    ``meet_changes``) a meeting cell that may have changed since the announcement."""
+    rows = 2 + draw(_INDEX) % 4
+    cols = 2 + draw(_INDEX) % 4
     all_cells = [(r, c) for r in range(rows) for c in range(cols)]
-    wall_flags = draw(
-        st.lists(
-            st.floats(0, 1).map(lambda x: x < density),
-            min_size=len(all_cells),
-            max_size=len(all_cells),
-        )
-    )
-    free = frozenset(c for c, w in zip(all_cells, wall_flags, strict=True) if not w)
+    full = 2 ** len(all_cells) - 1
+    # No walls, about one cell in four, or about one in eight (masks and-ed together).
+    walls = 0
+    for _ in range((0, 2, 3)[draw(_INDEX) % 3]):
+        walls = (walls if walls else full) & draw(_MASK)
+    wall = _bits(walls, len(all_cells))
+    free = frozenset(c for c, w in zip(all_cells, wall, strict=True) if not w)
     if len(free) < 2:
         free = frozenset(all_cells)
-    n = draw(st.integers(2, min(8, len(free))))
-    cells = draw(st.permutations(sorted(free)))[:n]
-    ids = sorted(draw(st.sets(st.integers(0, 12), min_size=n, max_size=n)))
-    ids = draw(st.permutations(ids))
+    n = 2 + draw(_INDEX) % (min(8, len(free)) - 1)
+    spare = sorted(free)
+    cells = [spare.pop(draw(_INDEX) % len(spare)) for _ in range(n)]
+    numbers = list(range(13))
+    ids = [numbers.pop(draw(_INDEX) % len(numbers)) for _ in range(n)]
+    # Flags from masks: a robot is stuck in 1 of 4, failed in 1 of 4, holds in 1 of 4 stays.
+    stuck = _bits(draw(_INDEX) & draw(_INDEX), n)
+    down = _bits(draw(_INDEX) & draw(_INDEX), n)
+    holds = _bits(draw(_INDEX) & draw(_INDEX), n)
     bots = []
-    for robot, cell in zip(ids, cells, strict=True):
-        path = draw(walks(free, cell, 4))
-        hold = len(path) == 1 and draw(st.integers(0, 5)) == 0
-        intent = draw(intents(free, cell, rows, cols))
-        m_cell = draw(st.sampled_from([None, *sorted(free)])) if meet else None
+    for k, (robot, cell) in enumerate(zip(ids, cells, strict=True)):
+        path = _walk(free, cell, draw(_TURNS))
+        m_cell: Cell | None = None
+        m_said: Cell | None = None
+        if meet:
+            # Meeting cells near where the robots are, so that partners do contest them.
+            spots = [None, cell, path[-1], path[-1], path[min(1, len(path) - 1)], *_nbrs(cell)]
+            m_cell = _pick(draw, spots)  # type: ignore[assignment]
+            m_said = m_cell
+            if meet_changes:
+                m_said = _pick(draw, [m_cell, m_cell, None, *spots])  # type: ignore[assignment]
         bots.append(
             Bot(
                 robot=robot,
                 cell=cell,
                 path=path,
-                priority=draw(st.integers(-1, 6)),
-                hold=hold,
-                intent=intent,
-                ann_priority=draw(st.integers(-1, 6)),
-                yields=draw(st.sampled_from([None, None, *ids, 13])),
-                stuck=draw(st.integers(0, 3)) == 0,
-                meet=m_cell if meet and draw(st.booleans()) else None,
+                priority=_priority(draw, robot, ids),
+                hold=len(path) == 1 and holds[k],
+                intent=_intent(draw, free, path),
+                ann_priority=_priority(draw, robot, ids),
+                yields=_pick(draw, [None, None, *ids, 13]),  # type: ignore[arg-type]
+                stuck=stuck[k],
+                meet=m_said,
                 want_meet=m_cell,
-                failed=failed and draw(st.integers(0, 3)) == 0,
+                wants=_walk(free, path[-1], draw(_TURNS))[1:] if stuck[k] else (),
+                failed=failed and down[k],
             )
         )
     pairs = [frozenset(p) for p in itertools.combinations(ids, 2)]
-    lost = frozenset(p for p in pairs if draw(st.integers(0, 2)) == 0) if deaf else frozenset()
+    lost: frozenset[frozenset[int]] = frozenset()
+    if deaf:
+        mask = _bits(draw(st.integers(0, 2**28 - 1)), len(pairs))
+        lost = frozenset(p for p, off in zip(pairs, mask, strict=True) if off)
     return Tick(free=free, bots=tuple(bots), deaf=lost)
 
 
@@ -300,7 +368,7 @@ TWO_ROOMS = _grid(
 
 
 @seed(1401)
-@settings(max_examples=400, deadline=None, database=None)
+@settings(max_examples=800, deadline=None, database=None)
 @given(ticks())
 def test_one_tick_everyone_heard(t: Tick) -> None:
     """Every sensed robot's share is known (radio range >= 2): the full guarantee."""
@@ -308,7 +376,7 @@ def test_one_tick_everyone_heard(t: Tick) -> None:
 
 
 @seed(1402)
-@settings(max_examples=250, deadline=None, database=None)
+@settings(max_examples=500, deadline=None, database=None)
 @given(ticks(deaf=True))
 def test_one_tick_some_pairs_deaf(t: Tick) -> None:
     """Some pairs lack each other's share (symmetrically): still safe."""
@@ -316,10 +384,73 @@ def test_one_tick_some_pairs_deaf(t: Tick) -> None:
 
 
 @seed(1403)
-@settings(max_examples=200, deadline=None, database=None)
+@settings(max_examples=400, deadline=None, database=None)
 @given(ticks(deaf=True, failed=True))
 def test_one_tick_failed_bodies(t: Tick) -> None:
     """Failed robots are obstacles: nobody enters their cells, they never move."""
+    check(t)
+
+
+@seed(1406)
+@settings(max_examples=400, deadline=None, database=None)
+@given(ticks(deaf=True, meet=True))
+def test_one_tick_meeting_partners(t: Tick) -> None:
+    """Team partners may share a cell that both announced (their meeting cell unchanged
+    since last tick); any other sharing is a collision."""
+    check(t)
+
+
+@pytest.mark.xfail(strict=True, reason="see MEET_ASYMMETRY")
+@seed(1407)
+@settings(max_examples=1500, deadline=None, database=None, phases=NO_SHRINK)
+@given(ticks(deaf=True, meet=True, meet_changes=True))
+def test_one_tick_meeting_cell_changed(t: Tick) -> None:
+    """The same with a meeting cell that changed since the announcement (a team robot's
+    plan shrinks to two cells when it arrives: its meet goes from None to the cell): the
+    random search finds the bug below (not shrunk, to stay fast)."""
+    check(t)
+
+
+MEET_ASYMMETRY = (
+    "the partner exception compares this robot's meet of THIS tick (want.meet) with the "
+    "other's meet announced LAST tick (Other.meet), in _View.shareable and _View.wins; the "
+    "other robot evaluates the mirror image, so the two evaluate different predicates: a "
+    "robot that starts meaning to meet at c enters c although its partner has just stopped "
+    "meaning to (and outranks it, or is leaving c)"
+)
+
+
+@pytest.mark.xfail(strict=True, reason=MEET_ASYMMETRY)
+def test_meet_both_enter_one_empty_cell() -> None:
+    """Robot 1 announced meet (0, 1) last tick, now goes through it; robot 0 means to meet
+    there now (announced no meet). Robot 1 outranks: both are commanded into (0, 1)."""
+    c = (0, 1)
+    t = Tick(
+        free=_grid("..."),
+        bots=(
+            Bot(robot=0, cell=(0, 0), path=((0, 0), c), priority=1, intent=((0, 0), c),
+                ann_priority=1, meet=None, want_meet=c),
+            Bot(robot=1, cell=(0, 2), path=((0, 2), c, (0, 0)), priority=5,
+                intent=((0, 2), c), ann_priority=5, meet=c, want_meet=None),
+        ),
+    )  # fmt: skip
+    check(t)
+
+
+@pytest.mark.xfail(strict=True, reason=MEET_ASYMMETRY)
+def test_meet_enters_a_cell_its_holder_leaves() -> None:
+    """Robot 2 stands at (1, 0) and announced meet there, and no longer means to; robot 1
+    means to meet there now (announced no meet) and asks for the cell: robot 2 gives way and
+    robot 1 is commanded into (1, 0) while robot 2 still holds it (a follow move, contact)."""
+    c = (1, 0)
+    t = Tick(
+        free=_grid(".", ".", "."),
+        bots=(
+            Bot(robot=1, cell=(0, 0), path=((0, 0), c), intent=((0, 0), c), meet=None,
+                want_meet=c),
+            Bot(robot=2, cell=c, path=(c,), intent=(c,), meet=c, want_meet=None),
+        ),
+    )  # fmt: skip
     check(t)
 
 
@@ -477,7 +608,9 @@ class Runner:
         )
         bad = [
             f"tick {k}: {v}"
-            for v in violations(Tick(free=self.free, bots=tuple(bots), deaf=deaf), commands)
+            for v in violations(
+                Tick(free=self.free, bots=tuple(bots), deaf=deaf), commands, wants=False
+            )
         ]
         for i, a in commands.items():
             if a != "stay" and not slip(i):
@@ -558,19 +691,11 @@ def test_head_on_in_a_corridor_with_a_pocket_ids_swapped() -> None:
     _run_until_done(r, 40)
 
 
-STICKY_WAIT = (
-    "a robot that gave way to another keeps giving way (the sticky clause of _pushers: "
-    "yields == o and o.cell on its path) while that robot stands on its path at its goal "
-    "(decided, priority -1); it waits with intent (cell,) only, so the standing robot is "
-    "never pushed: deadlock"
-)
-
-
-@pytest.mark.xfail(strict=True, reason=STICKY_WAIT)
 def test_waiting_on_a_decided_robot_is_not_a_fixed_point() -> None:
-    """Robot 1 gave way to robot 0 earlier; robot 0 has since reached its goal on robot 1's
-    path and stands (priority -1). Nothing may stay as it is: either someone moves, or
-    robot 1 tells robot 0 that it needs the cell, or it stops giving way."""
+    """Regression (a deadlock found here, fixed in c656a50): robot 1 gave way to robot 0
+    earlier; robot 0 has since reached its goal on robot 1's path and stands (priority -1).
+    Nothing may stay as it is: either someone moves, or robot 1 tells robot 0 that it needs
+    the cell, or it stops giving way (a decided give-way used to hold for ever here)."""
     t = Tick(
         free=_grid("...", "..."),
         bots=(
@@ -587,14 +712,9 @@ def test_waiting_on_a_decided_robot_is_not_a_fixed_point() -> None:
     assert moved or asks or got[1].yields != 0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="without a map (only this tick's readings: the 4 neighbours, as a DICE robot has) "
-    "robot 0 gives way into the pocket, no longer senses robot 1 (3 cells away) and comes "
-    "back; both end stuck, each giving way to the other, and both stand ('a dead end') "
-    "although robot 0 has the whole corridor and the pocket behind it",
-)
 def test_head_on_in_a_corridor_with_a_pocket_readings_only() -> None:
+    """Without a map (only this tick's readings, the 4 neighbours: a DICE robot) the side
+    cell is found as the robots come to it."""
     r = Runner(
         free=CORRIDOR_POCKET,
         cells={0: (0, 0), 1: (0, 6)},
@@ -604,13 +724,34 @@ def test_head_on_in_a_corridor_with_a_pocket_readings_only() -> None:
     _run_until_done(r, 40)
 
 
-@pytest.mark.xfail(strict=True, reason=STICKY_WAIT)
+def test_waiting_on_a_decided_robot_ends_through_steer() -> None:
+    """The same state through the wrapper: robot 1 reaches its goal past robot 0."""
+    r = Runner(free=_grid("...", "..."), cells={0: (0, 1), 1: (0, 0)}, goals={0: (0, 1), 1: (0, 2)})
+    waited = _encoded(1, 3)
+    r.done[0] = 0
+    r.tick = 4
+    r.steering[0] = Steering(
+        announced=Announced(intent=((0, 1),), priority=-1), since=0, cell=(0, 1), dfa_state=1
+    )
+    r.steering[1] = Steering(
+        announced=Announced(intent=((0, 0),), priority=waited, yields=0),
+        since=0,
+        cell=(0, 0),
+        dfa_state=0,
+        goal=(0, 2),
+    )
+    r.shares = {
+        0: Share(tick=3, robot=0, intent=((0, 1),), priority=-1),
+        1: Share(tick=3, robot=1, intent=((0, 0),), priority=waited, yields=0),
+    }
+    _run_until_done(r, 20)
+
+
 def test_head_on_with_a_loop_around() -> None:
     r = Runner(free=LOOP, cells={0: (0, 0), 1: (0, 4)}, goals={0: (0, 4), 1: (0, 0)})
     _run_until_done(r, 40)
 
 
-@pytest.mark.xfail(strict=True, reason=STICKY_WAIT)
 def test_two_robots_cross_a_door_each_way() -> None:
     r = Runner(
         free=TWO_ROOMS,
@@ -618,6 +759,24 @@ def test_two_robots_cross_a_door_each_way() -> None:
         goals={0: (1, 5), 1: (1, 1), 2: (2, 5), 3: (0, 1)},
     )
     _run_until_done(r, 60)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="a cycle of give-way: in the 2x2 block (0,2) (0,3) (1,3) (1,2) robot 4 wants "
+    "robot 2's cell, 2 gives way towards robot 1's, 1 towards 5's, and 5 towards 4's (its "
+    "side-cell search in _way_out passes through the cell of robot 4, the origin of the "
+    "inherited priority, who never gives way to it); nobody enters a held cell, so no one "
+    "ever moves although (0,0) and (0,1) are free",
+)
+def test_a_cycle_of_robots_giving_way_resolves() -> None:
+    """Six robots on an open 2x4 grid (found by a random search and shrunk by hypothesis)."""
+    r = Runner(
+        free=_grid("....", "...."),
+        cells={0: (0, 0), 1: (0, 1), 2: (0, 2), 3: (0, 3), 4: (1, 0), 5: (1, 1)},
+        goals={0: (0, 0), 1: (0, 1), 2: (0, 2), 3: (1, 0), 4: (0, 3), 5: (1, 1)},
+    )
+    _run_until_done(r, 80)
 
 
 def test_dead_end_swap_is_reported_stuck_and_never_collides() -> None:
