@@ -17,8 +17,9 @@ from pathlib import Path
 import pytest
 
 from tests import cli
-from tlswarm.agents.scenario import load_scenario
+from tlswarm.agents.scenario import load_scenario, parse_scenario
 from tlswarm.coordinator.harness import Trace, run
+from tlswarm.coordinator.swarmgen import size_for, swarm_scenario
 
 TRAFFIC = Path(__file__).resolve().parents[1] / "data" / "traffic"
 
@@ -81,3 +82,47 @@ def test_a_real_run_through_a_doorway_is_satisfied_and_replays_identically(tmp_p
     assert replay.returncode == 0, replay.stdout + replay.stderr
     robot = tlswarm("replay", str(log), "--robot", "2")
     assert robot.returncode == 0, robot.stdout + robot.stderr
+
+
+# Generated buildings (coordinator/swarmgen.py: rooms joined by one-cell doors, each robot its
+# own random satisfiable task, ~40 free cells per robot). Seeds drawn once at random from
+# 1..1000 and fixed; the benchmark (benchmarks/bench_swarm.py) runs many more.
+GENERATED = (
+    [
+        (8, s)
+        for s in (
+            75,
+            110,
+            253,
+            262,
+            278,
+            299,
+            311,
+            461,
+            478,
+            540,
+            631,
+            668,
+            675,
+            701,
+            720,
+            752,
+            753,
+            774,
+            894,
+            963,
+        )
+    ]
+    + [(16, s) for s in (122, 229, 270, 324, 404, 407, 797, 892, 924, 931)]
+    + [(32, s) for s in (267, 367, 370, 824, 828)]
+)
+
+
+@pytest.mark.parametrize(("robots", "seed"), GENERATED, ids=[f"{n}-{s}" for n, s in GENERATED])
+def test_generated_buildings_are_crossed_without_jams_or_contact(robots: int, seed: int) -> None:
+    rows, cols = size_for(robots)
+    scenario = parse_scenario(swarm_scenario(rows=rows, cols=cols, robots=robots, seed=seed))
+    trace = run(scenario)
+    assert trace.jam is None, trace.jam
+    assert set(trace.outcomes.values()) == {"satisfied"}, trace.reasons
+    assert _moves_into_contact(trace) == []
