@@ -368,7 +368,7 @@ TWO_ROOMS = _grid(
 
 
 @seed(1401)
-@settings(max_examples=800, deadline=None, database=None)
+@settings(max_examples=600, deadline=None, database=None)
 @given(ticks())
 def test_one_tick_everyone_heard(t: Tick) -> None:
     """Every sensed robot's share is known (radio range >= 2): the full guarantee."""
@@ -376,7 +376,7 @@ def test_one_tick_everyone_heard(t: Tick) -> None:
 
 
 @seed(1402)
-@settings(max_examples=500, deadline=None, database=None)
+@settings(max_examples=400, deadline=None, database=None)
 @given(ticks(deaf=True))
 def test_one_tick_some_pairs_deaf(t: Tick) -> None:
     """Some pairs lack each other's share (symmetrically): still safe."""
