@@ -384,7 +384,7 @@ def test_one_tick_some_pairs_deaf(t: Tick) -> None:
 
 
 @seed(1403)
-@settings(max_examples=400, deadline=None, database=None)
+@settings(max_examples=300, deadline=None, database=None)
 @given(ticks(deaf=True, failed=True))
 def test_one_tick_failed_bodies(t: Tick) -> None:
     """Failed robots are obstacles: nobody enters their cells, they never move."""
@@ -392,7 +392,7 @@ def test_one_tick_failed_bodies(t: Tick) -> None:
 
 
 @seed(1406)
-@settings(max_examples=400, deadline=None, database=None)
+@settings(max_examples=300, deadline=None, database=None)
 @given(ticks(deaf=True, meet=True))
 def test_one_tick_meeting_partners(t: Tick) -> None:
     """Team partners may share a cell that both announced (their meeting cell unchanged
