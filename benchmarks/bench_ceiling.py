@@ -5,11 +5,12 @@ Writes benchmarks/out/bench_ceiling.json and benchmarks/results/bench_ceiling.md
 
 For each swarm size, in this one process: the bare lockstep (``benchmarks.bare_lockstep``:
 same processes and message pattern, no planning; the transport's ceiling) and a real run
-(``coordinator.launch.run``) of bench_runtime's shuttle scenario (an open 24x40 hall, every
-robot shuttling between its two ends for the whole run, known map, sensing range 2, comm
-range 5). Both are measured over the same window: from tick ``warmup`` to the end, CPU
-seconds (user + system, psutil) of each child process read at the window's two ends; the
-real run's coordinator role is this process (its embedded Zenoh router and supervisor).
+(``coordinator.launch.run``) of ``make_scenario``: bench_runtime's shuttle with one lane per
+robot (an (n+2)x40 hall, every robot shuttling between its lane's two ends for the whole run,
+known map, sensing range 2, comm range 5; the ceiling runs before and after it). Both are
+measured over the same window, from tick ``warmup`` to the end: CPU seconds (user + system,
+psutil) of each child process read at the window's two ends; the real run's coordinator role
+is this process (its embedded Zenoh router and supervisor).
 Reported: ticks/s of both and their ratio, CPU ms per robot per tick by role, robot RSS,
 wall time from launch to Clock tick 0, and the robot's CPU seconds by tick 1 (start-up).
 The load other programs put on the machine during each window is reported too (2 shared
@@ -19,9 +20,12 @@ cores: the ratio is the number to compare across runs, not the absolute rates).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
+import signal
+import subprocess
 import sys
 import tempfile
 import time
@@ -32,7 +36,6 @@ from typing import Any
 import psutil
 
 from benchmarks.bare_lockstep import BareResult, run_bare
-from benchmarks.bench_runtime import make_scenario
 from tlswarm.coordinator.launch import RunConfig, run
 from tlswarm.logs.reader import open_log
 
@@ -45,6 +48,36 @@ ROLE_OF = {  # a child's role by the module in its command line
 }
 ROLES = ("robots", "sim", "recorder", "router")  # "router": the coordinator with its router
 WARMUP = 10
+
+
+def make_scenario(n: int, ticks: int, *, cols: int = 40) -> str:
+    """A hall of one lane (row) per robot; robot i shuttles between its lane's two ends.
+
+    bench_runtime's shuttle puts two robots in a row from 16 robots on, and they can jam
+    (the run then ends early); here each robot's shortest path stays in its own row, so every
+    robot keeps moving for the whole run, and neighbours in the rows around it (comm range 5)
+    still exchange shares. The hall grows with the swarm: n + 2 rows, ``cols`` columns.
+    """
+    rows = n + 2
+    lines = ["#" * cols]
+    for _ in range(n):
+        lines.append("#a" + "." * (cols - 4) + "b#")
+    lines.append("#" * cols)
+    task = "F b"
+    for k in range(30):
+        task = f"F ({'a' if k % 2 == 0 else 'b'} & {task})"
+    robots = []
+    for i in range(n):
+        # Staggered columns: robots turn at different ticks, as in a real swarm.
+        c = 2 + (i * 7) % (cols - 4)
+        robots.append(f'[[robot]]\nstart = [{1 + i}, {c}]\ntask = "{task}"\ncomm_range = 5\n')
+    world = "\n".join(lines)
+    assert len(lines) == rows
+    return (
+        f'[run]\nname = "lanes{n}"\nseed = 1\nmax_ticks = {ticks}\n\n'
+        f'[world]\nmap = """\n{world}\n"""\nknown = "all"\n\n[sensing]\nrange = 2\n\n'
+        + "\n".join(robots)
+    )
 
 
 def _cpu(proc: psutil.Process) -> float:
@@ -158,11 +191,159 @@ def measure_bare(n: int, ticks: int, warmup: int = WARMUP) -> dict[str, Any]:
     return row
 
 
+class ProfileSampler(RunSampler):
+    """A RunSampler that also runs py-spy over the window on robot 0, the sim, the recorder
+    and this process (the coordinator), and reads every thread's CPU at the window's ends."""
+
+    def __init__(self, ticks: int, warmup: int, outdir: Path, rate: int) -> None:
+        super().__init__(ticks, warmup)
+        self.outdir = outdir
+        self.rate = rate
+        self.spies: dict[str, subprocess.Popen[bytes]] = {}
+        self.targets: dict[str, int] = {}
+        self.threads: dict[str, dict[str, dict[str, float]]] = {}
+        self.created: dict[int, float] = {}
+
+    def _targets(self) -> dict[str, int]:
+        found = {"coordinator": self.me.pid}
+        for child in self.me.children():
+            with contextlib.suppress(psutil.Error):
+                line = child.cmdline()
+                role = next((r for m, r in ROLE_OF.items() if m in line), None)
+                if role == "robots":
+                    self.created[child.pid] = child.create_time()
+                    if line[line.index("--robot") + 1] == "0":
+                        found["robot0"] = child.pid
+                elif role is not None:
+                    found[role] = child.pid
+        return found
+
+    def _thread_cpu(self) -> dict[str, dict[str, float]]:
+        out: dict[str, dict[str, float]] = {}
+        for name, pid in self.targets.items():
+            by_name: dict[str, float] = {}
+            with contextlib.suppress(psutil.Error):
+                for thread in psutil.Process(pid).threads():
+                    try:
+                        comm = Path(f"/proc/{pid}/task/{thread.id}/comm").read_text().strip()
+                    except OSError:
+                        comm = "?"
+                    # zenoh's runtime threads are numbered (rx-0, tx-1...): one entry per kind
+                    kind = comm.rstrip("0123456789").rstrip("-_") or comm
+                    by_name[kind] = by_name.get(kind, 0.0) + thread.user_time + thread.system_time
+            out[name] = by_name
+        return out
+
+    def __call__(self, tick: int, failed: int, elapsed: float) -> None:
+        had = set(self.readings)
+        super().__call__(tick, failed, elapsed)
+        new = set(self.readings) - had
+        if "start" in new:
+            self.targets = self._targets()
+        if "first" in new:
+            self.threads["first"] = self._thread_cpu()
+            spy = Path(sys.executable).with_name("py-spy")
+            for name, pid in self.targets.items():
+                out = self.outdir / f"{name}.txt"
+                cmd = [str(spy), "record", "-p", str(pid), "-r", str(self.rate), "-f", "raw"]
+                cmd += ["--nolineno", "--nonblocking", "-o", str(out)]
+                self.spies[name] = subprocess.Popen(
+                    cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+                )
+        if "last" in new:
+            self.threads["last"] = self._thread_cpu()
+            for proc in self.spies.values():
+                proc.send_signal(signal.SIGINT)  # py-spy writes its file and exits
+
+    def reap(self) -> None:
+        for proc in self.spies.values():
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def folded(path: Path, top: int = 15) -> dict[str, Any]:
+    """Self and inclusive sample counts per function of a py-spy raw (folded) file."""
+    own: dict[str, int] = {}
+    incl: dict[str, int] = {}
+    total = 0
+    for line in path.read_text().splitlines():
+        stack, _, count = line.rpartition(" ")
+        if not stack or not count.isdigit():
+            continue
+        n = int(count)
+        total += n
+        frames = stack.split(";")
+        own[frames[-1]] = own.get(frames[-1], 0) + n
+        for frame in set(frames):
+            incl[frame] = incl.get(frame, 0) + n
+
+    def best(counts: dict[str, int]) -> list[tuple[str, int, float]]:
+        ranked = sorted(counts.items(), key=lambda kv: -kv[1])[:top]
+        return [(f, c, round(100.0 * c / max(total, 1), 1)) for f, c in ranked]
+
+    return {"samples": total, "self": best(own), "inclusive": best(incl)}
+
+
+def profile(n: int, ticks: int, outdir: Path, rate: int = 200) -> dict[str, Any]:
+    """One real run of ``n`` robots under py-spy (robot 0, sim, recorder, coordinator)."""
+    spy = Path(sys.executable).with_name("py-spy")
+    if not spy.exists():
+        raise SystemExit(f"--profile: {spy} not found (.venv/bin/pip install py-spy)")
+    outdir.mkdir(parents=True, exist_ok=True)
+    scenario = outdir / f"profile{n}.toml"
+    scenario.write_text(make_scenario(n, ticks))
+    log_path = outdir / f"profile{n}.mcap"
+    sampler = ProfileSampler(ticks, WARMUP, outdir, rate)
+    try:
+        result = run(
+            RunConfig(scenario=str(scenario), log_path=str(log_path), progress=False), sampler
+        )
+    finally:
+        sampler.reap()
+    a, b = sampler.readings["first"], sampler.readings["last"]
+    window = b["tick"] - a["tick"]
+    seconds = b["at"] - a["at"]
+    log = open_log(result.log, warn=False)
+    first_cmd: dict[int, int] = {}
+    for m in log.messages(log.topics("cmd"), decode="dict"):
+        first_cmd.setdefault(m.message["robot"], m.publish_time)
+    pid_of = {int(t.split("/")[-2]): pids[0] for t, pids in log.pids.items() if "/cmd" in t}
+    to_cmd = sorted(
+        first_cmd[r] / 1e9 - sampler.created[pid]
+        for r, pid in pid_of.items()
+        if pid in sampler.created
+    )
+    roles: dict[str, Any] = {}
+    for name in sampler.targets:
+        before, after = sampler.threads["first"][name], sampler.threads["last"][name]
+        threads = {k: round((after[k] - before.get(k, 0.0)) * 1000.0 / window, 3) for k in after}
+        stacks = folded(outdir / f"{name}.txt") if (outdir / f"{name}.txt").exists() else {}
+        roles[name] = {
+            "cpu_ms_per_tick_by_thread": dict(sorted(threads.items(), key=lambda kv: -kv[1])),
+            "cpu_ms_per_tick": round(sum(threads.values()), 3),
+            "python_ms_per_tick": round(stacks.get("samples", 0) / rate * 1000.0 / window, 3),
+            "stacks": stacks,
+        }
+    return {
+        "robots": n,
+        "ticks": result.ticks,
+        "window_ticks": window,
+        "ticks_per_s": round(window / seconds, 2),
+        "rate_hz": rate,
+        "roles": roles,
+        "robot_start_cpu_s": sorted(sampler.readings["start"]["robot_cpu"]),
+        "robot_start_to_first_cmd_s": [round(x, 2) for x in to_cmd],
+    }
+
+
 def mean_bare(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
     """The two ceiling runs of one size as one row: numbers averaged, the rest from ``a``."""
     out = dict(a)
     for key, value in a.items():
-        if isinstance(value, float | int) and not isinstance(value, bool) and key != "robots":
+        if isinstance(value, float) and not isinstance(value, bool):
             out[key] = round((value + b[key]) / 2, 3)
     out["cpu_ms_per_robot_tick"] = {
         k: round((v + b["cpu_ms_per_robot_tick"][k]) / 2, 3)
@@ -205,8 +386,9 @@ def table(rows: list[dict[str, Any]], command: str, info: dict[str, Any]) -> str
         f"(load average at start {info['load_avg_at_start']}; 'other load' = cores busy with "
         "other programs during the measured window).",
         "",
-        "Real run: bench_runtime's shuttle scenario (24x40 open hall, every robot shuttles "
-        "end to end for the whole run, known map). Ceiling: benchmarks/bare_lockstep.py (same "
+        "Real run: `make_scenario` here (one lane per robot in an (n+2)x40 hall, every robot "
+        "shuttles end to end of its lane for the whole run, known map, sensing range 2, comm "
+        "range 5). Ceiling: benchmarks/bare_lockstep.py (same "
         "processes and message pattern, no planning), run just before and just after the real "
         "run, mean of the two (both in the JSON). Both measured from tick "
         f"{WARMUP} to the end; CPU is ms per robot per tick, by role "
@@ -242,7 +424,26 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="1,2,4,8,16,32")
     parser.add_argument("--ticks", type=int, default=300)
+    parser.add_argument(
+        "--profile",
+        type=int,
+        metavar="N",
+        help="instead: one real run of N robots under py-spy (needs py-spy in the venv), "
+        "written to benchmarks/out/bench_ceiling_profile.json",
+    )
     args = parser.parse_args()
+    if args.profile:
+        with tempfile.TemporaryDirectory(prefix="bench-profile-") as tmp:
+            found = profile(args.profile, args.ticks, Path(tmp))
+            OUT.mkdir(exist_ok=True)
+            for name in found["roles"]:
+                with contextlib.suppress(OSError):
+                    (OUT / f"profile_{name}.txt").write_text(
+                        (Path(tmp) / f"{name}.txt").read_text()
+                    )
+        (OUT / "bench_ceiling_profile.json").write_text(json.dumps(found, indent=2))
+        print(json.dumps(found, indent=2))
+        return 0
     sizes = [int(x) for x in args.sizes.split(",")]
     if args.ticks < WARMUP + 20:
         parser.error(f"--ticks {args.ticks}: expected at least {WARMUP + 20}")
