@@ -24,6 +24,7 @@ import contextlib
 import json
 import os
 import platform
+import pstats
 import signal
 import subprocess
 import sys
@@ -192,16 +193,18 @@ def measure_bare(n: int, ticks: int, warmup: int = WARMUP) -> dict[str, Any]:
 
 
 class ProfileSampler(RunSampler):
-    """A RunSampler that also runs py-spy over the window on robot 0, the sim, the recorder
-    and this process (the coordinator), and reads every thread's CPU at the window's ends."""
+    """A RunSampler that also runs py-spy over the window on one robot (a middle lane: the most
+    neighbours), the sim, the recorder and this process (the coordinator), and reads every
+    thread's CPU at the window's ends."""
 
-    def __init__(self, ticks: int, warmup: int, outdir: Path, rate: int) -> None:
+    def __init__(self, ticks: int, warmup: int, outdir: Path, rate: int, robot: int) -> None:
         super().__init__(ticks, warmup)
         self.outdir = outdir
         self.rate = rate
+        self.robot = robot
         self.spies: dict[str, subprocess.Popen[bytes]] = {}
         self.targets: dict[str, int] = {}
-        self.threads: dict[str, dict[str, dict[str, float]]] = {}
+        self.threads: dict[str, dict[str, dict[int, tuple[str, float]]]] = {}
         self.created: dict[int, float] = {}
 
     def _targets(self) -> dict[str, int]:
@@ -212,16 +215,16 @@ class ProfileSampler(RunSampler):
                 role = next((r for m, r in ROLE_OF.items() if m in line), None)
                 if role == "robots":
                     self.created[child.pid] = child.create_time()
-                    if line[line.index("--robot") + 1] == "0":
-                        found["robot0"] = child.pid
+                    if line[line.index("--robot") + 1] == str(self.robot):
+                        found[f"robot{self.robot}"] = child.pid
                 elif role is not None:
                     found[role] = child.pid
         return found
 
-    def _thread_cpu(self) -> dict[str, dict[str, float]]:
-        out: dict[str, dict[str, float]] = {}
+    def _thread_cpu(self) -> dict[str, dict[int, tuple[str, float]]]:
+        out: dict[str, dict[int, tuple[str, float]]] = {}
         for name, pid in self.targets.items():
-            by_name: dict[str, float] = {}
+            by_id: dict[int, tuple[str, float]] = {}
             with contextlib.suppress(psutil.Error):
                 for thread in psutil.Process(pid).threads():
                     try:
@@ -230,8 +233,8 @@ class ProfileSampler(RunSampler):
                         comm = "?"
                     # zenoh's runtime threads are numbered (rx-0, tx-1...): one entry per kind
                     kind = comm.rstrip("0123456789").rstrip("-_") or comm
-                    by_name[kind] = by_name.get(kind, 0.0) + thread.user_time + thread.system_time
-            out[name] = by_name
+                    by_id[thread.id] = (kind, thread.user_time + thread.system_time)
+            out[name] = by_id
         return out
 
     def __call__(self, tick: int, failed: int, elapsed: float) -> None:
@@ -243,10 +246,11 @@ class ProfileSampler(RunSampler):
         if "first" in new:
             self.threads["first"] = self._thread_cpu()
             spy = Path(sys.executable).with_name("py-spy")
-            for name, pid in self.targets.items():
+            for name, pid in self.targets.items() if self.rate else ():
                 out = self.outdir / f"{name}.txt"
                 cmd = [str(spy), "record", "-p", str(pid), "-r", str(self.rate), "-f", "raw"]
-                cmd += ["--nolineno", "--nonblocking", "-o", str(out)]
+                # --gil: only samples that hold the GIL, i.e. Python running (waits excluded)
+                cmd += ["--nolineno", "--nonblocking", "--gil", "-o", str(out)]
                 self.spies[name] = subprocess.Popen(
                     cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
                 )
@@ -287,8 +291,43 @@ def folded(path: Path, top: int = 15) -> dict[str, Any]:
     return {"samples": total, "self": best(own), "inclusive": best(incl)}
 
 
-def profile(n: int, ticks: int, outdir: Path, rate: int = 200) -> dict[str, Any]:
-    """One real run of ``n`` robots under py-spy (robot 0, sim, recorder, coordinator)."""
+def thread_deltas(
+    first: dict[int, tuple[str, float]], last: dict[int, tuple[str, float]], ticks: int
+) -> dict[str, float]:
+    """CPU ms per tick by thread kind between two readings (threads by id; a thread that
+    ended in between is missing, one that started is counted whole)."""
+    out: dict[str, float] = {}
+    for tid, (kind, cpu) in last.items():
+        out[kind] = out.get(kind, 0.0) + cpu - first.get(tid, (kind, 0.0))[1]
+    return {k: round(v * 1000.0 / ticks, 3) for k, v in sorted(out.items(), key=lambda kv: -kv[1])}
+
+
+def cprofile_top(folder: Path, calls: int, top: int = 40) -> dict[str, Any]:
+    """Every robot's cProfile dump merged: top functions by own and cumulative time, in ms
+    per robot per tick (``calls`` = robots x ticks)."""
+    files = sorted(str(p) for p in folder.glob("robot-*.prof"))
+    if not files:
+        return {}
+    stats = pstats.Stats(*files)
+    rows = stats.stats  # type: ignore[attr-defined]  # {(file, line, fn): (cc, nc, tt, ct, _)}
+
+    def name(key: tuple[str, int, str]) -> str:
+        path, line, fn = key
+        short = "/".join(Path(path).parts[-2:]) if path not in ("~", "") else ""
+        return f"{fn} ({short}:{line})" if short else fn
+
+    def best(index: int) -> list[tuple[str, float]]:
+        ranked = sorted(rows.items(), key=lambda kv: -kv[1][index])[:top]
+        return [(name(k), round(v[index] * 1000.0 / calls, 4)) for k, v in ranked]
+
+    return {"profiles": len(files), "own_ms": best(2), "cumulative_ms": best(3)}
+
+
+def profile(
+    n: int, ticks: int, outdir: Path, rate: int = 500, cprofile: bool = False
+) -> dict[str, Any]:
+    """One real run of ``n`` robots under py-spy (one robot, sim, recorder, coordinator);
+    ``cprofile``: instead, every robot under cProfile (``TLSWARM_PROFILE``), no py-spy."""
     spy = Path(sys.executable).with_name("py-spy")
     if not spy.exists():
         raise SystemExit(f"--profile: {spy} not found (.venv/bin/pip install py-spy)")
@@ -296,13 +335,22 @@ def profile(n: int, ticks: int, outdir: Path, rate: int = 200) -> dict[str, Any]
     scenario = outdir / f"profile{n}.toml"
     scenario.write_text(make_scenario(n, ticks))
     log_path = outdir / f"profile{n}.mcap"
-    sampler = ProfileSampler(ticks, WARMUP, outdir, rate)
+    sampler = ProfileSampler(ticks, WARMUP, outdir, 0 if cprofile else rate, n // 2)
+    prof_dir = outdir / "cprofile"
+    prof_dir.mkdir(exist_ok=True)
+    saved = os.environ.get("TLSWARM_PROFILE")
+    if cprofile:
+        os.environ["TLSWARM_PROFILE"] = str(prof_dir)  # the robots inherit our environment
     try:
         result = run(
             RunConfig(scenario=str(scenario), log_path=str(log_path), progress=False), sampler
         )
     finally:
         sampler.reap()
+        if cprofile:
+            os.environ.pop("TLSWARM_PROFILE")
+            if saved is not None:
+                os.environ["TLSWARM_PROFILE"] = saved
     a, b = sampler.readings["first"], sampler.readings["last"]
     window = b["tick"] - a["tick"]
     seconds = b["at"] - a["at"]
@@ -318,13 +366,16 @@ def profile(n: int, ticks: int, outdir: Path, rate: int = 200) -> dict[str, Any]
     )
     roles: dict[str, Any] = {}
     for name in sampler.targets:
-        before, after = sampler.threads["first"][name], sampler.threads["last"][name]
-        threads = {k: round((after[k] - before.get(k, 0.0)) * 1000.0 / window, 3) for k in after}
+        threads = thread_deltas(
+            sampler.threads["first"][name], sampler.threads["last"][name], window
+        )
         stacks = folded(outdir / f"{name}.txt") if (outdir / f"{name}.txt").exists() else {}
         roles[name] = {
             "cpu_ms_per_tick_by_thread": dict(sorted(threads.items(), key=lambda kv: -kv[1])),
             "cpu_ms_per_tick": round(sum(threads.values()), 3),
-            "python_ms_per_tick": round(stacks.get("samples", 0) / rate * 1000.0 / window, 3),
+            "python_ms_per_tick": round(stacks.get("samples", 0) / rate * 1000.0 / window, 3)
+            if stacks
+            else None,
             "stacks": stacks,
         }
     return {
@@ -334,7 +385,11 @@ def profile(n: int, ticks: int, outdir: Path, rate: int = 200) -> dict[str, Any]
         "ticks_per_s": round(window / seconds, 2),
         "rate_hz": rate,
         "roles": roles,
-        "robot_start_cpu_s": sorted(sampler.readings["start"]["robot_cpu"]),
+        "cpu_ms_per_robot_tick": {
+            r: round((b["cpu"][r] - a["cpu"][r]) * 1000.0 / (n * window), 3) for r in ROLES
+        },
+        "cprofile": cprofile_top(prof_dir, n * result.ticks) if cprofile else {},
+        "robot_start_cpu_s": sorted(round(x, 2) for x in sampler.readings["start"]["robot_cpu"]),
         "robot_start_to_first_cmd_s": [round(x, 2) for x in to_cmd],
     }
 
@@ -431,11 +486,21 @@ def main() -> int:
         help="instead: one real run of N robots under py-spy (needs py-spy in the venv), "
         "written to benchmarks/out/bench_ceiling_profile.json",
     )
+    parser.add_argument(
+        "--cprofile",
+        action="store_true",
+        help="with --profile: every robot under cProfile instead of py-spy "
+        "(benchmarks/out/bench_ceiling_cprofile.json)",
+    )
     args = parser.parse_args()
     if args.profile:
         with tempfile.TemporaryDirectory(prefix="bench-profile-") as tmp:
-            found = profile(args.profile, args.ticks, Path(tmp))
+            found = profile(args.profile, args.ticks, Path(tmp), cprofile=args.cprofile)
             OUT.mkdir(exist_ok=True)
+            if args.cprofile:
+                (OUT / "bench_ceiling_cprofile.json").write_text(json.dumps(found, indent=2))
+                print(json.dumps(found, indent=2))
+                return 0
             for name in found["roles"]:
                 with contextlib.suppress(OSError):
                     (OUT / f"profile_{name}.txt").write_text(
