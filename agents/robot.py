@@ -196,9 +196,12 @@ def _watch_sim(session: zenoh.Session, run_id: str, inbox: Inbox) -> zenoh.Subsc
     return watch_liveliness(session, keys.alive_key(run_id, "sim", 0), on_change)
 
 
-def main(config: RobotConfig) -> int:
-    """Run robot ``config.robot`` until the run ends for it; every bus resource is released on
-    every way out (an ExitStack, last declared first released)."""
+def prepare(config: RobotConfig) -> tuple[Mind[Any], Any]:
+    """The robot's mind and initial state, warmed up: everything a robot does before the bus.
+
+    Only the chosen mind's modules are imported (minds.select), so what this loads is what
+    the robot process holds; tests/agents/test_robot_imports.py checks it.
+    """
     scenario = load_scenario(config.scenario).with_overrides(
         seed=config.seed, max_ticks=config.max_ticks
     )
@@ -216,7 +219,13 @@ def main(config: RobotConfig) -> int:
     here = Reading(cell=start, free=True, labels=tuple(sorted(scenario.grid.labels_at(start))))
     warm = Obs(tick=0, robot=config.robot, pose=(0.0, 0.0, 0.0), cell=start, readings=(here,))
     mind.step(state, warm, ())
+    return mind, state
 
+
+def main(config: RobotConfig) -> int:
+    """Run robot ``config.robot`` until the run ends for it; every bus resource is released on
+    every way out (an ExitStack, last declared first released)."""
+    mind, state = prepare(config)
     run_id, i = config.run_id, config.robot
     with contextlib.ExitStack() as held:
         session = open_client(config.router)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from tlswarm.agents.ctmdp.dice_layout import check_world
 from tlswarm.agents.logic.csl import CSLError, parse_csl
 from tlswarm.agents.logic.parser import FormulaError
 from tlswarm.agents.logic.syntax import propositions
@@ -37,6 +36,10 @@ class LogicSemantics:
         doors: dict[str, tuple[Cell, ...]],
         rates: dict[str, tuple[float, float]],
     ) -> None:
+        # Imported here: the DICE layout pulls in the CTMDP model (scipy.sparse), which only a
+        # scenario with a [dice] table needs; every robot process loads its scenario.
+        from tlswarm.agents.ctmdp.dice_layout import check_world
+
         problem = check_world(free, doors, rates)
         if problem is not None:
             raise SemanticError(problem)

@@ -7,7 +7,6 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.stats import poisson
 
 from tlswarm.agents.ctmdp.model import CTMDP, Floats, Ints, Mask, padded_pairs
 
@@ -168,6 +167,10 @@ def _poisson_table(lam: float, delta: float) -> tuple[Floats, float]:
         while r + 2 < len(terms) and tails[r + 1] > delta:
             r += 1
         return np.array(terms[: r + 1]), tails[r + 1]
+    # Imported only here: scipy.stats costs ~1 s and ~40 MB to import, and most intervals
+    # take the branch above.
+    from scipy.stats import poisson
+
     guess = poisson.isf(delta, lam)
     r = int(guess) if math.isfinite(guess) else int(lam)
     if poisson.sf(r, lam) > delta or not math.isfinite(guess):

@@ -6,7 +6,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.optimize import linprog
 from scipy.sparse.csgraph import connected_components
 
 from tlswarm.agents.ctmdp.longrun_iter import mec_gain_iterate, stop_interval
@@ -106,6 +105,8 @@ def _attractor_policy(model: CTMDP, values: Floats, optimal: Mask, base: Mask) -
 def _solve(
     c: Floats, a_ub: sp.csr_matrix, b_ub: Floats, bounds: list[tuple[float, float]], what: str
 ) -> Floats:
+    from scipy.optimize import linprog  # here: ~0.3 s and ~15 MB a robot only pays if it solves
+
     res = linprog(c, A_ub=a_ub, b_ub=b_ub, bounds=bounds, method="highs", options=LP_OPTIONS)
     if res.status != 0:
         raise RuntimeFailure(f"the {what} linear program failed: {res.message}")
@@ -252,6 +253,8 @@ def _mec_value(model: CTMDP, states: Mask, pairs: Mask, reward: Mask) -> tuple[f
     a_eq = sp.vstack([outflow - inflow, sp.csr_matrix(np.ones((1, ks.size)))]).tocsr()
     b_eq = np.zeros(mstates.size + 1)
     b_eq[-1] = 1.0
+    from scipy.optimize import linprog  # here, as in _solve
+
     res = linprog(
         -reward[model.pair_state[ks]].astype(np.float64),
         A_eq=a_eq,

@@ -2,24 +2,50 @@
 
 from __future__ import annotations
 
-from typing import Any
+import importlib
+from collections.abc import Iterator, Mapping
+from typing import TYPE_CHECKING, Any, cast
 
-from tlswarm.agents.logic.traces import Distribution
 from tlswarm.agents.minds.base import Mind, MindClass, MindKind
-from tlswarm.agents.minds.dice import DiceMind
-from tlswarm.agents.minds.noisy import NoisyMind
-from tlswarm.agents.minds.single import SingleMind
 from tlswarm.agents.minds.steered import Steered
-from tlswarm.agents.minds.team import TeamMind
 from tlswarm.core.scenario import Scenario
 
-MINDS: dict[MindKind, MindClass[Mind[Any]]] = {
-    "single": SingleMind,
-    "team": TeamMind,
-    "noisy": NoisyMind,
-    "dice": DiceMind,
+if TYPE_CHECKING:
+    from tlswarm.agents.logic.traces import Distribution
+
+# Where each mind class lives. A robot process imports only its own mind's module: the DICE
+# mind pulls in the CTMDP solvers (scipy.sparse, scipy.optimize, sometimes scipy.stats), about
+# a second of start-up and tens of MB per process that the other minds never use
+# (tests/agents/test_robot_imports.py keeps it so).
+_WHERE: dict[MindKind, tuple[str, str]] = {
+    "single": ("tlswarm.agents.minds.single", "SingleMind"),
+    "team": ("tlswarm.agents.minds.team", "TeamMind"),
+    "noisy": ("tlswarm.agents.minds.noisy", "NoisyMind"),
+    "dice": ("tlswarm.agents.minds.dice", "DiceMind"),
 }
-"""Every mind class by its kind."""
+
+
+def mind_class(kind: MindKind) -> MindClass[Mind[Any]]:
+    """The mind class of ``kind``, its module imported on first use."""
+    module, name = _WHERE[kind]
+    return cast("MindClass[Mind[Any]]", getattr(importlib.import_module(module), name))
+
+
+class _Minds(Mapping[MindKind, MindClass[Mind[Any]]]):
+    """Every mind class by its kind; a class's module is imported when it is looked up."""
+
+    def __getitem__(self, kind: MindKind) -> MindClass[Mind[Any]]:
+        return mind_class(kind)
+
+    def __iter__(self) -> Iterator[MindKind]:
+        return iter(_WHERE)
+
+    def __len__(self) -> int:
+        return len(_WHERE)
+
+
+MINDS: Mapping[MindKind, MindClass[Mind[Any]]] = _Minds()
+"""Every mind class by its kind (each imported when looked up)."""
 
 
 def kind_for(scenario: Scenario, robot: int) -> MindKind:
@@ -53,8 +79,10 @@ def mind_for(
     """
     kind = kind_for(scenario, robot)
     if kind == "team":
+        from tlswarm.agents.minds.team import TeamMind
+
         return in_traffic(TeamMind.build(scenario, robot, distribution=distribution))
-    return in_traffic(MINDS[kind].build(scenario, robot))
+    return in_traffic(mind_class(kind).build(scenario, robot))
 
 
 def in_traffic(mind: Mind[Any]) -> Mind[Any]:
