@@ -32,7 +32,7 @@ from tlswarm.wire.messages import Cmd, Obs, Share, Status
 
 S = TypeVar("S")
 
-SIDE_TICKS = 12
+SIDE_TICKS = 8
 """Ticks a robot that gives way into a side cell keeps at it (unless pushed again): going back
 into the way at once, or when the robot it made room for went out of sight, locked corridors
 and doorways into loops."""

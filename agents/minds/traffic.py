@@ -9,9 +9,10 @@ of messages per tick allows; docs/traffic.md has the argument. In short, at tick
   next to it (nobody else can contest the cell this tick); otherwise
 * **moves as announced**: it enters the cell it announced at k-1 when that announcement still
   holds (it stands where it said it would), the cell is empty, and every robot next to the cell
-  that announced the same cell has a lower (priority, -id); a robot whose announcement is
-  unknown loses to lower ids. Every contender evaluates the same announcements, so exactly one
-  wins: no two robots are commanded into one cell, nobody enters a held cell, so no swaps;
+  that announced the same cell has a lower (priority, -id); nobody enters, as announced, a cell
+  next to a robot it did not hear (that robot may have heard it). Every contender evaluates the
+  same announcements, so at most one wins: no two robots are commanded into one cell, nobody
+  enters a held cell, so no swaps;
 * **gives way** when a robot of higher announced priority means to enter its cell: it backs into
   a free neighbouring cell off the pusher's path if there is one, else the free one farthest
   from the pusher (down the corridor), else one held by a robot that can itself give way (and
@@ -197,8 +198,9 @@ class _View:
             if not adjacent(o.cell, cell) or o.failed:
                 continue
             if not o.known:
-                if o.robot < self.robot:
-                    return False
+                # Unheard (no share this tick): it may have heard this robot and think it
+                # wins; only a cell nobody unheard can contest is safe.
+                return False
             elif o.request == cell and not (meet == cell and o.meet == cell) and o.rank() > mine:
                 return False
         return True
@@ -240,7 +242,9 @@ def decide(
     moved: Cell | None = None
     contested = False
     if desired != cell:
-        if not view.shareable(desired, want.meet):
+        # Partners' meet cells as announced last tick, on both sides: both robots of a pair
+        # must evaluate the same predicate (this tick's meet of one is unknown to the other).
+        if not view.shareable(desired, announced.meet):
             contested = True
             if not note:
                 who = min(o.robot for o in view.holder(desired))
@@ -254,7 +258,7 @@ def decide(
                 len(said) > 1
                 and said[0] == cell
                 and said[1] == desired
-                and view.wins(desired, want.meet)
+                and view.wins(desired, announced.meet)
             ):
                 moved = desired
             elif not note:
@@ -286,7 +290,8 @@ def _give_way(
     """The path out of ``top``'s way, whether the robot is stuck (no side cell), why, and the
     side cell it heads for."""
     cell = view.cell
-    step, side, retreat = _way_out(view, top, path[1] if len(path) > 1 else None)
+    strength = max(view.announced.priority, top.priority)
+    step, side, retreat = _way_out(view, top, path[1] if len(path) > 1 else None, strength)
     if step is not None:
         return (cell, step), False, f"traffic: giving way to robot {top.robot}", side
     # Backing off before a robot that gave way to this one with no side cell: only into a
@@ -366,7 +371,7 @@ def route(free: Callable[[Cell], bool], start: Cell, goal: Cell, limit: int) -> 
 
 
 def _way_out(
-    view: _View, top: Other, own: Cell | None
+    view: _View, top: Other, own: Cell | None, strength: int
 ) -> tuple[Cell | None, Cell | None, Cell | None]:
     """How to get out of ``top``'s way: (the first move towards the nearest side cell, that
     side cell, the best move back down the way); each may be None.
@@ -382,9 +387,11 @@ def _way_out(
     way = top.way()
 
     def passable(c: Cell) -> bool:
+        # Through a held cell only when its holder will give way to this robot's (inherited)
+        # priority: a chain that comes back to a robot at least as strong would wait on it.
         if c == top.cell or not view.free(c):
             return False
-        return not any(o.failed or not o.known for o in view.holder(c))
+        return not any(o.failed or not o.known or o.priority >= strength for o in view.holder(c))
 
     def dist(c: Cell) -> int:
         return abs(c[0] - top.cell[0]) + abs(c[1] - top.cell[1])

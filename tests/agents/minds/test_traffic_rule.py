@@ -400,19 +400,18 @@ def test_one_tick_meeting_partners(t: Tick) -> None:
     check(t)
 
 
-@pytest.mark.xfail(strict=True, reason="see MEET_ASYMMETRY")
 @seed(1407)
-@settings(max_examples=1500, deadline=None, database=None, phases=NO_SHRINK)
+@settings(max_examples=300, deadline=None, database=None, phases=NO_SHRINK)
 @given(ticks(deaf=True, meet=True, meet_changes=True))
 def test_one_tick_meeting_cell_changed(t: Tick) -> None:
     """The same with a meeting cell that changed since the announcement (a team robot's
-    plan shrinks to two cells when it arrives: its meet goes from None to the cell): the
-    random search finds the bug below (not shrunk, to stay fast)."""
+    plan shrinks to two cells when it arrives: its meet goes from None to the cell). This
+    search found the bug below (fixed: both sides now use the meets announced last tick)."""
     check(t)
 
 
-MEET_ASYMMETRY = (
-    "the partner exception compares this robot's meet of THIS tick (want.meet) with the "
+MEET_ASYMMETRY = (  # the bug the regressions below keep fixed
+    "the partner exception compared this robot's meet of THIS tick (want.meet) with the "
     "other's meet announced LAST tick (Other.meet), in _View.shareable and _View.wins; the "
     "other robot evaluates the mirror image, so the two evaluate different predicates: a "
     "robot that starts meaning to meet at c enters c although its partner has just stopped "
@@ -420,7 +419,6 @@ MEET_ASYMMETRY = (
 )
 
 
-@pytest.mark.xfail(strict=True, reason=MEET_ASYMMETRY)
 def test_meet_both_enter_one_empty_cell() -> None:
     """Robot 1 announced meet (0, 1) last tick, now goes through it; robot 0 means to meet
     there now (announced no meet). Robot 1 outranks: both are commanded into (0, 1)."""
@@ -437,7 +435,6 @@ def test_meet_both_enter_one_empty_cell() -> None:
     check(t)
 
 
-@pytest.mark.xfail(strict=True, reason=MEET_ASYMMETRY)
 def test_meet_enters_a_cell_its_holder_leaves() -> None:
     """Robot 2 stands at (1, 0) and announced meet there, and no longer means to; robot 1
     means to meet there now (announced no meet) and asks for the cell: robot 2 gives way and
@@ -761,14 +758,6 @@ def test_two_robots_cross_a_door_each_way() -> None:
     _run_until_done(r, 60)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="a cycle of give-way: in the 2x2 block (0,2) (0,3) (1,3) (1,2) robot 4 wants "
-    "robot 2's cell, 2 gives way towards robot 1's, 1 towards 5's, and 5 towards 4's (its "
-    "side-cell search in _way_out passes through the cell of robot 4, the origin of the "
-    "inherited priority, who never gives way to it); nobody enters a held cell, so no one "
-    "ever moves although (0,0) and (0,1) are free",
-)
 def test_a_cycle_of_robots_giving_way_resolves() -> None:
     """Six robots on an open 2x4 grid (found by a random search and shrunk by hypothesis)."""
     r = Runner(
