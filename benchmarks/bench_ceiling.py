@@ -449,18 +449,19 @@ def table(rows: list[dict[str, Any]], command: str, info: dict[str, Any]) -> str
         f"{WARMUP} to the end; CPU is ms per robot per tick, by role "
         "robots / sim / recorder / router (coordinator + embedded router) / total.",
         "",
-        "| robots | ceiling ticks/s (before, after) | tlswarm ticks/s | fraction "
+        "| robots | ceiling ticks/s (before, after) | tlswarm ticks/s | fraction | CPU fraction "
         "| CPU tlswarm | CPU ceiling "
         "| robot RSS MB tlswarm (ceiling) | launch to tick 0 s tlswarm (ceiling) "
         "| robot start CPU s | other load cores |",
-        "|---:|---:|---:|---:|---|---|---:|---:|---:|---:|",
+        "|---:|---:|---:|---:|---:|---|---|---:|---:|---:|---:|",
     ]
     for row in rows:
         bare, real = row["bare"], row["real"]
         runs = ", ".join(f"{x:.0f}" for x in bare["ticks_per_s_runs"])
         lines.append(
             f"| {real['robots']} | {bare['ticks_per_s']:.1f} ({runs}) | {real['ticks_per_s']:.1f} "
-            f"| {row['fraction']:.2f} | {roles(real['cpu_ms_per_robot_tick'])} "
+            f"| {row['fraction']:.2f} | {row['cpu_fraction']:.2f} "
+            f"| {roles(real['cpu_ms_per_robot_tick'])} "
             f"| {roles(bare['cpu_ms_per_robot_tick'])} "
             f"| {real['robot_rss_mb_median']} ({bare['robot_rss_mb_median']}) "
             f"| {real['launch_to_tick0_s']} ({bare['launch_to_tick0_s']}) "
@@ -468,6 +469,10 @@ def table(rows: list[dict[str, Any]], command: str, info: dict[str, Any]) -> str
             f"| {real['other_load_cores']} ({bare['other_load_cores']}) |"
         )
     lines += [
+        "",
+        "Fraction: tlswarm ticks/s / ceiling ticks/s. CPU fraction: the ceiling's total CPU "
+        "per robot per tick / ours (what the fraction would be if the run were CPU-bound on "
+        "cores of its own; less sensitive to the others' load than ticks/s).",
         "",
         "Robot start CPU: a robot process's CPU seconds from its start to tick 1 (median; "
         "start-up, warm-up step, waiting, ticks 0-1). Other load: real run (ceiling run).",
@@ -528,6 +533,8 @@ def main() -> int:
                 "bare_runs": [before, after],
                 "real": real,
                 "fraction": real["ticks_per_s"] / bare["ticks_per_s"],
+                "cpu_fraction": bare["cpu_ms_per_robot_tick"]["total"]
+                / real["cpu_ms_per_robot_tick"]["total"],
             }
             rows.append(row)
             print(json.dumps(row), file=sys.stderr)
