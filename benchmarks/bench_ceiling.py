@@ -497,6 +497,11 @@ def main() -> int:
         help="with --profile: every robot under cProfile instead of py-spy "
         "(benchmarks/out/bench_ceiling_cprofile.json)",
     )
+    parser.add_argument(
+        "--append",
+        action="store_true",
+        help="keep the other sizes of the last benchmarks/out/bench_ceiling.json in the table",
+    )
     args = parser.parse_args()
     if args.profile:
         with tempfile.TemporaryDirectory(prefix="bench-profile-") as tmp:
@@ -536,13 +541,22 @@ def main() -> int:
                 "cpu_fraction": bare["cpu_ms_per_robot_tick"]["total"]
                 / real["cpu_ms_per_robot_tick"]["total"],
             }
+            row["command"] = command.strip()
+            row["load_avg_at_start"] = [round(x, 2) for x in os.getloadavg()]
             rows.append(row)
             print(json.dumps(row), file=sys.stderr)
     OUT.mkdir(exist_ok=True)
     RESULTS.mkdir(exist_ok=True)
-    report = {"command": command, "machine": info, "warmup": WARMUP, "runs": rows}
+    if args.append and (OUT / "bench_ceiling.json").exists():
+        old = json.loads((OUT / "bench_ceiling.json").read_text())
+        for row in old["runs"]:
+            row.setdefault("command", old["command"].strip())
+        kept = [r for r in old["runs"] if r["real"]["robots"] not in sizes]
+        rows = sorted(kept + rows, key=lambda r: r["real"]["robots"])
+    commands = list(dict.fromkeys(r["command"] for r in rows))
+    report = {"command": " && ".join(commands), "machine": info, "warmup": WARMUP, "runs": rows}
     (OUT / "bench_ceiling.json").write_text(json.dumps(report, indent=2))
-    text = table(rows, command.strip(), info)
+    text = table(rows, "` then `".join(commands), info)
     (RESULTS / "bench_ceiling.md").write_text(text)
     print(text)
     return 0
