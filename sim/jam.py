@@ -5,18 +5,11 @@ A tick makes *progress* when a request was served, the set of done robots change
 *configuration* (every live robot's cell and every door's state) is not one of the last
 ``jam_ticks`` configurations (the start's included). After ``jam_ticks`` ticks in a row without
 progress, while some live robot's Cmd said not done, the watch reports a ``Jam`` (those robots
-and their cells) when either
-
-* nothing changed in the last ``jam_ticks`` of them (every robot stood still), or
-* two live robots were in each other's way (in one cell or in neighbouring cells) at one of
-  them: robots pushing each other back and forth in a dead end repeat their configurations
-  within a few ticks.
-
-A robot that walks back along its own path repeats, at its j-th step back, the configuration of
-2j ticks before, so it is never without progress for ``jam_ticks`` ticks; robots shuttling on
-their own between two places (a task like ``F (a & F (b & F (a ...))))``) repeat with their
-trip's period but never meet, so they are not reported. A livelock whose period is longer than
-``jam_ticks`` is not caught. docs/sim.md "Jams".
+and their cells) when nothing changed in the last ``jam_ticks`` of them: every robot stood
+still. (Robots that move in a repeating pattern are not reported: robots shuttling between two
+places, in neighbouring lanes, repeat their configurations and pass each other, and their
+tasks progress where the sim cannot see it. The traffic rule makes robots that cannot get
+past each other stand still, which is what this catches.) docs/sim.md "Jams".
 """
 
 from __future__ import annotations
@@ -76,7 +69,6 @@ class JamWatch:
     done: frozenset[int] = frozenset()  # robots whose last Cmd said done
     still: int = 0  # consecutive ticks without progress
     standing: int = 0  # of those, the last ticks in a row at which nothing changed
-    met: bool = False  # whether two live robots were in each other's way at one of them
 
     def __post_init__(self) -> None:
         if self.jam_ticks < 0:
@@ -113,7 +105,6 @@ class JamWatch:
                 done=done_now,
                 still=0,
                 standing=0,
-                met=False,
             ), None
         watch = replace(
             self,
@@ -122,9 +113,8 @@ class JamWatch:
             done=done_now,
             still=self.still + 1,
             standing=self.standing + 1 if config == self.history[-1] else 0,
-            met=self.met or in_each_others_way(config[0]),
         )
-        if watch.still < self.jam_ticks or (watch.standing < self.jam_ticks and not watch.met):
+        if watch.still < self.jam_ticks or watch.standing < self.jam_ticks:
             return watch, None
         failed = set(state.failed)
         waiting = tuple(
@@ -135,16 +125,6 @@ class JamWatch:
         if not waiting:
             return watch, None
         return watch, Jam(tick=state.tick, ticks=watch.still, robots=waiting)
-
-
-def in_each_others_way(robots: tuple[tuple[int, Cell], ...]) -> bool:
-    """Whether two of these robots hold one cell or two cells that share an edge."""
-    seen: set[Cell] = set()
-    for _, (r, c) in robots:
-        if {(r, c), (r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)} & seen:
-            return True
-        seen.add((r, c))
-    return False
 
 
 def configuration(state: WorldState) -> Config:

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tlswarm.core.grid import Cell
-from tlswarm.sim.jam import Jam, JamWatch, in_each_others_way, parse_detail
+from tlswarm.sim.jam import Jam, JamWatch, parse_detail
 from tlswarm.sim.world import RobotState, Service, WorldState
 
 
@@ -65,13 +65,22 @@ def test_a_move_restarts_the_count() -> None:
     assert [j.tick if j else None for j in jams] == [None, None, None, None, None, 6, 7]
 
 
-def test_back_and_forth_within_the_window_is_no_progress() -> None:
-    # A B A B ...: tick 1 (B) is new; from tick 2 on every configuration was seen 2 ticks ago.
+def test_back_and_forth_is_no_progress_but_no_jam() -> None:
+    # A B A B ...: from tick 2 on every configuration was seen 2 ticks ago (no progress), but
+    # the robots move: only standing still is a jam (shuttles in neighbouring lanes repeat too).
     start = state(0, A)
     states = [state(k, B if k % 2 else A) for k in range(1, 8)]
-    jams = feed(JamWatch.start(3, start), states)
-    assert [j.tick if j else None for j in jams] == [None, None, None, 4, 5, 6, 7]
-    assert jams[3].robots == ((0, (1, 1)), (1, (1, 3)))
+    watch, jams = JamWatch.start(3, start), []
+    for s in states:
+        watch, jam = watch.observe(s, {0: False, 1: False})
+        jams.append(jam)
+    assert jams == [None] * 7 and watch.still == 6
+    # ... and once they stop (tick 8), the stall that began at tick 2 is a jam when they have
+    # stood still for three ticks (9, 10, 11).
+    more = [state(k, A) for k in range(8, 12)]
+    tail = feed(watch, more)
+    assert [j.tick if j else None for j in tail] == [None, None, None, 11]
+    assert tail[3] == Jam(tick=11, ticks=10, robots=((0, (1, 1)), (1, (1, 3))))
 
 
 def test_a_cycle_longer_than_the_window_is_not_a_jam() -> None:
@@ -80,9 +89,8 @@ def test_a_cycle_longer_than_the_window_is_not_a_jam() -> None:
     start = state(0, cycle[0])
     states = [state(k, cycle[k % 4]) for k in range(1, 40)]
     assert feed(JamWatch.start(3, start), states) == [None] * 39
-    # ... but one of period 4 is, once the window holds four ticks.
-    jams = feed(JamWatch.start(4, start), states)
-    assert next(j for j in jams if j) == Jam(tick=7, ticks=4, robots=((0, (1, 4)), (1, (2, 3))))
+    # ... nor one of period 4 that the window holds: the robot moves.
+    assert feed(JamWatch.start(4, start), states) == [None] * 39
 
 
 def test_robots_shuttling_on_their_own_are_not_jammed() -> None:
@@ -102,15 +110,6 @@ def test_standing_still_after_shuttling_is_a_jam() -> None:
     jams = feed(JamWatch.start(4, state(0, cycle[0])), states)
     # tick 20 is cycle[0], as are 21.. (still 1 at tick 21): the fourth still tick is 24
     assert next(j for j in jams if j) == Jam(tick=24, ticks=21, robots=((0, (1, 1)), (1, (5, 3))))
-
-
-def test_in_each_others_way() -> None:
-    assert in_each_others_way(((0, (1, 1)), (1, (1, 2))))
-    assert in_each_others_way(((0, (1, 1)), (1, (2, 1))))
-    assert in_each_others_way(((0, (1, 1)), (1, (1, 1))))  # one cell (joint service)
-    assert not in_each_others_way(((0, (1, 1)), (1, (2, 2))))  # diagonal
-    assert not in_each_others_way(((0, (1, 1)), (1, (1, 3)), (2, (3, 1))))
-    assert not in_each_others_way(((0, (1, 1)),))
 
 
 def test_services_done_changes_and_doors_are_progress() -> None:
@@ -165,21 +164,13 @@ def oracle(
     whole sequence at every tick (not incrementally): tick t >= 1 progresses iff served, the
     done set changed, or configs[t] is not among the previous ``window`` configurations. At
     tick k the stall is the run of ticks without progress ending at k; a jam needs it to be at
-    least ``window`` long, some robot not done, and either no change in its last ``window``
-    ticks or two robots in one or neighbouring cells at one of its ticks."""
+    least ``window`` long, some robot not done, and no change in its last ``window`` ticks."""
     if window == 0:
         return None
 
     def still(t: int) -> bool:
         seen = configs[max(0, t - window) : t]
         return not served[t] and done[t] == done[t - 1] and configs[t] in seen
-
-    def near(config: tuple[Cell, ...]) -> bool:
-        return any(
-            abs(a[0] - b[0]) + abs(a[1] - b[1]) <= 1
-            for i, a in enumerate(config)
-            for b in config[i + 1 :]
-        )
 
     for k in range(1, len(configs)):
         start = k + 1
@@ -189,7 +180,7 @@ def oracle(
         if len(stall) < window or len(done[k]) == len(configs[k]):
             continue
         standing = all(configs[t] == configs[t - 1] for t in range(k - window + 1, k + 1))
-        if standing or any(near(configs[t]) for t in stall):
+        if standing:
             return k, len(stall)
     return None
 
