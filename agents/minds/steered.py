@@ -147,6 +147,12 @@ def steer(
         announced=st.announced,
         free=free,
     )
+    # A new side cell to give way into starts its wait; an old one goes on (or is over).
+    side_cell, side_for, side_ttl, side_seen = None, None, 0, False
+    if decision.side is not None:
+        side_cell, side_for, side_ttl = decision.side, decision.yields, SIDE_TICKS
+    elif side is not None:
+        side_cell, side_for, side_ttl, side_seen = st.side, st.side_for, side[1], side[2]
     steering = Steering(
         announced=Announced(
             intent=decision.intent,
@@ -155,18 +161,10 @@ def steer(
             meet=decision.meet,
         ),
         since=since,
-        **(
-            {"side": decision.side, "side_for": decision.yields, "side_ttl": SIDE_TICKS}
-            if decision.side is not None
-            else {
-                "side": st.side,
-                "side_for": st.side_for,
-                "side_ttl": side[1],
-                "side_seen": side[2],
-            }
-            if side is not None
-            else {}
-        ),
+        side=side_cell,
+        side_for=side_for,
+        side_ttl=side_ttl,
+        side_seen=side_seen,
         cell=cell,
         dfa_state=status.dfa_state,
         goal=(int(plan[-1][0]), int(plan[-1][1])) if len(plan) > 1 else st.goal,
