@@ -13,14 +13,16 @@ of messages per tick allows; docs/traffic.md has the argument. In short, at tick
   next to a robot it did not hear (that robot may have heard it). Every contender evaluates the
   same announcements, so at most one wins: no two robots are commanded into one cell, nobody
   enters a held cell, so no swaps;
-* **gives way** when a robot of higher announced priority means to enter its cell: it backs into
-  a free neighbouring cell off the pusher's path if there is one, else the free one farthest
-  from the pusher (down the corridor), else one held by a robot that can itself give way (and
-  inherits the pusher's priority so that robot gives way in turn); with none it is ``stuck``
-  and says so (a one-cell dead end holding two robots that must swap cannot be solved by
-  anyone);
-* priorities are the ticks since the robot last made progress, so a robot that waits long
-  enough outranks the others; a decided robot has priority -1 and only gives way.
+* **gives way** when a robot of higher announced priority means to enter its cell: it goes on
+  along its own way if that leads away from the pusher, else towards the nearest empty side
+  cell off the pusher's path (breadth first on its map, through cells of robots that will give
+  way in turn: they inherit the pusher's priority, as in PIBT), else back down the corridor,
+  flagged ``stuck`` (the pusher then backs off itself if it has a side cell); with no cell at
+  all both stand and say so (a one-cell dead end holding two robots that must swap cannot be
+  solved by anyone);
+* priorities are the ticks since the robot last made progress (with the robot id in the low
+  digits, ``priority_of``), so a robot that waits long enough outranks the others; a decided
+  robot, or one that does not mean to move, has priority -1 and only gives way.
 
 Pure: the same inputs give the same decision on every machine.
 """
@@ -126,7 +128,6 @@ class Decision:
     stuck: bool
     wants: tuple[Cell, ...]
     note: str  # starts with NOTE_PREFIX
-    contested: bool  # a cell this robot wanted was contested or held this tick
     side: Cell | None = None  # the side cell it heads for, giving way
 
 
@@ -240,19 +241,16 @@ def decide(
             path, stuck, note, side = _give_way(view, top, path)
     desired = path[1] if len(path) > 1 else cell
     moved: Cell | None = None
-    contested = False
     if desired != cell:
         # Partners' meet cells as announced last tick, on both sides: both robots of a pair
         # must evaluate the same predicate (this tick's meet of one is unknown to the other).
         if not view.shareable(desired, announced.meet):
-            contested = True
             if not note:
                 who = min(o.robot for o in view.holder(desired))
                 note = f"traffic: waiting, robot {who} holds {list(desired)}"
         elif view.alone_at(desired):
             moved = desired
         else:
-            contested = True
             said = announced.intent
             if (
                 len(said) > 1
@@ -279,7 +277,6 @@ def decide(
         stuck=stuck,
         wants=wanted[:INTENT_CELLS] if stuck else (),
         note=note,
-        contested=contested,
         side=side,
     )
 
