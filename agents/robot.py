@@ -23,9 +23,9 @@ from tlswarm.agents.scenario import load_scenario
 from tlswarm.core.errors import TlswarmError
 from tlswarm.core.exits import exit_code
 from tlswarm.wire import keys
-from tlswarm.wire.codec import decode, encode
+from tlswarm.wire.codec import decode_fast, encode
 from tlswarm.wire.lifeline import watch_parent
-from tlswarm.wire.messages import Clock, Control, Event, Obs, Reading, Share
+from tlswarm.wire.messages import Control, Event, Obs, Reading, Share
 from tlswarm.wire.session import (
     Publisher,
     close_session,
@@ -40,9 +40,15 @@ from tlswarm.wire.session import (
 # because that cmd arrived, so a missing share means the neighbour died in between.
 SHARE_WAIT_S = 5.0
 # A neighbour's share normally arrives on the subscription; after this long the robot asks the
-# neighbour's queryable instead (a subscription declared this tick may have missed it).
+# neighbour's queryable instead (a share can be in flight when its subscription is declared).
 SHARE_GRACE_S = 0.05
 SHARE_KEEP = 4  # ticks of own shares kept for such queries
+# A robot follows (subscribes to) exactly the neighbours its obs lists, and lets a subscription
+# go once that robot has been out of range this many ticks: a robot at the edge of the range
+# then does not cost a declaration and a query every tick, while one that walked away stops
+# costing a delivery and a decode every tick (issue 15: robots kept every robot they ever
+# met and received ~7 shares a tick where they needed ~1).
+FOLLOW_LINGER = 8
 
 Inbox = queue.Queue[tuple[str, bytes]]
 """What the subscriptions hand the main loop: (kind, payload), kind "obs", "event", ..."""
@@ -70,6 +76,8 @@ class _Bus:
         self.shares: dict[tuple[int, int], Share] = {}
         self.share_ready = threading.Condition()
         self.share_subs: dict[int, zenoh.Subscriber[None]] = {}
+        self.last_listed: dict[int, int] = {}  # followed robot -> last tick its obs listed it
+        self.fresh: set[int] = set()  # followed since the last collect: their share is missed
         self.sent: dict[int, bytes] = {}
         self.queryable = session.declare_queryable(
             keys.robot_key(run_id, robot, "share"), self._on_query
@@ -87,22 +95,27 @@ class _Bus:
                 keys.control_key(run_id),
                 lambda s: self.inbox.put(("control", bytes(s.payload.to_bytes()))),
             ),
-            session.declare_subscriber(
-                keys.clock_key(run_id),
-                lambda s: self.inbox.put(("clock", bytes(s.payload.to_bytes()))),
-            ),
         ]
+        # No Clock subscription: the run's end also comes as the final Obs, the "end" Event, or
+        # the sim's token going away, and a Clock sample per tick costs a delivery per robot.
 
-    def follow(self, neighbours: Sequence[int]) -> None:
-        """Subscribe to the shares of robots that came into range (kept afterwards: cheap)."""
+    def follow(self, tick: int, neighbours: Sequence[int]) -> None:
+        """Subscribe to the shares of robots that came into range; drop those long gone."""
         for j in neighbours:
-            if j not in self.share_subs and j != self.robot:
+            if j == self.robot:
+                continue
+            self.last_listed[j] = tick
+            if j not in self.share_subs:
                 self.share_subs[j] = self.session.declare_subscriber(
                     keys.robot_key(self.run_id, j, "share"), self._on_share
                 )
+                self.fresh.add(j)
+        for j in [j for j, seen in self.last_listed.items() if seen < tick - FOLLOW_LINGER]:
+            del self.last_listed[j]
+            _quietly(self.share_subs.pop(j).undeclare)
 
     def _on_share(self, sample: zenoh.Sample) -> None:
-        self._store(decode(Share, bytes(sample.payload.to_bytes())))
+        self._store(decode_fast(Share, bytes(sample.payload.to_bytes())))
 
     def _store(self, share: Share) -> None:
         with self.share_ready:
@@ -132,6 +145,13 @@ class _Bus:
         """Shares of ``tick`` from every listed neighbour: subscription first, query the rest."""
         deadline = time.monotonic() + SHARE_WAIT_S
         wanted = [(tick, j) for j in neighbours if j != self.robot]
+        # A subscription declared for this obs came after the neighbour published the share
+        # asked for (it published before its cmd, the sim listed it after the cmd): ask its
+        # queryable at once rather than after the grace.
+        fresh = [(tick, j) for j in neighbours if j in self.fresh]
+        self.fresh.clear()
+        if fresh:
+            self._query(fresh)
         queried = False
         with self.share_ready:
             while True:
@@ -163,7 +183,7 @@ class _Bus:
         for replies in pending:
             for reply in replies:
                 if reply.ok is not None:
-                    self._store(decode(Share, bytes(reply.ok.payload.to_bytes())))
+                    self._store(decode_fast(Share, bytes(reply.ok.payload.to_bytes())))
 
     def close(self) -> None:
         """Undeclare every subscription and the queryable (again: nothing happens)."""
@@ -273,10 +293,10 @@ def _serve(mind: Mind[Any], state: Any, bus: _Bus, pubs: _Outputs, stop: threadi
     while not stop.is_set():
         kind, data = bus.inbox.get()
         if kind == "obs":
-            obs = decode(Obs, data)
+            obs = decode_fast(Obs, data)
             if obs.final:
                 return  # the run's last observation: recorded, never answered
-            bus.follow(obs.neighbours)
+            bus.follow(obs.tick, obs.neighbours)
             inbox = bus.collect(obs.tick - 1, obs.neighbours) if obs.tick > 0 else ()
             started = time.perf_counter()
             state, cmd, share, status = mind.step(state, obs, inbox)
@@ -286,13 +306,10 @@ def _serve(mind: Mind[Any], state: Any, bus: _Bus, pubs: _Outputs, stop: threadi
             pubs.status.put(status)
             pubs.cmd.put(cmd)
         elif kind == "event":
-            if decode(Event, data).kind == "end":
+            if decode_fast(Event, data).kind == "end":
                 return
         elif kind == "control":
-            if decode(Control, data).action == "stop":
-                return
-        elif kind == "clock":
-            if decode(Clock, data).final:
+            if decode_fast(Control, data).action == "stop":
                 return
         else:
             return  # "sim_gone" or "orphan": the run is over for this robot
