@@ -1,0 +1,1 @@
+"""Reactive synthesis from scLTL with environment inputs: games, Mealy and Moore machines."""

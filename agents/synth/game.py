@@ -1,0 +1,310 @@
+"""The synthesis game on DFA x transition system and its robot attractor (sparse, vectorised)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from tlswarm.agents.planning.transition_system import TransitionSystem
+from tlswarm.agents.synth.spec import Spec, SynthInputError
+from tlswarm.core.grid import MOVES
+
+Int64s = npt.NDArray[np.int64]
+Bools = npt.NDArray[np.bool_]
+
+# Robot moves on a map, by code; "stay" first so that a tie between equally fast answers keeps
+# the robot where it is (and a won play idles in place).
+MOVE_NAMES: tuple[str, ...] = ("stay", *MOVES)
+
+
+def _frozen(arr: npt.NDArray[np.generic]) -> npt.NDArray[np.generic]:
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class Arena:
+    """A turn-based game graph: environment nodes, each with one robot node per input letter.
+
+    Environment node ``e`` offers the letters ``0..n_in-1``; robot node ``r = e * n_in + i``
+    answers with one of its edges ``indptr[r]..indptr[r+1]`` to environment node
+    ``target[k]``; ``choice[k]`` names the answer (an output letter without a map, a move code
+    of ``MOVE_NAMES`` with one) and ``emitted[k]`` the robot's output letter on that edge.
+    ``goal`` marks the environment nodes whose DFA state is accepting. ``cell[e]`` / ``dfa[e]``
+    say which (transition-system state, DFA state) a node stands for.
+    """
+
+    n_env: int
+    n_in: int
+    indptr: Int64s
+    target: Int64s
+    choice: Int64s
+    emitted: Int64s
+    goal: Bools
+    cell: Int64s
+    dfa: Int64s
+    initial: int
+    ts: TransitionSystem | None
+
+    def __init__(
+        self,
+        *,
+        n_in: int,
+        indptr: Int64s,
+        target: Int64s,
+        choice: Int64s,
+        emitted: Int64s,
+        goal: Bools,
+        cell: Int64s,
+        dfa: Int64s,
+        initial: int,
+        ts: TransitionSystem | None = None,
+    ) -> None:
+        n_env = int(goal.size)
+        if indptr.size != n_env * n_in + 1 or not target.size == choice.size == emitted.size:
+            raise ValueError("arena arrays have inconsistent sizes")
+        if target.size and (target.min() < 0 or target.max() >= n_env):
+            raise ValueError("arena edge target out of range")
+        if np.any(np.diff(indptr) < 0) or indptr[0] != 0 or indptr[-1] != target.size:
+            raise ValueError("arena indptr is not a CSR pointer array")
+        if not 0 <= initial < n_env:
+            raise ValueError("arena initial node out of range")
+        object.__setattr__(self, "n_env", n_env)
+        object.__setattr__(self, "n_in", int(n_in))
+        for name, arr in (
+            ("indptr", indptr),
+            ("target", target),
+            ("choice", choice),
+            ("emitted", emitted),
+            ("goal", goal),
+            ("cell", cell),
+            ("dfa", dfa),
+        ):
+            object.__setattr__(self, name, _frozen(np.array(arr, copy=True)))
+        object.__setattr__(self, "initial", int(initial))
+        object.__setattr__(self, "ts", ts)
+
+    @property
+    def n_robot(self) -> int:
+        return self.n_env * self.n_in
+
+    @property
+    def num_edges(self) -> int:
+        return int(self.target.size)
+
+    def row(self, r: int) -> slice:
+        return slice(int(self.indptr[r]), int(self.indptr[r + 1]))
+
+
+def free_arena(spec: Spec) -> Arena:
+    """The game without a map: nodes are DFA states, the robot answers any output letter.
+
+    Node ``q``, input letter ``i``, answer ``o`` lead to ``delta[q, in_letter[i] | out_letter[o]]``;
+    edges of a robot node are listed in output-letter order (``o = 0`` first).
+    """
+    delta = spec.dfa.delta.astype(np.int64)
+    n_q, n_in, n_out = delta.shape[0], spec.num_inputs, spec.num_outputs
+    letters = spec.in_letter[:, None] | spec.out_letter[None, :]  # (n_in, n_out)
+    target = delta[:, letters].reshape(-1)  # (q, i, o) row-major = CSR order
+    outs = np.arange(n_out, dtype=np.int64)
+    choice = np.tile(outs, n_q * n_in)
+    goal = np.zeros(n_q, dtype=bool)
+    goal[list(spec.dfa.accepting)] = True
+    return Arena(
+        n_in=n_in,
+        indptr=np.arange(n_q * n_in + 1, dtype=np.int64) * n_out,
+        target=target,
+        choice=choice,
+        emitted=choice.copy(),
+        goal=goal,
+        cell=np.zeros(n_q, dtype=np.int64),
+        dfa=np.arange(n_q, dtype=np.int64),
+        initial=spec.dfa.initial,
+    )
+
+
+def move_codes(ts: TransitionSystem) -> tuple[Int64s, Int64s, Int64s]:
+    """Every state's answers: ``(ptr, to, code)``, stay first, then its successors in CSR order.
+
+    ``code`` is the index in ``MOVE_NAMES`` for grid systems (from the cell offset), else
+    ``1 + k`` for the ``k``-th successor.
+    """
+    n = ts.num_states
+    deg = np.diff(ts.indptr)
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(deg + 1, out=ptr[1:])
+    to = np.empty(int(ptr[-1]), dtype=np.int64)
+    code = np.zeros_like(to)
+    src = np.repeat(np.arange(n, dtype=np.int64), deg)
+    rank_in_row = np.arange(ts.indices.size, dtype=np.int64) - ts.indptr[src]
+    to[ptr[:-1]] = np.arange(n)
+    pos = ptr[src] + 1 + rank_in_row
+    to[pos] = ts.indices
+    if ts.cells is not None:
+        offsets = ts.cells[ts.indices] - ts.cells[src]
+        for k, (dr, dc) in enumerate(MOVES.values(), start=1):
+            code[pos[(offsets[:, 0] == dr) & (offsets[:, 1] == dc)]] = k
+    else:
+        code[pos] = 1 + rank_in_row
+    return ptr, to, code
+
+
+def map_arena(spec: Spec, ts: TransitionSystem, start: int) -> Arena:
+    """The game on a map: node ``(s, q)`` is ``s * n_q + q``; the robot answers with a move.
+
+    Input letter ``i`` and the move to ``t`` (``t = s`` for "stay") read the DFA letter
+    ``in_letter[i] | labels(t)``: the start cell's own label is not read before the first move.
+    Map labels outside the formula are ignored; a label that is an input is refused.
+    """
+    for names in ts.label_sets:
+        clash = sorted(set(names) & set(spec.inputs))
+        if clash:
+            raise SynthInputError(
+                f"map label {clash[0]!r} is an input of the task",
+                where="--map",
+                expected="map labels among the robot's outputs (the environment sets inputs)",
+            )
+    delta = spec.dfa.delta.astype(np.int64)
+    n_q, n_in = delta.shape[0], spec.num_inputs
+    label_out = np.array([spec.output_of(names) for names in ts.label_sets], dtype=np.int64)
+    out_of_state = label_out[ts.label_of]  # output letter emitted on entering each state
+    ptr, to, code = move_codes(ts)
+    m = np.diff(ptr)  # answers per state
+    n_s = ts.num_states
+    # step[q, i, s']: the DFA state after input i and entering s'.
+    step = delta[:, spec.in_letter[:, None] | spec.out_letter[out_of_state][None, :]]
+    # Edge layout: rows (s, q, i) row-major, each row lists s's answers in order. The entry of
+    # answer k (global index into ``to``) for (q, i) sits at n_q*n_in*ptr[s] + (q*n_in+i)*m[s]
+    # + (k - ptr[s]), so the CSR is written in place without a sort (as in the product planner).
+    src = np.repeat(np.arange(n_s, dtype=np.int64), m)
+    local = np.arange(to.size, dtype=np.int64) - ptr[src]
+    qi = np.arange(n_q * n_in, dtype=np.int64)
+    pos = (n_q * n_in * ptr[src])[:, None] + qi[None, :] * m[src][:, None] + local[:, None]
+    vals = to[:, None] * n_q + step.reshape(n_q * n_in, n_s)[:, to].T  # (K, q*n_in + i)
+    target = np.empty(to.size * n_q * n_in, dtype=np.int64)
+    target[pos.reshape(-1)] = vals.reshape(-1)
+    choice = np.empty_like(target)
+    choice[pos.reshape(-1)] = np.repeat(code, n_q * n_in)
+    emitted = np.empty_like(target)
+    emitted[pos.reshape(-1)] = np.repeat(out_of_state[to], n_q * n_in)
+    row_len = np.repeat(m, n_q * n_in)
+    indptr = np.zeros(n_s * n_q * n_in + 1, dtype=np.int64)
+    np.cumsum(row_len, out=indptr[1:])
+    goal_q = np.zeros(n_q, dtype=bool)
+    goal_q[list(spec.dfa.accepting)] = True
+    return Arena(
+        n_in=n_in,
+        indptr=indptr,
+        target=target,
+        choice=choice,
+        emitted=emitted,
+        goal=np.tile(goal_q, n_s),
+        cell=np.repeat(np.arange(n_s, dtype=np.int64), n_q),
+        dfa=np.tile(np.arange(n_q, dtype=np.int64), n_s),
+        initial=start * n_q + spec.dfa.initial,
+        ts=ts,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class Solution:
+    """The robot's attractor of the goal nodes, with ranks.
+
+    ``rank_env[e]`` = the fewest rounds in which the robot can force a goal node from ``e``
+    (0 on goals, -1 outside the attractor); ``rank_robot[r]`` the same for robot node ``r``
+    (1 + the least rank among its successors, -1 when no successor is in the attractor).
+    """
+
+    arena: Arena
+    rank_env: Int64s
+    rank_robot: Int64s
+
+    @property
+    def realizable(self) -> bool:
+        return bool(self.rank_env[self.arena.initial] >= 0)
+
+    @property
+    def winning(self) -> Bools:
+        out: Bools = self.rank_env >= 0
+        return out
+
+    def robot_choice(self, nodes: Int64s) -> Int64s:
+        """The robot's answer edge for each robot node (in the attractor): the first edge, in
+        CSR order, to a successor of the least rank. Goal nodes answer with their first edge
+        (stay / the empty output), which keeps the play in the goal."""
+        a = self.arena
+        nodes = np.asarray(nodes, dtype=np.int64)
+        out = a.indptr[nodes].copy()
+        live = ~a.goal[nodes // a.n_in]
+        rows = nodes[live]
+        if rows.size:
+            edges, owner = _gather(a.indptr, rows)
+            want = self.rank_robot[rows][owner] - 1
+            hit = self.rank_env[a.target[edges]] == want
+            idx = np.flatnonzero(hit)
+            rows_hit, first = np.unique(owner[idx], return_index=True)  # first hit per row
+            if rows_hit.size != rows.size:
+                raise ValueError("robot_choice asked for a robot node outside the attractor")
+            out[live] = edges[idx[first]]
+        return out
+
+    def environment_choice(self, nodes: Int64s) -> Int64s:
+        """The environment's trap letter for each node outside the attractor: the least letter
+        whose robot node has no successor in the attractor."""
+        a = self.arena
+        nodes = np.asarray(nodes, dtype=np.int64)
+        losing = self.rank_robot[nodes[:, None] * a.n_in + np.arange(a.n_in)[None, :]] < 0
+        if not np.all(losing.any(axis=1)):
+            raise ValueError("environment_choice asked for a node inside the attractor")
+        out: Int64s = np.argmax(losing, axis=1).astype(np.int64)
+        return out
+
+
+def _gather(indptr: Int64s, rows: Int64s) -> tuple[Int64s, Int64s]:
+    """The concatenated CSR slices of ``rows`` and, per entry, its position in ``rows``."""
+    starts = indptr[rows]
+    lens = indptr[rows + 1] - starts
+    owner = np.repeat(np.arange(rows.size, dtype=np.int64), lens)
+    offsets = np.arange(int(lens.sum()), dtype=np.int64) - np.repeat(np.cumsum(lens) - lens, lens)
+    return starts[owner] + offsets, owner
+
+
+def solve(arena: Arena) -> Solution:
+    """The robot's attractor by backward breadth-first layers (linear in the edges).
+
+    Layer k holds the environment nodes of rank k. Every robot node with an edge into layer k
+    and no rank yet gets rank k + 1 (its least successor rank is k); each such node lowers its
+    parent's count of letters still unanswered, and parents whose count reaches zero form layer
+    k + 1. Each layer is a handful of numpy operations over its predecessor edges.
+    """
+    a = arena
+    n_in = a.n_in
+    # Reverse CSR: for each environment node, the robot nodes with an edge into it.
+    row_of_edge = np.repeat(np.arange(a.n_robot, dtype=np.int64), np.diff(a.indptr))
+    order = np.argsort(a.target, kind="stable")
+    rev_src = row_of_edge[order]
+    rev_ptr = np.zeros(a.n_env + 1, dtype=np.int64)
+    np.cumsum(np.bincount(a.target, minlength=a.n_env), out=rev_ptr[1:])
+    rank_env = np.full(a.n_env, -1, dtype=np.int64)
+    rank_robot = np.full(a.n_robot, -1, dtype=np.int64)
+    unanswered = np.full(a.n_env, n_in, dtype=np.int64)
+    layer = np.flatnonzero(a.goal).astype(np.int64)
+    rank_env[layer] = 0
+    k = 0
+    while layer.size:
+        edges, _ = _gather(rev_ptr, layer)
+        preds = np.unique(rev_src[edges])
+        preds = preds[rank_robot[preds] < 0]
+        rank_robot[preds] = k + 1
+        parents, counts = np.unique(preds // n_in, return_counts=True)
+        open_ = rank_env[parents] < 0
+        parents, counts = parents[open_], counts[open_]
+        unanswered[parents] -= counts
+        layer = parents[unanswered[parents] == 0]
+        rank_env[layer] = k + 1
+        k += 1
+    _frozen(rank_env)
+    _frozen(rank_robot)
+    return Solution(arena=a, rank_env=rank_env, rank_robot=rank_robot)

@@ -1,0 +1,68 @@
+"""The synthesis entry point: spec, game, attractor, then a minimal Mealy or Moore machine."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any
+
+from tlswarm.agents.planning.transition_system import TransitionSystem
+from tlswarm.agents.synth import counter, mealy
+from tlswarm.agents.synth.counter import Moore, Tc
+from tlswarm.agents.synth.game import Arena, Solution, free_arena, map_arena, solve
+from tlswarm.agents.synth.mealy import Mealy
+from tlswarm.agents.synth.spec import Spec
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """A solved synthesis problem: the robot's minimal Mealy strategy when realizable, else the
+    environment's minimal Moore counter-strategy and its transition system Tc."""
+
+    spec: Spec
+    arena: Arena
+    solution: Solution
+    mealy: Mealy | None
+    counter: Moore | None
+    tc: Tc | None
+
+    @property
+    def realizable(self) -> bool:
+        return self.solution.realizable
+
+
+def game_of(
+    spec: Spec, ts: TransitionSystem | None = None, start: Any = None
+) -> tuple[Arena, Solution]:
+    """The arena (free, or on ``ts`` from the state with key ``start``) and its solution."""
+    arena = free_arena(spec) if ts is None else map_arena(spec, ts, ts.index(start))
+    return arena, solve(arena)
+
+
+def synthesize(
+    formula: str,
+    inputs: Iterable[str],
+    *,
+    outputs: Iterable[str] | None = None,
+    ts: TransitionSystem | None = None,
+    start: Any = None,
+    minimal: bool = True,
+) -> Result:
+    """Solve the game of ``formula`` with environment ``inputs`` (every other proposition is the
+    robot's), on the transition system ``ts`` from ``start`` when given; extract and (unless
+    ``minimal`` is False) minimise the winner's strategy."""
+    spec = Spec.of(formula, inputs, outputs)
+    arena, solution = game_of(spec, ts, start)
+    if solution.realizable:
+        m = mealy.extract(solution, spec.inputs, spec.outputs)
+        return Result(
+            spec=spec,
+            arena=arena,
+            solution=solution,
+            mealy=m.minimize() if minimal else m,
+            counter=None,
+            tc=None,
+        )
+    c = counter.extract(solution, spec.inputs, spec.outputs)
+    c = c.minimize() if minimal else c
+    return Result(spec=spec, arena=arena, solution=solution, mealy=None, counter=c, tc=c.tc())
