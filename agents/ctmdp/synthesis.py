@@ -9,9 +9,10 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from tlswarm.agents.ctmdp.bounded import next_bounded, until_bounded
+from tlswarm.agents.ctmdp.bounded import until_bounded
 from tlswarm.agents.ctmdp.longrun import long_run_average, until_unbounded
 from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError, Floats, Ints, Mask
+from tlswarm.agents.ctmdp.next_late import SCHEDULER, next_switching
 from tlswarm.agents.logic.csl import (
     CslAnd,
     CSLError,
@@ -81,6 +82,7 @@ class SynthesisResult:
     epsilon: float
     method: str
     error_bound: float
+    scheduler: str = SCHEDULER
 
     @property
     def value(self) -> float | bool:
@@ -98,6 +100,7 @@ class SynthesisResult:
             "epsilon": self.epsilon,
             "error_bound": self.error_bound,
             "method": self.method,
+            "scheduler": self.scheduler,
         }
 
 
@@ -172,8 +175,18 @@ class _Checker:
     ) -> tuple[Floats, Policy]:
         m = self.model
         if isinstance(p, CslNext):
-            values, choice = next_bounded(m, self.sat(p.operand), p.bound, maximise=maximise)
-            return values, _stationary(m, text, choice, reset)
+            # The scheduler class of U<=t (docs/ctmdp.md "One scheduler class"): on states
+            # that are not locally uniform the optimal action may switch with the time left.
+            nx = next_switching(m, self.sat(p.operand), p.bound, maximise=maximise)
+            if len(nx.decisions) == 1:
+                return nx.values, _stationary(m, text, nx.decisions[0], reset)
+            return nx.values, Policy(
+                formula=text,
+                kind="piecewise",
+                breakpoints=tuple(float(b) for b in nx.breakpoints),
+                actions=_pair_name_rows(m, nx.decisions),
+                reset=reset,
+            )
         if isinstance(p, Globally):
             # P_opt[G<=t f] = 1 - P_opt'[true U<=t !f], the optimiser flipped
             values, policy = self.path(

@@ -9,6 +9,9 @@ import math
 from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError
 from tlswarm.agents.ctmdp.synthesis import METHODS, SynthesisResult, synthesize
 
+# Policies of models up to this many states are printed for every state.
+_ALL_STATES = 16
+
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
@@ -42,10 +45,15 @@ def _human(result: SynthesisResult, model: CTMDP) -> str:
         lines.append(f"value at initial state {result.initial}: {v:.10g}")
     if result.error_bound > 0:
         lines.append(f"error bound: {result.error_bound:.3g} (method {result.method})")
+    lines.append(f"scheduler: {result.scheduler}")
     pol = result.policy
     if pol is not None:
         s = result.initial
-        if pol.kind == "stationary":
+        if pol.kind == "stationary" and len(pol.actions[0]) <= _ALL_STATES:
+            # small models: the whole policy, as the seed prints Example 3.3's
+            acts = ", ".join(f"s{i}: {a}" for i, a in enumerate(pol.actions[0]))
+            lines.append(f"policy (stationary): {acts}")
+        elif pol.kind == "stationary":
             lines.append(f"policy (stationary) at state {s}: {pol.action(s)}")
         else:
             lines.append(

@@ -119,3 +119,17 @@ def test_bad_model_and_non_uniform_discretisation(tmp_path):
     out = _run(skew, "Pmax=? [F<=1 g]", "--json")
     assert out.returncode == 0
     assert json.loads(out.stdout)["value"] == pytest.approx(1 - math.exp(-2), abs=1e-6)
+
+
+EXAMPLE = ROOT / "examples" / "ctmdp" / "example_3_2.json"
+
+
+def test_seed_examples_print_their_policies_and_the_scheduler_class():
+    out = _run(EXAMPLE, "Pmax=? [X<=4 !(a & b)]")
+    assert out.returncode == 0, out.stderr
+    assert "policy (stationary): s0: beta, s1: alpha, s2: gamma, s3: gamma" in out.stdout
+    assert "scheduler: late: the action may switch at any time" in out.stdout
+    out = _run(EXAMPLE, "Pmax=? [F<=5 a]", "--json")
+    data = json.loads(out.stdout)
+    assert data["scheduler"].startswith("late")
+    assert {tuple(a[:2]) for a in data["policy"]["actions"]} == {("beta", "beta")}
