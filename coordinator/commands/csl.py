@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 
+from tlswarm.agents.ctmdp.load import load_model
 from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError
 from tlswarm.agents.ctmdp.synthesis import METHODS, SynthesisResult, synthesize
 
@@ -16,13 +17,17 @@ _ALL_STATES = 16
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "csl",
-        help="synthesise a policy for a CSL formula on a CTMDP model (MODEL.json)",
+        help="synthesise a policy for a CSL formula on a CTMDP (MODEL.json, .drn, .tra)",
         description=(
             "Evaluate a CSL formula (Pmax=? [safe U<=10 goal], Smax=? [a], P>=0.9 [F<=5 b], "
             "...) on a CTMDP and print the value at the initial state and the policy."
         ),
     )
-    p.add_argument("model", metavar="MODEL.json", help="the CTMDP (see docs/ctmdp.md)")
+    p.add_argument(
+        "model",
+        metavar="MODEL",
+        help="the CTMDP: MODEL.json, Storm's MODEL.drn or PRISM's MODEL.tra (+ .lab, .sta)",
+    )
     p.add_argument("formula", metavar="FORMULA", help="the CSL formula (quote it)")
     p.add_argument(
         "--epsilon", type=float, default=1e-6, help="error bound for U<=t (default 1e-6)"
@@ -70,7 +75,7 @@ def _human(result: SynthesisResult, model: CTMDP) -> str:
 def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.epsilon) and 0 < args.epsilon < 1):
         raise CTMDPError(f"--epsilon must be in (0, 1), got {args.epsilon:g}")
-    model = CTMDP.load(args.model)
+    model = load_model(args.model)
     result = synthesize(model, args.formula, epsilon=args.epsilon, method=args.method)
     if args.json:
         print(json.dumps(result.to_json(), allow_nan=False))

@@ -133,3 +133,31 @@ def test_seed_examples_print_their_policies_and_the_scheduler_class():
     data = json.loads(out.stdout)
     assert data["scheduler"].startswith("late")
     assert {tuple(a[:2]) for a in data["policy"]["actions"]} == {("beta", "beta")}
+
+
+def test_drn_and_prism_explicit_models_by_extension(tmp_path):
+    drn = tmp_path / "race.drn"
+    # DRN has no CTMDP type: a CTMC here (Markov automata in tests/agents/ctmdp)
+    drn.write_text(
+        "@type: CTMC\n@model\nstate 0 !2 init\n\taction __NOLABEL__\n\t\t1 : 2\n"
+        "state 1 !1 goal\n\taction __NOLABEL__\n\t\t1 : 1\n"
+    )
+    out = _run(drn, "Pmax=? [F<=1 goal]", "--json")
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["value"] == pytest.approx(1 - math.exp(-2), abs=1e-6)
+    tra = tmp_path / "race.tra"
+    lines = ["3 4 6"]
+    entries = [(0, "risky", 1, 1.5), (0, "risky", 2, 1.5), (0, "safe", 1, 1.0)]
+    entries.append((0, "safe", 0, 2.0))
+    for s, a, d, r in entries:
+        lines.append(f"{s} {0 if a == 'risky' else 1} {d} {r} {a}")
+    lines += ["1 0 1 1.0 stay", "2 0 2 1.0 stay"]
+    tra.write_text("\n".join(lines) + "\n")
+    (tmp_path / "race.lab").write_text('0="init" 1="goal" 2="fail"\n0: 0\n1: 1\n2: 2\n')
+    a = json.loads(_run(tra, "Pmax=? [!fail U<=1 goal]", "--json").stdout)
+    b = json.loads(_run(RACE, "Pmax=? [!fail U<=1 goal]", "--json").stdout)
+    assert a["values"] == b["values"] and a["policy"] == b["policy"]
+    (tmp_path / "bad.tra").write_text("2 2\n0 1 1\n1 one 1\n")
+    out = _run(tmp_path / "bad.tra", "Pmax=? [F<=1 true]")
+    assert out.returncode == 2 and "bad.tra, line 3: target state 'one'" in out.stderr
+    assert "Traceback" not in out.stderr

@@ -1,0 +1,27 @@
+"""Load a CTMDP from MODEL.json, Storm's DRN or PRISM's explicit .tra, chosen by file extension."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from tlswarm.agents.ctmdp.drn import ModelFormatError, load_drn
+from tlswarm.agents.ctmdp.model import CTMDP
+from tlswarm.agents.ctmdp.prism import load_explicit
+
+FORMATS = {".json": "MODEL.json", ".drn": "Storm DRN", ".tra": "PRISM explicit (.tra/.lab/.sta)"}
+
+
+def load_model(path: str | Path) -> CTMDP:
+    """The model in the file, read by its extension (.json, .drn, .tra)."""
+    path = Path(path)
+    ext = path.suffix.lower()
+    if ext == ".json":
+        return CTMDP.load(path)
+    if ext == ".drn":
+        return load_drn(path)
+    if ext == ".tra":
+        return load_explicit(path)
+    raise ModelFormatError(
+        f"{path}: unknown model format {ext or '(no extension)'!r}; expected "
+        + ", ".join(f"{e} ({what})" for e, what in FORMATS.items())
+    )
