@@ -7,8 +7,11 @@ deterministic). Each tick the robot
    not known; the labels of uncertain propositions go only into its belief;
 2. reads its own cell exactly (DESIGN §5: the DFA state is observable) and advances the DFA on
    entering a cell; updates its belief over placements by Bayes' rule from every reading;
-3. re-plans (solves the MOMDP from its cell, DFA state and belief, for the steps it has left)
-   when its map changed or its belief left the beliefs the last solution covers;
+3. bounds P(task satisfied before the run ends) from its cell, DFA state and belief with the
+   steps the run has left (``max_ticks``; or without a horizon) by HSVI (``momdp.hsvi``); the
+   bounds of the first solve are kept and improved from each new belief (so the guarantee of
+   later ticks is the conditional value the same policy achieves), and re-solved only when the
+   map changes;
 4. follows the policy; but when the guaranteed probability from the current belief is below the
    task's threshold and the map has frontier cells, it follows the shortest (nominal) path to the
    frontier that keeps the best probability of not reaching a bad prefix (then the best expected
@@ -22,7 +25,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, replace
-from typing import ClassVar, cast
+from typing import ClassVar, Literal, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -32,16 +35,19 @@ from tlswarm.agents.logic.monitor import Monitor
 from tlswarm.agents.minds import common
 from tlswarm.agents.minds.base import MindKind, StepResult
 from tlswarm.agents.minds.single import RobotState, SingleMind
+from tlswarm.agents.momdp.hsvi import Hsvi
 from tlswarm.agents.momdp.model import Hidden, Momdp, SensorModel, likelihood
-from tlswarm.agents.momdp.solve import Bounds, Solution, solve
+from tlswarm.agents.momdp.solve import Bounds
 from tlswarm.agents.planning.explore import Knowledge
 from tlswarm.core.errors import TlswarmError
 from tlswarm.core.grid import MOVES, Cell
 from tlswarm.core.scenario import Scenario
 from tlswarm.wire.messages import Action, Cmd, Mode, Obs, Outcome, Share, Status, Verdict
 
-DEFAULT_HORIZON = 30
-DEFAULT_BELIEFS = 1500
+DEFAULT_BELIEFS = 4000  # backups (belief points) of the first solve; deterministic budget
+TICK_BELIEFS = 150  # backups per later tick that improve the bounds from the new belief
+EPSILON = 0.01  # trials stop once the gap at the root is at most this
+Horizon = int | Literal["run", "unbounded"] | None
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,10 +68,12 @@ class NoisyMind:
     sensor: SensorModel
     slip: float
     threshold: float | None
-    horizon: int
+    horizon: int | None  # moves the guarantee covers from tick 0; None: unbounded
+    run_moves: int  # moves whose outcome the robot sees in the run: max_ticks - 1
     max_beliefs: int
     start: Knowledge
-    tight_upper: bool = False  # sawtooth upper backups (slower); else the MDP upper bound
+    tick_beliefs: int = TICK_BELIEFS
+    epsilon: float = EPSILON
 
     @property
     def exact(self) -> bool:
@@ -85,17 +93,33 @@ class NoisyMind:
         scenario: Scenario,
         robot: int,
         *,
-        horizon: int | None = None,
+        horizon: Horizon = None,
         max_beliefs: int = DEFAULT_BELIEFS,
     ) -> NoisyMind:
-        """Robot ``robot``'s mind. ``horizon`` defaults to min(DEFAULT_HORIZON, max_ticks - 1):
-        the guarantee is P(satisfied within it)."""
+        """Robot ``robot``'s mind. ``horizon``: ``"run"`` (None: the default) = the moves the
+        run has, max_ticks - 1 (the robot answers max_ticks observations; the last move's
+        outcome is never seen), so the guarantee is P(task satisfied before the run ends);
+        ``"unbounded"`` = P(eventually); an integer = P(within that many moves). ``max_beliefs``
+        caps the backups of the first solve (a deterministic budget)."""
         task = scenario.task_of(robot)
         if task is None:
             raise TlswarmError(f"robot {robot} has no task", where=scenario.source)
         hidden = Hidden.from_regions(scenario.uncertain)
         base = SingleMind.for_task(robot, task, common.start_knowledge(scenario))
-        h = min(DEFAULT_HORIZON, scenario.max_ticks - 1) if horizon is None else int(horizon)
+        run_moves = max(0, scenario.max_ticks - 1)
+        h: int | None
+        if horizon is None or horizon == "run":
+            h = run_moves
+        elif horizon == "unbounded":
+            h = None
+        elif isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 0:
+            raise TlswarmError(
+                f"horizon {horizon!r}",
+                where=scenario.source,
+                expected='"run", "unbounded" or an integer >= 0 (moves)',
+            )
+        else:
+            h = int(horizon)
         return cls(
             robot=robot,
             task=task,
@@ -110,7 +134,8 @@ class NoisyMind:
             ),
             slip=float(scenario.motion.slip),
             threshold=scenario.threshold,
-            horizon=max(1, h),
+            horizon=h,
+            run_moves=run_moves,
             max_beliefs=max_beliefs,
             start=common.start_knowledge(scenario, frozenset(hidden.props)),
         )
@@ -135,11 +160,12 @@ class NoisyState:
     cell: Cell | None = None
     dfa_state: int | None = None
     belief: np.ndarray | None = None
-    steps_left: int = 0
+    steps_left: int | None = None  # steps to go of the guarantee this tick (None: unbounded)
     model: Momdp | None = None
-    solution: Solution | None = None
+    solution: Hsvi | None = None
     bounds: Bounds | None = None
     probability: float | None = None
+    guarantee: str = ""  # the start guarantee in words, its horizon named (for the summary)
     replans: int = 0
     outcome: Outcome = "running"
     reason: str = ""
@@ -240,11 +266,12 @@ def step(
     verdict = cast(Verdict, str(mind.monitor.verdict[q]))
     move = _Move(plan=(cell,))
     if state.outcome == "running" and (decided := common.outcome_of(verdict)) is not None:
-        state = replace(
-            state, outcome=decided, reason=common.REASON_OF[verdict], decided_tick=obs.tick
-        )
+        reason = common.REASON_OF[verdict]
+        if state.guarantee:
+            reason += f" (guaranteed at the start: {state.guarantee})"
+        state = replace(state, outcome=decided, reason=reason, decided_tick=obs.tick)
     elif state.outcome == "running":
-        state, move, reason = _plan(mind, state, cell, q, belief)
+        state, move, reason = _plan(mind, state, cell, q, belief, obs.tick)
         state = replace(state, reason=reason + note)
     done = state.outcome != "running"
     cmd = Cmd(
@@ -266,14 +293,28 @@ def step(
     return state, cmd, share, status
 
 
+def steps_to_go(mind: NoisyMind, tick: int) -> tuple[int | None, str]:
+    """Steps to go of the guarantee at ``tick`` and the horizon in words. An asked horizon
+    shorter than the run, once passed, gives way to the run's remaining moves."""
+    left = max(0, mind.run_moves - tick)
+    if mind.horizon is None:
+        return None, "eventually (no horizon)"
+    k = mind.horizon - tick
+    if k > 0 and mind.horizon < mind.run_moves:
+        return k, f"within {k} moves (the asked horizon of {mind.horizon})"
+    if k <= 0 < mind.horizon < mind.run_moves:
+        return left, f"before the run ends ({left} moves left; the asked horizon has passed)"
+    return left, f"before the run ends ({left} moves left of max_ticks {mind.run_moves + 1})"
+
+
 def _plan(
-    mind: NoisyMind, state: NoisyState, cell: Cell, q: int, belief: np.ndarray
+    mind: NoisyMind, state: NoisyState, cell: Cell, q: int, belief: np.ndarray, tick: int
 ) -> tuple[NoisyState, _Move, str]:
-    """Solve (or reuse) the MOMDP from the robot's cell, DFA state and belief; follow the
-    policy, or the frontier fallback when the guarantee is below the threshold. The state
-    (model, solution, bounds, steps left), the move and its reason."""
+    """Bound (or reuse and improve the bounds of) the MOMDP from the robot's cell, DFA state
+    and belief; follow the policy, or the frontier fallback when the guarantee is below the
+    threshold. The state (model, solver, bounds, steps to go), the move and its reason."""
     knowledge = state.knowledge
-    steps = state.steps_left if state.steps_left > 0 else mind.horizon
+    steps, words = steps_to_go(mind, tick)
     model = state.model
     if model is None or not np.array_equal(model.free, knowledge.free):
         model = None
@@ -290,21 +331,34 @@ def _plan(
         )
         state = replace(state, model=model, solution=None)
     i = model.index[(cell, q)]
+    root = [(i, 1.0, belief)]
     sol = state.solution
-    if sol is None or sol.model is not model or not sol.covers(i, belief, steps):
-        sol = solve(
-            model,
-            horizon=steps,
-            roots=[(i, 1.0, belief)],
-            max_beliefs=mind.max_beliefs,
-            upper=mind.tight_upper,
-        )
-        state = replace(state, solution=sol, replans=state.replans + 1)
+    fresh = (
+        sol is None
+        or sol.model is not model
+        or (steps is not None and (sol.horizon is None or steps > sol.horizon))
+    )
+    if fresh:
+        sol = Hsvi(model, horizon=steps)
+        sol.improve(root, k=steps, epsilon=mind.epsilon, max_backups=mind.max_beliefs)
+        state = replace(state, replans=state.replans + 1)
+    else:
+        assert sol is not None
+        if sol.upper(i, belief, steps) - sol.lower(i, belief, steps) > mind.epsilon:
+            # Improve a copy (the older state stays as it was: steps are pure). Bounds only
+            # tighten, so the policy still achieves every guarantee reported before.
+            sol = sol.copy()
+            sol.improve(root, k=steps, epsilon=mind.epsilon, max_backups=mind.tick_beliefs)
+    state = replace(state, solution=sol)
     bounds = Bounds(lower=sol.lower(i, belief, steps), upper=sol.upper(i, belief, steps))
     if state.probability is None:
-        state = replace(state, probability=bounds.lower)
-    state = replace(state, bounds=bounds, steps_left=steps - 1)
-    where = f"P in [{bounds.lower:.4f}, {bounds.upper:.4f}] within {steps} moves"
+        state = replace(
+            state, probability=bounds.lower, guarantee=f"P >= {bounds.lower:.4f} {words}"
+        )
+    state = replace(state, bounds=bounds, steps_left=steps)
+    where = f"P in [{bounds.lower:.4f}, {bounds.upper:.4f}] {words}"
+    if fresh and state.replans > 1:
+        where += "; re-solved (the map changed)"
     below = mind.threshold is not None and bounds.lower < mind.threshold
     pick = _frontier(mind, state, cell, q, belief) if below else None
     if pick is not None and len(pick[1]) > 1:

@@ -129,6 +129,13 @@ class Hidden:
     def size(self) -> int:
         return int(self.prior.shape[0])
 
+    @property
+    def informative(self) -> npt.NDArray[np.bool_]:
+        """``[k, p]``: whether proposition ``p`` at ``cells[k]`` differs between placements
+        (only those readings carry information on x_h; the others cancel in Bayes' rule)."""
+        out = np.logical_and(self.holds.any(axis=0), ~self.holds.all(axis=0))
+        return np.asarray(out, dtype=bool)
+
     @staticmethod
     def none() -> Hidden:
         """No uncertainty: one placement, nothing uncertain."""
@@ -205,6 +212,8 @@ def likelihood(
         d2 = (v[0] - cell[0]) ** 2 + (v[1] - cell[1]) ** 2
         fp, fn = sensor.rates(d2)
         for p, prop in enumerate(hidden.props):
+            if not hidden.informative[k, p]:
+                continue  # the same under every placement: a constant factor, cancels
             has = hidden.holds[:, k, p]
             rep = prop in names
             out = out * np.where(has, 1.0 - fn if rep else fn, fp if rep else 1.0 - fp)
@@ -229,7 +238,8 @@ def visible(free: npt.NDArray[np.bool_], cell: Cell, radius: int) -> list[Cell]:
 class View:
     """What the sensor can say about x_h from one cell: the observation likelihoods.
 
-    ``pairs`` are the visible (candidate index, proposition index) pairs; observation ``o`` is a
+    ``pairs`` are the visible, informative (candidate index, proposition index) pairs (a pair
+    that is the same under every placement says nothing on x_h); observation ``o`` is a
     row of ``bits`` (reported or not, per pair); ``z[o, h]`` = P(o | cell, h). Only observations
     possible under some placement are kept.
     """
@@ -356,6 +366,7 @@ class Momdp:
             return got
         hidden = self.hidden
         pairs, rates = [], []
+        info = hidden.informative
         if hidden.props:
             for v in visible(self.free, cell, self.sensor.range):
                 k = self._kidx.get(v)
@@ -363,6 +374,8 @@ class Momdp:
                     continue
                 d2 = (v[0] - cell[0]) ** 2 + (v[1] - cell[1]) ** 2
                 for p in range(len(hidden.props)):
+                    if not info[k, p]:
+                        continue  # a reading that cannot tell placements apart
                     pairs.append((k, p))
                     rates.append(self.sensor.rates(d2))
         if len(pairs) > MAX_VIEW_BITS:

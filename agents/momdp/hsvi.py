@@ -1,0 +1,432 @@
+"""Heuristic search value iteration (HSVI2) on a grid MOMDP: bounds tightened where the gap is.
+
+Smith & Simmons 2005 (HSVI2), in the factored MOMDP form of Ong et al. 2010: x_v is observed, so
+both bounds live per x_v over the hidden part x_h only. The lower bound is a set of alpha-vectors
+per x_v, each the value of a conditional plan; the upper bound is the fully observable MDP at the
+corners of the x_h simplex, tightened by sawtooth interpolation through backed-up points. A
+trial walks from the root along the action of best upper bound and the observation of largest
+weighted excess gap, and backs both bounds up on the way back; trials stop when the root's gap
+is at most ``epsilon`` or the budget is spent.
+
+Finite horizons are indexed by steps to go ``k``. Reaching an accepting state is monotone in
+the steps left (V_k <= V_k+1), so an alpha-vector built for ``s`` steps is a valid lower bound
+for every k >= s (its *stage* is recorded: one more than the deepest alpha-vector it uses), and
+an upper point backed up for ``s`` steps bounds every k <= s. Without a horizon (None) there is
+one stage. The policy is the one-step lookahead on the lower bound; by induction on ``k`` it
+achieves at least the lower bound at every belief (docs/momdp.md). Deterministic: the budget is
+counted in trials, wall time only when a caller asks for it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import numpy.typing as npt
+import scipy.sparse as sp
+
+from tlswarm.agents.momdp.model import ACTIONS, Momdp, MomdpError
+from tlswarm.agents.momdp.solve import Bounds, _distances
+
+Floats = npt.NDArray[np.float64]
+Ints = npt.NDArray[np.int64]
+Root = tuple[int, float, Floats]  # (x_v, weight, belief)
+# A child group of one action: x_v, masses per observation, beliefs, their lower and upper bounds
+Kid = tuple[int, Floats, Floats, Floats, Floats]
+_TIE = 1e-9
+_IMPROVE = 1e-12
+_CORNER_FLOATS = 6_000_000  # corners kept for every stage below this many floats, else a grid
+
+
+class Hsvi:
+    """Bounds on the maximum probability of acceptance, improved by ``improve`` (HSVI trials).
+
+    ``horizon`` None = unbounded (eventually). ``k`` in queries is the number of steps to go
+    (ignored when unbounded). Instances grow in place; ``copy`` gives an independent one that
+    shares the (immutable) arrays, for a pure caller that must not change an older state.
+    """
+
+    def __init__(self, model: Momdp, *, horizon: int | None) -> None:
+        if horizon is not None and (isinstance(horizon, bool) or int(horizon) < 0):
+            raise MomdpError(f"horizon must be None or an integer >= 0, got {horizon!r}")
+        self.model = model
+        self.horizon = None if horizon is None else int(horizon)
+        n, nh = model.num_states, model.hidden.size
+        self.accept = model.accepting.astype(float)
+        self.terminal = model.accepting | model.rejecting
+        self.alphas: list[Floats] = [np.zeros((1, nh)) for _ in range(n)]
+        self.alpha_stage: list[Ints] = [np.zeros(1, dtype=np.int64) for _ in range(n)]
+        self.points: list[Floats] = [np.zeros((0, nh)) for _ in range(n)]
+        self.values: list[Floats] = [np.zeros(0) for _ in range(n)]
+        self.point_stage: list[Ints] = [np.zeros(0, dtype=np.int64) for _ in range(n)]
+        self.trials = 0
+        self.backups = 0
+        self.seconds = 0.0
+        self._stages, self._corners = _corners(model, self.horizon)
+        # stage k -> index of the first stored corner stage >= k
+        last = int(self._stages[-1])
+        self._corner_of = np.searchsorted(self._stages, np.arange(last + 1), side="left")
+        self._dist: Floats | None = None
+
+    def copy(self) -> Hsvi:
+        other = object.__new__(Hsvi)
+        other.__dict__.update(self.__dict__)
+        for name in ("alphas", "alpha_stage", "points", "values", "point_stage"):
+            setattr(other, name, list(getattr(self, name)))
+        return other
+
+    # -- stages -------------------------------------------------------------------------------
+    def stage(self, k: int | None) -> int:
+        """The stage of ``k`` steps to go: k clipped to [0, horizon]; 0 when unbounded."""
+        if self.horizon is None:
+            return 0
+        return self.horizon if k is None else max(0, min(int(k), self.horizon))
+
+    def _below(self, k: int) -> int:
+        """Steps to go after one move from stage ``k``."""
+        return 0 if self.horizon is None else k - 1
+
+    def corner(self, k: int) -> Floats:
+        """Fully observable values (n, nh) bounding V_k from above (the next stored stage)."""
+        return self._corners[int(self._corner_of[min(max(k, 0), len(self._corner_of) - 1)])]
+
+    # -- bounds at many beliefs of one x_v ----------------------------------------------------
+    def lower_many(self, j: int, beliefs: Floats, k: int) -> Floats:
+        if self.terminal[j]:
+            return np.full(beliefs.shape[0], self.accept[j])
+        if self.horizon is not None and k <= 0:
+            return np.zeros(beliefs.shape[0])
+        a = self.alphas[j][self.alpha_stage[j] <= k]
+        out: Floats = (beliefs @ a.T).max(axis=1)
+        return out
+
+    def upper_many(self, j: int, beliefs: Floats, k: int) -> Floats:
+        if self.terminal[j]:
+            return np.full(beliefs.shape[0], self.accept[j])
+        c = self.corner(k)[j]
+        base: Floats = beliefs @ c
+        if self.horizon is not None and k <= 0:
+            return np.zeros(beliefs.shape[0])
+        sel = self.point_stage[j] >= k
+        if not sel.any():
+            return np.minimum(base, 1.0)
+        pts = self.points[j][sel]
+        delta = self.values[j][sel] - pts @ c
+        use = delta < 0
+        if not use.any():
+            return np.minimum(base, 1.0)
+        pts, delta = pts[use], delta[use]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(pts[None] > 0, beliefs[:, None, :] / pts[None], np.inf).min(axis=2)
+        out: Floats = base + np.minimum(0.0, (ratio * delta[None, :]).min(axis=1))
+        return np.minimum(out, 1.0)
+
+    def lower(self, i: int, b: Floats, k: int | None = None) -> float:
+        return float(self.lower_many(i, np.asarray(b, dtype=float)[None, :], self.stage(k))[0])
+
+    def upper(self, i: int, b: Floats, k: int | None = None) -> float:
+        return float(self.upper_many(i, np.asarray(b, dtype=float)[None, :], self.stage(k))[0])
+
+    def bounds(self, roots: Sequence[Root], k: int | None = None) -> Bounds:
+        lo = sum(w * self.lower(i, b, k) for i, w, b in roots)
+        hi = sum(w * self.upper(i, b, k) for i, w, b in roots)
+        return Bounds(lower=float(lo), upper=float(min(1.0, hi)))
+
+    # -- one step of the belief MDP -----------------------------------------------------------
+    def children(self, i: int, b: Floats, a: int) -> list[tuple[int, Floats, Floats]]:
+        """Per successor x_v ``j`` of action ``a``: (j, masses per observation, beliefs)."""
+        model = self.model
+        out = []
+        for j, w in model.succ[i][a]:
+            bw = b * w
+            total = float(bw.sum())
+            if total <= 0:
+                continue
+            if self.terminal[j]:
+                out.append((j, np.array([total]), bw[None, :] / total))
+                continue
+            joint = model.views[j].z * bw[None, :]
+            mass = joint.sum(axis=1)
+            keep = mass > 1e-15
+            if keep.any():
+                out.append((j, mass[keep], joint[keep] / mass[keep, None]))
+        return out
+
+    def _q(self, i: int, b: Floats, k: int) -> tuple[Floats, Floats, list[list[Kid]]]:
+        """Lower and upper Q-values of every action and the children with their bounds."""
+        kb = self._below(k)
+        qlo, qup = np.zeros(len(ACTIONS)), np.zeros(len(ACTIONS))
+        kids: list[list[Kid]] = []
+        for a in range(len(ACTIONS)):
+            row: list[Kid] = []
+            for j, mass, beliefs in self.children(i, b, a):
+                lo = self.lower_many(j, beliefs, kb)
+                up = np.maximum(self.upper_many(j, beliefs, kb), lo)
+                qlo[a] += float(mass @ lo)
+                qup[a] += float(mass @ up)
+                row.append((j, mass, beliefs, lo, up))
+            kids.append(row)
+        return qlo, qup, kids
+
+    def lookahead(self, i: int, b: Floats, k: int | None = None) -> Floats:
+        """Lower-bound value of each action at (x_v ``i``, belief ``b``) with ``k`` to go."""
+        s = self.stage(k)
+        if self.terminal[i] or (self.horizon is not None and s == 0):
+            return np.full(len(ACTIONS), self.accept[i])
+        return self._q(i, np.asarray(b, dtype=float), s)[0]
+
+    def action(self, i: int, b: Floats, k: int | None = None) -> str:
+        """The policy: best lookahead on the lower bound; ties to the shortest expected
+        fully observable distance to acceptance, then ACTIONS order."""
+        values = self.lookahead(i, b, k)
+        ties = [a for a in range(len(ACTIONS)) if values[a] >= values.max() - _TIE]
+        if len(ties) == 1:
+            return ACTIONS[ties[0]]
+        if self._dist is None:
+            self._dist = _distances(self.model)
+        dist = self._dist
+        b = np.asarray(b, dtype=float)
+        cost = []
+        for a in ties:
+            c = 0.0
+            for j, w in self.model.succ[i][a]:
+                d = dist[j]
+                c += float((b * w * np.where(np.isfinite(d), d, 1e6)).sum())
+            cost.append(c)
+        return ACTIONS[ties[int(np.argmin(cost))]]
+
+    # -- backups ------------------------------------------------------------------------------
+    def backup(self, i: int, b: Floats, k: int) -> None:
+        """Point-based backup of both bounds at (x_v ``i``, belief ``b``, ``k`` to go): a new
+        alpha-vector where it beats the lower bound at ``b``, a new upper point where the
+        backed-up upper value is below the sawtooth's."""
+        if self.terminal[i] or (self.horizon is not None and k <= 0):
+            return
+        self.backups += 1
+        model = self.model
+        kb = self._below(k)
+        dead = self.horizon is not None and kb <= 0  # non-terminal successors are worth 0
+        best_val, best_alpha, best_stage, best_up = -1.0, np.zeros(0), 0, 0.0
+        for a in range(len(ACTIONS)):
+            alpha = np.zeros(model.hidden.size)
+            stage, up = 0, 0.0
+            for j, w in model.succ[i][a]:
+                bw = b * w
+                if self.terminal[j]:
+                    alpha += w * self.accept[j]
+                    up += float(bw.sum()) * self.accept[j]
+                    continue
+                if dead:
+                    continue
+                sel = self.alpha_stage[j] <= kb
+                g, gs = self.alphas[j][sel], self.alpha_stage[j][sel]
+                z = model.views[j].z
+                x = z * bw[None, :]
+                idx = (x @ g.T).argmax(axis=1)
+                alpha += w * (z * g[idx]).sum(axis=0)
+                stage = max(stage, int(gs[idx].max()))
+                mass = x.sum(axis=1)
+                keep = mass > 1e-15
+                if keep.any():
+                    m = mass[keep]
+                    up += float(m @ self.upper_many(j, x[keep] / m[:, None], kb))
+            val = float(alpha @ b)
+            if val > best_val + 1e-15:
+                best_val, best_alpha, best_stage = val, alpha, stage
+            best_up = max(best_up, up)
+        if best_val > self.lower_many(i, b[None, :], k)[0] + _IMPROVE:
+            stage = 0 if self.horizon is None else min(k, best_stage + 1)
+            self.alphas[i] = np.vstack([self.alphas[i], best_alpha[None, :]])
+            self.alpha_stage[i] = np.append(self.alpha_stage[i], stage)
+        if best_up < self.upper_many(i, b[None, :], k)[0] - _IMPROVE:
+            self.points[i] = np.vstack([self.points[i], b[None, :]])
+            self.values[i] = np.append(self.values[i], best_up)
+            self.point_stage[i] = np.append(self.point_stage[i], k)
+
+    # -- trials -------------------------------------------------------------------------------
+    def _expected_distance(self, i: int, b: Floats, a: int) -> float:
+        if self._dist is None:
+            self._dist = _distances(self.model)
+        c = 0.0
+        for j, w in self.model.succ[i][a]:
+            d = self._dist[j]
+            c += float((b * w * np.where(np.isfinite(d), d, 1e6)).sum())
+        return c
+
+    def _trial_action(self, i: int, b: Floats, qlo: Floats, qup: Floats) -> int:
+        """HSVI's action: the best upper Q; near-ties (long horizons make the fully observable
+        values all but equal) go to the best lower Q, then the shortest expected distance."""
+        ties = [a for a in range(len(ACTIONS)) if qup[a] >= qup.max() - _TIE]
+        if len(ties) == 1:
+            return ties[0]
+        top = max(qlo[a] for a in ties)
+        ties = [a for a in ties if qlo[a] >= top - _TIE]
+        if len(ties) == 1:
+            return ties[0]
+        return min(ties, key=lambda a: (self._expected_distance(i, b, a), a))
+
+    def trial(self, i: int, b: Floats, k: int, epsilon: float, max_depth: int) -> int:
+        """One HSVI trial from (i, b, k): walk down where the excess gap is, back up the path.
+        Returns its depth."""
+        path: list[tuple[int, Floats, int]] = []
+        while len(path) < max_depth:
+            if self.terminal[i] or (self.horizon is not None and k <= 0):
+                break
+            path.append((i, b, k))
+            qlo, qup, kids = self._q(i, b, k)
+            if qup.max() - self.lower_many(i, b[None, :], k)[0] <= epsilon:
+                break
+            a = self._trial_action(i, b, qlo, qup)
+            pick, excess = None, 0.0
+            for j, mass, beliefs, lo, up in kids[a]:
+                if self.terminal[j]:
+                    continue
+                score = mass * (up - lo - epsilon)
+                o = int(np.argmax(score))
+                if score[o] > excess:
+                    pick, excess = (j, beliefs[o]), float(score[o])
+            if pick is None:
+                break
+            i, b, k = pick[0], pick[1], self._below(k)
+        for node in reversed(path):
+            self.backup(*node)
+        self.trials += 1
+        return len(path)
+
+    def improve(
+        self,
+        roots: Sequence[Root],
+        *,
+        k: int | None = None,
+        epsilon: float = 0.01,
+        max_trials: int = 10_000,
+        max_depth: int | None = None,
+        max_backups: int | None = None,
+        seconds: float | None = None,
+        on_trial: Callable[[Hsvi], None] | None = None,
+    ) -> Hsvi:
+        """Run trials from the weighted ``roots`` (the one of largest weighted gap first) until
+        their gap is at most ``epsilon``, ``max_trials`` trials, ``max_backups`` backups (both
+        deterministic budgets; the trial under way is finished), or ``seconds`` (wall clock:
+        only for benchmarks, it makes the result machine-dependent)."""
+        t0 = time.perf_counter()
+        backups0 = self.backups
+        s = self.stage(k)
+        if max_depth is None:  # unbounded: trials may loop, so cap them
+            max_depth = s + 1 if self.horizon is not None else 4 * len(self.terminal)
+        # Iterative deepening on the steps to go: an alpha-vector built for K steps bounds every
+        # k >= K, and short horizons have fully observable values that still tell the actions
+        # apart (long ones are ~1 everywhere), so the trials of a short K steer the long ones.
+        levels = [s] if self.horizon is None else _levels(s)
+        trials, out_of_time = 0, False
+        for n, level in enumerate(levels):
+            last = n == len(levels) - 1
+            share = max_trials - trials if last else max(1, (max_trials - trials) // 4)
+            for _ in range(share):
+                gaps = [
+                    w * (self.upper(i, b, level) - self.lower(i, b, level)) for i, w, b in roots
+                ]
+                if sum(gaps) <= epsilon:
+                    break
+                i, _, b = roots[int(np.argmax(gaps))]
+                self.trial(i, np.asarray(b, dtype=float), level, epsilon, max_depth)
+                trials += 1
+                if on_trial is not None:
+                    on_trial(self)
+                spent = max_backups is not None and self.backups - backups0 >= max_backups
+                if spent or (seconds is not None and time.perf_counter() - t0 > seconds):
+                    out_of_time = True
+                    break
+            if out_of_time:
+                break
+        self.seconds += time.perf_counter() - t0
+        return self
+
+
+def _levels(k: int) -> list[int]:
+    """The deepening schedule up to ``k`` steps to go: 16, 32, 64, ... then ``k``."""
+    out, level = [], 16
+    while level < k:
+        out.append(level)
+        level *= 2
+    return [*out, k]
+
+
+def _corners(model: Momdp, horizon: int | None) -> tuple[Ints, list[Floats]]:
+    """The fully observable MDP values per stage (or on a grid of stages when they would not
+    fit): V_k of the robot that sees x_h, an upper bound on the MOMDP's V_k."""
+    n, nh = model.num_states, model.hidden.size
+    acc = model.accepting[:, None] * np.ones((1, nh))
+    if horizon is None:
+        if model.slip >= 1.0:
+            return np.zeros(1, dtype=np.int64), [acc]
+        return np.zeros(1, dtype=np.int64), [np.isfinite(_distances(model)).astype(float)]
+    mats = _action_matrices(model)
+    keep_every = 1
+    if (horizon + 1) * n * nh > _CORNER_FLOATS:
+        keep_every = int(np.ceil((horizon + 1) * n * nh / _CORNER_FLOATS))
+    stages, corners = [0], [acc]
+    v = acc.reshape(-1, order="F")  # placement-major blocks: index h * n + i
+    acc_f = model.accepting.astype(bool)
+    rej_f = model.rejecting.astype(bool)
+    acc_mask = np.tile(acc_f, nh)
+    rej_mask = np.tile(rej_f, nh)
+    size = n * nh
+    for k in range(1, horizon + 1):
+        nxt = (mats @ v).reshape(len(ACTIONS), size).max(axis=0)
+        nxt[acc_mask] = 1.0
+        nxt[rej_mask] = 0.0
+        if np.array_equal(nxt, v):
+            # A fixed point of the (deterministic) Bellman step: V_{k-1} = V_k = ... = V_H.
+            if stages[-1] == k - 1:
+                stages[-1] = horizon
+            else:
+                stages.append(horizon)
+                corners.append(v.reshape(n, nh, order="F").copy())
+            break
+        v = nxt
+        # Stages between two stored ones use the next stored one (V is monotone in k).
+        if k % keep_every == 0 or k == horizon or k < 64:
+            stages.append(k)
+            corners.append(v.reshape(n, nh, order="F").copy())
+    return np.array(stages, dtype=np.int64), corners
+
+
+def _action_matrices(model: Momdp) -> sp.csr_matrix:
+    """The actions' block-diagonal (one block per placement) x_v transition matrices, stacked
+    (action-major rows), so that one product gives every action's Q-values."""
+    n, nh = model.num_states, model.hidden.size
+    out = []
+    for a in range(len(ACTIONS)):
+        rows, cols, vals = [], [], []
+        for i in range(n):
+            for j, w in model.succ[i][a]:
+                nz = np.flatnonzero(w > 0)
+                rows.append(nz * n + i)
+                cols.append(nz * n + j)
+                vals.append(w[nz])
+        r = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
+        c = np.concatenate(cols) if cols else np.zeros(0, dtype=np.int64)
+        v = np.concatenate(vals) if vals else np.zeros(0)
+        out.append(sp.csr_matrix((v, (r, c)), shape=(n * nh, n * nh)))
+    stacked: sp.csr_matrix = sp.vstack(out).tocsr()
+    return stacked
+
+
+def solve_hsvi(
+    model: Momdp,
+    *,
+    horizon: int | None,
+    roots: Sequence[Root] | None = None,
+    epsilon: float = 0.01,
+    max_trials: int = 200,
+    seconds: float | None = None,
+    on_trial: Callable[[Hsvi], None] | None = None,
+) -> tuple[Hsvi, list[Root]]:
+    """Bounds for the weighted ``roots`` (default: the start beliefs after the tick-0 reading)
+    with ``horizon`` steps to go (None: unbounded); returns the solver and the roots."""
+    solver = Hsvi(model, horizon=horizon)
+    rts = list(model.start_beliefs() if roots is None else roots)
+    solver.improve(rts, epsilon=epsilon, max_trials=max_trials, seconds=seconds, on_trial=on_trial)
+    return solver, rts
