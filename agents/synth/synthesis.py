@@ -51,7 +51,13 @@ def synthesize(
     """Solve the game of ``formula`` with environment ``inputs`` (every other proposition is the
     robot's), on the transition system ``ts`` from ``start`` when given; extract and (unless
     ``minimal`` is False) minimise the winner's strategy."""
-    spec = Spec.of(formula, inputs, outputs)
+    return solve_spec(Spec.of(formula, inputs, outputs), ts=ts, start=start, minimal=minimal)
+
+
+def solve_spec(
+    spec: Spec, *, ts: TransitionSystem | None = None, start: Any = None, minimal: bool = True
+) -> Result:
+    """``synthesize`` for a spec already built (its DFA translated)."""
     arena, solution = game_of(spec, ts, start)
     if solution.realizable:
         m = mealy.extract(solution, spec.inputs, spec.outputs)
