@@ -48,7 +48,7 @@ SHARE_KEEP = 4  # ticks of own shares kept for such queries
 # then does not cost a declaration and a query every tick, while one that walked away stops
 # costing a delivery and a decode every tick (issue 15: robots kept every robot they ever
 # met and received ~7 shares a tick where they needed ~1).
-FOLLOW_LINGER = 8
+FOLLOW_LINGER = 2
 
 Inbox = queue.Queue[tuple[str, bytes]]
 """What the subscriptions hand the main loop: (kind, payload), kind "obs", "event", ..."""
@@ -259,9 +259,12 @@ def main(config: RobotConfig) -> int:
             bus.inbox.put(("orphan", b""))
 
         watch_parent(config.parent, orphaned)
+        # Share and status are batched (not express) and the cmd, sent last, is express: the
+        # three leave in one batch, one write, in this order (the sim's listing of us as a
+        # neighbour follows our cmd, so our share must not come after it).
         pubs = _Outputs(
-            share=declare_publisher(session, keys.robot_key(run_id, i, "share")),
-            status=declare_publisher(session, keys.robot_key(run_id, i, "status")),
+            share=declare_publisher(session, keys.robot_key(run_id, i, "share"), express=False),
+            status=declare_publisher(session, keys.robot_key(run_id, i, "status"), express=False),
             cmd=declare_publisher(session, keys.robot_key(run_id, i, "cmd")),
         )
         for pub in (pubs.share, pubs.status, pubs.cmd):
