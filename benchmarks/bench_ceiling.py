@@ -93,6 +93,8 @@ class RunSampler:
     tick by at most one tick; the rate is taken over the same readings, so both ends lag alike.
     """
 
+    every_tick = True  # the coordinator calls us at every Clock (coordinator/launch.py)
+
     def __init__(self, ticks: int, warmup: int) -> None:
         self.me = psutil.Process()
         self.ticks = ticks

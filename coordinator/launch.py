@@ -27,7 +27,7 @@ from tlswarm.core.errors import RuntimeFailure, TlswarmError
 from tlswarm.core.scenario import Scenario
 from tlswarm.core.signals import routed_signals
 from tlswarm.wire import keys
-from tlswarm.wire.codec import decode, dumps
+from tlswarm.wire.codec import decode_fast, dumps
 from tlswarm.wire.messages import Clock, Control, Event, Meta
 from tlswarm.wire.session import (
     Publisher,
@@ -43,6 +43,8 @@ from tlswarm.wire.session import (
 TOKEN_BASE_S = 30.0
 TOKEN_PER_PROCESS_S = 1.5
 STOP_GRACE_S = 3.0
+CHECK_S = 0.1
+"""How often the coordinator's loop looks at its children, the events and the progress line."""
 # `tlswarm host` asks this key (a queryable of the coordinator) for the run to join.
 JOIN_KEY = "tlswarm/join"
 # The run's folder for its children's stderr files, under tempfile.gettempdir().
@@ -50,6 +52,8 @@ WORKDIR_PREFIX = "tlswarm-"
 _PACKAGES = ("tlswarm", "eclipse-zenoh", "mcap", "numpy", "scipy", "networkx", "pymunk")
 
 Progress = Callable[[int, int, float], None]
+"""``on_progress(tick, failed robots, elapsed s)``, called every CHECK_S, and at every Clock
+when the callable has a true ``every_tick`` attribute (a benchmark's sampler)."""
 
 
 @dataclass(frozen=True)
@@ -214,17 +218,23 @@ class _Watch:
         self.wake = threading.Event()
         self.events: queue.Queue[Event] = queue.Queue()
         self.last_tick = 0
+        self.every_tick = False
 
     def on_signal(self, signum: int, _frame: FrameType | None) -> None:
         self.stop.append(signal.Signals(signum).name)
         self.wake.set()
 
     def on_event(self, sample: zenoh.Sample) -> None:
-        self.events.put(decode(Event, sample.payload.to_bytes()))
+        self.events.put(decode_fast(Event, sample.payload.to_bytes()))
+        self.wake.set()
 
     def on_clock(self, sample: zenoh.Sample) -> None:
-        self.last_tick = decode(Clock, sample.payload.to_bytes()).tick
-        self.wake.set()
+        self.last_tick = decode_fast(Clock, sample.payload.to_bytes()).tick
+        # The loop wakes on a Clock only for an ``on_progress`` that asks for every tick (a
+        # benchmark's sampler); otherwise it looks every CHECK_S, which a progress line and
+        # the children's health need, instead of paying a wake-up per tick.
+        if self.every_tick:
+            self.wake.set()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -248,6 +258,7 @@ def run(config: RunConfig, on_progress: Progress | None = None) -> RunResult:
     run_id = config.run_id or f"{scenario.name}-{uuid.uuid4().hex[:8]}"
     result = RunResult(scenario=scenario, log=log_path, run_id=run_id)
     watch = _Watch()
+    watch.every_tick = bool(getattr(on_progress, "every_tick", False))
     started = time.monotonic()
     try:
         with contextlib.ExitStack() as stack:
@@ -364,8 +375,9 @@ def _supervise(
     """Watch the run until its end Event, a stop signal or the sim's exit; a dead sim or
     recorder raises RuntimeFailure, a dead robot is recorded in ``result``."""
     reported: set[int] = set()
+    checked = 0.0
     while True:
-        watch.wake.wait(0.1)
+        watch.wake.wait(CHECK_S)
         watch.wake.clear()
         if on_progress is not None:
             on_progress(watch.last_tick, len(reported), time.monotonic() - started)
@@ -375,6 +387,10 @@ def _supervise(
             result.interrupted = True
             bus.control.put(Control(tick=watch.last_tick, action="stop", reason=watch.stop[0]))
             return
+        now = time.monotonic()
+        if now - checked < CHECK_S:
+            continue  # woken for a tick: polling every child each tick costs N syscalls
+        checked = now
         if _check_children(sup, watch, result, reported):
             return
 

@@ -18,6 +18,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+import msgspec
 from mcap.writer import CompressionType, Writer
 
 from tlswarm.core.errors import TlswarmError
@@ -31,6 +32,20 @@ from tlswarm.wire.session import Inbox, close_session, declare_token, open_clien
 
 FORMAT_VERSION = "1"
 """Version of the log layout (channels, metadata keys). The reader refuses other majors."""
+
+
+class _Tick(msgspec.Struct):
+    """What the recorder needs of a payload: a JSON object with an integer ``tick``."""
+
+    tick: int
+
+
+# msgspec parses the whole payload (bad JSON, NaN, trailing bytes and non-UTF-8 all fail) but
+# builds only ``tick``: ~1 us a message where json.loads took ~12 (issue 15: the recorder's
+# biggest cost was parsing every payload in full just for its tick).
+_TICK_OF = msgspec.json.Decoder(_Tick)
+_FULL = frozenset({"Meta", "Event", "Control"})
+"""Message types the recorder reads in full: the run's period, its end, its stop."""
 
 METADATA_NAME = "tlswarm"
 PROFILE = "tlswarm"
@@ -136,15 +151,22 @@ class LogWriter:
     # -- receiving ------------------------------------------------------------------------
 
     def add(self, key: str, payload: bytes, pid: int | None) -> dict[str, Any] | None:
-        """Record one sample; returns its decoded JSON (None when it was skipped)."""
+        """Record one sample; returns its decoded JSON for a Meta, Event or Control (``{}``
+        for the other types), None when it was skipped."""
         try:
             cls = self._types.get(key)
             if cls is None:
                 cls = self._types[key] = keys.channel_type(key)
-            data = json.loads(payload)
-            tick = data.get("tick") if isinstance(data, dict) else None
-            if type(tick) is not int or tick < 0:
-                raise WireError(f"{cls.__name__} on {key}: no integer 'tick' field")
+            tick = _TICK_OF.decode(payload).tick
+            if tick < 0:
+                raise WireError(f"{cls.__name__} on {key}: a negative 'tick'")
+            data: dict[str, Any] = json.loads(payload) if cls.__name__ in _FULL else {}
+        except msgspec.ValidationError as error:
+            self._skip(key, f"{cls.__name__} on {key}: no integer 'tick' field ({error})")
+            return None
+        except msgspec.DecodeError as error:
+            self._skip(key, f"{cls.__name__} on {key}: not JSON ({error})")
+            return None
         except (WireError, ValueError) as error:
             self._skip(key, str(error))
             return None

@@ -24,7 +24,7 @@ from tlswarm.core.signals import routed_signals
 from tlswarm.sim.jam import JamWatch
 from tlswarm.sim.world import Service, World, make_noise
 from tlswarm.wire import keys
-from tlswarm.wire.codec import decode, decode_json, dumps, encode
+from tlswarm.wire.codec import decode_fast, decode_json, dumps, encode
 from tlswarm.wire.lifeline import watch_parent
 from tlswarm.wire.messages import Clock, Cmd, Event, Obs, Reading, Seen, WireError, to_dict
 from tlswarm.wire.session import (
@@ -384,7 +384,7 @@ class Lockstep:
             kind = item[0]
             if kind == "cmd":
                 try:
-                    cmd = decode(Cmd, item[1])
+                    cmd = decode_fast(Cmd, item[1])
                 except WireError as error:
                     self.log(f"sim: tick {tick}: ignored a malformed Cmd: {error}")
                     continue
