@@ -141,17 +141,24 @@ def extract(solution: Solution, inputs: tuple[str, ...], outputs: tuple[str, ...
     remap[order] = np.arange(order.size, dtype=np.int64)
     nxt = np.full((order.size, n_choices), -1, dtype=np.int64)
     read = np.zeros((order.size, n_choices), dtype=np.int64)
-    base = 0
-    for layer_nodes, (edges, owner) in zip(nodes, rows, strict=True):
-        state = base + owner
-        nxt[state, a.choice[edges]] = remap[a.target[edges]]
-        read[state, a.choice[edges]] = a.emitted[edges]
-        base += layer_nodes.size
+    lam = np.concatenate(letters)
+    if a.answers is not None and a.delta is not None:
+        # A free arena merged answers with one successor: replay every output letter.
+        n_choices = a.answers.shape[1]
+        nxt = remap[a.delta[a.dfa[order][:, None], a.answers[lam]]]
+        read = np.broadcast_to(np.arange(n_choices, dtype=np.int64), nxt.shape).copy()
+    else:
+        base = 0
+        for layer_nodes, (edges, owner) in zip(nodes, rows, strict=True):
+            state = base + owner
+            nxt[state, a.choice[edges]] = remap[a.target[edges]]
+            read[state, a.choice[edges]] = a.emitted[edges]
+            base += layer_nodes.size
     return Moore(
         inputs=inputs,
         outputs=outputs,
         on_map=a.ts is not None,
-        letter=np.concatenate(letters),
+        letter=lam,
         next=nxt,
         read=read,
     )

@@ -33,7 +33,9 @@ class Arena:
     ``target[k]``; ``choice[k]`` names the answer (an output letter without a map, a move code
     of ``MOVE_NAMES`` with one) and ``emitted[k]`` the robot's output letter on that edge.
     ``goal`` marks the environment nodes whose DFA state is accepting. ``cell[e]`` / ``dfa[e]``
-    say which (transition-system state, DFA state) a node stands for.
+    say which (transition-system state, DFA state) a node stands for. A free arena (no map)
+    may merge answers with one successor into one edge; it then keeps ``answers[i, o]`` (the
+    DFA letter of input ``i`` with output ``o``) and ``delta`` so every answer can be replayed.
     """
 
     n_env: int
@@ -47,6 +49,8 @@ class Arena:
     dfa: Int64s
     initial: int
     ts: TransitionSystem | None
+    answers: Int64s | None
+    delta: Int64s | None
 
     def __init__(
         self,
@@ -61,6 +65,8 @@ class Arena:
         dfa: Int64s,
         initial: int,
         ts: TransitionSystem | None = None,
+        answers: Int64s | None = None,
+        delta: Int64s | None = None,
     ) -> None:
         n_env = int(goal.size)
         if indptr.size != n_env * n_in + 1 or not target.size == choice.size == emitted.size:
@@ -85,6 +91,8 @@ class Arena:
             object.__setattr__(self, name, _frozen(np.array(arr, copy=True)))
         object.__setattr__(self, "initial", int(initial))
         object.__setattr__(self, "ts", ts)
+        object.__setattr__(self, "answers", None if answers is None else _frozen(answers.copy()))
+        object.__setattr__(self, "delta", None if delta is None else _frozen(delta.copy()))
 
     @property
     def n_robot(self) -> int:
@@ -98,30 +106,55 @@ class Arena:
         return slice(int(self.indptr[r]), int(self.indptr[r + 1]))
 
 
+# Above this many (robot node, DFA state) cells the free arena keeps one edge per output letter
+# instead of building the table of distinct successors (memory; the game is the same).
+DEDUP_CELLS = 1 << 25
+
+
 def free_arena(spec: Spec) -> Arena:
     """The game without a map: nodes are DFA states, the robot answers any output letter.
 
-    Node ``q``, input letter ``i``, answer ``o`` lead to ``delta[q, in_letter[i] | out_letter[o]]``;
-    edges of a robot node are listed in output-letter order (``o = 0`` first).
+    Node ``q``, input letter ``i``, answer ``o`` lead to ``delta[q, in_letter[i] | out_letter[o]]``.
+    Answers with the same successor are one edge (the game only sees successors), labelled
+    with the least such output letter; edges of a robot node are in successor order. The full
+    answer table stays recoverable from ``answers`` (the counter-strategy needs every answer).
     """
-    delta = spec.dfa.delta.astype(np.int64)
+    delta = spec.dfa.delta
     n_q, n_in, n_out = delta.shape[0], spec.num_inputs, spec.num_outputs
     letters = spec.in_letter[:, None] | spec.out_letter[None, :]  # (n_in, n_out)
-    target = delta[:, letters].reshape(-1)  # (q, i, o) row-major = CSR order
-    outs = np.arange(n_out, dtype=np.int64)
-    choice = np.tile(outs, n_q * n_in)
+    n_rows = n_q * n_in
+    if n_rows * n_q <= DEDUP_CELLS:
+        # first[r, t]: the least output letter leading robot node r to t (n_out: none). One
+        # vectorised scatter per output letter, highest first so the least one stays.
+        first = np.full((n_rows, n_q), n_out, dtype=np.int32)
+        flat = first.reshape(-1)
+        base = np.arange(n_rows, dtype=np.int64) * n_q
+        by_letter = np.ascontiguousarray(delta.T)  # (letter, q): one row per DFA letter
+        columns = np.ascontiguousarray(letters.T)  # (o, i)
+        for o in range(n_out - 1, -1, -1):
+            flat[base + by_letter[columns[o]].T.reshape(-1)] = o  # rows (q, i) row-major
+        row, target = np.nonzero(first < n_out)
+        choice = first[row, target]
+        indptr = np.zeros(n_rows + 1, dtype=np.int64)
+        np.cumsum(np.bincount(row, minlength=n_rows), out=indptr[1:])
+    else:
+        target = delta[:, letters].reshape(-1).astype(np.int64)  # (q, i, o) row-major
+        choice = np.tile(np.arange(n_out, dtype=np.int64), n_rows)
+        indptr = np.arange(n_rows + 1, dtype=np.int64) * n_out
     goal = np.zeros(n_q, dtype=bool)
     goal[list(spec.dfa.accepting)] = True
     return Arena(
         n_in=n_in,
-        indptr=np.arange(n_q * n_in + 1, dtype=np.int64) * n_out,
-        target=target,
-        choice=choice,
-        emitted=choice.copy(),
+        indptr=indptr,
+        target=target.astype(np.int64),
+        choice=choice.astype(np.int64),
+        emitted=choice.astype(np.int64),
         goal=goal,
         cell=np.zeros(n_q, dtype=np.int64),
         dfa=np.arange(n_q, dtype=np.int64),
         initial=spec.dfa.initial,
+        answers=letters.astype(np.int64),
+        delta=delta.astype(np.int64),
     )
 
 
@@ -231,23 +264,23 @@ class Solution:
         return out
 
     def robot_choice(self, nodes: Int64s) -> Int64s:
-        """The robot's answer edge for each robot node (in the attractor): the first edge, in
-        CSR order, to a successor of the least rank. Goal nodes answer with their first edge
-        (stay / the empty output), which keeps the play in the goal."""
+        """The robot's answer edge for each robot node (in the attractor): among the edges to a
+        successor of the least rank, the one with the least choice code (output letter, or
+        stay < N < S < W < E). Goal nodes answer with their least choice (the empty output /
+        stay), which keeps the play in the goal (the accepting sink absorbs)."""
         a = self.arena
         nodes = np.asarray(nodes, dtype=np.int64)
-        out = a.indptr[nodes].copy()
-        live = ~a.goal[nodes // a.n_in]
-        rows = nodes[live]
-        if rows.size:
-            edges, owner = _gather(a.indptr, rows)
-            want = self.rank_robot[rows][owner] - 1
-            hit = self.rank_env[a.target[edges]] == want
-            idx = np.flatnonzero(hit)
-            rows_hit, first = np.unique(owner[idx], return_index=True)  # first hit per row
-            if rows_hit.size != rows.size:
-                raise ValueError("robot_choice asked for a robot node outside the attractor")
-            out[live] = edges[idx[first]]
+        edges, owner = _gather(a.indptr, nodes)
+        goal = a.goal[nodes // a.n_in]
+        want = self.rank_robot[nodes][owner] - 1
+        hit = goal[owner] | (self.rank_env[a.target[edges]] == want)
+        idx = np.flatnonzero(hit)
+        # least choice per node: sort the hits by (node, choice) and keep each node's first
+        order = idx[np.lexsort((a.choice[edges[idx]], owner[idx]))]
+        rows_hit, first = np.unique(owner[order], return_index=True)
+        if rows_hit.size != nodes.size:
+            raise ValueError("robot_choice asked for a robot node outside the attractor")
+        out: Int64s = edges[order[first]]
         return out
 
     def environment_choice(self, nodes: Int64s) -> Int64s:
