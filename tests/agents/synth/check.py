@@ -129,6 +129,19 @@ def check_counter(
             if nxt not in seen:
                 seen.add(nxt)
                 queue.append(nxt)
+    # No run of Tc itself is ever accepted: its product with the DFA, read off Tc's own
+    # labels (the environment's letter) and edge outputs.
+    tc_seen = {(0, dfa.initial)}
+    tc_queue = deque(tc_seen)
+    while tc_queue:
+        m, q = tc_queue.popleft()
+        for k in range(int(tc.indptr[m]), int(tc.indptr[m + 1])):
+            env = names(int(tc.label[m]), tc.inputs) | names(int(tc.read[k]), tc.outputs)
+            q2 = dfa.step(q, dfa.letter(env))
+            assert q2 not in dfa.accepting, "a run of Tc is accepted"
+            if (int(tc.to[k]), q2) not in tc_seen:
+                tc_seen.add((int(tc.to[k]), q2))
+                tc_queue.append((int(tc.to[k]), q2))
     # Tc preserves the machine's structure (Def. 2.15).
     for s in range(c.num_states):
         assert int(tc.label[s]) == int(c.letter[s])

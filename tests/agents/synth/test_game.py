@@ -2,11 +2,18 @@
 
 from __future__ import annotations
 
+import random
+
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tlswarm.agents.synth.game import Arena, solve
+from tests.agents.synth.formulas import random_case
+from tlswarm.agents.synth import game
+from tlswarm.agents.synth.game import Arena, free_arena, solve
+from tlswarm.agents.synth.mealy import extract
+from tlswarm.agents.synth.spec import Spec
 
 
 @st.composite
@@ -95,3 +102,23 @@ def test_strategies_stay_in_their_regions(case) -> None:
         for e, i in zip(outside.tolist(), letters.tolist(), strict=True):
             # Every answer to the trap letter leaves the robot outside the attractor.
             assert all(rank[t] < 0 for t in rows[e][i])
+
+
+def test_merged_answers_give_the_same_game_and_strategy(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The free arena with answers merged per successor solves to the same ranks and the same
+    strategy (least output letter) as the arena with one edge per output letter."""
+    rng = random.Random(99)
+    for _ in range(150):
+        text, inputs = random_case(rng)
+        spec = Spec.of(text, inputs)
+        merged = solve(free_arena(spec))
+        monkeypatch.setattr(game, "DEDUP_CELLS", -1)
+        plain = solve(free_arena(spec))
+        monkeypatch.undo()
+        assert plain.arena.num_edges == plain.arena.n_robot * spec.num_outputs
+        assert merged.rank_env.tolist() == plain.rank_env.tolist()
+        assert merged.rank_robot.tolist() == plain.rank_robot.tolist()
+        if merged.realizable:
+            a = extract(merged, spec.inputs, spec.outputs)
+            b = extract(plain, spec.inputs, spec.outputs)
+            assert a.next.tolist() == b.next.tolist() and a.output.tolist() == b.output.tolist()
