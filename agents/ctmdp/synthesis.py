@@ -10,7 +10,6 @@ import numpy as np
 import numpy.typing as npt
 
 from tlswarm.agents.ctmdp.bounded import until_bounded
-from tlswarm.agents.ctmdp.longrun import long_run_average, until_unbounded
 from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError, Floats, Ints, Mask
 from tlswarm.agents.ctmdp.next_late import SCHEDULER, next_switching
 from tlswarm.agents.logic.csl import (
@@ -200,6 +199,10 @@ class _Checker:
         if isinstance(p, CslUntil):
             safe, goal = self.sat(p.left), self.sat(p.right)
             if math.isinf(p.bound):
+                # Imported here: the long-run solvers pull in scipy's csgraph, linalg and
+                # optimize (~0.3 s of start-up that time-bounded queries do not need).
+                from tlswarm.agents.ctmdp.longrun import until_unbounded
+
                 res = until_unbounded(m, safe, goal, maximise=maximise)
                 return res.values, _stationary(m, text, res.choice, reset)
             r = until_bounded(
@@ -227,6 +230,8 @@ class _Checker:
         raise TypeError(f"not a path formula: {p!r}")
 
     def steady(self, f: object, maximise: bool, text: str, *, reset: bool) -> tuple[Floats, Policy]:
+        from tlswarm.agents.ctmdp.longrun import long_run_average
+
         res = long_run_average(self.model, self.sat(f), maximise=maximise)
         self.error = max(self.error, res.error_bound)  # proven where MECs were iterated
         return res.values, _stationary(self.model, text, res.choice, reset)
