@@ -190,9 +190,14 @@ class Bus:
         self.run_id = run_id
         self.inputs = inputs if inputs is not None else _Inputs()
         self._subs: list[zenoh.Subscriber[None]] = []
-        self.clock = declare_publisher(session, keys.clock_key(run_id))
+        # Not express: a tick's Clock and Obs leave in as few batches as Zenoh's tx task can
+        # gather while we are still putting (a lone message goes out as soon as that task is
+        # idle, so a batch costs no latency; measured 0.17-0.18 ms one-way either way).
+        self.clock = declare_publisher(session, keys.clock_key(run_id), express=False)
         self.event = declare_publisher(session, keys.event_key(run_id))
-        self.obs = {i: declare_publisher(session, keys.obs_key(run_id, i)) for i in robots}
+        self.obs = {
+            i: declare_publisher(session, keys.obs_key(run_id, i), express=False) for i in robots
+        }
         inputs = self.inputs
         self._subs.append(
             session.declare_subscriber(
