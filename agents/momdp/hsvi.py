@@ -35,6 +35,7 @@ Root = tuple[int, float, Floats]  # (x_v, weight, belief)
 # A child group of one action: x_v, masses per observation, beliefs, their lower and upper bounds
 Kid = tuple[int, Floats, Floats, Floats, Floats]
 _TIE = 1e-9
+LEVEL0 = 16  # first horizon of the deepening schedule
 _IMPROVE = 1e-12
 _CORNER_FLOATS = 6_000_000  # corners kept for every stage below this many floats, else a grid
 
@@ -63,11 +64,11 @@ class Hsvi:
         self.trials = 0
         self.backups = 0
         self.seconds = 0.0
+        self._dist: Floats | None = None
         self._stages, self._corners = _corners(model, self.horizon)
         # stage k -> index of the first stored corner stage >= k
         last = int(self._stages[-1])
         self._corner_of = np.searchsorted(self._stages, np.arange(last + 1), side="left")
-        self._dist: Floats | None = None
 
     def copy(self) -> Hsvi:
         other = object.__new__(Hsvi)
@@ -313,12 +314,20 @@ class Hsvi:
         t0 = time.perf_counter()
         backups0 = self.backups
         s = self.stage(k)
-        if max_depth is None:  # unbounded: trials may loop, so cap them
-            max_depth = s + 1 if self.horizon is not None else 4 * len(self.terminal)
+        if self._dist is None:
+            self._dist = _distances(self.model)
+        d = self._dist[[i for i, _, _ in roots]]
+        far = int(d[np.isfinite(d)].max()) if np.isfinite(d).any() else 0
+        if max_depth is None:
+            # Trials that wander (long horizons leave the upper bound flat) are cut at twice
+            # the longest fully observable distance from a root, plus slack for slips.
+            max_depth = 2 * far + 32
+            if self.horizon is not None:
+                max_depth = min(max_depth, s + 1)
         # Iterative deepening on the steps to go: an alpha-vector built for K steps bounds every
         # k >= K, and short horizons have fully observable values that still tell the actions
         # apart (long ones are ~1 everywhere), so the trials of a short K steer the long ones.
-        levels = [s] if self.horizon is None else _levels(s)
+        levels = [s] if self.horizon is None else _levels(s, LEVEL0)
         trials, out_of_time = 0, False
         for n, level in enumerate(levels):
             last = n == len(levels) - 1
@@ -344,9 +353,9 @@ class Hsvi:
         return self
 
 
-def _levels(k: int) -> list[int]:
-    """The deepening schedule up to ``k`` steps to go: 16, 32, 64, ... then ``k``."""
-    out, level = [], 16
+def _levels(k: int, first: int) -> list[int]:
+    """The deepening schedule up to ``k`` steps to go: first, 2 first, 4 first, ... then k."""
+    out, level = [], first
     while level < k:
         out.append(level)
         level *= 2
