@@ -76,11 +76,15 @@ FAMILIES: dict[str, tuple[Callable[[int], tuple[str, list[str]]], list[int], lis
 
 
 def best_of(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
+    """Best of ``repeats`` runs; a run over a second is not repeated (keeps the default run
+    near three minutes on the shared box)."""
     times, out = [], None
     for _ in range(repeats):
         t = time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t)
+        if times[-1] > 1.0:
+            break
     return min(times), out
 
 
@@ -264,13 +268,19 @@ def bench_grids(quick: bool, repeats: int) -> list[dict[str, Any]]:
     return rows
 
 
+def _cell(text: str) -> str:
+    """Text for a markdown table cell: a '|' would end the cell."""
+    return text.replace("|", "\\|")
+
+
 def markdown(meta: dict[str, Any], fam: list[dict[str, Any]], grids: list[dict[str, Any]]) -> str:
     lines = [
         "# Reactive synthesis benchmark",
         "",
         f"`python -m benchmarks.bench_synth` on {meta['machine']}, Python {meta['python']}, "
         f"Spot {meta['spot']}, load average {meta['load']:.1f} at start. Best of "
-        f"{meta['repeats']} runs per cell, both sides in the same process.",
+        f"{meta['repeats']} runs per cell (one when a run takes over a second), both sides in "
+        "the same process; the box is shared, so compare within a row.",
         "",
         "*ours* = `synthesize(formula, inputs)`: parse, DFA of good prefixes, game, attractor, "
         "strategy extraction and minimisation (Mealy when realizable, Moore counter-strategy "
@@ -313,7 +323,7 @@ def markdown(meta: dict[str, Any], fam: list[dict[str, Any]], grids: list[dict[s
     ]
     for r in grids:
         lines.append(
-            f"| {r['grid']} | {r['free']} | `{r['formula']}` | {','.join(r['inputs'])} | "
+            f"| {r['grid']} | {r['free']} | `{_cell(r['formula'])}` | {','.join(r['inputs'])} | "
             f"{r['dfa_states']} | {r['game_nodes']} | {'yes' if r['realizable'] else 'no'} | "
             f"{r['steps'] if r['steps'] is not None else '-'} | {r['machine_states']} | "
             f"{r['solve_ms']:.1f} | {r['synth_ms']:.1f} | {r['python_ms']:.0f} | "
