@@ -147,8 +147,8 @@ def _poisson_table(lam: float, delta: float) -> tuple[Floats, float]:
     lam < 400: the product recurrence w_n = w_{n-1} lam / n from e^{-lam} in plain floats
     (for the short intervals of the uniformisation loop ~5x cheaper than a dozen array
     calls), until the terms are below 1e-40 past the mode, with the tail summed from the far
-    terms (no cancellation). Larger lam: scipy's log-gamma pmf, stable in double precision
-    where Fox-Glynn's scaling would otherwise be needed.
+    terms (no cancellation). Larger lam: the log-gamma form exp(n ln lam - lam - ln n!),
+    stable in double precision where Fox-Glynn's scaling would otherwise be needed.
     """
     if lam <= 0.0:
         return np.ones(1), 0.0
@@ -167,14 +167,15 @@ def _poisson_table(lam: float, delta: float) -> tuple[Floats, float]:
         while r + 2 < len(terms) and tails[r + 1] > delta:
             r += 1
         return np.array(terms[: r + 1]), tails[r + 1]
-    # Imported only here: scipy.stats costs ~1 s and ~40 MB to import, and most intervals
-    # take the branch above.
-    from scipy.stats import poisson
+    # Larger lam: the log-gamma form in numpy over 0..lam + 40 sqrt(lam) + 200 (the mass
+    # beyond is below e^-800), tails summed from the far end. scipy.special is cheap to
+    # import; scipy.stats (its poisson) cost ~1 s of start-up.
+    from scipy.special import gammaln
 
-    guess = poisson.isf(delta, lam)
-    r = int(guess) if math.isfinite(guess) else int(lam)
-    if poisson.sf(r, lam) > delta or not math.isfinite(guess):
-        span = np.arange(max(r - 1, 0), int(lam + 12.0 * math.sqrt(lam) + 60.0))
-        ok = np.flatnonzero(poisson.sf(span, lam) <= delta)
-        r = int(span[ok[0]]) if ok.size else int(span[-1])
-    return poisson.pmf(np.arange(r + 1), lam), float(poisson.sf(r, lam))
+    top = int(lam + 40.0 * math.sqrt(lam) + 200.0)
+    n = np.arange(top + 1, dtype=np.float64)
+    w = np.exp(n * math.log(lam) - lam - gammaln(n + 1.0))
+    tails = np.cumsum(w[::-1])[::-1]  # tails[k] = P(k <= N <= top), small terms first
+    ok = np.flatnonzero(tails[2:] <= delta)  # tails[r + 1] <= delta
+    r = int(ok[0]) + 1 if ok.size else top - 1
+    return w[: r + 1].copy(), float(tails[r + 1])

@@ -34,6 +34,9 @@ from tlswarm.agents.ctmdp.unif_bounds import (
 # The focus mode's first budget, as a share of epsilon: its prediction of the focus state's
 # bound came within 0.8-1.1x of the computed bound on the benchmark models.
 FOCUS_SCALE = 0.8
+# Without choices the tail is the only error: taken well inside epsilon (a few more terms).
+NO_CHOICE_TAIL = 1e-3
+
 # The guide and its occupation measure only steer the step control: a loose Poisson tail.
 GUIDE_TAIL = 1e-6
 
@@ -367,11 +370,25 @@ def until_uniformised(
     nu = ch.und.size
     res = _Sweep(x=np.zeros(nu), bound=np.zeros(nu), breaks=[0.0], best=[], steps=0)
     spot = int(np.searchsorted(ch.und, focus)) if focus is not None and undecided[focus] else None
-    if nu and t > 0:
+    if nu and t > 0 and ch.pairs.size == nu:
+        res = _no_choice(Generator(ch, goal), t, epsilon=epsilon, maximise=maximise)
+    elif nu and t > 0:
         gen = Generator(ch, goal)
         run = None if spot is None else _focused(gen, t, spot, epsilon=epsilon, maximise=maximise)
         res = run if run is not None else _sweep(gen, t, epsilon=epsilon, maximise=maximise)
     return _result(model, ch, goal, res, focus=focus, spot=spot, maximise=maximise)
+
+
+def _no_choice(gen: Generator, t: float, *, epsilon: float, maximise: bool) -> _Sweep:
+    """No undecided state has a choice (a CTMC there: converted CTMCs, many eliminated
+    Markov automata): one uniformisation over [0, t] is the value, its dropped Poisson tail
+    the whole error, so no interval, loss or carried bound is needed."""
+    x0 = np.zeros(gen.ch.und.size)
+    best, pol, n = choose(gen, gen.values(x0), 1.0 if maximise else -1.0)
+    x, tail, n2 = evolve(pol, gen.q, x0, t, NO_CHOICE_TAIL * epsilon, value=True)
+    if not maximise:
+        x += tail  # as in the sweep: the bound on the (only) value from above for min
+    return _Sweep(x=x, bound=np.full_like(x, tail), breaks=[0.0, t], best=[best], steps=1 + n + n2)
 
 
 def _focused(
