@@ -173,9 +173,9 @@ def _poisson_table(lam: float, delta: float) -> tuple[Floats, float]:
     from scipy.special import gammaln
 
     top = int(lam + 40.0 * math.sqrt(lam) + 200.0)
-    n = np.arange(top + 1, dtype=np.float64)
-    w = np.exp(n * math.log(lam) - lam - gammaln(n + 1.0))
-    tails = np.cumsum(w[::-1])[::-1]  # tails[k] = P(k <= N <= top), small terms first
-    ok = np.flatnonzero(tails[2:] <= delta)  # tails[r + 1] <= delta
+    ks = np.arange(top + 1, dtype=np.float64)
+    w: Floats = np.exp(ks * math.log(lam) - lam - gammaln(ks + 1.0))
+    far: Floats = np.cumsum(w[::-1])[::-1]  # far[k] = P(k <= N <= top), small terms first
+    ok = np.flatnonzero(far[2:] <= delta)  # far[r + 1] <= delta
     r = int(ok[0]) + 1 if ok.size else top - 1
-    return w[: r + 1].copy(), float(tails[r + 1])
+    return w[: r + 1].copy(), float(far[r + 1])
