@@ -157,6 +157,10 @@ def result_dot(result: Result, formula: str) -> str:
     return "\n".join(lines)
 
 
+def _count(n: int, word: str) -> str:
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
 def result_text(result: Result, formula: str) -> str:
     obj = result_json(result, formula)
     head = [
@@ -167,15 +171,16 @@ def result_text(result: Result, formula: str) -> str:
     if "mealy" in obj:
         m = obj["mealy"]
         head.append(
-            f"realizable: the robot wins within {obj['steps']} steps; "
-            f"Mealy strategy with {m['states']} states (initial 0):"
+            f"realizable: the robot wins within {_count(obj['steps'], 'step')}; "
+            f"Mealy strategy with {_count(m['states'], 'state')} (initial 0):"
         )
         head += [f"  {e['from']} -> {e['to']}  {_edge_label(e)}" for e in m["transitions"]]
     else:
         c = obj["counter_strategy"]
         head.append(
-            f"unrealizable: the environment's Moore counter-strategy has {c['states']} "
-            "states (initial 0); state: input it sets; edges: the robot's answers"
+            "unrealizable: the environment's Moore counter-strategy has "
+            f"{_count(c['states'], 'state')} (initial 0); state: input it sets; edges: the "
+            "robot's answers"
         )
         head += [f"  {st['state']}: {{{','.join(st['input'])}}}" for st in c["outputs"]]
         head += [f"  {e['from']} -> {e['to']}  {_edge_label(e)}" for e in c["transitions"]]

@@ -151,7 +151,7 @@ def test_dot_and_text(map_file: Path) -> None:
     assert done.stdout.startswith("digraph synth {") and done.stdout.rstrip().endswith("}")
     assert "start -> m0;" in done.stdout and " -> m" in done.stdout
     done = synth("F g", "--inputs", "")
-    assert done.returncode == 0 and "realizable: the robot wins within 1 steps" in done.stdout
+    assert done.returncode == 0 and "realizable: the robot wins within 1 step;" in done.stdout
 
 
 @pytest.mark.parametrize(

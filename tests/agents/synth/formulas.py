@@ -52,9 +52,11 @@ def random_formula(rng: random.Random, props: tuple[str, ...], depth: int) -> Fo
     return Until(left=sub(), right=sub())
 
 
-def random_case(rng: random.Random, props: tuple[str, ...] = ("a", "b", "c", "d")):
+def random_case(
+    rng: random.Random, props: tuple[str, ...] = ("a", "b", "c", "d"), depth: int = 4
+) -> tuple[str, list[str]]:
     """A formula's text and a random subset of its propositions as inputs."""
-    f = random_formula(rng, props, rng.randint(1, 4))
+    f = random_formula(rng, props, rng.randint(1, depth))
     text = str(f)
     names = sorted({m for m in re.findall(r"[A-Za-z_][A-Za-z0-9_]*", text)} - _KEYWORDS)
     inputs = [p for p in names if rng.random() < 0.5]

@@ -26,6 +26,7 @@ else:
     spot = pytest.importorskip("spot")
 
 # Default run: a few hundred formulas; TLSWARM_SYNTH_ORACLE=N runs N (thousands in a soak).
+PROPS5 = ("a", "b", "c", "d", "e")
 COUNT = int(os.environ.get("TLSWARM_SYNTH_ORACLE", "1000"))
 
 
@@ -37,8 +38,9 @@ def spot_realizable(text: str, outputs: list[str]) -> bool:
 def test_realizability_equals_spot_and_every_machine_checks() -> None:
     rng = random.Random(18)
     seen = {True: 0, False: 0}
-    for _ in range(COUNT):
-        text, inputs = random_case(rng)
+    for n in range(COUNT):
+        # every third formula over five propositions and one level deeper
+        text, inputs = random_case(rng, PROPS5, 5) if n % 3 == 2 else random_case(rng)
         result = synthesize(text, inputs)
         spec = result.spec
         expected = spot_realizable(text, list(spec.outputs))
