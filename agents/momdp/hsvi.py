@@ -6,7 +6,11 @@ per x_v, each the value of a conditional plan; the upper bound is the fully obse
 corners of the x_h simplex, tightened by sawtooth interpolation through backed-up points. A
 trial walks from the root along the action of best upper bound and the observation of largest
 weighted excess gap, and backs both bounds up on the way back; trials stop when the root's gap
-is at most ``epsilon`` or the budget is spent.
+is at most ``epsilon`` or the budget is spent. Long horizons make the fully observable values
+all but equal (the robot that sees x_h almost surely finishes), so near-ties of the upper bound
+go to the best lower bound, then to the most likely placement's shortest way (a consistent
+heading: expected distances over placements have local minima where trials would oscillate);
+a trial is cut at twice the longest fully observable distance from its root, plus slack.
 
 Finite horizons are indexed by steps to go ``k``. Reaching an accepting state is monotone in
 the steps left (V_k <= V_k+1), so an alpha-vector built for ``s`` steps is a valid lower bound
@@ -14,7 +18,7 @@ for every k >= s (its *stage* is recorded: one more than the deepest alpha-vecto
 an upper point backed up for ``s`` steps bounds every k <= s. Without a horizon (None) there is
 one stage. The policy is the one-step lookahead on the lower bound; by induction on ``k`` it
 achieves at least the lower bound at every belief (docs/momdp.md). Deterministic: the budget is
-counted in trials, wall time only when a caller asks for it.
+counted in trials or backups, wall time only when a caller asks for it.
 """
 
 from __future__ import annotations
@@ -35,7 +39,6 @@ Root = tuple[int, float, Floats]  # (x_v, weight, belief)
 # A child group of one action: x_v, masses per observation, beliefs, their lower and upper bounds
 Kid = tuple[int, Floats, Floats, Floats, Floats]
 _TIE = 1e-9
-LEVEL0 = 16  # first horizon of the deepening schedule
 _IMPROVE = 1e-12
 _CORNER_FLOATS = 6_000_000  # corners kept for every stage below this many floats, else a grid
 
@@ -265,7 +268,18 @@ class Hsvi:
         ties = [a for a in ties if qlo[a] >= top - _TIE]
         if len(ties) == 1:
             return ties[0]
-        return min(ties, key=lambda a: (self._expected_distance(i, b, a), a))
+        # The most likely placement's distance: a consistent heading (an expected distance
+        # over placements can have local minima, where the trials would oscillate).
+        h = int(np.argmax(b))
+        if self._dist is None:
+            self._dist = _distances(self.model)
+        dist = self._dist
+
+        def mls(a: int) -> tuple[float, float, int]:
+            d = sum(float(w[h]) * min(float(dist[j, h]), 1e6) for j, w in self.model.succ[i][a])
+            return (d, self._expected_distance(i, b, a), a)
+
+        return min(ties, key=mls)
 
     def trial(self, i: int, b: Floats, k: int, epsilon: float, max_depth: int) -> int:
         """One HSVI trial from (i, b, k): walk down where the excess gap is, back up the path.
@@ -324,42 +338,19 @@ class Hsvi:
             max_depth = 2 * far + 32
             if self.horizon is not None:
                 max_depth = min(max_depth, s + 1)
-        # Iterative deepening on the steps to go: an alpha-vector built for K steps bounds every
-        # k >= K, and short horizons have fully observable values that still tell the actions
-        # apart (long ones are ~1 everywhere), so the trials of a short K steer the long ones.
-        levels = [s] if self.horizon is None else _levels(s, LEVEL0)
-        trials, out_of_time = 0, False
-        for n, level in enumerate(levels):
-            last = n == len(levels) - 1
-            share = max_trials - trials if last else max(1, (max_trials - trials) // 4)
-            for _ in range(share):
-                gaps = [
-                    w * (self.upper(i, b, level) - self.lower(i, b, level)) for i, w, b in roots
-                ]
-                if sum(gaps) <= epsilon:
-                    break
-                i, _, b = roots[int(np.argmax(gaps))]
-                self.trial(i, np.asarray(b, dtype=float), level, epsilon, max_depth)
-                trials += 1
-                if on_trial is not None:
-                    on_trial(self)
-                spent = max_backups is not None and self.backups - backups0 >= max_backups
-                if spent or (seconds is not None and time.perf_counter() - t0 > seconds):
-                    out_of_time = True
-                    break
-            if out_of_time:
+        for _ in range(max_trials):
+            gaps = [w * (self.upper(i, b, s) - self.lower(i, b, s)) for i, w, b in roots]
+            if sum(gaps) <= epsilon:
+                break
+            i, _, b = roots[int(np.argmax(gaps))]
+            self.trial(i, np.asarray(b, dtype=float), s, epsilon, max_depth)
+            if on_trial is not None:
+                on_trial(self)
+            spent = max_backups is not None and self.backups - backups0 >= max_backups
+            if spent or (seconds is not None and time.perf_counter() - t0 > seconds):
                 break
         self.seconds += time.perf_counter() - t0
         return self
-
-
-def _levels(k: int, first: int) -> list[int]:
-    """The deepening schedule up to ``k`` steps to go: first, 2 first, 4 first, ... then k."""
-    out, level = [], first
-    while level < k:
-        out.append(level)
-        level *= 2
-    return [*out, k]
 
 
 def _corners(model: Momdp, horizon: int | None) -> tuple[Ints, list[Floats]]:
