@@ -22,6 +22,7 @@ from types import FrameType, TracebackType
 import zenoh
 
 from tlswarm.agents.scenario import load_scenario
+from tlswarm.coordinator.forked import ForkedRobot, ForkServer, server_command, server_env
 from tlswarm.coordinator.teams import check_team
 from tlswarm.core.errors import RuntimeFailure, TlswarmError
 from tlswarm.core.scenario import Scenario
@@ -77,19 +78,26 @@ class RunConfig:
 class Child:
     role: str
     index: int
-    proc: subprocess.Popen[bytes]
+    proc: subprocess.Popen[bytes] | ForkedRobot
     stderr_path: Path
+    # A forked robot that never got to open its own stderr file: its fork server's says why.
+    fallback_stderr: Path | None = None
 
     @property
     def name(self) -> str:
         return self.role if self.role != "robot" else f"robot {self.index}"
 
     def stderr_tail(self, lines: int = 5) -> str:
-        try:
-            text = self.stderr_path.read_text(errors="replace").strip().splitlines()
-        except OSError:
-            return ""
-        return " | ".join(text[-lines:])
+        for path in (self.stderr_path, self.fallback_stderr):
+            if path is None:
+                continue
+            try:
+                text = path.read_text(errors="replace").strip().splitlines()
+            except OSError:
+                continue
+            if text:
+                return " | ".join(text[-lines:])
+        return ""
 
 
 @dataclass
@@ -137,6 +145,7 @@ class Supervisor:
         self.run_id = run_id
         self.workdir = workdir
         self.children: list[Child] = []
+        self.servers: list[ForkServer] = []
 
     def __enter__(self) -> Supervisor:
         return self
@@ -179,6 +188,28 @@ class Supervisor:
         self.children.append(child)
         return child
 
+    def spawn_robots(self, robots: Sequence[int], *args: str) -> list[Child]:
+        """Robots forked by one fork server (agents/forkserver.py): the imports and warm-up
+        are paid once, not once per robot (64 robots: from ~40 s to tick 0 to a few)."""
+        if not robots:
+            return []
+        server_err = self.workdir / "forkserver.stderr"
+        cmd = server_command(self.endpoint, self.run_id, robots, self.workdir, args)
+        server = ForkServer.start(cmd, robots, server_err, server_env())
+        self.servers.append(server)
+        children = [
+            Child(
+                role="robot",
+                index=i,
+                proc=ForkedRobot(server, i),
+                stderr_path=self.workdir / f"robot-{i}.stderr",
+                fallback_stderr=server_err,
+            )
+            for i in robots
+        ]
+        self.children.extend(children)
+        return children
+
     def of_role(self, role: str) -> list[Child]:
         return [c for c in self.children if c.role == role]
 
@@ -205,6 +236,9 @@ class Supervisor:
                         with contextlib.suppress(ProcessLookupError):
                             child.proc.kill()
                 self.wait_all(group, STOP_GRACE_S)
+            if order == ("robot",):
+                for server in self.servers:
+                    server.close()  # its robots are gone: it exits, and is reaped here
 
 
 class _Watch:
@@ -350,9 +384,9 @@ def _start_processes(
         )
     )
     sup.spawn("sim", 0, "tlswarm.sim", *scen_args)
-    for spec in scenario.robots:
-        if spec.id not in config.remote_robots:
-            sup.spawn("robot", spec.id, "tlswarm.agents.robot", *scen_args, "--robot", str(spec.id))
+    sup.spawn_robots(
+        [r.id for r in scenario.robots if r.id not in config.remote_robots], *scen_args
+    )
     _wait_tokens(session, run_id, sup.children, watch.stop)
     if config.remote_robots:
         # Answered for the rest of the run: the stack undeclares it when the run ends.

@@ -11,6 +11,7 @@ import pytest
 
 _PATTERNS = (
     "tlswarm.agents.robot",
+    "tlswarm.agents.forkserver",  # the fork server and the robots it forked (same cmdline)
     "tlswarm.logs.recorder",
     "-m tlswarm.sim",
     "tlswarm.coordinator run",

@@ -15,6 +15,7 @@ import psutil
 import pytest
 
 from tests import cli
+from tests.coordinator.robot_procs import robot_pids
 from tlswarm.logs.reader import open_log
 
 DATA = Path(__file__).resolve().parents[1] / "data"
@@ -32,24 +33,6 @@ def start(*args: str) -> subprocess.Popen:
         text=True,
         cwd=ROOT,
     )
-
-
-def robot_processes(coordinator: subprocess.Popen, n: int, timeout: float = 60) -> dict[int, int]:
-    """Robot index -> pid among the coordinator's children, once all n are up."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        found = {}
-        for child in psutil.Process(coordinator.pid).children(recursive=True):
-            try:
-                cmd = child.cmdline()
-            except psutil.Error:
-                continue
-            if "tlswarm.agents.robot" in cmd:
-                found[int(cmd[cmd.index("--robot") + 1])] = child.pid
-        if len(found) == n:
-            return found
-        time.sleep(0.2)
-    raise AssertionError("robot processes did not start")
 
 
 def wait_for_ticks(log_dir: Path, minimum_bytes: int = 20000, timeout: float = 60) -> None:
@@ -78,13 +61,13 @@ def test_three_robots_end_to_end(tmp_path: Path) -> None:
         for channel in ("obs", "cmd", "share", "status"):
             assert log.topics(channel, robot=i), f"robot {i} has no {channel} channel"
     # Every robot's messages came from one process of its own, distinct from the others'.
-    robot_pids = {}
+    pids_of = {}
     for i in range(3):
         pids = {p for t in log.topics(robot=i) if not t.endswith("/obs") for p in log.pids[t]}
         assert len(pids) == 1, (i, pids)
-        robot_pids[i] = pids.pop()
-    assert len(set(robot_pids.values())) == 3
-    assert os.getpid() not in robot_pids.values()
+        pids_of[i] = pids.pop()
+    assert len(set(pids_of.values())) == 3
+    assert os.getpid() not in pids_of.values()
 
 
 def test_info_on_the_log(tmp_path: Path) -> None:
@@ -101,7 +84,7 @@ def test_kill_9_robot_mid_run(tmp_path: Path) -> None:
         "run", str(DATA / "long.toml"), "--out", str(tmp_path), "--json", "--max-ticks", "600"
     )
     try:
-        robots = robot_processes(coordinator, 3)
+        robots = robot_pids(coordinator.pid, 3)
         wait_for_ticks(tmp_path)
         os.kill(robots[2], signal.SIGKILL)
         out, err = coordinator.communicate(timeout=180)
@@ -124,7 +107,7 @@ def test_kill_9_robot_mid_run(tmp_path: Path) -> None:
 def test_sigint_stops_every_child_within_5_s(tmp_path: Path) -> None:
     coordinator = start("run", str(DATA / "long.toml"), "--out", str(tmp_path))
     try:
-        robot_processes(coordinator, 3)
+        robot_pids(coordinator.pid, 3)
         wait_for_ticks(tmp_path)
         children = psutil.Process(coordinator.pid).children(recursive=True)
         assert children
@@ -180,7 +163,7 @@ def test_port_in_use_is_a_clear_error(tmp_path: Path) -> None:
 def test_sim_death_ends_the_run_with_exit_3(tmp_path: Path) -> None:
     coordinator = start("run", str(DATA / "long.toml"), "--out", str(tmp_path))
     try:
-        robot_processes(coordinator, 3)
+        robot_pids(coordinator.pid, 3)
         wait_for_ticks(tmp_path)
         sims = [
             c

@@ -14,6 +14,7 @@ import psutil
 import pytest
 
 from tests import cli
+from tests.coordinator.robot_procs import robot_pids
 from tlswarm.logs.reader import open_log
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -149,23 +150,6 @@ def test_bad_team_services_are_refused_with_the_line(
     assert "pair.toml:" in result.stderr and "Traceback" not in result.stderr
 
 
-def robot_pids(coordinator: subprocess.Popen, n: int, timeout: float = 60) -> dict[int, int]:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        found = {}
-        for child in psutil.Process(coordinator.pid).children(recursive=True):
-            try:
-                cmd = child.cmdline()
-            except psutil.Error:
-                continue
-            if "tlswarm.agents.robot" in cmd:
-                found[int(cmd[cmd.index("--robot") + 1])] = child.pid
-        if len(found) == n:
-            return found
-        time.sleep(0.2)
-    raise AssertionError("robot processes did not start")
-
-
 def test_killing_a_partner_ends_the_run_with_the_reason(tmp_path: Path) -> None:
     proc = subprocess.Popen(
         [
@@ -184,7 +168,7 @@ def test_killing_a_partner_ends_the_run_with_the_reason(tmp_path: Path) -> None:
         cwd=ROOT,
     )
     try:
-        pids = robot_pids(proc, 4)
+        pids = robot_pids(proc.pid, 4)
         children = [p.pid for p in psutil.Process(proc.pid).children(recursive=True)]
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:  # the run is under way once the log grows

@@ -1,4 +1,4 @@
-"""The pure robot core (tlswarm.agents but its bus loop) imports no zenoh, mcap, pymunk, rerun."""
+"""The pure robot core (tlswarm.agents but its bus loop and fork server) imports no I/O libs."""
 
 from __future__ import annotations
 
@@ -13,7 +13,9 @@ import importlib, json, pkgutil, sys
 import tlswarm.agents as package
 names = []
 for info in pkgutil.walk_packages(package.__path__, package.__name__ + "."):
-    if info.name != "tlswarm.agents.robot":  # the process around the minds: it has the bus
+    # The processes around the minds (the bus loop and the fork server that starts it) have
+    # the bus; everything else is the pure core.
+    if info.name not in ("tlswarm.agents.robot", "tlswarm.agents.forkserver"):
         names.append(info.name)
 for name in names:
     importlib.import_module(name)
