@@ -76,6 +76,8 @@ INSTANCES = (
         "PmaxQueuesFullBound",
         20.0,
     ),
+    Instance("jobs-5-2", "benchmarks/ma/jobs/jobs.5-2.jani", (), "prhalfdone", 1.0),
+    Instance("jobs-10-3", "benchmarks/ma/jobs/jobs.10-3.jani", (), "prhalfdone", 1.0),
     Instance(
         "philosophers-4",
         "benchmarks/ctmc/philosophers/philosophers.4.jani",
