@@ -157,20 +157,25 @@ class LogWriter:
             cls = self._types.get(key)
             if cls is None:
                 cls = self._types[key] = keys.channel_type(key)
+        except WireError as error:
+            self._skip(key, str(error))
+            return None
+        name = cls.__name__
+        try:
             tick = _TICK_OF.decode(payload).tick
             if tick < 0:
-                raise WireError(f"{cls.__name__} on {key}: a negative 'tick'")
-            data: dict[str, Any] = json.loads(payload) if cls.__name__ in _FULL else {}
+                raise WireError(f"{name} on {key}: a negative 'tick'")
+            data: dict[str, Any] = json.loads(payload) if name in _FULL else {}
         except msgspec.ValidationError as error:
-            self._skip(key, f"{cls.__name__} on {key}: no integer 'tick' field ({error})")
+            self._skip(key, f"{name} on {key}: no integer 'tick' field ({error})")
             return None
         except msgspec.DecodeError as error:
-            self._skip(key, f"{cls.__name__} on {key}: not JSON ({error})")
+            self._skip(key, f"{name} on {key}: not JSON ({error})")
             return None
         except (WireError, ValueError) as error:
             self._skip(key, str(error))
             return None
-        if cls.__name__ == "Meta" and self._meta is None:
+        if name == "Meta" and self._meta is None:
             self._on_meta(data)
         if self._period_ns is None:
             self._pending.append((key, tick, payload, time.time_ns(), pid))
