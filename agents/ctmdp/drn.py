@@ -15,6 +15,7 @@ from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError
 MAX_JOINT = 4096
 # Labels Storm adds itself: they hold where the model says nothing.
 _STORM_LABELS = {"init", "deadlock"}
+_NOLABEL = "__NOLABEL__"  # Storm's name for a choice without an action label
 
 
 class ModelFormatError(CTMDPError):
@@ -257,9 +258,11 @@ def _ma(states: dict[int, _State], source: str) -> CTMDP:
             )
         active.add(u)
         found: dict[tuple[tuple[int, float], ...], Outcome] = {}
-        for name, dist in st.choices:
+        for j, (name, dist) in enumerate(st.choices):
+            # unlabelled choices are named by their state and place: "17.2"
+            own = f"{u}.{j}" if name == _NOLABEL else name
             for sub_name, sub in _combine(_merge(dist), outcomes, states, source, st.line):
-                label = f"{name}/{sub_name}" if sub_name else name
+                label = f"{own}/{sub_name}" if sub_name else own
                 found.setdefault(_key(sub), (label, sub))
         active.discard(u)
         memo[u] = list(found.values())
