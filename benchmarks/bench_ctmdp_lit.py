@@ -157,11 +157,12 @@ def fmt(x: float | None, digits: int = 3) -> str:
 
 def write(rows: list[dict], argv: list[str]) -> None:
     OUT_JSON.parent.mkdir(parents=True, exist_ok=True)
-    OUT_JSON.write_text(json.dumps(rows, indent=1))
+    OUT_JSON.write_text(json.dumps({"argv": argv, "rows": rows}, indent=1))
     head = (
         "| model | type | states | pairs | query | value (ours) | proven bound | |ours - ODE ref| "
         "| Storm value | ours synth s | ours load s | tlswarm csl wall s | cpu s | Storm check s "
-        "| Storm process s | scipy DOP853 s (err) | Storm check / ours whole | scipy / ours synth |"
+        "| Storm process s | scipy DOP853 s (err) | Storm check / ours whole "
+        "| Storm process / ours whole | scipy / ours synth |"
     )
     lines = [
         "# Literature CTMDPs (QVBS): tlswarm csl, Storm, scipy's ODE solve of Miller's equation",
@@ -189,6 +190,7 @@ def write(rows: list[dict], argv: list[str]) -> None:
         storm_val = fmt(st.get("value"), 10) if "value" in st else st.get("error", "-")
         ratio = f"{st['check_s'] / r['cli']['wall_s']:.3g}x" if "check_s" in st else "-"
         sc = f"{r['ode']['s'] / r['synth_s']:.3g}x"
+        proc = f"{st['process_s'] / r['cli']['wall_s']:.3g}x" if "process_s" in st else "-"
         warn = f" ({st['warnings']} unreliable)" if st.get("warnings") else ""
         lines.append(
             f"| {r['name']} | {r['type']} | {r['states']} | {r['pairs']} | `{r['formula']}` "
@@ -196,7 +198,7 @@ def write(rows: list[dict], argv: list[str]) -> None:
             f"| {storm_val}{warn} | {fmt(r['synth_s'])} | {fmt(r['load_s'])} "
             f"| {fmt(r['cli']['wall_s'])} | {fmt(r['cli']['cpu_s'])} | {fmt(st.get('check_s'))} "
             f"| {fmt(st.get('process_s'))} | {fmt(r['ode']['s'])} ({fmt(r['err_ode'], 2)}) "
-            f"| {ratio} | {sc} |"
+            f"| {ratio} | {proc} | {sc} |"
         )
     ok = [r for r in rows if "check_s" in r["storm"]]
     if ok:
@@ -204,10 +206,14 @@ def write(rows: list[dict], argv: list[str]) -> None:
             sum(math.log(r["storm"]["check_s"] / r["cli"]["wall_s"]) for r in ok) / len(ok)
         )
         geo_s = math.exp(sum(math.log(r["storm"]["check_s"] / r["synth_s"]) for r in ok) / len(ok))
+        geo_p = math.exp(
+            sum(math.log(r["storm"]["process_s"] / r["cli"]["wall_s"]) for r in ok) / len(ok)
+        )
         lines += [
             "",
-            f"Geometric mean of Storm's check time over tlswarm's whole process: {geo:.3g}x;"
-            f" over tlswarm's synthesis alone: {geo_s:.3g}x ({len(ok)} models).",
+            f"Geometric means ({len(ok)} models; above 1: tlswarm faster): Storm's check time"
+            f" over tlswarm's whole process {geo:.3g}x; Storm's whole process over tlswarm's"
+            f" {geo_p:.3g}x; Storm's check over tlswarm's synthesis alone {geo_s:.3g}x.",
         ]
     OUT_MD.write_text("\n".join(lines) + "\n")
 
@@ -218,7 +224,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", nargs="*", help="model names (default: every model present)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--storm-timeout", type=float, default=120.0)
+    ap.add_argument(
+        "--table-only", action="store_true", help="rewrite the table from the last run's JSON"
+    )
     args = ap.parse_args(argv)
+    if args.table_only:
+        last = json.loads(OUT_JSON.read_text())
+        write(last["rows"], last["argv"])
+        return 0
     index = json.loads((MODELS / "index.json").read_text())
     rows = []
     for entry in index:
