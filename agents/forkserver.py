@@ -31,6 +31,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from tlswarm.agents import robot
+from tlswarm.agents.minds.common import start_knowledge
+from tlswarm.agents.minds.single import SingleMind
 from tlswarm.core.errors import TlswarmError
 from tlswarm.wire.lifeline import watch_parent
 
@@ -74,7 +76,14 @@ def _warm_up(config: ForkConfig) -> None:
         max_ticks=config.max_ticks,
     )
     with contextlib.suppress(TlswarmError):
-        robot.prepare(first)
+        robot.prepare(first)  # imports, caches, and the parsed scenario (robot._LOADED)
+        # Each distinct task once (minds.single's DFA memo): robots sharing a task then
+        # inherit its DFA instead of translating it again.
+        scenario = robot.loaded_scenario(config.scenario)
+        tasks = {scenario.task_of(i) for i in config.robots}
+        for task in sorted(t for t in tasks if t is not None):
+            with contextlib.suppress(TlswarmError):
+                SingleMind.for_task(0, task, start_knowledge(scenario))
 
 
 def _child(config: ForkConfig, index: int, server: int) -> None:

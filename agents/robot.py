@@ -22,6 +22,7 @@ from tlswarm.agents.minds.select import mind_for
 from tlswarm.agents.scenario import load_scenario
 from tlswarm.core.errors import TlswarmError
 from tlswarm.core.exits import exit_code
+from tlswarm.core.scenario import Scenario
 from tlswarm.wire import keys
 from tlswarm.wire.codec import decode_fast, encode
 from tlswarm.wire.lifeline import watch_parent
@@ -216,13 +217,27 @@ def _watch_sim(session: zenoh.Session, run_id: str, inbox: Inbox) -> zenoh.Subsc
     return watch_liveliness(session, keys.alive_key(run_id, "sim", 0), on_change)
 
 
+_LOADED: dict[str, Scenario] = {}
+"""Scenario file -> its parsed scenario. A robot process loads one; a fork server loads it
+before forking (agents/forkserver.py), and its robots inherit it instead of parsing the file
+again (64 robots' TOML: ~40 ms each)."""
+
+
+def loaded_scenario(path: str) -> Scenario:
+    """The scenario in file ``path``, parsed once per process (and inherited across a fork)."""
+    loaded = _LOADED.get(path)
+    if loaded is None:
+        loaded = _LOADED[path] = load_scenario(path)
+    return loaded
+
+
 def prepare(config: RobotConfig) -> tuple[Mind[Any], Any]:
     """The robot's mind and initial state, warmed up: everything a robot does before the bus.
 
     Only the chosen mind's modules are imported (minds.select), so what this loads is what
     the robot process holds; tests/agents/test_robot_imports.py checks it.
     """
-    scenario = load_scenario(config.scenario).with_overrides(
+    scenario = loaded_scenario(config.scenario).with_overrides(
         seed=config.seed, max_ticks=config.max_ticks
     )
     if not 0 <= config.robot < len(scenario.robots):

@@ -25,6 +25,12 @@ from tlswarm.core.grid import Cell
 from tlswarm.core.scenario import Scenario
 from tlswarm.wire.messages import Action, Cmd, Mode, Obs, Outcome, Share, Status, Verdict
 
+_DFAS: dict[str, DFA] = {}
+_DFAS_LIMIT = 256
+"""Task text -> its DFA (immutable), for a process that builds many minds: the robots' fork
+server translates each task once before it forks (agents/forkserver.py), the harness too. A
+robot process holds one task, so the memo stays one entry there."""
+
 
 @dataclass(frozen=True, eq=False)
 class RobotState:
@@ -66,7 +72,11 @@ class SingleMind:
     @staticmethod
     def for_task(robot: int, task: str, start: Knowledge) -> SingleMind:
         """The mind of ``task`` (an scLTL formula) starting from the map ``start``."""
-        dfa = to_dfa(task)
+        dfa = _DFAS.get(task)
+        if dfa is None:
+            if len(_DFAS) >= _DFAS_LIMIT:
+                _DFAS.clear()  # a bound for processes that try many tasks (tests, sweeps)
+            dfa = _DFAS[task] = to_dfa(task)
         return SingleMind(robot=robot, task=task, dfa=dfa, monitor=Monitor.of(dfa), start=start)
 
     @classmethod
