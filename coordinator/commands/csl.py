@@ -56,8 +56,8 @@ def _human(result: SynthesisResult, model: CTMDP) -> str:
         s = result.initial
         if pol.kind == "stationary" and len(pol.actions[0]) <= _ALL_STATES:
             # small models: the whole policy, as the seed prints Example 3.3's
-            acts = ", ".join(f"s{i}: {a}" for i, a in enumerate(pol.actions[0]))
-            lines.append(f"policy (stationary): {acts}")
+            every = ", ".join(f"s{i}: {a}" for i, a in enumerate(pol.actions[0]))
+            lines.append(f"policy (stationary): {every}")
         elif pol.kind == "stationary":
             lines.append(f"policy (stationary) at state {s}: {pol.action(s)}")
         else:
