@@ -17,11 +17,12 @@ from tlswarm.core.errors import TlswarmError
 ROOT = Path(__file__).resolve().parents[3]
 EXAMPLES = ROOT / "examples" / "ctmdp"
 
-if os.environ.get("CI") == "true":
+if os.environ.get("CI") == "true":  # CI installs stormpy: a missing import must fail there
     import stormpy
+    import stormpy.io as storm_io
 else:
     stormpy = pytest.importorskip("stormpy")
-storm_io = pytest.importorskip("stormpy.io")
+    storm_io = pytest.importorskip("stormpy.io")
 
 # A Markov automaton: s1 and s4 are immediate (choices a/b, c/d), the rest Markovian; the
 # probabilities are dyadic so Storm's 10-digit export is exact.
