@@ -1,32 +1,47 @@
-"""MOMDP benchmark: solve time and bound gap against |x_v|, |x_h| and horizon, beside Storm.
+"""MOMDP benchmark: HSVI bounds and their anytime curve, beside PBVI and Storm's belief exploration.
 
-Run: .venv/bin/python -m benchmarks.bench_momdp [--quick]. Writes benchmarks/out/bench_momdp.json
-and benchmarks/results/bench_momdp.md. Storm (stormpy's POMDP belief exploration: unfolding for
-the lower bound, discretisation for the upper) runs on the same models, exported as DRN, in the
-same process; time ratios are ours / Storm's. The empirical part runs the policy 500 times in
-the discrete model and in the pymunk world, the true exit drawn from the prior each run.
+Run: .venv/bin/python -m benchmarks.bench_momdp [--quick] [--seconds S]. Writes
+benchmarks/out/bench_momdp.json and benchmarks/results/bench_momdp.md.
+
+Part 1, small ring corridors with finite horizons: our HSVI to convergence and the old
+breadth-first PBVI (``momdp.solve``), beside Storm (stormpy's POMDP belief unfolding for the
+lower bound, discretisation for the upper) on the same model exported as DRN with the step
+counter in the state; time ratios are ours / Storm's, in the same process.
+
+Part 2, generated 20x20 worlds with three uncertain regions of three candidates (27 placements)
+and max_ticks 500 (horizon 499 moves): the anytime curve of HSVI (gap against wall time), and on
+the same model without a horizon (P eventually; DRN without a step counter, which Storm can
+hold) our unbounded bounds beside Storm's with the same time limits. Storm runs in a child
+process with a timeout (its exploration cannot be interrupted in-process).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
-import math
+import multiprocessing as mp
 import platform
+import queue as queue_module
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from benchmarks.bench_momdp_validate import model_of
+from benchmarks.momdp_worlds import world
 from tlswarm.agents.logic.translate import to_dfa
+from tlswarm.agents.momdp.hsvi import Hsvi
 from tlswarm.agents.momdp.model import Hidden, Momdp, SensorModel, to_drn
-from tlswarm.agents.momdp.solve import rollout, solve
+from tlswarm.agents.momdp.solve import solve
 from tlswarm.agents.scenario import parse_scenario
 from tlswarm.core.grid import Grid
 from tlswarm.core.scenario import Uncertain
 
 ROOT = Path(__file__).resolve().parent
+MARKS = (0.5, 1.0, 2.0, 5.0, 10.0, 20.0)
 
 
 def corridor(width: int, candidates: int) -> tuple[str, list[tuple[int, int]]]:
@@ -43,7 +58,7 @@ def corridor(width: int, candidates: int) -> tuple[str, list[tuple[int, int]]]:
     return "\n".join(rows), spots
 
 
-def model_of(width: int, candidates: int, slip=0.1, fp=0.1, fn=0.2, rng=2) -> Momdp:
+def ring_model(width: int, candidates: int) -> Momdp:
     text, spots = corridor(width, candidates)
     grid = Grid.parse(text)
     labels = grid.labels.copy()
@@ -55,209 +70,240 @@ def model_of(width: int, candidates: int, slip=0.1, fp=0.1, fn=0.2, rng=2) -> Mo
         labels=labels,
         dfa=to_dfa("F (exit & F base)"),
         hidden=Hidden.from_regions([region]),
-        sensor=SensorModel(range=rng, false_positive=fp, false_negative=fn),
-        slip=slip,
+        sensor=SensorModel(range=2, false_positive=0.1, false_negative=0.2),
+        slip=0.1,
         start=(1, 1),
     )
 
 
-def storm(model: Momdp, horizon: int | None, size: int) -> dict:
+def _storm_child(drn: str, limits: list[int], queue: Any) -> None:
     import stormpy
     import stormpy.io
     import stormpy.pomdp
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "m.drn"
-        path.write_text(to_drn(model, horizon))
+        path.write_text(drn)
         opts = stormpy.io.DirectEncodingParserOptions()
         opts.build_choice_labeling = True
         t0 = time.perf_counter()
         pomdp = stormpy.build_model_from_drn(str(path), options=opts)
         prop = stormpy.parse_properties('Pmax=? [F "goal"]')[0]
-        t1 = time.perf_counter()
-        low = stormpy.pomdp.verify_with_belief_unfolding(
-            pomdp, prop, max_exploration_size=size, max_exploration_time=20
-        )
+        out: dict[str, Any] = {"states": pomdp.nr_states, "build_s": time.perf_counter() - t0}
+        out["lower"] = []
+        for limit in limits:
+            t1 = time.perf_counter()
+            low = stormpy.pomdp.verify_with_belief_unfolding(
+                pomdp, prop, max_exploration_time=limit
+            )
+            out["lower"].append(
+                {
+                    "limit_s": limit,
+                    "value": low.value,
+                    "complete": bool(low.completed_exploration),
+                    "seconds": time.perf_counter() - t1,
+                }
+            )
+            queue.put(dict(out))
         t2 = time.perf_counter()
         high = stormpy.pomdp.verify_with_belief_discretization(pomdp, prop, resolution=2)
-        t3 = time.perf_counter()
+        out["upper"] = high.value
+        out["upper_s"] = time.perf_counter() - t2
+        queue.put(dict(out))
+
+
+def storm(model: Momdp, horizon: int | None, limits: list[int], timeout: float) -> dict[str, Any]:
+    """Storm's bounds on the DRN export, in a child process ended after ``timeout`` s."""
+    drn = to_drn(model, horizon)
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    proc = ctx.Process(target=_storm_child, args=(drn, limits, queue))
+    t0 = time.perf_counter()
+    proc.start()
+    last: dict[str, Any] = {"error": "no result"}
+    while proc.is_alive() or not queue.empty():
+        with contextlib.suppress(queue_module.Empty):  # nothing yet: wait until the timeout
+            last = queue.get(timeout=0.5)
+        if time.perf_counter() - t0 > timeout:
+            break
+    if proc.is_alive():
+        proc.terminate()  # our own child, by handle
+        last["timed_out_s"] = timeout
+    proc.join(5)
+    last["total_s"] = time.perf_counter() - t0
+    return last
+
+
+def ring_row(width: int, cands: int, horizon: int) -> dict[str, Any]:
+    model = ring_model(width, cands)
+    roots = model.start_beliefs()
+    t0 = time.perf_counter()
+    sol = Hsvi(model, horizon=horizon).improve(roots, epsilon=1e-6, max_trials=5000)
+    ours_s = time.perf_counter() - t0
+    b = sol.bounds(roots)
+    pb = solve(model, horizon=horizon, max_beliefs=2000)
+    s = storm(model, horizon, [20], timeout=120)
+    storm_s = (
+        s.get("build_s", 0) + sum(x["seconds"] for x in s.get("lower", [])) + s.get("upper_s", 0)
+    )
     return {
-        "states": pomdp.nr_states,
-        "lower": low.value,
-        "complete": bool(low.completed_exploration),
-        "upper": high.value,
-        "build_s": t1 - t0,
-        "unfold_s": t2 - t1,
-        "discretize_s": t3 - t2,
-    }
-
-
-def solve_row(width: int, cands: int, horizon: int, budget: int) -> dict:
-    model = model_of(width, cands)
-    sol = solve(model, horizon=horizon, max_beliefs=budget)
-    b = sol.bounds()
-    loose = solve(model, horizon=horizon, max_beliefs=budget, upper=False).bounds()
-    row = {
         "width": width,
         "xv": model.num_states,
         "xh": model.hidden.size,
         "horizon": horizon,
-        "budget": budget,
-        "beliefs": int(sum(p.shape[0] for p in sol.points)),
-        "complete": sol.complete,
         "lower": b.lower,
         "upper": b.upper,
-        "gap": b.gap,
-        "mdp_upper": loose.upper,
-        "solve_s": sol.seconds,
+        "trials": sol.trials,
+        "backups": sol.backups,
+        "ours_s": ours_s,
+        "pbvi": {"lower": pb.bounds().lower, "upper": pb.bounds().upper, "s": pb.seconds},
+        "storm": s,
+        "ratio_vs_storm": ours_s / max(1e-9, storm_s),
     }
-    row["storm"] = storm(model, horizon, size=budget * 10)
-    s = row["storm"]
-    row["ratio_vs_storm"] = sol.seconds / max(
-        1e-9, s["build_s"] + s["unfold_s"] + s["discretize_s"]
-    )
-    return row
 
 
-SCENARIO = '''[run]
-name = "bench"
-seed = 0
-max_ticks = {ticks}
-[world]
-map = """
-{map}
-"""
-known = "all"
-[labels]
-b = "base"
-x = "exit"
-[sensing]
-range = 2
-false_positive = 0.1
-false_negative = 0.2
-[motion]
-slip = 0.1
-[task]
-formula = "F (exit & F base)"
-[uncertain.exit]
-candidates = {cands}
-prior = {prior}
-[[robot]]
-start = [1, 1]
-'''
-
-
-def empirical(width: int, cands: int, horizon: int, runs: int) -> dict:
-    from tlswarm.coordinator.harness import run_lone as run_world
-
-    model = model_of(width, cands)
-    sol = solve(model, horizon=horizon)
-    p = sol.bounds().lower
-    rng = np.random.default_rng(5)
-    hits = 0
+def anytime(seed: int, seconds: float, limits: list[int]) -> dict[str, Any]:
+    w = world(seed, rows=20, cols=20, regions=3, max_ticks=500)
+    mind, model = model_of(parse_scenario(w.text))
+    roots = model.start_beliefs()
     t0 = time.perf_counter()
-    for _ in range(runs):
-        h = int(rng.choice(model.hidden.size, p=model.hidden.prior))
-        hits += rollout(sol, h, rng, horizon=horizon)
+    sol = Hsvi(model, horizon=mind.horizon)
+    init_s = time.perf_counter() - t0
+    curve: list[tuple[float, float, float]] = []
+
+    def mark(s: Hsvi) -> None:
+        b = s.bounds(roots)
+        curve.append((time.perf_counter() - t0, b.lower, b.upper))
+
+    mark(sol)
+    sol.improve(roots, epsilon=0.01, seconds=seconds, on_trial=mark)
+    reach = next((t for t, lo, up in curve if up - lo <= 0.02), None)
+    # The same model without a horizon: the question Storm's DRN can hold at this size.
     t1 = time.perf_counter()
-    text, _ = corridor(width, cands)
-    prior = [float(x) for x in model.hidden.prior]
-    world_hits = 0
-    for run in range(runs):
-        h = int(rng.choice(model.hidden.size, p=model.hidden.prior))
-        where = model.hidden.cells[int(np.flatnonzero(model.hidden.holds[h, :, 0])[0])]
-        lines = [list(line) for line in text.splitlines()]
-        lines[1][1] = "b"
-        lines[where[0]][where[1]] = "x"
-        scen = parse_scenario(
-            SCENARIO.format(
-                ticks=horizon + 1,
-                map="\n".join("".join(line) for line in lines),
-                cands=json.dumps([list(c) for c in model.hidden.cells]),
-                prior=json.dumps(prior),
-            )
-        )
-        out = run_world(scen, seed=run, horizon=horizon)
-        world_hits += out.outcome == "satisfied"
-    t2 = time.perf_counter()
-    half = 2.576 * math.sqrt(p * (1 - p) / runs)
+    unb = Hsvi(model, horizon=None)
+    ucurve: list[tuple[float, float, float]] = []
+
+    def umark(s: Hsvi) -> None:
+        b = s.bounds(roots)
+        ucurve.append((time.perf_counter() - t1, b.lower, b.upper))
+
+    umark(unb)
+    unb.improve(roots, epsilon=0.01, seconds=max(limits), on_trial=umark)
     return {
+        "seed": seed,
         "xv": model.num_states,
         "xh": model.hidden.size,
-        "horizon": horizon,
-        "runs": runs,
-        "probability": p,
-        "ci99": [p - half, p + half],
-        "discrete_rate": hits / runs,
-        "world_rate": world_hits / runs,
-        "discrete_s": t1 - t0,
-        "world_s": t2 - t1,
+        "horizon": mind.horizon,
+        "fp": w.fp,
+        "fn": w.fn,
+        "slip": w.slip,
+        "init_s": init_s,
+        "curve": curve,
+        "backups": sol.backups,
+        "reach_0.02_s": reach,
+        "unbounded_curve": ucurve,
+        "storm_unbounded": storm(model, None, limits, timeout=3 * max(limits) + 60),
     }
+
+
+def at(curve: list[tuple[float, float, float]], t: float) -> str:
+    """The gap at wall time ``t`` (the last mark before it)."""
+    got = [up - lo for s, lo, up in curve if s <= t]
+    return f"{got[-1]:.3f}" if got else "-"
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--quick", action="store_true", help="smaller grid (a smoke run)")
+    parser.add_argument("--quick", action="store_true", help="fewer models, shorter limits")
+    parser.add_argument("--seconds", type=float, default=10.0, help="anytime budget per world")
     args = parser.parse_args()
-    grid = (
-        [(4, 2, 6, 2000)]
-        if args.quick
-        else [
-            (4, 2, 6, 2000),
-            (6, 2, 10, 2000),
-            (8, 2, 12, 1000),
-            (4, 3, 6, 2000),
-            (4, 4, 6, 2000),
-            (4, 3, 4, 2000),
-            (4, 3, 8, 2000),
-            (4, 3, 10, 800),
-            (6, 3, 12, 800),
-        ]
-    )
-    rows = [solve_row(*g) for g in grid]
-    emp = empirical(4, 3, 8, 100 if args.quick else 500)
-    out = {"machine": platform.platform(), "rows": rows, "empirical": emp}
+    rings = [(4, 3, 6)] if args.quick else [(4, 2, 6), (6, 2, 10), (4, 3, 8), (4, 4, 6), (6, 3, 12)]
+    seeds = [1] if args.quick else [1, 2, 3]
+    seconds = 3.0 if args.quick else args.seconds
+    limits = [2] if args.quick else [2, 10]
+    rows = []
+    for g in rings:
+        rows.append(ring_row(*g))
+        print(json.dumps(rows[-1])[:300], flush=True)
+    worlds = []
+    for s in seeds:
+        worlds.append(anytime(s, seconds, limits))
+        print(json.dumps({k: v for k, v in worlds[-1].items() if "curve" not in k}), flush=True)
+    out = {"machine": platform.platform(), "rings": rows, "worlds": worlds}
     (ROOT / "out").mkdir(exist_ok=True)
     (ROOT / "out" / "bench_momdp.json").write_text(json.dumps(out, indent=2))
     md = [
-        "# bench_momdp: MOMDP solve time and bound gap, beside Storm's belief exploration",
+        "# bench_momdp: HSVI bounds, anytime curve, beside PBVI and Storm's belief exploration",
         "",
-        f"`.venv/bin/python -m benchmarks.bench_momdp` on {out['machine']} (the shared 2-core box;",
-        "times are wall clock under load from other jobs). Model: a ring corridor of `width`",
-        "columns, task `F (exit & F base)`, exit on one of `|x_h|` candidates, slip 0.1,",
-        "fp 0.1, fn 0.2, range 2. Ours: PBVI lower + sawtooth upper on at most `budget` beliefs",
-        "(`mdp upper`: the fully observable bound alone). Storm: unfolding (lower) and",
-        "discretisation at resolution 2 (upper) of the same model as DRN with the step counter",
-        "in the state; `ratio` = our solve time / Storm's build+unfold+discretise time.",
+        f"`.venv/bin/python -m benchmarks.bench_momdp` on {out['machine']} (the shared 2-core",
+        "box; wall clock under load from other jobs, so times are noisy).",
         "",
-        "| width | \\|x_v\\| | \\|x_h\\| | horizon | beliefs | complete | lower | upper | gap | "
-        "mdp upper | ours s | Storm lower | Storm upper | Storm s | ratio |",
+        "## Small models, finite horizons: converged values",
+        "",
+        "Ring corridor of `width` columns, task `F (exit & F base)`, exit on one of |x_h|",
+        "candidates, slip 0.1, fp 0.1, fn 0.2, range 2. Ours: HSVI to a gap of 1e-6. PBVI: the",
+        "old breadth-first solver with 2000 beliefs. Storm: unfolding (20 s cap) and resolution-2",
+        "discretisation of the DRN with a step counter; ratio = our time / Storm's total.",
+        "",
+        "| width | \\|x_v\\| | \\|x_h\\| | H | HSVI lower | HSVI upper | backups | ours s | "
+        "PBVI lower | PBVI upper | PBVI s | Storm lower | Storm upper | Storm s | ratio |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         s = r["storm"]
-        st = s["build_s"] + s["unfold_s"] + s["discretize_s"]
+        low = s.get("lower", [{}])[-1].get("value", float("nan"))
+        st = s.get("total_s", float("nan"))
         md.append(
-            f"| {r['width']} | {r['xv']} | {r['xh']} | {r['horizon']} | {r['beliefs']} | "
-            f"{r['complete']} | {r['lower']:.6f} | {r['upper']:.6f} | {r['gap']:.2e} | "
-            f"{r['mdp_upper']:.4f} | {r['solve_s']:.2f} | {s['lower']:.6f} | {s['upper']:.6f} | "
-            f"{st:.2f} | {r['ratio_vs_storm']:.2f} |"
+            f"| {r['width']} | {r['xv']} | {r['xh']} | {r['horizon']} | {r['lower']:.6f} | "
+            f"{r['upper']:.6f} | {r['backups']} | {r['ours_s']:.2f} | {r['pbvi']['lower']:.6f} | "
+            f"{r['pbvi']['upper']:.6f} | {r['pbvi']['s']:.2f} | {low:.6f} | "
+            f"{s.get('upper', float('nan')):.6f} | {st:.2f} | {r['ratio_vs_storm']:.2f} |"
         )
-    e = emp
     md += [
         "",
-        f"Empirical (|x_v| = {e['xv']}, |x_h| = {e['xh']}, horizon {e['horizon']}, {e['runs']} "
-        "seeded runs each, true exit drawn from the prior):",
+        "## Generated 20x20 worlds, 27 placements, max_ticks 500: anytime curve",
         "",
-        "| computed P | 99% interval | discrete model rate | pymunk world rate | discrete s "
-        "| world s |",
-        "|---|---|---|---|---|---|",
-        f"| {e['probability']:.4f} | [{e['ci99'][0]:.4f}, {e['ci99'][1]:.4f}] | "
-        f"{e['discrete_rate']:.4f} | {e['world_rate']:.4f} | {e['discrete_s']:.1f} | "
-        f"{e['world_s']:.1f} |",
+        "worldgen maps (benchmarks/momdp_worlds.py), regions exit, base, hazard with three",
+        "candidates each, task `!hazard U (exit & (!hazard U base))`, random priors, fp, fn,",
+        "slip. Horizon 499 moves (the run's). Gap = upper - lower at the start beliefs after",
+        "the given wall time (initialisation included); `to 0.02`: first time the gap was at",
+        "most 0.02 (- = not within the budget).",
         "",
+        "| seed | \\|x_v\\| | \\|x_h\\| | init s | "
+        + " | ".join(f"gap @{m:g}s" for m in MARKS)
+        + " | to 0.02 | final lower | final upper |",
+        "|---|---|---|---|" + "---|" * len(MARKS) + "---|---|---|",
     ]
-    (ROOT / "results" / "bench_momdp.md").write_text("\n".join(md))
+    for w in worlds:
+        c = w["curve"]
+        reach = w["reach_0.02_s"]
+        md.append(
+            f"| {w['seed']} | {w['xv']} | {w['xh']} | {w['init_s']:.2f} | "
+            + " | ".join(at(c, m) for m in MARKS)
+            + f" | {'-' if reach is None else f'{reach:.1f}'} | {c[-1][1]:.4f} | {c[-1][2]:.4f} |"
+        )
+    md += [
+        "",
+        "Same models without a horizon (P eventually), ours against Storm with equal limits:",
+        "",
+        "| seed | Storm states | limit s | Storm lower | Storm upper (res. 2) | ours lower | "
+        "ours upper |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for w in worlds:
+        s = w["storm_unbounded"]
+        for entry in s.get("lower", []):
+            lim = entry["limit_s"]
+            got = [(lo, up) for t, lo, up in w["unbounded_curve"] if t <= lim]
+            lo, up = got[-1] if got else (float("nan"), float("nan"))
+            upper = s.get("upper")
+            md.append(
+                f"| {w['seed']} | {s.get('states', '-')} | {lim} | {entry['value']:.4f} | "
+                f"{'-' if upper is None else f'{upper:.4f}'} | {lo:.4f} | {up:.4f} |"
+            )
+        if not s.get("lower"):
+            md.append(f"| {w['seed']} | {s.get('states', '-')} | - | {s} | | | |")
+    (ROOT / "results" / "bench_momdp.md").write_text("\n".join(md) + "\n")
     print("\n".join(md))
 
 

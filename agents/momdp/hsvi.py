@@ -258,7 +258,9 @@ class Hsvi:
             c += float((b * w * np.where(np.isfinite(d), d, 1e6)).sum())
         return c
 
-    def _trial_action(self, i: int, b: Floats, qlo: Floats, qup: Floats) -> int:
+    def _trial_action(
+        self, i: int, b: Floats, qlo: Floats, qup: Floats, truth: int | None = None
+    ) -> int:
         """HSVI's action: the best upper Q; near-ties (long horizons make the fully observable
         values all but equal) go to the best lower Q, then the shortest expected distance."""
         ties = [a for a in range(len(ACTIONS)) if qup[a] >= qup.max() - _TIE]
@@ -270,7 +272,7 @@ class Hsvi:
             return ties[0]
         # The most likely placement's distance: a consistent heading (an expected distance
         # over placements can have local minima, where the trials would oscillate).
-        h = int(np.argmax(b))
+        h = int(np.argmax(b)) if truth is None else truth
         if self._dist is None:
             self._dist = _distances(self.model)
         dist = self._dist
@@ -281,9 +283,14 @@ class Hsvi:
 
         return min(ties, key=mls)
 
-    def trial(self, i: int, b: Floats, k: int, epsilon: float, max_depth: int) -> int:
+    def trial(
+        self, i: int, b: Floats, k: int, epsilon: float, max_depth: int, h: int | None = None
+    ) -> int:
         """One HSVI trial from (i, b, k): walk down where the excess gap is, back up the path.
-        Returns its depth."""
+        With a placement ``h`` the trial plays it as the truth: successors and readings are
+        weighed by their probability under ``h`` (times the excess gap), and the heading is
+        ``h``'s shortest way (the most likely reading would otherwise keep contradicting the
+        nearest candidate, and the trial circle between candidates). Returns its depth."""
         path: list[tuple[int, Floats, int]] = []
         while len(path) < max_depth:
             if self.terminal[i] or (self.horizon is not None and k <= 0):
@@ -297,7 +304,9 @@ class Hsvi:
             for j, mass, beliefs, lo, up in kids[a]:
                 if self.terminal[j]:
                     continue
-                score = mass * (up - lo - epsilon)
+                # P(j, o | h) = b'(h) P(j, o) / b(h): the child's weight were h true
+                weight = mass if h is None else beliefs[:, h] * mass / max(float(b[h]), 1e-300)
+                score = weight * (up - lo - epsilon)
                 o = int(np.argmax(score))
                 if score[o] > excess:
                     pick, excess = (j, beliefs[o]), float(score[o])
@@ -338,12 +347,21 @@ class Hsvi:
             max_depth = 2 * far + 32
             if self.horizon is not None:
                 max_depth = min(max_depth, s + 1)
-        for _ in range(max_trials):
+        # Every other trial plays one placement as the truth: the likeliest, discounted by how
+        # often it was played (deterministic, so every placement gets its turn); the others
+        # follow HSVI's largest excess gap.
+        uses = np.zeros(self.model.hidden.size)
+        for n in range(max_trials):
             gaps = [w * (self.upper(i, b, s) - self.lower(i, b, s)) for i, w, b in roots]
             if sum(gaps) <= epsilon:
                 break
             i, _, b = roots[int(np.argmax(gaps))]
-            self.trial(i, np.asarray(b, dtype=float), s, epsilon, max_depth)
+            b = np.asarray(b, dtype=float)
+            h: int | None = None
+            if n % 2:
+                h = int(np.argmax(np.where(b > 0, b / (1.0 + uses), -1.0)))
+                uses[h] += 1
+            self.trial(i, b, s, epsilon, max_depth, h)
             if on_trial is not None:
                 on_trial(self)
             spent = max_backups is not None and self.backups - backups0 >= max_backups
