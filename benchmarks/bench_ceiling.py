@@ -37,16 +37,12 @@ from typing import Any
 import psutil
 
 from benchmarks.bare_lockstep import BareResult, run_bare
+from benchmarks.procs import role_of
 from tlswarm.coordinator.launch import RunConfig, run
 from tlswarm.logs.reader import open_log
 
 OUT = Path(__file__).resolve().parent / "out"
 RESULTS = Path(__file__).resolve().parent / "results"
-ROLE_OF = {  # a child's role by the module in its command line
-    "tlswarm.agents.robot": "robots",
-    "tlswarm.sim": "sim",
-    "tlswarm.logs.recorder": "recorder",
-}
 ROLES = ("robots", "sim", "recorder", "router")  # "router": the coordinator with its router
 WARMUP = 10
 
@@ -104,14 +100,14 @@ class RunSampler:
     def read(self, tick: int) -> dict[str, Any]:
         cpu = dict.fromkeys(ROLES, 0.0)
         robot_cpu, robot_rss = [], []
-        for child in self.me.children():
+        for child in self.me.children(recursive=True):  # forked robots are grandchildren
             try:
-                role = next((r for m, r in ROLE_OF.items() if m in child.cmdline()), None)
+                role, index = role_of(child)
                 if role is None:
                     continue
                 used = _cpu(child)
                 cpu[role] += used
-                if role == "robots":
+                if index is not None:
                     robot_cpu.append(used)
                     robot_rss.append(child.memory_info().rss)
             except psutil.Error:
@@ -211,15 +207,14 @@ class ProfileSampler(RunSampler):
 
     def _targets(self) -> dict[str, int]:
         found = {"coordinator": self.me.pid}
-        for child in self.me.children():
+        for child in self.me.children(recursive=True):
             with contextlib.suppress(psutil.Error):
-                line = child.cmdline()
-                role = next((r for m, r in ROLE_OF.items() if m in line), None)
-                if role == "robots":
+                role, index = role_of(child)
+                if index is not None:
                     self.created[child.pid] = child.create_time()
-                    if line[line.index("--robot") + 1] == str(self.robot):
+                    if index == self.robot:
                         found[f"robot{self.robot}"] = child.pid
-                elif role is not None:
+                elif role is not None and role != "robots":
                     found[role] = child.pid
         return found
 

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import psutil
 
+from benchmarks.procs import role_of
 from tlswarm.coordinator.launch import RunConfig, run
 from tlswarm.logs.reader import open_log
 from tlswarm.wire.session import close_session, declare_publisher, open_client, open_router
@@ -118,7 +119,7 @@ class MemorySampler:
         while not self._stop.wait(0.25):
             for child in me.children(recursive=True):
                 try:
-                    if "tlswarm.agents.robot" in " ".join(child.cmdline()):
+                    if role_of(child)[1] is not None:  # a robot, forked or spawned
                         rss = child.memory_info().rss
                         self.peak[child.pid] = max(self.peak.get(child.pid, 0), rss)
                 except psutil.Error:
