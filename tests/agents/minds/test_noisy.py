@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from tlswarm.agents.minds import noisy
 from tlswarm.agents.minds.single import SingleMind
@@ -12,6 +13,7 @@ from tlswarm.agents.momdp.model import Momdp
 from tlswarm.agents.momdp.solve import solve
 from tlswarm.agents.scenario import load_scenario, parse_scenario
 from tlswarm.coordinator.harness import run_lone
+from tlswarm.core.errors import TlswarmError
 from tlswarm.sim.world import World, make_noise
 from tlswarm.wire.codec import encode
 from tlswarm.wire.messages import Obs, Reading
@@ -193,3 +195,40 @@ def test_belief_is_bayes_on_the_readings() -> None:
     state, *_ = mind.step(state, obs, ())
     # (1, 3) is out of range 1: nothing said about it, so the belief is the prior.
     assert np.allclose(state.belief, mind.hidden.prior)
+
+
+def test_the_guarantee_covers_the_runs_remaining_moves_and_says_so() -> None:
+    scenario = load_scenario(ROOT / "examples" / "noisy.toml")
+    mind = noisy.NoisyMind.build(scenario, 0, max_beliefs=300)
+    assert mind.horizon == scenario.max_ticks - 1 == mind.run_moves
+    run = run_lone(scenario, seed=2, max_beliefs=300)
+    first = run.statuses[0]
+    assert f"before the run ends ({scenario.max_ticks - 1} moves left" in first.reason
+    assert first.probability == run.probability
+    lows = []
+    for s in run.statuses:
+        if s.outcome == "running":
+            k = scenario.max_ticks - 1 - s.tick
+            assert f"({k} moves left" in s.reason  # the steps to go shrink with the run
+            lows.append(float(s.reason.split("P in [")[1].split(",")[0]))
+    assert lows[0] == pytest.approx(run.probability, abs=5e-5)
+    if run.outcome == "satisfied":
+        assert "guaranteed at the start: P >= " in run.statuses[-1].reason
+
+
+def test_an_unbounded_or_shorter_horizon_is_named() -> None:
+    scenario = load_scenario(ROOT / "examples" / "noisy.toml")
+    world = World.from_scenario(scenario.with_overrides(seed=1))
+    _, obs = world.reset(make_noise(1, [0]))
+    for horizon, words in (("unbounded", "eventually (no horizon)"), (6, "within 6 moves")):
+        mind = noisy.NoisyMind.build(scenario, 0, horizon=horizon, max_beliefs=200)
+        _, _, _, status = mind.step(mind.initial(), obs[0], ())
+        assert words in status.reason
+
+
+def test_a_bad_horizon_is_one_clear_message() -> None:
+    scenario = load_scenario(ROOT / "examples" / "noisy.toml")
+    for bad in (-1, "forever", 2.5, True):
+        with pytest.raises(TlswarmError, match="horizon") as info:
+            noisy.NoisyMind.build(scenario, 0, horizon=bad)  # type: ignore[arg-type]
+        assert "expected" in str(info.value)
