@@ -135,7 +135,8 @@ class Hsvi:
     def bounds(self, roots: Sequence[Root], k: int | None = None) -> Bounds:
         lo = sum(w * self.lower(i, b, k) for i, w, b in roots)
         hi = sum(w * self.upper(i, b, k) for i, w, b in roots)
-        return Bounds(lower=float(lo), upper=float(min(1.0, hi)))
+        # Both are exact at convergence; rounding may leave them a few ulps crossed.
+        return Bounds(lower=float(lo), upper=float(max(lo, min(1.0, hi))))
 
     # -- one step of the belief MDP -----------------------------------------------------------
     def children(self, i: int, b: Floats, a: int) -> list[tuple[int, Floats, Floats]]:

@@ -7,6 +7,7 @@ import os
 import pytest
 
 from tests.agents.momdp.momdp_cases import CORRIDOR, TWO
+from tlswarm.agents.momdp.hsvi import Hsvi
 from tlswarm.agents.momdp.model import to_drn
 from tlswarm.agents.momdp.solve import solve
 
@@ -49,5 +50,26 @@ def test_finite_horizon_values_lie_in_storms_bounds(case, horizon, tmp_path) -> 
 def test_unbounded_bounds_overlap_storms(tmp_path) -> None:
     model = TWO.model()
     ours = solve(model, horizon=None, max_beliefs=300, max_iter=200).bounds()
+    low, _, high = storm_bounds(model, None, tmp_path, size=300, seconds=10, resolution=2)
+    assert ours.lower <= high + 1e-6 and low <= ours.upper + 1e-6
+
+
+@pytest.mark.parametrize(
+    ("case", "horizon"), [(CORRIDOR, 6), (TWO, 5)], ids=["corridor-6", "two-5"]
+)
+def test_hsvi_bounds_lie_in_storms_bounds(case, horizon, tmp_path) -> None:
+    model = case.model()
+    roots = model.start_beliefs()
+    ours = Hsvi(model, horizon=horizon).improve(roots, epsilon=1e-9).bounds(roots)
+    low, complete, high = storm_bounds(model, horizon, tmp_path)
+    assert low - 1e-6 <= ours.lower <= ours.upper <= high + 1e-6
+    if complete:
+        assert abs(ours.lower - low) < 1e-6
+
+
+def test_hsvi_unbounded_bounds_overlap_storms(tmp_path) -> None:
+    model = TWO.model()
+    roots = model.start_beliefs()
+    ours = Hsvi(model, horizon=None).improve(roots, max_trials=100).bounds(roots)
     low, _, high = storm_bounds(model, None, tmp_path, size=300, seconds=10, resolution=2)
     assert ours.lower <= high + 1e-6 and low <= ours.upper + 1e-6
