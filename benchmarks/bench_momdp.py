@@ -41,7 +41,7 @@ from tlswarm.core.grid import Grid
 from tlswarm.core.scenario import Uncertain
 
 ROOT = Path(__file__).resolve().parent
-MARKS = (0.5, 1.0, 2.0, 5.0, 10.0, 20.0)
+MARKS = (0.5, 1.0, 2.0, 4.0, 8.0)
 
 
 def corridor(width: int, candidates: int) -> tuple[str, list[tuple[int, int]]]:
@@ -202,7 +202,7 @@ def anytime(seed: int, seconds: float, limits: list[int]) -> dict[str, Any]:
         "backups": sol.backups,
         "reach_0.02_s": reach,
         "unbounded_curve": ucurve,
-        "storm_unbounded": storm(model, None, limits, timeout=3 * max(limits) + 60),
+        "storm_unbounded": storm(model, None, limits, timeout=sum(limits) + 50),
     }
 
 
@@ -215,12 +215,12 @@ def at(curve: list[tuple[float, float, float]], t: float) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true", help="fewer models, shorter limits")
-    parser.add_argument("--seconds", type=float, default=10.0, help="anytime budget per world")
+    parser.add_argument("--seconds", type=float, default=8.0, help="anytime budget per world")
     args = parser.parse_args()
-    rings = [(4, 3, 6)] if args.quick else [(4, 2, 6), (6, 2, 10), (4, 3, 8), (4, 4, 6), (6, 3, 12)]
-    seeds = [1] if args.quick else [1, 2, 3]
+    rings = [(4, 3, 6)] if args.quick else [(4, 2, 6), (6, 2, 10), (4, 3, 8), (6, 3, 12)]
+    seeds = [1] if args.quick else [1, 2]
     seconds = 3.0 if args.quick else args.seconds
-    limits = [2] if args.quick else [2, 10]
+    limits = [2] if args.quick else [2, 8]
     rows = []
     for g in rings:
         rows.append(ring_row(*g))
@@ -243,7 +243,8 @@ def main() -> None:
         "Ring corridor of `width` columns, task `F (exit & F base)`, exit on one of |x_h|",
         "candidates, slip 0.1, fp 0.1, fn 0.2, range 2. Ours: HSVI to a gap of 1e-6. PBVI: the",
         "old breadth-first solver with 2000 beliefs. Storm: unfolding (20 s cap) and resolution-2",
-        "discretisation of the DRN with a step counter; ratio = our time / Storm's total.",
+        "discretisation of the DRN with a step counter. Storm s: its child process, start-up",
+        "included; ratio = our time / Storm's own build + unfold + discretise time.",
         "",
         "| width | \\|x_v\\| | \\|x_h\\| | H | HSVI lower | HSVI upper | backups | ours s | "
         "PBVI lower | PBVI upper | PBVI s | Storm lower | Storm upper | Storm s | ratio |",
