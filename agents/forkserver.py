@@ -102,7 +102,7 @@ def _child(config: ForkConfig, index: int, server: int) -> None:
         os.dup2(err, 2)
         os.close(null)
         os.close(err)
-        _name(f"robot-{index}")
+        _name(f"robot-{index}")  # coordinator.forked.robot_index reads it
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         signal.signal(signal.SIGINT, signal.default_int_handler)
         code = robot.cli(_robot_argv(config, index, server))

@@ -97,9 +97,9 @@ class RunSampler:
         self.warmup = warmup
         self.readings: dict[str, dict[str, Any]] = {}
 
-    def read(self, tick: int) -> dict[str, Any]:
+    def read(self, tick: int, final: bool = False) -> dict[str, Any]:
         cpu = dict.fromkeys(ROLES, 0.0)
-        robot_cpu, robot_rss = [], []
+        robot_cpu, robot_rss, robot_uss = [], [], []
         for child in self.me.children(recursive=True):  # forked robots are grandchildren
             try:
                 role, index = role_of(child)
@@ -110,6 +110,8 @@ class RunSampler:
                 if index is not None:
                     robot_cpu.append(used)
                     robot_rss.append(child.memory_info().rss)
+                    if final:  # USS reads smaps: only at the last reading
+                        robot_uss.append(child.memory_full_info().uss)
             except psutil.Error:
                 continue
         cpu["router"] = _cpu(self.me)
@@ -120,13 +122,14 @@ class RunSampler:
             "cpu": cpu,
             "robot_cpu": robot_cpu,
             "robot_rss": robot_rss,
+            "robot_uss": robot_uss,
             "system_busy": sum(busy) - busy.idle - getattr(busy, "iowait", 0.0),
         }
 
     def __call__(self, tick: int, _failed: int, _elapsed: float) -> None:
         for name, at in (("start", 1), ("first", self.warmup), ("last", self.ticks - 2)):
             if name not in self.readings and tick >= at:
-                self.readings[name] = self.read(tick)
+                self.readings[name] = self.read(tick, final=name == "last")
 
 
 def measure_real(n: int, ticks: int, workdir: Path, warmup: int = WARMUP) -> dict[str, Any]:
@@ -148,6 +151,7 @@ def measure_real(n: int, ticks: int, workdir: Path, warmup: int = WARMUP) -> dic
     ours = sum(b["cpu"].values()) - sum(a["cpu"].values())
     others = (b["system_busy"] - a["system_busy"] - ours) / seconds
     rss = sorted(b["robot_rss"])
+    uss = sorted(b.get("robot_uss") or [0])
     start_cpu = sorted(sampler.readings["start"]["robot_cpu"])
     return {
         "robots": n,
@@ -158,6 +162,9 @@ def measure_real(n: int, ticks: int, workdir: Path, warmup: int = WARMUP) -> dic
         "cpu_ms_per_robot_tick": {k: round(v, 3) for k, v in cpu.items()},
         "robot_rss_mb_median": round(rss[len(rss) // 2] / 2**20, 1),
         "robot_rss_mb_max": round(rss[-1] / 2**20, 1),
+        # Unique set size: the memory a robot holds alone (forked robots share the fork
+        # server's pages, which RSS counts in full for each of them).
+        "robot_uss_mb_median": round(uss[len(uss) // 2] / 2**20, 1),
         "launch_to_tick0_s": round(clock0.publish_time / 1e9 - launched, 2),
         "robot_start_cpu_s": round(start_cpu[len(start_cpu) // 2], 3),
         "other_load_cores": round(others, 2),
@@ -448,9 +455,9 @@ def table(rows: list[dict[str, Any]], command: str, info: dict[str, Any]) -> str
         "",
         "| robots | ceiling ticks/s (before, after) | tlswarm ticks/s | fraction | CPU fraction "
         "| CPU tlswarm | CPU ceiling "
-        "| robot RSS MB tlswarm (ceiling) | launch to tick 0 s tlswarm (ceiling) "
+        "| robot RSS MB tlswarm (ceiling) | robot USS MB | launch to tick 0 s tlswarm (ceiling) "
         "| robot start CPU s | other load cores |",
-        "|---:|---:|---:|---:|---:|---|---|---:|---:|---:|---:|",
+        "|---:|---:|---:|---:|---:|---|---|---:|---:|---:|---:|---:|",
     ]
     for row in rows:
         bare, real = row["bare"], row["real"]
@@ -461,6 +468,7 @@ def table(rows: list[dict[str, Any]], command: str, info: dict[str, Any]) -> str
             f"| {roles(real['cpu_ms_per_robot_tick'])} "
             f"| {roles(bare['cpu_ms_per_robot_tick'])} "
             f"| {real['robot_rss_mb_median']} ({bare['robot_rss_mb_median']}) "
+            f"| {real.get('robot_uss_mb_median', '')} "
             f"| {real['launch_to_tick0_s']} ({bare['launch_to_tick0_s']}) "
             f"| {real['robot_start_cpu_s']} "
             f"| {real['other_load_cores']} ({bare['other_load_cores']}) |"

@@ -11,7 +11,10 @@ import threading
 from collections.abc import Sequence
 from pathlib import Path
 
+import psutil
+
 SERVER_MODULE = "tlswarm.agents.forkserver"
+ROBOT_NAME_PREFIX = "robot-"  # a forked robot's process name (agents/forkserver.py)
 LOST = -int(signal.SIGKILL)
 """The exit code given to a robot whose fork server vanished before telling how it ended
 (it then ends itself within its lifeline's period, orphaned)."""
@@ -150,3 +153,20 @@ def server_env() -> dict[str, str]:
     # One BLAS thread: a process must not fork with BLAS worker threads (their state would be
     # lost in the child), and 64 robots on 2 cores gain nothing from more.
     return dict(os.environ, PYTHONUNBUFFERED="1", OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+
+
+def robot_index(proc: psutil.Process) -> int | None:
+    """Which robot a process is (None for any other process): ``robot-N`` by name when the
+    fork server forked it (it keeps the server's command line), else ``--robot N`` in the
+    command line of ``-m tlswarm.agents.robot`` (spawned by `tlswarm host`)."""
+    try:
+        name = proc.name()
+        if name.startswith(ROBOT_NAME_PREFIX) and name[len(ROBOT_NAME_PREFIX) :].isdigit():
+            return int(name[len(ROBOT_NAME_PREFIX) :])
+        cmd = proc.cmdline()
+    except psutil.Error:
+        return None
+    if "tlswarm.agents.robot" in cmd and "--robot" in cmd[:-1]:
+        value = cmd[cmd.index("--robot") + 1]
+        return int(value) if value.isdigit() else None
+    return None

@@ -20,6 +20,7 @@ from typing import Any
 
 import psutil
 
+from tlswarm.coordinator.forked import robot_index
 from tlswarm.coordinator.sweep_metrics import (
     FACTS,
     METRICS,
@@ -35,7 +36,7 @@ from tlswarm.logs.reader import open_log
 
 JOURNAL = "journal.jsonl"
 STOP_GRACE_S = 20.0  # a stopped run closes its log in a few seconds; then it is killed
-SAMPLE_S = 0.5  # robot memory sampling period
+SAMPLE_S = 0.1  # robot memory sampling period (forked robots of a short run live well under 1 s)
 
 
 def default_jobs() -> int:
@@ -300,13 +301,12 @@ def _sample_memory(
             except psutil.Error:
                 continue
             for child in children:
+                robot = robot_index(child)  # forked robots by name, spawned ones by --robot
+                if robot is None:
+                    continue
                 try:
-                    cmd = child.cmdline()
-                    if "tlswarm.agents.robot" not in cmd or "--robot" not in cmd:
-                        continue
-                    robot = int(cmd[cmd.index("--robot") + 1])
                     rss = child.memory_info().rss
-                except (psutil.Error, ValueError, IndexError):
+                except psutil.Error:
                     continue
                 item.peaks[robot] = max(item.peaks.get(robot, 0), rss)
 

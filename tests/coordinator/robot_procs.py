@@ -1,4 +1,4 @@
-"""Finding a run's robot processes: forked ones by their name, spawned ones by command line."""
+"""Finding a run's robot processes (forked ones by name, spawned ones by command line)."""
 
 from __future__ import annotations
 
@@ -6,20 +6,7 @@ import time
 
 import psutil
 
-
-def robot_index(child: psutil.Process) -> int | None:
-    """The robot a process is, or None: ``robot-N`` (forked by the fork server, whose command
-    line it keeps) or ``-m tlswarm.agents.robot --robot N`` (spawned, e.g. by `tlswarm host`)."""
-    try:
-        name = child.name()
-        if name.startswith("robot-") and name[6:].isdigit():
-            return int(name[6:])
-        cmd = child.cmdline()
-    except psutil.Error:
-        return None
-    if "tlswarm.agents.robot" in cmd and "--robot" in cmd:
-        return int(cmd[cmd.index("--robot") + 1])
-    return None
+from tlswarm.coordinator.forked import robot_index
 
 
 def robot_pids(parent_pid: int, n: int, timeout: float = 60) -> dict[int, int]:
