@@ -141,6 +141,15 @@ def measure_real(n: int, ticks: int, workdir: Path, warmup: int = WARMUP) -> dic
     result = run(RunConfig(scenario=str(path), log_path=str(log_path), progress=False), sampler)
     log = open_log(result.log, warn=False)
     clock0 = next(m for m in log.messages(log.topics("clock"), decode="dict"))
+    # Nothing lost under load (BLOCK publishers): ticks 0..K-1 each have every robot's Obs,
+    # Share, Status and Cmd and a Clock; tick K (the last) has the final Clock and Obs.
+    counts: dict[str, int] = {}
+    for record in log.records:
+        channel = record.topic.rsplit("/", 1)[-1]
+        counts[channel] = counts.get(channel, 0) + 1
+    k = result.ticks
+    expected = {"clock": k + 1, "obs": n * (k + 1), "share": n * k, "status": n * k, "cmd": n * k}
+    lost = {c: (counts.get(c, 0), want) for c, want in expected.items() if counts.get(c, 0) != want}
     a, b = sampler.readings.get("first"), sampler.readings.get("last")
     if a is None or b is None:
         raise RuntimeError(f"{n} robots: the run ended at tick {result.ticks} ({result.ended})")
@@ -169,6 +178,8 @@ def measure_real(n: int, ticks: int, workdir: Path, warmup: int = WARMUP) -> dic
         "robot_start_cpu_s": round(start_cpu[len(start_cpu) // 2], 3),
         "other_load_cores": round(others, 2),
         "wall_s": round(result.wall_s, 2),
+        "messages": counts,
+        "messages_missing": {c: f"{got} of {want}" for c, (got, want) in lost.items()},
     }
 
 
@@ -473,7 +484,17 @@ def table(rows: list[dict[str, Any]], command: str, info: dict[str, Any]) -> str
             f"| {real['robot_start_cpu_s']} "
             f"| {real['other_load_cores']} ({bare['other_load_cores']}) |"
         )
+    missing = {r["real"]["robots"]: r["real"].get("messages_missing") for r in rows}
+    lost = {n: m for n, m in missing.items() if m}
     lines += [
+        "",
+        "Messages: "
+        + (
+            f"missing from the logs: {lost}"
+            if lost
+            else "every real run's log holds every Clock, Obs, Share, Status and Cmd of every "
+            "tick (BLOCK publishers: nothing dropped under load)."
+        ),
         "",
         "Fraction: tlswarm ticks/s / ceiling ticks/s. CPU fraction: the ceiling's total CPU "
         "per robot per tick / ours (what the fraction would be if the run were CPU-bound on "
