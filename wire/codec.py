@@ -12,6 +12,7 @@ from collections.abc import Callable
 from typing import Any, TypeVar
 
 from tlswarm.wire.messages import MESSAGE_TYPES, WireError, from_dict, to_dict
+from tlswarm.wire.messages import _plain as _plain_any
 
 T = TypeVar("T")
 
@@ -48,8 +49,61 @@ def dumps(data: Any) -> bytes:
 
 
 def encode(msg: Any) -> bytes:
-    """The wire bytes of a message (Python float repr, which round-trips exactly)."""
-    return dumps(to_dict(msg))
+    """The wire bytes of a message (Python float repr, which round-trips exactly).
+
+    ``dumps(to_dict(msg))``, with ``to_dict`` generated per message type from its annotations
+    (a Status's generic walk took ~3x its json.dumps; tests/wire check the two give the same
+    bytes on any message)."""
+    cls = type(msg)
+    plain = _PLAIN.get(cls)
+    if plain is None:
+        plain = _PLAIN[cls] = _plain_builder(cls)
+    return dumps(plain(msg))
+
+
+_PLAIN: dict[type, Callable[[Any], dict[str, Any]]] = {}
+
+
+def _plain_builder(cls: type) -> Callable[[Any], dict[str, Any]]:
+    """A generated ``to_dict`` for records of ``cls`` (``to_dict`` itself for any other type)."""
+    if not (isinstance(cls, type) and dataclasses.is_dataclass(cls)):
+        return to_dict
+    env: dict[str, Any] = {"_list": list}
+    counter = [0]
+
+    def value(tp: Any, v: str) -> str:
+        """An expression for the plain value of ``v`` (of annotation ``tp``)."""
+        if tp in (int, float, str, bool):
+            return v
+        if isinstance(tp, type) and dataclasses.is_dataclass(tp):
+            counter[0] += 1
+            name = f"_rec{counter[0]}"
+            nested = _PLAIN.get(tp)
+            if nested is None:
+                nested = _PLAIN[tp] = _plain_builder(tp)
+            env[name] = nested
+            return f"{name}({v})"
+        origin, args = typing.get_origin(tp), typing.get_args(tp)
+        if origin is typing.Literal:
+            return v
+        if origin in (typing.Union, types.UnionType) and type(None) in args and len(args) == 2:
+            (inner,) = [a for a in args if a is not type(None)]
+            return f"(None if {v} is None else {value(inner, v)})"
+        if origin is tuple and args and all(a in (int, float, str, bool) for a in args):
+            return f"_list({v})"  # a fixed-length tuple of scalars (a cell, a pose)
+        if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
+            counter[0] += 1
+            x = f"x{counter[0]}"
+            return f"[{value(args[0], x)} for {x} in {v}]"
+        return f"_to_dict_any({v})"  # anything else (free-form dicts, Any): the generic walk
+
+    env["_to_dict_any"] = _plain_any
+    hints = typing.get_type_hints(cls)
+    items = [f"{f.name!r}: {value(hints[f.name], 'o.' + f.name)}" for f in dataclasses.fields(cls)]
+    source = "def plain(o):\n    return {" + ", ".join(items) + "}"
+    exec(source, env)  # generated from the annotations, as the fast decoders are
+    built: Callable[[Any], dict[str, Any]] = env["plain"]
+    return built
 
 
 def decode_json(data: bytes | bytearray | memoryview | str, what: str = "message") -> Any:
