@@ -242,8 +242,13 @@ class Hsvi:
             best_up = max(best_up, up)
         if best_val > self.lower_many(i, b[None, :], k)[0] + _IMPROVE:
             stage = 0 if self.horizon is None else min(k, best_stage + 1)
-            self.alphas[i] = np.vstack([self.alphas[i], best_alpha[None, :]])
-            self.alpha_stage[i] = np.append(self.alpha_stage[i], stage)
+            # Drop vectors the new one dominates everywhere and at every stage they serve
+            # (never the zero vector of stage 0, kept so every stage has one).
+            old, olds = self.alphas[i], self.alpha_stage[i]
+            keep = ~((old <= best_alpha[None, :]).all(axis=1) & (olds >= stage))
+            keep[0] = True
+            self.alphas[i] = np.vstack([old[keep], best_alpha[None, :]])
+            self.alpha_stage[i] = np.append(olds[keep], stage)
         if best_up < self.upper_many(i, b[None, :], k)[0] - _IMPROVE:
             self.points[i] = np.vstack([self.points[i], b[None, :]])
             self.values[i] = np.append(self.values[i], best_up)
@@ -352,9 +357,16 @@ class Hsvi:
         # often it was played (deterministic, so every placement gets its turn); the others
         # follow HSVI's largest excess gap.
         uses = np.zeros(self.model.hidden.size)
+        still, before = 0, -1.0
         for n in range(max_trials):
             gaps = [w * (self.upper(i, b, s) - self.lower(i, b, s)) for i, w, b in roots]
             if sum(gaps) <= epsilon:
+                break
+            # Trials that leave the root's gap as it was (every child within epsilon) are
+            # given up after every placement had its turn.
+            still = still + 1 if sum(gaps) == before else 0
+            before = sum(gaps)
+            if still > self.model.hidden.size + 2:
                 break
             i, _, b = roots[int(np.argmax(gaps))]
             b = np.asarray(b, dtype=float)
