@@ -10,7 +10,9 @@ is at most ``epsilon`` or the budget is spent. Long horizons make the fully obse
 all but equal (the robot that sees x_h almost surely finishes), so near-ties of the upper bound
 go to the best lower bound, then to the most likely placement's shortest way (a consistent
 heading: expected distances over placements have local minima where trials would oscillate);
-a trial is cut at twice the longest fully observable distance from its root, plus slack.
+a trial is cut at twice the longest fully observable distance from its root, plus slack. Every
+other trial plays one placement as the truth, every third breaks near-ties at random (seeded
+by the trial count).
 
 Finite horizons are indexed by steps to go ``k``. Reaching an accepting state is monotone in
 the steps left (V_k <= V_k+1), so an alpha-vector built for ``s`` steps is a valid lower bound
@@ -265,13 +267,22 @@ class Hsvi:
         return c
 
     def _trial_action(
-        self, i: int, b: Floats, qlo: Floats, qup: Floats, truth: int | None = None
+        self,
+        i: int,
+        b: Floats,
+        qlo: Floats,
+        qup: Floats,
+        truth: int | None = None,
+        explore: np.random.Generator | None = None,
     ) -> int:
         """HSVI's action: the best upper Q; near-ties (long horizons make the fully observable
-        values all but equal) go to the best lower Q, then the shortest expected distance."""
+        values all but equal) go to the best lower Q, then the shortest expected distance; in
+        an exploring trial, to a random one (so that waiting and reading gets tried too)."""
         ties = [a for a in range(len(ACTIONS)) if qup[a] >= qup.max() - _TIE]
         if len(ties) == 1:
             return ties[0]
+        if explore is not None:
+            return ties[int(explore.integers(len(ties)))]
         top = max(qlo[a] for a in ties)
         ties = [a for a in ties if qlo[a] >= top - _TIE]
         if len(ties) == 1:
@@ -290,7 +301,14 @@ class Hsvi:
         return min(ties, key=mls)
 
     def trial(
-        self, i: int, b: Floats, k: int, epsilon: float, max_depth: int, h: int | None = None
+        self,
+        i: int,
+        b: Floats,
+        k: int,
+        epsilon: float,
+        max_depth: int,
+        h: int | None = None,
+        explore: np.random.Generator | None = None,
     ) -> int:
         """One HSVI trial from (i, b, k): walk down where the excess gap is, back up the path.
         With a placement ``h`` the trial plays it as the truth: successors and readings are
@@ -305,7 +323,7 @@ class Hsvi:
             qlo, qup, kids = self._q(i, b, k)
             if qup.max() - self.lower_many(i, b[None, :], k)[0] <= epsilon:
                 break
-            a = self._trial_action(i, b, qlo, qup)
+            a = self._trial_action(i, b, qlo, qup, explore=explore)
             pick, excess = None, 0.0
             for j, mass, beliefs, lo, up in kids[a]:
                 if self.terminal[j]:
@@ -366,7 +384,7 @@ class Hsvi:
             # given up after every placement had its turn.
             still = still + 1 if sum(gaps) == before else 0
             before = sum(gaps)
-            if still > self.model.hidden.size + 2:
+            if still > max(self.model.hidden.size + 2, 12):
                 break
             i, _, b = roots[int(np.argmax(gaps))]
             b = np.asarray(b, dtype=float)
@@ -374,7 +392,10 @@ class Hsvi:
             if n % 2:
                 h = int(np.argmax(np.where(b > 0, b / (1.0 + uses), -1.0)))
                 uses[h] += 1
-            self.trial(i, b, s, epsilon, max_depth, h)
+            # Every third trial breaks near-ties at random, seeded by the trial count (so the
+            # bounds stay a function of the inputs).
+            rng = np.random.default_rng(self.trials) if n % 3 == 2 else None
+            self.trial(i, b, s, epsilon, max_depth, h, rng)
             if on_trial is not None:
                 on_trial(self)
             spent = max_backups is not None and self.backups - backups0 >= max_backups
