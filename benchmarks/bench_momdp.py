@@ -216,7 +216,11 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true", help="fewer models, shorter limits")
     parser.add_argument("--seconds", type=float, default=8.0, help="anytime budget per world")
+    parser.add_argument("--render", action="store_true", help="only redo the markdown")
     args = parser.parse_args()
+    if args.render:
+        render(json.loads((ROOT / "out" / "bench_momdp.json").read_text()))
+        return
     rings = [(4, 3, 6)] if args.quick else [(4, 2, 6), (6, 2, 10), (4, 3, 8), (6, 3, 12)]
     seeds = [1] if args.quick else [1, 2]
     seconds = 3.0 if args.quick else args.seconds
@@ -229,9 +233,15 @@ def main() -> None:
     for s in seeds:
         worlds.append(anytime(s, seconds, limits))
         print(json.dumps({k: v for k, v in worlds[-1].items() if "curve" not in k}), flush=True)
-    out = {"machine": platform.platform(), "rings": rows, "worlds": worlds}
+    out = {"machine": platform.platform(), "rings": rows, "worlds": worlds, "limits": limits}
     (ROOT / "out").mkdir(exist_ok=True)
     (ROOT / "out" / "bench_momdp.json").write_text(json.dumps(out, indent=2))
+    render(out)
+
+
+def render(out: dict[str, Any]) -> None:
+    """benchmarks/results/bench_momdp.md from the JSON (``--render`` redoes it alone)."""
+    rows, worlds = out["rings"], out["worlds"]
     md = [
         "# bench_momdp: HSVI bounds, anytime curve, beside PBVI and Storm's belief exploration",
         "",
@@ -293,17 +303,26 @@ def main() -> None:
     ]
     for w in worlds:
         s = w["storm_unbounded"]
-        for entry in s.get("lower", []):
-            lim = entry["limit_s"]
+        storm_low = {e["limit_s"]: e["value"] for e in s.get("lower", [])}
+        upper = s.get("upper")
+        for lim in out.get("limits", sorted(storm_low) or [2]):
             got = [(lo, up) for t, lo, up in w["unbounded_curve"] if t <= lim]
             lo, up = got[-1] if got else (float("nan"), float("nan"))
-            upper = s.get("upper")
+            sl = storm_low.get(lim)
+            none = f"none in {s['timed_out_s']} s" if "timed_out_s" in s else "-"
             md.append(
-                f"| {w['seed']} | {s.get('states', '-')} | {lim} | {entry['value']:.4f} | "
-                f"{'-' if upper is None else f'{upper:.4f}'} | {lo:.4f} | {up:.4f} |"
+                f"| {w['seed']} | {s.get('states', '-')} | {lim} | "
+                f"{none if sl is None else f'{sl:.4f}'} | "
+                f"{none if upper is None else f'{upper:.4f}'} | {lo:.4f} | {up:.4f} |"
             )
-        if not s.get("lower"):
-            md.append(f"| {w['seed']} | {s.get('states', '-')} | - | {s} | | | |")
+    md += [
+        "",
+        "Storm's child process gets the sum of the limits plus 50 s, DRN export, build and",
+        "start-up included; its unfolding time limit is not a bound on its wall time (in an",
+        "earlier run on world 1, 20415 DRN states, the 2 s unfolding returned 0.6014 after 25 s",
+        "and the discretisation nothing within 60 s). Our unbounded bounds at the same limits",
+        "are P(eventually) >= the horizon-499 value.",
+    ]
     (ROOT / "results" / "bench_momdp.md").write_text("\n".join(md) + "\n")
     print("\n".join(md))
 
