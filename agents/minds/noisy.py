@@ -302,7 +302,7 @@ def steps_to_go(mind: NoisyMind, tick: int) -> tuple[int | None, str]:
     k = mind.horizon - tick
     if k > 0 and mind.horizon < mind.run_moves:
         return k, f"within {k} moves (the asked horizon of {mind.horizon})"
-    if k <= 0 < mind.horizon < mind.run_moves:
+    if k <= 0 and mind.horizon < mind.run_moves:
         return left, f"before the run ends ({left} moves left; the asked horizon has passed)"
     return left, f"before the run ends ({left} moves left of max_ticks {mind.run_moves + 1})"
 
