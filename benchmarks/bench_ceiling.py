@@ -100,6 +100,9 @@ class RunSampler:
     def read(self, tick: int, final: bool = False) -> dict[str, Any]:
         cpu = dict.fromkeys(ROLES, 0.0)
         robot_cpu, robot_rss, robot_uss = [], [], []
+        robots = []
+        # CPU first, every process in one quick pass (a slow pass near the run's end would
+        # miss the robots that left meanwhile); memory after it.
         for child in self.me.children(recursive=True):  # forked robots are grandchildren
             try:
                 role, index = role_of(child)
@@ -109,16 +112,20 @@ class RunSampler:
                 cpu[role] += used
                 if index is not None:
                     robot_cpu.append(used)
-                    robot_rss.append(child.memory_info().rss)
-                    if final:  # USS reads smaps: only at the last reading
-                        robot_uss.append(child.memory_full_info().uss)
+                    robots.append(child)
             except psutil.Error:
                 continue
         cpu["router"] = _cpu(self.me)
         busy = psutil.cpu_times()
+        at = time.monotonic()
+        for child in robots:
+            with contextlib.suppress(psutil.Error):
+                robot_rss.append(child.memory_info().rss)
+                if final:  # USS reads smaps: only at the last reading
+                    robot_uss.append(child.memory_full_info().uss)
         return {
             "tick": tick,
-            "at": time.monotonic(),
+            "at": at,
             "cpu": cpu,
             "robot_cpu": robot_cpu,
             "robot_rss": robot_rss,
@@ -127,7 +134,8 @@ class RunSampler:
         }
 
     def __call__(self, tick: int, _failed: int, _elapsed: float) -> None:
-        for name, at in (("start", 1), ("first", self.warmup), ("last", self.ticks - 2)):
+        # "last" ten ticks before the end, so that no robot has left while it is read.
+        for name, at in (("start", 1), ("first", self.warmup), ("last", self.ticks - 10)):
             if name not in self.readings and tick >= at:
                 self.readings[name] = self.read(tick, final=name == "last")
 
@@ -461,7 +469,8 @@ def table(rows: list[dict[str, Any]], command: str, info: dict[str, Any]) -> str
         "range 5). Ceiling: benchmarks/bare_lockstep.py (same "
         "processes and message pattern, no planning), run just before and just after the real "
         "run, mean of the two (both in the JSON). Both measured from tick "
-        f"{WARMUP} to the end; CPU is ms per robot per tick, by role "
+        f"{WARMUP} to the end (the real run: to 10 ticks before it); CPU is ms per robot per "
+        "tick, by role "
         "robots / sim / recorder / router (coordinator + embedded router) / total.",
         "",
         "| robots | ceiling ticks/s (before, after) | tlswarm ticks/s | fraction | CPU fraction "
