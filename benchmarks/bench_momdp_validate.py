@@ -1,7 +1,8 @@
 """Chapter-5 validation: the start guarantee against the satisfaction rate of seeded runs.
 
-Run: .venv/bin/python -m benchmarks.bench_momdp_validate [--quick] [--world-runs N]. Writes
-benchmarks/out/bench_momdp_validate.json and benchmarks/results/bench_momdp_validate.md.
+Run: .venv/bin/python -m benchmarks.bench_momdp_validate [--quick] [--world-runs N] [--only W].
+Writes benchmarks/out/bench_momdp_validate.json and benchmarks/results/bench_momdp_validate.md
+(with pymunk runs: ..._world.json and ..._world.md).
 
 Worlds: five generated ones (benchmarks/momdp_worlds.py: worldgen maps, random candidate sets,
 Dirichlet priors, random noise and slip; seeds 101..105, not tuned on) and examples/noisy.toml.
@@ -156,6 +157,7 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=500)
     parser.add_argument("--world-runs", type=int, default=0, help="pymunk runs per world")
     parser.add_argument("--size", type=int, default=14, help="generated worlds are size^2")
+    parser.add_argument("--only", default=None, help="one world by name (e.g. noisy.toml)")
     args = parser.parse_args()
     runs = 100 if args.quick else args.runs
     seeds = [101, 102] if args.quick else [101, 102, 103, 104, 105]
@@ -166,13 +168,16 @@ def main() -> None:
     noisy = (ROOT.parent / "examples" / "noisy.toml").read_text()
     cases.append(("noisy.toml", noisy))
     load_scenario(ROOT.parent / "examples" / "noisy.toml")  # the example itself must load
+    if args.only is not None:
+        cases = [c for c in cases if c[0] == args.only]
+    stem = "bench_momdp_validate" + ("_world" if args.world_runs else "")
     rows = []
     for name, text in cases:
         rows.append(validate(name, text, runs, args.world_runs))
         print(json.dumps(rows[-1]), flush=True)
     out = {"machine": platform.platform(), "rows": rows}
     (ROOT / "out").mkdir(exist_ok=True)
-    (ROOT / "out" / "bench_momdp_validate.json").write_text(json.dumps(out, indent=2))
+    (ROOT / "out" / f"{stem}.json").write_text(json.dumps(out, indent=2))
     md = [
         "# bench_momdp_validate: the start guarantee against seeded runs",
         "",
@@ -210,7 +215,7 @@ def main() -> None:
                     f"{w['ci99'][1]:.4f}] | {w['mean_start_lower']:.4f} | {w['honest']} | "
                     f"{w['seconds']:.0f} |"
                 )
-    (ROOT / "results" / "bench_momdp_validate.md").write_text("\n".join(md) + "\n")
+    (ROOT / "results" / f"{stem}.md").write_text("\n".join(md) + "\n")
     print("\n".join(md))
 
 
