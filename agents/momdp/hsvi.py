@@ -282,6 +282,10 @@ class Hsvi:
         if len(ties) == 1:
             return ties[0]
         if explore is not None:
+            # Half the time wait (a blocked move: one more reading from here), else any tie.
+            stays = [a for a in ties if all(j == i for j, _ in self.model.succ[i][a])]
+            if stays and explore.random() < 0.25:
+                return stays[int(explore.integers(len(stays)))]
             return ties[int(explore.integers(len(ties)))]
         top = max(qlo[a] for a in ties)
         ties = [a for a in ties if qlo[a] >= top - _TIE]
