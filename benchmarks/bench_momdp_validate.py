@@ -5,7 +5,8 @@ Writes benchmarks/out/bench_momdp_validate.json and benchmarks/results/bench_mom
 (with pymunk runs: ..._world.json and ..._world.md).
 
 Worlds: five generated ones (benchmarks/momdp_worlds.py: worldgen maps, random candidate sets,
-Dirichlet priors, random noise and slip; seeds 101..105, not tuned on) and examples/noisy.toml.
+Dirichlet priors, random noise and slip; seeds 101..105, not tuned on), examples/noisy.toml and
+the three-corridor world of issue 16's report.
 For each, the robot's mind (``NoisyMind``, horizon = the run's remaining moves) is solved once
 from its start beliefs (one per possible tick-0 reading) with the mind's budget; then
 
@@ -40,6 +41,43 @@ from tlswarm.core.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parent
 Z99 = 2.576
+# Issue 16's report: one robot, an 11x9 building with three corridors, a hazard on one of three
+# candidates (prior 0.4/0.3/0.3), fp 0.15, fn 0.25, slip 0.1, threshold 0.5, max_ticks 400.
+ISSUE16 = """[run]
+name = "issue16"
+max_ticks = 400
+[world]
+map = \"\"\"
+###########
+#b........#
+#.###.###.#
+#.###.###.#
+#h#.#.#.#.#
+#.###.###.#
+#.........#
+#....x....#
+###########
+\"\"\"
+known = "all"
+[labels]
+b = "base"
+x = "exit"
+h = "hazard"
+[sensing]
+range = 2
+false_positive = 0.15
+false_negative = 0.25
+[motion]
+slip = 0.1
+[task]
+formula = "!hazard U (exit & F base)"
+threshold = 0.5
+[uncertain.hazard]
+candidates = [[4, 1], [4, 5], [4, 9]]
+prior = [0.4, 0.3, 0.3]
+[[robot]]
+start = [1, 1]
+"""
 
 
 def wilson(hits: int, n: int) -> tuple[float, float]:
@@ -167,6 +205,7 @@ def main() -> None:
         cases.append((f"gen{s}", w.text))
     noisy = (ROOT.parent / "examples" / "noisy.toml").read_text()
     cases.append(("noisy.toml", noisy))
+    cases.append(("issue16", ISSUE16))
     load_scenario(ROOT.parent / "examples" / "noisy.toml")  # the example itself must load
     if args.only is not None:
         cases = [c for c in cases if c[0] == args.only]
@@ -184,7 +223,8 @@ def main() -> None:
         f"`.venv/bin/python -m benchmarks.bench_momdp_validate` on {out['machine']} (the shared",
         f"2-core box, loaded). Generated worlds: {args.size}x{args.size} worldgen maps, two",
         "uncertain regions of three candidates (9 placements), task `F (exit & F base)`,",
-        "random priors, fp, fn, slip, max_ticks 200; and examples/noisy.toml. Horizon = the",
+        "random priors, fp, fn, slip, max_ticks 200; examples/noisy.toml; issue 16's world",
+        "(three corridors, hazard on one of three, max_ticks 400). Horizon = the",
         "run's remaining moves (max_ticks - 1). `lower`/`upper`: the mind's start bounds (its",
         "budget, weighted over the tick-0 readings). Model runs: the policy in the MOMDP's own",
         "model. 99% Wilson intervals; honest = lower <= interval top; tight = lower inside.",
