@@ -2,7 +2,7 @@
 
 Run: .venv/bin/python -m benchmarks.bench_momdp_validate [--quick] [--world-runs N] [--only W].
 Writes benchmarks/out/bench_momdp_validate.json and benchmarks/results/bench_momdp_validate.md
-(with pymunk runs: ..._world.json and ..._world.md).
+(with pymunk runs ..._world, with --only ..._<world>).
 
 Worlds: five generated ones (benchmarks/momdp_worlds.py: worldgen maps, random candidate sets,
 Dirichlet priors, random noise and slip; seeds 101..105, not tuned on), examples/noisy.toml and
@@ -210,6 +210,8 @@ def main() -> None:
     if args.only is not None:
         cases = [c for c in cases if c[0] == args.only]
     stem = "bench_momdp_validate" + ("_world" if args.world_runs else "")
+    if args.only is not None:
+        stem += "_" + args.only.split(".")[0]
     rows = []
     for name, text in cases:
         rows.append(validate(name, text, runs, args.world_runs))
