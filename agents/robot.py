@@ -32,6 +32,7 @@ from tlswarm.wire.session import (
     close_session,
     declare_publisher,
     declare_token,
+    direct,
     open_client,
     watch_liveliness,
 )
@@ -86,7 +87,7 @@ class _Bus:
         self.subs = [
             session.declare_subscriber(
                 keys.robot_key(run_id, robot, "obs"),
-                lambda s: self.inbox.put(("obs", bytes(s.payload.to_bytes()))),
+                direct(lambda s: self.inbox.put(("obs", bytes(s.payload.to_bytes())))),
             ),
             session.declare_subscriber(
                 keys.event_key(run_id),
@@ -108,7 +109,7 @@ class _Bus:
             self.last_listed[j] = tick
             if j not in self.share_subs:
                 self.share_subs[j] = self.session.declare_subscriber(
-                    keys.robot_key(self.run_id, j, "share"), self._on_share
+                    keys.robot_key(self.run_id, j, "share"), direct(self._on_share)
                 )
                 self.fresh.add(j)
         for j in [j for j, seen in self.last_listed.items() if seen < tick - FOLLOW_LINGER]:

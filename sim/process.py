@@ -31,6 +31,7 @@ from tlswarm.wire.session import (
     close_session,
     declare_publisher,
     declare_token,
+    direct,
     open_client,
     watch_liveliness,
 )
@@ -202,7 +203,7 @@ class Bus:
         self._subs.append(
             session.declare_subscriber(
                 keys.robot_wildcard(run_id, "cmd"),
-                lambda s: inputs.put("cmd", s.payload.to_bytes()),
+                direct(lambda s: inputs.put("cmd", s.payload.to_bytes())),
             )
         )
         self._subs.append(
