@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import ctypes
+import gc
 import os
 import signal
 import sys
@@ -84,6 +85,14 @@ def _warm_up(config: ForkConfig) -> None:
         for task in sorted(t for t in tasks if t is not None):
             with contextlib.suppress(TlswarmError):
                 SingleMind.for_task(0, task, start_knowledge(scenario))
+
+
+def _trim() -> None:
+    """Hand the warm-up's freed heap back to the OS before forking: every robot's RSS starts
+    at what this process holds (a few MB of the warm-up's product and search arrays)."""
+    gc.collect()
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None).malloc_trim(0)  # glibc
 
 
 def _child(config: ForkConfig, index: int, server: int) -> None:
@@ -181,6 +190,7 @@ def _commands(server: _Server) -> None:
 def main(config: ForkConfig) -> int:
     """Fork every robot of ``config``, then reap them; 0 once all are gone."""
     _warm_up(config)
+    _trim()
     server = _Server()
     sys.stdout.flush()
     sys.stderr.flush()

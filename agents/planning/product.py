@@ -19,6 +19,10 @@ with the smallest index, reached along scipy's (deterministic) predecessor tree.
 
 from __future__ import annotations
 
+import importlib
+import os
+import sys
+import types
 from dataclasses import dataclass
 from typing import Any
 
@@ -206,8 +210,7 @@ class ProductPlanner:
 
     def _bfs(self, src: int) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
         """BFS order and parents (-1 for none) from one product state."""
-        from scipy.sparse.csgraph import breadth_first_order
-
+        breadth_first_order = _breadth_first_order()
         order, pred = breadth_first_order(
             self.matrix(), src, directed=True, return_predecessors=True
         )
@@ -263,6 +266,39 @@ class ProductPlanner:
             states=states,
             dfa_states=[pp % n_q for pp in chain],
         )
+
+
+def _breadth_first_order() -> Any:
+    """scipy's ``breadth_first_order``, loaded without the rest of ``scipy.sparse.csgraph``.
+
+    The package's ``__init__`` also imports its Laplacian, hence ``scipy.sparse.linalg``:
+    12 MB in every robot process for a planner that needs one C search (issue 15's memory
+    target). The traversal module is loaded under a placeholder package that is removed at
+    once, so a later ``import scipy.sparse.csgraph`` runs the real ``__init__`` (which finds
+    the traversal module already loaded). Any surprise (another scipy layout) takes the
+    plain import.
+    """
+    loaded = sys.modules.get("scipy.sparse.csgraph._traversal")
+    if loaded is None and "scipy.sparse.csgraph" not in sys.modules:
+        try:
+            import scipy.sparse  # the traversal's own validation needs it
+
+            folder = os.path.join(os.path.dirname(scipy.sparse.__file__), "csgraph")
+            placeholder = types.ModuleType("scipy.sparse.csgraph")
+            placeholder.__path__ = [folder]
+            sys.modules["scipy.sparse.csgraph"] = placeholder
+            try:
+                loaded = importlib.import_module("scipy.sparse.csgraph._traversal")
+            finally:
+                if sys.modules.get("scipy.sparse.csgraph") is placeholder:
+                    del sys.modules["scipy.sparse.csgraph"]
+        except Exception:
+            loaded = None
+    if loaded is not None and hasattr(loaded, "breadth_first_order"):
+        return loaded.breadth_first_order
+    from scipy.sparse.csgraph import breadth_first_order
+
+    return breadth_first_order
 
 
 def _depths(
