@@ -184,7 +184,10 @@ class _Translator:
         # Residuals: canonical DNFs over atom ids, interned.
         self.dnf_id: dict[Dnf, int] = {}
         self.dnfs: list[Dnf] = []
-        assert self.intern(_DNF_TRUE) == TRUE_ID and self.intern(_DNF_FALSE) == FALSE_ID
+        # Interned here, not inside the assert: under ``python -O`` the assert is not run, and
+        # true and false then had no ids of their own (every team task was refused).
+        true_id, false_id = self.intern(_DNF_TRUE), self.intern(_DNF_FALSE)
+        assert (true_id, false_id) == (TRUE_ID, FALSE_ID)
         self.formula_cache: dict[Formula, int] = {}
         self.and_cache: dict[tuple[int, int], int] = {}
         self.or_cache: dict[tuple[int, int], int] = {}
