@@ -12,7 +12,7 @@ import re
 import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, NoReturn, Protocol
+from typing import Any, Literal, NoReturn, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -133,6 +133,9 @@ class Scenario:
     # End the run "jammed" when no robot made progress for this many ticks (sim/jam.py);
     # 0 turns the check off.
     jam_ticks: int = 100
+    # What a noisy robot's guarantee covers (issue 16): "run" (the run's remaining moves, the
+    # default), "unbounded" (eventually), or a number of moves.
+    horizon: int | Literal["run", "unbounded"] = "run"
 
     def with_overrides(self, *, seed: int | None = None, max_ticks: int | None = None) -> Scenario:
         return replace(
@@ -188,7 +191,11 @@ _SCHEMA: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
         "false_negative": (_NUM, False),
     },
     "motion": {"slip": (_NUM, False)},
-    "task": {"formula": ((str,), False), "threshold": (_NUM, False)},
+    "task": {
+        "formula": ((str,), False),
+        "threshold": (_NUM, False),
+        "horizon": ((str, int), False),
+    },
     "robot": {
         "start": ((list,), True),
         "task": ((str,), False),
@@ -311,6 +318,7 @@ class _Builder:
         sensing = self.sensing(sensing_t)
         motion = Motion(slip=self.number("motion", "slip", motion_t.get("slip", 0.0), 0.0, 1.0))
         team_task, threshold = self.task(task_t)
+        horizon = self.horizon(task_t)
         dice = self.dice(data["dice"]) if "dice" in data else None
         request_types = set(grid.propositions()) | set(labels.values())
         if team_task is not None:
@@ -345,6 +353,7 @@ class _Builder:
             doors=doors,
             dice=dice,
             jam_ticks=jam_ticks,
+            horizon=horizon,
         )
 
     def top_tables(self, data: dict[str, Any]) -> None:
@@ -418,6 +427,19 @@ class _Builder:
         if threshold is not None:
             threshold = self.number("task", "threshold", threshold, 0.0, 1.0)
         return team_task, threshold
+
+    def horizon(self, table: dict[str, Any]) -> int | Literal["run", "unbounded"]:
+        """``[task] horizon``: "run" (default), "unbounded", or a number of moves >= 0."""
+        value = table.get("horizon", "run")
+        if value == "run":
+            return "run"
+        if value == "unbounded":
+            return "unbounded"
+        if isinstance(value, int) and not isinstance(value, bool) and value >= 0:
+            return value
+        self.fail(
+            "task", "horizon", f'expected "run", "unbounded" or an integer >= 0, got {value!r}'
+        )
 
     def dice_world(self, grid: Grid, doors: tuple[DoorDef, ...]) -> None:
         """A DICE run's map and doors must be the DICE layout (asked of the semantics)."""

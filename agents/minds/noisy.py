@@ -104,6 +104,8 @@ class NoisyMind:
         task = scenario.task_of(robot)
         if task is None:
             raise TlswarmError(f"robot {robot} has no task", where=scenario.source)
+        if horizon is None:
+            horizon = scenario.horizon  # the scenario's [task] horizon ("run" unless it says)
         hidden = Hidden.from_regions(scenario.uncertain)
         base = SingleMind.for_task(robot, task, common.start_knowledge(scenario))
         run_moves = max(0, scenario.max_ticks - 1)
