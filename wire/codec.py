@@ -244,6 +244,15 @@ class _FastCompiler:
                     f"if type({v}) is not _list: raise _Slow",
                     f"{v} = _tuple([{build}(x) for x in {v}])",
                 ]
+            if typing.get_origin(item) is tuple and typing.get_args(item) == (int, int):
+                # Cells (a Share's intent and wants, a Status's plan): [[r, c], ...].
+                return [
+                    f"if type({v}) is not _list: raise _Slow",
+                    f"for x in {v}:",
+                    "    if type(x) is not _list or len(x) != 2 or type(x[0]) is not _int"
+                    " or type(x[1]) is not _int: raise _Slow",
+                    f"{v} = _tuple([(x[0], x[1]) for x in {v}])",
+                ]
             # Free-form items (proposals): only the empty list is taken on the fast path.
             return [f"if type({v}) is not _list or {v}: raise _Slow", f"{v} = ()"]
         if origin is tuple and args and all(a is args[0] for a in args):
