@@ -239,6 +239,13 @@ def _free_test(obs: Obs, free_map: np.ndarray | None) -> Callable[[Cell], bool]:
 
 def _with(msg: Any, **changes: Any) -> Any:
     """A copy of a message with ``changes``, built unchecked (every value is of its shape)."""
-    values = {f.name: getattr(msg, f.name) for f in fields(msg)}
+    cls = type(msg)
+    names = _FIELDS.get(cls)
+    if names is None:
+        names = _FIELDS[cls] = tuple(f.name for f in fields(msg))  # fields() costs ~10 us
+    values = {name: getattr(msg, name) for name in names}
     values.update(changes)
-    return type(msg).trusted(**values)
+    return cls.trusted(**values)
+
+
+_FIELDS: dict[type, tuple[str, ...]] = {}
