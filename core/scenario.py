@@ -330,7 +330,6 @@ class _Builder:
         doors = self.doors(data.get("doors", {}), grid)
         if dice is not None:
             self.dice_world(grid, doors)
-        self.team_noise(team_task, robots, sensing, motion, uncertain)
         return Scenario(
             name=name,
             seed=seed,
@@ -428,35 +427,6 @@ class _Builder:
         if threshold is not None:
             threshold = self.number("task", "threshold", threshold, 0.0, 1.0)
         return team_task, threshold
-
-    def team_noise(
-        self,
-        team_task: str | None,
-        robots: tuple[RobotSpec, ...],
-        sensing: Sensing,
-        motion: Motion,
-        uncertain: tuple[Uncertain, ...],
-    ) -> None:
-        """A team task with noise is refused: team robots would take noisy readings as exact
-        (the MOMDP runs only for a robot alone; issue 16 part 4), silently wrong."""
-        team = team_task is not None and len(robots) > 1 and any(r.task is None for r in robots)
-        noise = [
-            name
-            for name, on in (
-                ("[uncertain] regions", bool(uncertain)),
-                ("[sensing] false_positive", bool(sensing.false_positive)),
-                ("[sensing] false_negative", bool(sensing.false_negative)),
-                ("[motion] slip", bool(motion.slip)),
-            )
-            if on
-        ]
-        if team and noise:
-            self.fail(
-                "task",
-                "formula",
-                f"a team task with {', '.join(noise)}: team robots would take noisy readings as "
-                "exact (the MOMDP plans only for a robot alone); expected no noise, or one robot",
-            )
 
     def horizon(self, table: dict[str, Any]) -> int | Literal["run", "unbounded"]:
         """``[task] horizon``: "run" (default), "unbounded", or a number of moves >= 0."""
