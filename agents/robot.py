@@ -32,7 +32,6 @@ from tlswarm.wire.session import (
     close_session,
     declare_publisher,
     declare_token,
-    direct,
     open_client,
     watch_liveliness,
 )
@@ -87,7 +86,7 @@ class _Bus:
         self.subs = [
             session.declare_subscriber(
                 keys.robot_key(run_id, robot, "obs"),
-                direct(lambda s: self.inbox.put(("obs", bytes(s.payload.to_bytes())))),
+                lambda s: self.inbox.put(("obs", bytes(s.payload.to_bytes()))),
             ),
             session.declare_subscriber(
                 keys.event_key(run_id),
@@ -109,7 +108,7 @@ class _Bus:
             self.last_listed[j] = tick
             if j not in self.share_subs:
                 self.share_subs[j] = self.session.declare_subscriber(
-                    keys.robot_key(self.run_id, j, "share"), direct(self._on_share)
+                    keys.robot_key(self.run_id, j, "share"), self._on_share
                 )
                 self.fresh.add(j)
         for j in [j for j, seen in self.last_listed.items() if seen < tick - FOLLOW_LINGER]:

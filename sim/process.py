@@ -31,7 +31,6 @@ from tlswarm.wire.session import (
     close_session,
     declare_publisher,
     declare_token,
-    direct,
     open_client,
     watch_liveliness,
 )
@@ -203,7 +202,7 @@ class Bus:
         self._subs.append(
             session.declare_subscriber(
                 keys.robot_wildcard(run_id, "cmd"),
-                direct(lambda s: inputs.put("cmd", s.payload.to_bytes())),
+                lambda s: inputs.put("cmd", s.payload.to_bytes()),
             )
         )
         self._subs.append(

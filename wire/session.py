@@ -221,18 +221,6 @@ def declare_publisher(session: zenoh.Session, key: str, *, express: bool = True)
 # Subscribing
 
 
-def direct(callback: Callable[[zenoh.Sample], Any]) -> zenoh.handlers.Callback[zenoh.Sample]:
-    """A subscriber callback run on Zenoh's own receiving thread.
-
-    zenoh-python's default runs each callback on a Python thread of its own subscription,
-    fed by a channel: one more thread hand-off per sample. The callbacks given here only
-    queue or store what arrived (never block, never call back into the session), so they
-    can run where the sample is received; measured at 16 robots: robot CPU -10 %, ticks/s
-    +20 % (issue 15, docs/perf.md).
-    """
-    return zenoh.handlers.Callback(callback, indirect=False)
-
-
 class Inbox:
     """A subscriber whose samples queue up in Python, read with a deadline.
 
@@ -243,7 +231,7 @@ class Inbox:
     def __init__(self, session: zenoh.Session, key: str) -> None:
         self.key = key
         self._queue: queue.Queue[zenoh.Sample] = queue.Queue()
-        self._subscriber = session.declare_subscriber(key, direct(self._queue.put))
+        self._subscriber = session.declare_subscriber(key, self._queue.put)
 
     def get(self, timeout: float | None = None) -> zenoh.Sample | None:
         """The next sample, or None when ``timeout`` seconds pass first (None: wait forever)."""
