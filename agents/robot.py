@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import os
 import queue
 import signal
@@ -26,7 +25,7 @@ from tlswarm.core.scenario import Scenario
 from tlswarm.wire import keys
 from tlswarm.wire.codec import decode_fast, encode
 from tlswarm.wire.lifeline import watch_parent
-from tlswarm.wire.messages import Control, Event, Obs, Reading, Share, Status
+from tlswarm.wire.messages import Control, Event, Obs, Reading, Share
 from tlswarm.wire.session import (
     Publisher,
     close_session,
@@ -299,9 +298,6 @@ def main(config: RobotConfig) -> int:
     return 0
 
 
-_STATUS_FIELDS = tuple(f.name for f in dataclasses.fields(Status))
-
-
 @dataclass(frozen=True)
 class _Outputs:
     share: Publisher
@@ -324,9 +320,7 @@ def _serve(mind: Mind[Any], state: Any, bus: _Bus, pubs: _Outputs, stop: threadi
             elapsed_ms = (time.perf_counter() - started) * 1000.0
             # Unchecked copy (the mind's Status was checked when built): replace() would run
             # the whole validation again, ~17 us a tick.
-            values = {name: getattr(status, name) for name in _STATUS_FIELDS}
-            values["wall_planning_ms"] = round(elapsed_ms, 3)
-            status = Status.trusted(**values)
+            status = status.trusted_with(wall_planning_ms=round(elapsed_ms, 3))
             bus.publish_share(pubs.share, share)
             pubs.status.put(status)
             pubs.cmd.put(cmd)

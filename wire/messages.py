@@ -64,6 +64,20 @@ class _Validated:
         # The generated builder returns an instance of exactly ``cls`` (see _trusted_builder).
         return cast(Self, _TRUSTED[cls](**fields))
 
+    def trusted_with(self, **changes: Any) -> Self:
+        """A copy with ``changes``, built as ``trusted`` builds (unchecked; for our own values):
+        ``dataclasses.replace`` would run every field's check again (~17 us for a Status)."""
+        cls = type(self)
+        names = _FIELD_NAMES.get(cls)
+        if names is None:  # dataclasses.fields costs ~10 us a call: once per type
+            names = _FIELD_NAMES[cls] = tuple(f.name for f in dataclasses.fields(self))
+        values = {name: getattr(self, name) for name in names}
+        values.update(changes)
+        return cls.trusted(**values)
+
+
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
+
 
 @dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
 class Reading(_Validated):

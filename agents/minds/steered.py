@@ -10,7 +10,7 @@ single, team, noisy and DICE robots all move through the same rule.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
 import numpy as np
@@ -170,9 +170,8 @@ def steer(
         goal=(int(plan[-1][0]), int(plan[-1][1])) if len(plan) > 1 else st.goal,
     )
     if cmd.action != "serve" and decision.action != cmd.action:
-        cmd = _with(cmd, action=decision.action)
-    share = _with(
-        share,
+        cmd = cmd.trusted_with(action=decision.action)
+    share = share.trusted_with(
         intent=decision.intent,
         priority=decision.priority,
         yields=decision.yields,
@@ -182,7 +181,7 @@ def steer(
     )
     if decision.note and running:
         reason = f"{status.reason}; {decision.note}" if status.reason else decision.note
-        status = _with(status, reason=reason)
+        status = status.trusted_with(reason=reason)
     return steering, cmd, share, status
 
 
@@ -235,17 +234,3 @@ def _free_test(obs: Obs, free_map: np.ndarray | None) -> Callable[[Cell], bool]:
         return 0 <= r < rows and 0 <= c < cols and bool(item(r, c))
 
     return free
-
-
-def _with(msg: Any, **changes: Any) -> Any:
-    """A copy of a message with ``changes``, built unchecked (every value is of its shape)."""
-    cls = type(msg)
-    names = _FIELDS.get(cls)
-    if names is None:
-        names = _FIELDS[cls] = tuple(f.name for f in fields(msg))  # fields() costs ~10 us
-    values = {name: getattr(msg, name) for name in names}
-    values.update(changes)
-    return cls.trusted(**values)
-
-
-_FIELDS: dict[type, tuple[str, ...]] = {}
