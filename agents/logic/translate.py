@@ -26,6 +26,8 @@ from __future__ import annotations
 
 from collections.abc import Callable, Generator, Iterable, Sequence
 from collections.abc import Set as AbstractSet
+from functools import cache
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -46,13 +48,24 @@ from tlswarm.agents.logic.syntax import (
 from tlswarm.agents.logic.syntax import propositions as formula_propositions
 from tlswarm.core.errors import TlswarmError
 
-__all__ = ["MAX_PROPOSITIONS", "MAX_STATES", "TranslationError", "build_dfa", "to_dfa"]
+__all__ = [
+    "HARD_MAX_PROPOSITIONS",
+    "MAX_CELLS",
+    "MAX_PROPOSITIONS",
+    "MAX_STATES",
+    "TranslationError",
+    "build_dfa",
+    "to_dfa",
+]
 
-#: The letter table has 2**k columns; beyond this the table itself would not fit in memory.
+#: Default bound on the propositions of one task (``max_propositions`` raises it).
 MAX_PROPOSITIONS = 16
-#: Residual states explored before giving up (the DFA may be exponential in the formula).
+#: The DFA's letter table has 2**k columns: past this, one row alone is 64 MB.
+HARD_MAX_PROPOSITIONS = 24
+#: Default bound on the residual states explored (``max_states`` raises it); the DFA of a
+#: formula may be exponential in its size.
 MAX_STATES = 50_000
-#: Letter-table cells (states x 2^k) we are willing to allocate for the result (int32 each).
+#: Table cells (states x valuations, int32 each) we are willing to allocate: 128 MB.
 MAX_CELLS = 1 << 25
 
 Term = frozenset[int]  # a conjunction of atom ids
@@ -61,8 +74,11 @@ _DNF_TRUE: Dnf = frozenset({frozenset()})
 _DNF_FALSE: Dnf = frozenset()
 TRUE_ID = 0  # interned ids of the two constant residuals
 FALSE_ID = 1
-_SHIFT = 32
 Int64s = npt.NDArray[np.int64]  # residual ids, letters and indices
+Int32s = npt.NDArray[np.int32]  # state numbers
+#: A successor table, factorised: (support bits, distinct residual ids, index per valuation);
+#: the residual after valuation ``j`` of the support bits is ``vals[idx[j]]``.
+Table = tuple[int, Int64s, Int64s]
 
 
 class TranslationError(TlswarmError):
@@ -159,17 +175,6 @@ def _spread(mask: int) -> Int64s:
     return letters
 
 
-def _compress(letters: Int64s, mask: int) -> Int64s:
-    """For each letter, its index among the valuations of the bits in ``mask`` (see _spread)."""
-    index = np.zeros(letters.shape, dtype=np.int64)
-    j = 0
-    for i in range(mask.bit_length()):
-        if mask >> i & 1:
-            index |= ((letters >> i) & 1) << j
-            j += 1
-    return index
-
-
 class _Translator:
     """One translation: interned atoms and residuals, cached successor tables and operations."""
 
@@ -180,7 +185,7 @@ class _Translator:
         self.atoms: list[Formula] = []
         self.atom_pos: list[int] = []  # literal bit when the atom is a proposition
         self.atom_neg: list[int] = []  # literal bit when the atom is a negated proposition
-        self.atom_table: list[tuple[int, Int64s] | None] = []  # (support, successor ids)
+        self.atom_table: list[Table | None] = []
         # Residuals: canonical DNFs over atom ids, interned.
         self.dnf_id: dict[Dnf, int] = {}
         self.dnfs: list[Dnf] = []
@@ -191,7 +196,7 @@ class _Translator:
         self.formula_cache: dict[Formula, int] = {}
         self.and_cache: dict[tuple[int, int], int] = {}
         self.or_cache: dict[tuple[int, int], int] = {}
-        self.compress_cache: dict[tuple[int, int], Int64s] = {}
+        self.term_tables: dict[Term, Table] = {}
         self.formula_implies: dict[tuple[Formula, Formula], bool] = {}
         # Implications between atoms, asked for lazily (only pairs that meet in a residual):
         # checking every new atom against every earlier one made long tasks quadratic.
@@ -370,8 +375,8 @@ class _Translator:
                         out.add((p, n, x))
         return out
 
-    def atom_successors(self, a: int) -> tuple[int, Int64s]:
-        """(support, table): the atom's residual for each valuation of its support."""
+    def atom_successors(self, a: int) -> Table:
+        """The atom's successor table: its residual for each valuation of its support."""
         entry = self.atom_table[a]
         if entry is None:
             cubes = self.expand(self.atoms[a])
@@ -385,65 +390,109 @@ class _Translator:
             for p, n, x in sorted(cubes):
                 merged[(p, n)] = self.disj(merged.get((p, n), FALSE_ID), x)
             letters = _spread(support)
-            table = np.full(letters.size, FALSE_ID, dtype=np.int64)
+            cells = np.full(letters.size, FALSE_ID, dtype=np.int64)
             for (p, n), x in sorted(merged.items()):
                 hit = ((letters & p) == p) & ((letters & n) == 0)
-                table = self.fold(self.disj, table, np.where(hit, x, FALSE_ID))
-            entry = (support, table)
+                # Where cubes overlap, a letter leaves the disjunction of their residuals.
+                for old in np.unique(cells[hit]).tolist():
+                    cells[hit & (cells == old)] = self.disj(old, x)
+            vals, idx = np.unique(cells, return_inverse=True)
+            entry = (support, vals, idx.ravel())
             self.atom_table[a] = entry
         return entry
 
-    def fold(self, op: Callable[[int, int], int], left: Int64s, right: Int64s) -> Int64s:
-        """Element-wise ``op`` of two residual tables, calling ``op`` once per distinct pair."""
-        codes = (left << _SHIFT) | right
-        uniq, inverse = np.unique(codes, return_inverse=True)
-        mask = (1 << _SHIFT) - 1
-        values = np.fromiter(
-            (op(int(c) >> _SHIFT, int(c) & mask) for c in uniq), dtype=np.int64, count=uniq.size
+    def fold(self, op: Callable[[int, int], int], a: Table, b: Table) -> Table:
+        """Element-wise ``op`` of two tables over the union of their supports.
+
+        Tables are kept factorised (distinct residuals + an index per valuation), so a fold
+        is integer arithmetic on the indices and one ``op`` call per pair of residuals that
+        meet at some valuation; no sort of the whole table.
+        """
+        sa, va, ia = a
+        sb, vb, ib = b
+        s = sa | sb
+        if sa != s:
+            ia = ia[_index(s, sa)]
+        if sb != s:
+            ib = ib[_index(s, sb)]
+        na, nb = va.size, vb.size
+        code = ia * nb + ib
+        left, right = va.tolist(), vb.tolist()
+        dense = na * nb <= 4 * code.size
+        if dense:  # pair codes are small: find the pairs present by counting
+            seen = np.flatnonzero(np.bincount(code, minlength=na * nb))
+        else:
+            seen, inverse = np.unique(code, return_inverse=True)
+        results = np.fromiter(
+            (op(left[c // nb], right[c % nb]) for c in seen.tolist()),
+            dtype=np.int64,
+            count=seen.size,
         )
-        out: Int64s = values[inverse.ravel()]
-        return out
+        vals, inv = np.unique(results, return_inverse=True)
+        inv = inv.ravel()
+        if dense:
+            remap = np.zeros(na * nb, dtype=np.int64)
+            remap[seen] = inv
+            return s, vals, remap[code]
+        return s, vals, inv[inverse.ravel()]
 
-    def index(self, outer: int, inner: int) -> Int64s:
-        """Map valuations of ``outer`` bits to valuations of its sub-mask ``inner``."""
-        key = (outer, inner)
-        m = self.compress_cache.get(key)
-        if m is None:
-            # Work on local indices: bit j of a local index is the j-th set bit of ``outer``.
-            local = np.arange(1 << outer.bit_count(), dtype=np.int64)
-            outer_bits = [i for i in range(outer.bit_length()) if outer >> i & 1]
-            m = np.zeros_like(local)
-            j = 0
-            for pos, i in enumerate(outer_bits):
-                if inner >> i & 1:
-                    m |= ((local >> pos) & 1) << j
-                    j += 1
-            self.compress_cache[key] = m
-        return m
+    def term_table(self, term: Term) -> Table:
+        """The table of a conjunction of atoms, folded from its suffixes (cached).
 
-    def successors(self, state: int) -> tuple[int, Int64s]:
-        """(support, table): the successor residual of ``state`` per valuation of its support."""
+        Peeling the smallest atom leaves a suffix that is often itself a state's term (for
+        ``F p1 & ... & F pn`` every suffix is), so each state costs one fold, not one per atom.
+        """
+        cached = self.term_tables.get(term)
+        if cached is not None:
+            return cached
+        chain: list[Term] = []
+        cur = term
+        while cur not in self.term_tables:
+            if len(cur) == 1:
+                (only,) = cur
+                self.term_tables[cur] = self.atom_successors(only)
+                break
+            chain.append(cur)
+            cur = cur - {min(cur)}
+        table = self.term_tables[cur]
+        for t in reversed(chain):
+            if table[1].size == 1 and int(table[1][0]) == FALSE_ID:
+                pass  # false stays false: no need to read the remaining atoms
+            else:
+                table = self.fold(self.conj, self.atom_successors(min(t)), table)
+            self.term_tables[t] = table
+        return table
+
+    def successors(self, state: int) -> Table:
+        """The successor table of ``state``: the disjunction of its terms' tables."""
         if state in (TRUE_ID, FALSE_ID):
-            return 0, np.array([state], dtype=np.int64)
-        dnf = self.dnfs[state]
-        support = 0
-        for term in dnf:
-            for a in term:
-                support |= self.atom_successors(a)[0]
-        size = 1 << support.bit_count()
-        result = np.full(size, FALSE_ID, dtype=np.int64)
-        for term in sorted(dnf, key=sorted):
-            row = np.full(size, TRUE_ID, dtype=np.int64)
-            for a in sorted(term):
-                sub, table = self.atom_successors(a)
-                row = self.fold(self.conj, row, table[self.index(support, sub)])
-                if not (row != FALSE_ID).any():
-                    break
-            result = self.fold(self.disj, result, row)
-        return support, result
+            return 0, np.array([state], dtype=np.int64), np.zeros(1, dtype=np.int64)
+        result: Table | None = None
+        for term in sorted(self.dnfs[state], key=sorted):
+            table = self.term_table(term)
+            result = table if result is None else self.fold(self.disj, result, table)
+        assert result is not None  # a residual other than true and false has a term
+        return result
 
 
-def _good_states(successors: list[Int64s], true_state: int | None) -> npt.NDArray[np.bool_]:
+@cache
+def _index(outer: int, inner: int) -> Int64s:
+    """Map local indices over the ``outer`` bits to local indices over its sub-mask ``inner``."""
+    local = np.arange(1 << outer.bit_count(), dtype=np.int64)
+    m = np.zeros_like(local)
+    j = 0
+    pos = 0
+    for i in range(outer.bit_length()):
+        if outer >> i & 1:
+            if inner >> i & 1:
+                m |= ((local >> pos) & 1) << j
+                j += 1
+            pos += 1
+    m.setflags(write=False)
+    return m
+
+
+def _good_states(successors: list[Int32s], true_state: int | None) -> npt.NDArray[np.bool_]:
     """Least fixpoint of Good = {true} ∪ {q : all successors in Good} (backward counting)."""
     good = np.zeros(len(successors), dtype=bool)
     if true_state is None:
@@ -467,15 +516,101 @@ def _good_states(successors: list[Int64s], true_state: int | None) -> npt.NDArra
     return good
 
 
-def _minimise(
-    delta: npt.NDArray[np.int32], accepting: npt.NDArray[np.bool_]
-) -> tuple[Int64s, list[int]]:
-    """Moore refinement from initial state 0, renumbered breadth-first like ``DFA.minimize``.
+# Two primes below 2**31: products of two residues fit in int64.
+_PRIMES = (2_147_483_647, 2_147_483_629)
 
-    Rows of successor blocks are compared as bytes in a dict, which is much faster than
-    sorting them when there are 2**k columns; the BFS numbering (successors in letter order)
-    is the same as ``DFA.minimize``'s, so the result equals ``DFA(...).minimize()``.
+
+@cache
+def _weights(support: int, k: int, prime: int, seed: int) -> Int64s:
+    """Cell weights of a local table over ``support`` for the fingerprint of a letter function.
+
+    A function ``g`` of the full letter gets ``sum_L prod_i w_i(L_i) h(g(L))`` (mod prime), with
+    ``w_i(1) = u_i`` and ``w_i(0) = v_i``. Summing over the bits a table does not read gives
+    the factor ``u_i + v_i``, so equal functions have equal fingerprints whatever their
+    supports (a polynomial identity), while unequal ones collide with probability about
+    k / prime (Schwartz-Zippel).
     """
+    rng = np.random.default_rng([seed, prime, k])
+    u = rng.integers(1, prime, size=k).tolist()
+    v = rng.integers(1, prime, size=k).tolist()
+    w = np.ones(1, dtype=np.int64)
+    factor = 1
+    for i in range(k):
+        if support >> i & 1:
+            w = np.concatenate([w * v[i] % prime, w * u[i] % prime])
+        else:
+            factor = factor * (u[i] + v[i]) % prime
+    out: Int64s = w * factor % prime
+    out.setflags(write=False)
+    return out
+
+
+def _coarsest_blocks(
+    rows: list[Int32s], supports: list[int], good: npt.NDArray[np.bool_], k: int
+) -> Int64s | None:
+    """Moore refinement on the local tables, states compared by letter-function fingerprints.
+
+    Works on the symbolic tables (one cell per valuation of a state's own support), never on
+    rows of 2**k letters. The fingerprints never separate equivalent states; the final
+    partition is then checked to be a congruence (every member of a block moves like the
+    block's first state), which makes the result exact. ``None`` means the check failed
+    (a fingerprint collision, astronomically unlikely): the caller refines exactly instead.
+    """
+    n = len(rows)
+    cells = np.concatenate(rows).astype(np.int64)
+    sizes = np.fromiter((r.size for r in rows), dtype=np.int64, count=n)
+    offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    weights = [np.concatenate([_weights(s, k, p, 0) for s in supports]) for p in _PRIMES]
+    rng = np.random.default_rng(1)
+    hashes = [rng.integers(1, p, size=max(n, 2)) for p in _PRIMES]
+    block = good.astype(np.int64)
+    count = int(np.unique(block).size)
+    while True:
+        b = block[cells]
+        sig = [block]
+        for p, w, h in zip(_PRIMES, weights, hashes, strict=True):
+            sig.append(np.add.reduceat(w * h[b] % p, offsets) % p)
+        _, new = np.unique(np.stack(sig, axis=1), axis=0, return_inverse=True)
+        block = new.ravel()
+        new_count = int(block.max()) + 1
+        if new_count == count:
+            break
+        count = new_count
+    first = np.full(count, n, dtype=np.int64)
+    np.minimum.at(first, block, np.arange(n))
+    for q in np.flatnonzero(first[block] != np.arange(n)).tolist():
+        r = int(first[block[q]])
+        s = supports[q] | supports[r]
+        mine = block[rows[q][_index(s, supports[q])]]
+        theirs = block[rows[r][_index(s, supports[r])]]
+        if not np.array_equal(mine, theirs):
+            return None
+    return block
+
+
+def _full_rows(rows: list[Int32s], supports: list[int], k: int) -> npt.NDArray[np.int32]:
+    """The explicit table over all 2**k letters (only for the exact fallback)."""
+    delta = np.empty((len(rows), 1 << k), dtype=np.int32)
+    for q, (row, s) in enumerate(zip(rows, supports, strict=True)):
+        _broadcast_row(delta[q], row, s, k)
+    return delta
+
+
+def _broadcast_row(target: npt.NDArray[np.int32], row: npt.NDArray[Any], s: int, k: int) -> None:
+    """Write a local table over support ``s`` into a row of 2**k letters (a broadcast, no loop).
+
+    Letter ``L`` is the index ``(b_{k-1}, ..., b_0)`` of a k-dimensional 2 x ... x 2 array;
+    the local table is the same array with the axes of unread bits of length one.
+    """
+    if k == 0:
+        target[0] = row[0]
+        return
+    shape = tuple(2 if s >> i & 1 else 1 for i in reversed(range(k)))
+    target.reshape((2,) * k)[...] = row.reshape(shape)
+
+
+def _minimise(delta: npt.NDArray[np.int32], accepting: npt.NDArray[np.bool_]) -> Int64s:
+    """Exact Moore refinement on explicit rows (the fallback of :func:`_coarsest_blocks`)."""
     block = accepting.astype(np.int32)
     count = len(set(block.tolist()))
     while True:
@@ -490,23 +625,26 @@ def _minimise(
         if len(ids) == count:
             break
         count = len(ids)
-    rep = np.zeros(count, dtype=np.int64)
-    rep[block] = np.arange(block.size)
-    quotient = block[delta[rep]]
-    start = int(block[0])
-    position = {start: 0}
-    order = [start]
-    for b in order:
-        succ, first = np.unique(quotient[b], return_index=True)
-        for c in succ[np.argsort(first, kind="stable")].tolist():
-            if c not in position:
-                position[c] = len(order)
-                order.append(c)
-    inverse = np.empty(count, dtype=np.int64)
-    inverse[np.array(order)] = np.arange(count)
-    new_delta = inverse[quotient[np.array(order)]]
-    accepting_blocks = sorted({int(inverse[block[q]]) for q in np.flatnonzero(accepting)})
-    return new_delta, accepting_blocks
+    return block.astype(np.int64)
+
+
+def _cannot_reach(successors: list[list[int]], targets: Iterable[int]) -> list[int]:
+    """States from which none of ``targets`` is reachable (backward search)."""
+    preds: list[list[int]] = [[] for _ in successors]
+    for q, succ in enumerate(successors):
+        for r in succ:
+            preds[r].append(q)
+    alive = [False] * len(successors)
+    stack = list(targets)
+    for t in stack:
+        alive[t] = True
+    while stack:
+        r = stack.pop()
+        for q in preds[r]:
+            if not alive[q]:
+                alive[q] = True
+                stack.append(q)
+    return [q for q, a in enumerate(alive) if not a]
 
 
 _PARSED: dict[str, Formula] = {}
@@ -531,6 +669,7 @@ def to_dfa(
     propositions: Sequence[str] | None = None,
     *,
     max_states: int = MAX_STATES,
+    max_propositions: int = MAX_PROPOSITIONS,
 ) -> DFA:
     """The minimal complete DFA over 2^AP accepting exactly the good prefixes of ``formula``.
 
@@ -538,58 +677,149 @@ def to_dfa(
     bitmasks over AP (see :class:`~agents.logic.dfa.DFA`). The one accepting state (if any) is
     the good sink; ``DFA.rejecting`` holds the bad states (no good prefix reachable). States
     are numbered breadth-first from the initial state 0, so ``to_dfa(f) == to_dfa(f).minimize()``.
+
+    Limits (``TranslationError`` when exceeded, docs/logic.md): at most ``max_propositions``
+    propositions (checked before any work; the letter table has 2**k columns, so raising it
+    past :data:`HARD_MAX_PROPOSITIONS` is refused), at most ``max_states`` residual states
+    explored, and at most :data:`MAX_CELLS` table cells.
     """
     f = parse_memo(formula) if isinstance(formula, str) else formula
     if not isinstance(f, Formula):
         raise TypeError(f"to_dfa() needs a formula or its text, got {type(formula).__name__}")
     extra = tuple(propositions or ())
     props = tuple(sorted(set(formula_propositions(f)) | set(extra)))
-    if len(props) > MAX_PROPOSITIONS:
-        raise TranslationError(
-            f"formula has {len(props)} propositions; at most {MAX_PROPOSITIONS} are supported "
-            f"(the letter table has 2**k columns)"
-        )
+    _check_limits(f, props, max_states, max_propositions)
+    k = len(props)
     tr = _Translator(props)
     initial = tr.formula(f)
     number: dict[int, int] = {initial: 0}  # residual id -> state number
     order: list[int] = [initial]
-    local: list[tuple[int, Int64s]] = []
-    distinct: list[Int64s] = []
+    rows: list[Int32s] = []  # per state: successor state per valuation of its support
+    supports: list[int] = []
+    distinct: list[Int32s] = []
+    cells = 0
     for residual in order:  # ``order`` grows while we walk it: breadth-first exploration
-        support, table = tr.successors(residual)
-        succ, inverse = np.unique(table, return_inverse=True)
+        support, vals, idx = tr.successors(residual)
         ids = []
-        for r in succ.tolist():
+        for r in vals.tolist():
             j = number.get(r)
             if j is None:
                 j = len(order)
                 if j >= max_states:
                     raise TranslationError(
-                        f"the automaton of {str(f)!r} has more than {max_states} states"
+                        f"the automaton has more than {max_states} states",
+                        where=f"formula {_short(str(f))!r}",
+                        expected=f"at most {max_states} states (raise max_states to allow more)",
                     )
                 number[r] = j
                 order.append(r)
             ids.append(j)
-        ids_arr = np.array(ids, dtype=np.int64)
-        local.append((support, ids_arr[inverse.ravel()]))
+        ids_arr = np.array(ids, dtype=np.int32)
+        rows.append(ids_arr[idx])
+        supports.append(support)
         distinct.append(ids_arr)
-    n, width = len(order), 1 << len(props)
-    if n * width > MAX_CELLS:
-        raise TranslationError(
-            f"the automaton of {str(f)!r} has {n} states x {width} letters, too large a table"
-        )
-    letters = np.arange(width, dtype=np.int64)
-    full_index: dict[int, Int64s] = {}
-    delta = np.empty((n, width), dtype=np.int32)
-    for q, (support, row) in enumerate(local):
-        if support not in full_index:
-            full_index[support] = _compress(letters, support)
-        delta[q] = row[full_index[support]]
+        cells += idx.size
+        if cells > MAX_CELLS:
+            raise TranslationError(
+                f"the automaton's tables need more than {MAX_CELLS} cells",
+                where=f"formula {_short(str(f))!r}",
+                expected="a task with fewer propositions read at once or fewer states",
+            )
     good = _good_states(distinct, number.get(TRUE_ID))
-    new_delta, accepting = _minimise(delta, good)
-    return DFA(propositions=props, delta=new_delta, initial=0, accepting=accepting)
+    block = _coarsest_blocks(rows, supports, good, k)
+    if block is None:  # pragma: no cover - a fingerprint collision (probability ~1e-18)
+        _check_cells(len(rows), k, f)
+        block = _minimise(_full_rows(rows, supports, k), good)
+    return _quotient(props, rows, supports, distinct, good, block, f)
 
 
-def build_dfa(text: str) -> DFA:
-    """``to_dfa(parse(text))``: the DFA of good prefixes of a formula given as text."""
-    return to_dfa(parse(text))
+def _quotient(
+    props: tuple[str, ...],
+    rows: list[Int32s],
+    supports: list[int],
+    distinct: list[Int32s],
+    good: npt.NDArray[np.bool_],
+    block: Int64s,
+    f: Formula,
+) -> DFA:
+    """The DFA of the blocks, numbered breadth-first from the initial state's block.
+
+    Successors are visited in letter order, exactly as ``DFA.minimize`` numbers them: the
+    first letter leading to a block is the smallest letter of the first local cell holding
+    it (local cells list valuations in increasing letter order), so local rows suffice.
+    """
+    k = len(props)
+    count = int(block.max()) + 1
+    n = block.size
+    rep = np.full(count, n, dtype=np.int64)
+    np.minimum.at(rep, block, np.arange(n))
+    start = int(block[0])
+    position = {start: 0}
+    order = [start]
+    for b in order:
+        succ, first = np.unique(block[rows[int(rep[b])]], return_index=True)
+        for c in succ[np.argsort(first, kind="stable")].tolist():
+            if c not in position:
+                position[c] = len(order)
+                order.append(c)
+    _check_cells(count, k, f)
+    inverse = np.empty(count, dtype=np.int64)
+    inverse[np.array(order)] = np.arange(count)
+    relabel = inverse[block].astype(np.int32)
+    delta = np.empty((count, 1 << k), dtype=np.int32)
+    successors: list[list[int]] = []
+    for j, b in enumerate(order):
+        q = int(rep[b])
+        _broadcast_row(delta[j], relabel[rows[q]], supports[q], k)
+        successors.append(sorted(set(relabel[distinct[q]].tolist())))
+    accepting = sorted({int(inverse[block[q]]) for q in np.flatnonzero(good).tolist()})
+    rejecting = _cannot_reach(successors, accepting)
+    return DFA(propositions=props, delta=delta, initial=0, accepting=accepting, rejecting=rejecting)
+
+
+def _short(text: str, limit: int = 60) -> str:
+    """A formula's text cut to ``limit`` characters for a one-line message."""
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _check_limits(
+    f: Formula, props: tuple[str, ...], max_states: int, max_propositions: int
+) -> None:
+    """The limits that can be checked before translating: propositions and the arguments."""
+    for name, value in (("max_states", max_states), ("max_propositions", max_propositions)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise TranslationError(
+                f"{name} is {value!r}", where="to_dfa", expected="a positive integer"
+            )
+    if max_propositions > HARD_MAX_PROPOSITIONS:
+        raise TranslationError(
+            f"max_propositions = {max_propositions} is above the hard limit "
+            f"{HARD_MAX_PROPOSITIONS} (the DFA's letter table has 2**k columns)",
+            where="to_dfa",
+            expected=f"at most {HARD_MAX_PROPOSITIONS}",
+        )
+    if len(props) > max_propositions:
+        raise TranslationError(
+            f"the task has {len(props)} propositions ({_short(', '.join(props))})",
+            where=f"formula {_short(str(f))!r}",
+            expected=f"at most {max_propositions} propositions per task "
+            "(raise max_propositions to allow more)",
+        )
+
+
+def _check_cells(states: int, k: int, f: Formula) -> None:
+    if states << k > MAX_CELLS:
+        raise TranslationError(
+            f"the automaton has {states} states x {1 << k} letters, a table of more than "
+            f"{MAX_CELLS} cells",
+            where=f"formula {_short(str(f))!r}",
+            expected="fewer states or fewer propositions",
+        )
+
+
+def build_dfa(text: str, **limits: int) -> DFA:
+    """``to_dfa(parse(text))``: the DFA of good prefixes of a formula given as text.
+
+    ``limits`` are passed on to :func:`to_dfa` (``max_states``, ``max_propositions``).
+    """
+    return to_dfa(parse(text), **limits)
