@@ -105,7 +105,8 @@ def summarise(log: RunLog, *, failure: str | None = None) -> RunSummary:
             RobotSummary(
                 id=robot,
                 outcome=outcome,
-                ticks=int(decided.get(robot, (status or {}).get("tick", 0)) or 0),
+                # The tick its outcome was decided at, else the ticks it ran (README "Ticks").
+                ticks=decided[robot] if robot in decided else _ran(status),
                 distance=distance.get(robot, 0.0),
                 planning_p50_ms=_pct(times, 50),
                 planning_p99_ms=_pct(times, 99),
@@ -124,7 +125,7 @@ def summarise(log: RunLog, *, failure: str | None = None) -> RunSummary:
         overall = "unsatisfied"
     return RunSummary(
         outcome=overall,
-        ticks=log.last_tick or 0,
+        ticks=log.ticks,
         log=str(log.path),
         robots=tuple(robots),
         warning=log.warning,
@@ -141,6 +142,11 @@ def jam_json(jam: Jam | None) -> dict[str, Any] | None:
         "ticks": jam.ticks,
         "robots": [{"id": i, "cell": list(cell)} for i, cell in jam.robots],
     }
+
+
+def _ran(status: dict[str, Any] | None) -> int:
+    """Ticks a robot still running at the end ran: its last status's tick + 1."""
+    return 0 if status is None else int(status.get("tick", 0)) + 1
 
 
 def _pct(values: list[float], q: float) -> float | None:

@@ -3,19 +3,22 @@
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import struct
 import warnings
-from collections.abc import Iterator
+import zlib
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, McapError
-from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
+from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from tlswarm.core.errors import TlswarmError
-from tlswarm.logs.recorder import FORMAT_VERSION, MESSAGE_ENCODING, METADATA_NAME, SCHEMA_ENCODING
+from tlswarm.logs.format import FORMAT_VERSION, MESSAGE_ENCODING, METADATA_NAME, SCHEMA_ENCODING
 from tlswarm.wire import keys
 from tlswarm.wire.codec import decode_json
 from tlswarm.wire.messages import WireError, from_dict, type_for_schema
@@ -101,8 +104,12 @@ class RunLog:
 
     @property
     def ticks(self) -> int:
-        """Number of ticks covered: last tick + 1 (0 for an empty log)."""
-        return self.records[-1].tick + 1 if self.records else 0
+        """The run's ticks K (README "Ticks"): the lockstep steps the sim took, 0..K-1.
+
+        The sim ends a run at tick K with its final Clock and Obs and the end event, so K is
+        the last tick the log holds; a log cut short holds tick K partially (0 when empty).
+        """
+        return self.records[-1].tick if self.records else 0
 
     @property
     def last_tick(self) -> int | None:
@@ -165,8 +172,15 @@ def _major(version: str) -> str:
     return version.split(".", 1)[0]
 
 
-def open_log(path: str | Path, *, warn: bool = True) -> RunLog:
-    """Read a tlswarm log. A log cut by a crash is read up to the cut, with a CutLogWarning."""
+def open_log(
+    path: str | Path, *, warn: bool = True, topics: Callable[[str], bool] | None = None
+) -> RunLog:
+    """Read a tlswarm log. A log cut by a crash is read up to the cut, with a CutLogWarning.
+
+    With ``topics``, only the messages of the topics it accepts are kept (every channel is
+    still listed, with the count of its kept messages): a robot's replay reads only what that
+    robot heard.
+    """
     path = Path(path)
     try:
         stream = open(path, "rb")  # noqa: SIM115 - closed below
@@ -179,7 +193,7 @@ def open_log(path: str | Path, *, warn: bool = True) -> RunLog:
                 raise LogError("truncated MCAP file, nothing readable", where=str(path))
             raise LogError("not an MCAP file", where=str(path), expected="the MCAP magic bytes")
         stream.seek(0)
-        scan = _scan(path, stream)
+        scan = _scan(path, stream, topics)
     nothing = scan.header is None or (not scan.meta_records and not scan.messages)
     if nothing and scan.cut:
         raise LogError(f"truncated MCAP file, nothing readable ({scan.cut})", where=str(path))
@@ -206,10 +220,12 @@ def open_log(path: str | Path, *, warn: bool = True) -> RunLog:
     warning = None
     if not scan.complete:
         last = records[-1].tick if records else None
+        if scan.skipped_last_time >= 0 and period_ns is not None:
+            last = max(-1 if last is None else last, scan.skipped_last_time // period_ns)
         survived = "no tick survived" if last is None else f"ticks 0-{last} survived"
         warning = (
             f"{path}: log cut short (the recorder did not finish it: {scan.cut}); "
-            f"read {len(records)} messages, {survived}"
+            f"read {len(records) + scan.skipped} messages, {survived}"
         )
         if warn:
             warnings.warn(warning, CutLogWarning, stacklevel=2)
@@ -228,26 +244,122 @@ class _Scan:
     header: Header | None = None
     schemas: dict[int, Schema] = dataclasses.field(default_factory=dict)
     channels: dict[int, Channel] = dataclasses.field(default_factory=dict)
-    messages: list[Message] = dataclasses.field(default_factory=list)
+    # (channel id, sequence, log time, publish time, data) of every kept message
+    messages: list[tuple[int, int, int, int, bytes]] = dataclasses.field(default_factory=list)
     meta_records: list[dict[str, str]] = dataclasses.field(default_factory=list)
     complete: bool = False
     cut: str = ""
+    wanted: Callable[[str], bool] | None = None
+    keep: dict[int, bool] = dataclasses.field(default_factory=dict)
+    # Of the messages left out by ``wanted``: how many, and the latest log time (a cut log's
+    # warning describes the file, not the selection).
+    skipped: int = 0
+    skipped_last_time: int = -1
+
+    def add_channel(self, channel: Channel) -> None:
+        self.channels[channel.id] = channel
+        self.keep[channel.id] = self.wanted is None or self.wanted(channel.topic)
 
 
-def _scan(path: Path, stream: Any) -> _Scan:
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
+_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x03, 0x04, 0x05
+
+
+def _read_chunk(chunk: Chunk, scan: _Scan) -> None:
+    """The records of one chunk, parsed straight from the decompressed bytes.
+
+    mcap's own chunk reader builds a Message object through a stream per record, most of a
+    log's read time; here a message costs one struct unpack, and messages of topics not
+    wanted are skipped unread. A damaged chunk raises before anything of it is kept.
+    """
+    if chunk.compression == "zstd":
+        import zstandard
+
+        data = zstandard.ZstdDecompressor().decompress(
+            chunk.data, max_output_size=chunk.uncompressed_size
+        )
+    elif chunk.compression == "":
+        data = bytes(chunk.data)
+    else:
+        raise McapError(f"unsupported chunk compression {chunk.compression!r}")
+    if len(data) != chunk.uncompressed_size:
+        raise McapError("chunk size does not match its header")
+    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise McapError("chunk CRC mismatch")
+    view = memoryview(data)
+    end = len(data)
+    at = 0
+    messages: list[tuple[int, int, int, int, bytes]] = []
+    schemas: list[Schema] = []
+    channels: list[Channel] = []
+    keep = scan.keep
+    skipped, last = 0, -1
+    head, unpack_message = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
+    while at < end:
+        opcode, length = head(data, at)
+        start = at + 9
+        at = start + length
+        if at > end:
+            raise McapError("a record runs past the end of its chunk")
+        if opcode == _OP_MESSAGE:
+            if length < _MESSAGE_HEAD.size:
+                raise McapError("a message record shorter than its header")
+            channel_id, sequence, log_time, publish_time = unpack_message(data, start)
+            if keep.get(channel_id, True):
+                messages.append(
+                    (channel_id, sequence, log_time, publish_time, bytes(view[start + 22 : at]))
+                )
+            else:
+                skipped += 1
+                last = max(last, log_time)
+        elif opcode == _OP_CHANNEL:
+            channels.append(Channel.read(ReadDataStream(io.BytesIO(view[start:at]))))
+        elif opcode == _OP_SCHEMA:
+            schemas.append(Schema.read(ReadDataStream(io.BytesIO(view[start:at]))))
+    for schema in schemas:
+        scan.schemas[schema.id] = schema
+    for channel in channels:
+        scan.add_channel(channel)
+    if scan.wanted is not None:
+        # A channel first seen later in this chunk than its first message: decide it now.
+        kept = [m for m in messages if scan.keep.get(m[0], True)]
+        skipped += len(messages) - len(kept)
+        last = max([last, *(m[2] for m in messages if not scan.keep.get(m[0], True))])
+        messages = kept
+    scan.messages.extend(messages)
+    scan.skipped += skipped
+    scan.skipped_last_time = max(scan.skipped_last_time, last)
+
+
+def _scan(path: Path, stream: Any, topics: Callable[[str], bool] | None = None) -> _Scan:
     """One pass over the records (as mcap's NonSeekingReader does), stopping at a cut."""
-    scan = _Scan()
-    reader = StreamReader(stream, validate_crcs=True, record_size_limit=1 << 30)
+    scan = _Scan(wanted=topics)
+    reader = StreamReader(stream, emit_chunks=True, validate_crcs=True, record_size_limit=1 << 30)
     try:
         for record in reader.records:
-            if isinstance(record, Header):
+            if isinstance(record, Chunk):
+                _read_chunk(record, scan)
+            elif isinstance(record, Header):
                 scan.header = record
             elif isinstance(record, Schema):
                 scan.schemas[record.id] = record
             elif isinstance(record, Channel):
-                scan.channels[record.id] = record
+                scan.add_channel(record)
             elif isinstance(record, Message):
-                scan.messages.append(record)
+                if not scan.keep.get(record.channel_id, True):
+                    scan.skipped += 1
+                    scan.skipped_last_time = max(scan.skipped_last_time, record.log_time)
+                else:
+                    scan.messages.append(
+                        (
+                            record.channel_id,
+                            record.sequence,
+                            record.log_time,
+                            record.publish_time,
+                            bytes(record.data),
+                        )
+                    )
             elif isinstance(record, Metadata) and record.name == METADATA_NAME:
                 scan.meta_records.append(dict(record.metadata))
             elif isinstance(record, Footer):
@@ -311,23 +423,17 @@ def _collect(
         schema_of[channel.topic] = schema.name
 
     records = []
-    for message in scan.messages:
-        topic = topic_of.get(message.channel_id)
+    for channel_id, sequence, log_time, publish_time, data in scan.messages:
+        topic = topic_of.get(channel_id)
         if topic is None:
-            raise LogError(f"{path}: a message on unknown channel id {message.channel_id}")
+            raise LogError(f"{path}: a message on unknown channel id {channel_id}")
         if period_ns is not None:
-            tick = message.log_time // period_ns
+            tick = log_time // period_ns
         else:
             # Without the period (cut before Meta) the tick is in the payload itself.
-            tick = int(decode_json(message.data, topic).get("tick", 0))
+            tick = int(decode_json(data, topic).get("tick", 0))
         records.append(
-            Record(
-                tick=tick,
-                topic=topic,
-                sequence=message.sequence,
-                publish_time=message.publish_time,
-                data=bytes(message.data),
-            )
+            Record(tick=tick, topic=topic, sequence=sequence, publish_time=publish_time, data=data)
         )
     records.sort(key=lambda r: (r.tick, r.topic, r.sequence))
     counts: dict[str, int] = {}

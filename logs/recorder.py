@@ -24,14 +24,18 @@ from mcap.writer import CompressionType, Writer
 from tlswarm.core.errors import TlswarmError
 from tlswarm.core.exits import exit_code
 from tlswarm.core.signals import routed_signals
+from tlswarm.logs.format import (
+    FORMAT_VERSION,
+    MESSAGE_ENCODING,
+    METADATA_NAME,
+    PROFILE,
+    SCHEMA_ENCODING,
+)
 from tlswarm.wire import keys
 from tlswarm.wire.codec import dumps, encode
 from tlswarm.wire.lifeline import watch_parent
 from tlswarm.wire.messages import WireError, json_schema, schema_name
 from tlswarm.wire.session import Inbox, close_session, declare_token, open_client, sender_pid
-
-FORMAT_VERSION = "1"
-"""Version of the log layout (channels, metadata keys). The reader refuses other majors."""
 
 
 class _Tick(msgspec.Struct):
@@ -47,10 +51,6 @@ _TICK_OF = msgspec.json.Decoder(_Tick)
 _FULL = frozenset({"Meta", "Event", "Control"})
 """Message types the recorder reads in full: the run's period, its end, its stop."""
 
-METADATA_NAME = "tlswarm"
-PROFILE = "tlswarm"
-MESSAGE_ENCODING = "json"
-SCHEMA_ENCODING = "jsonschema"
 DEFAULT_CONTROL_PERIOD = 0.5  # used only when a run ends without any Meta message
 
 

@@ -264,7 +264,8 @@ def compare_logs(
         if first is None or (found.tick, found.channel) < (first.tick, first.channel):
             first = found
     messages = sum(len(items) for items in a.values())
-    ticks = max((items[-1].tick for items in a.values() if items), default=-1) + 1
+    # The run's ticks K (README "Ticks"): the last tick compared, where the sim ended the run.
+    ticks = max((items[-1].tick for items in a.values() if items), default=0)
     if dropped:
         robots = ", ".join(sorted({c.split("/")[1] for c in dropped}, key=int))
         extra = f"robot {robots}: answer to the final obs in one log only, not compared"

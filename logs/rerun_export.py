@@ -251,7 +251,7 @@ class _Exporter:
             handler(item.message)
         self.stats.ticks = self.log.ticks
         if not self.log.complete:
-            self.rec.set_time("tick", sequence=max(self.log.ticks - 1, 0))
+            self.rec.set_time("tick", sequence=self.log.ticks)
             self.text(self.log.warning or "log cut short", "WARN")
 
 

@@ -166,7 +166,7 @@ class RobotReplay:
             "robot": self.robot,
             "planner": self.planner,
             "identical": self.identical,
-            "steps": self.steps,
+            "ticks": self.steps,  # README "Ticks": the ticks this robot was stepped
             "messages": self.messages,
             "note": self.note,
             "wall_s": self.wall_s,
@@ -365,6 +365,21 @@ def _decode(log: RunLog, cls: type, data: bytes, what: str, memo: dict) -> Any:
         return decode_fast(cls, data, memo)
     except WireError as error:
         raise ReplayError(f"{log.path}: {what} does not fit its type: {error}") from None
+
+
+def heard_by(robot: int) -> Callable[[str], bool]:
+    """The topics a robot's replay reads (``open_log``'s filter): the robot's own obs and
+    outputs, and every robot's shares (its inbox is the neighbours' shares of the tick before);
+    not the clock, the events or the other robots' obs, cmd and status."""
+    own = {f"robot/{robot}/{name}" for name in ("obs", *_OUTPUTS)}
+
+    def wanted(topic: str) -> bool:
+        parts = topic.split("/")
+        if len(parts) != 5 or parts[0] != "tlswarm" or parts[2] != "robot":
+            return False
+        return parts[4] == "share" or "/".join(parts[2:]) in own
+
+    return wanted
 
 
 def replay_robot(

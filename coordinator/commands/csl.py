@@ -3,12 +3,23 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
+from typing import TYPE_CHECKING
 
-from tlswarm.agents.ctmdp.load import load_model
-from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError
-from tlswarm.agents.ctmdp.synthesis import METHODS, SynthesisResult, synthesize
+from tlswarm.coordinator.commands._args import (
+    FORMULA_HELP,
+    ArgumentError,
+    print_json,
+    read_formula,
+)
+
+if TYPE_CHECKING:  # the solvers (scipy) are imported when the command runs (fast --help)
+    from tlswarm.agents.ctmdp.model import CTMDP
+    from tlswarm.agents.ctmdp.synthesis import SynthesisResult
+
+# The methods of agents/ctmdp/synthesis.py's METHODS, listed here so `csl --help` imports no
+# solver; run() checks the two agree.
+_METHODS = ("unif", "discretise")
 
 # Policies of models up to this many states are printed for every state.
 _ALL_STATES = 16
@@ -20,7 +31,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="synthesise a policy for a CSL formula on a CTMDP (MODEL.json, .drn, .tra)",
         description=(
             "Evaluate a CSL formula (Pmax=? [safe U<=10 goal], Smax=? [a], P>=0.9 [F<=5 b], "
-            "...) on a CTMDP and print the value at the initial state and the policy."
+            "...) on a CTMDP and print the value at the initial state and the policy; with "
+            "--specs, every specification of a file (one per line, '#' comments; e.g. "
+            "examples/dice/specs.csl). Exit 0, or 1 when a state formula (a threshold such as "
+            "P>=0.9 [...]) is false at the initial state; 2 for bad input."
         ),
     )
     p.add_argument(
@@ -28,14 +42,24 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         metavar="MODEL",
         help="the CTMDP: MODEL.json, Storm's MODEL.drn or PRISM's MODEL.tra (+ .lab, .sta)",
     )
-    p.add_argument("formula", metavar="FORMULA", help="the CSL formula (quote it)")
+    p.add_argument(
+        "formula",
+        metavar="FORMULA",
+        nargs="?",
+        help=f"the CSL formula (quote it); {FORMULA_HELP}",
+    )
+    p.add_argument(
+        "--specs",
+        metavar="FILE",
+        help="a file of CSL specifications, one per non-comment line (instead of FORMULA)",
+    )
     p.add_argument(
         "--epsilon", type=float, default=1e-6, help="error bound for U<=t (default 1e-6)"
     )
     p.add_argument(
         "--method",
         default="unif",
-        help=f"U<=t method: {' or '.join(METHODS)} (default unif; discretise is the seed's)",
+        help=f"U<=t method: {' or '.join(_METHODS)} (default unif; discretise is the seed's)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.set_defaults(handler=run)
@@ -72,13 +96,68 @@ def _human(result: SynthesisResult, model: CTMDP) -> str:
     return "\n".join(lines)
 
 
+def read_specs(path: str) -> list[tuple[int, str]]:
+    """The specifications of a file with their line numbers: one per line, '#' comments."""
+    try:
+        with open(path, encoding="utf-8") as handle:
+            lines = handle.read(1 << 20).splitlines()
+    except OSError as error:
+        raise ArgumentError(f"cannot read it ({error.strerror or error})", where=path) from None
+    except UnicodeDecodeError:
+        raise ArgumentError("not UTF-8 text", where=path) from None
+    specs = [
+        (n, line.strip())
+        for n, line in enumerate(lines, start=1)
+        if line.strip() and not line.strip().startswith("#")
+    ]
+    if not specs:
+        raise ArgumentError("no specification in it (empty or only comments)", where=path)
+    return specs
+
+
+def _holds(result: SynthesisResult) -> bool:
+    """False only for a state formula (a threshold) false at the initial state."""
+    return result.value is not False
+
+
 def run(args: argparse.Namespace) -> int:
+    from tlswarm.agents.ctmdp.load import load_model
+    from tlswarm.agents.ctmdp.model import CTMDPError
+    from tlswarm.agents.ctmdp.synthesis import METHODS, synthesize
+
+    assert tuple(METHODS) == _METHODS, "csl.py's _METHODS is out of date"
     if not (math.isfinite(args.epsilon) and 0 < args.epsilon < 1):
         raise CTMDPError(f"--epsilon must be in (0, 1), got {args.epsilon:g}")
+    if (args.formula is None) == (args.specs is None):
+        raise ArgumentError(
+            "give FORMULA or --specs FILE", where="csl", expected="exactly one of the two"
+        )
+    single = args.specs is None
+    specs = [(0, read_formula(args.formula))] if single else read_specs(args.specs)
     model = load_model(args.model)
-    result = synthesize(model, args.formula, epsilon=args.epsilon, method=args.method)
+    results = []
+    for line, text in specs:
+        try:
+            results.append(synthesize(model, text, epsilon=args.epsilon, method=args.method))
+        except CTMDPError as error:
+            if args.specs is None:
+                raise
+            raise CTMDPError(str(error), where=f"{args.specs}:{line}") from None
+    code = 0 if all(_holds(r) for r in results) else 1
     if args.json:
-        print(json.dumps(result.to_json(), allow_nan=False))
+        if args.specs is None:
+            print_json(results[0].to_json() | {"holds": _holds(results[0])})
+        else:
+            print_json(
+                {
+                    "model": args.model,
+                    "specs": args.specs,
+                    "results": [
+                        r.to_json() | {"line": n, "holds": _holds(r)}
+                        for (n, _), r in zip(specs, results, strict=True)
+                    ],
+                }
+            )
     else:
-        print(_human(result, model))
-    return 0
+        print("\n\n".join(_human(r, model) for r in results))
+    return code

@@ -4,14 +4,18 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import TYPE_CHECKING
 
-from tlswarm.agents.logic.dfa import DFA
-from tlswarm.agents.logic.guards import labelled_edges
-from tlswarm.agents.logic.translate import build_dfa
+from tlswarm.coordinator.commands._args import add_formula, print_json, read_formula
+
+if TYPE_CHECKING:  # the translator is imported when the command runs (fast --help)
+    from tlswarm.agents.logic.dfa import DFA
 
 
 def dfa_json(dfa: DFA) -> dict[str, object]:
     """The public JSON shape of ``tlswarm dfa --json`` (docs/logic.md)."""
+    from tlswarm.agents.logic.guards import labelled_edges
+
     return {
         "propositions": list(dfa.propositions),
         "states": dfa.num_states,
@@ -31,6 +35,8 @@ def _role(dfa: DFA, q: int) -> str:
 
 
 def dfa_text(formula: str, dfa: DFA) -> str:
+    from tlswarm.agents.logic.guards import labelled_edges
+
     lines = [
         f"formula: {formula}",
         f"propositions: {', '.join(dfa.propositions) or '(none)'}",
@@ -49,6 +55,8 @@ def dfa_text(formula: str, dfa: DFA) -> str:
 
 
 def dfa_dot(formula: str, dfa: DFA) -> str:
+    from tlswarm.agents.logic.guards import labelled_edges
+
     lines = [
         "digraph dfa {",
         "  rankdir=LR;",
@@ -71,13 +79,16 @@ def dfa_dot(formula: str, dfa: DFA) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    dfa = build_dfa(args.formula)
+    from tlswarm.agents.logic.translate import build_dfa
+
+    formula = read_formula(args.formula)
+    dfa = build_dfa(formula)
     if args.json:
-        print(json.dumps(dfa_json(dfa)))
+        print_json(dfa_json(dfa))
     elif args.dot:
-        print(dfa_dot(args.formula, dfa))
+        print(dfa_dot(formula, dfa))
     else:
-        print(dfa_text(args.formula, dfa))
+        print(dfa_text(formula, dfa))
     return 0
 
 
@@ -88,7 +99,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         description="Print the complete minimal DFA over 2^AP accepting exactly the good "
         "prefixes of FORMULA (every infinite extension satisfies it).",
     )
-    p.add_argument("formula", metavar="FORMULA", help="scLTL formula, e.g. 'F (a & F b)'")
+    add_formula(p, "F (a & F b)")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--json", action="store_true", help="one JSON object on stdout")
     out.add_argument("--dot", action="store_true", help="Graphviz dot on stdout")

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from tlswarm.logs.reader import RunLog, open_log
-from tlswarm.sim.jam import parse_detail
+from tlswarm.coordinator.commands._args import print_json
+
+if TYPE_CHECKING:  # mcap is imported when the command runs (fast --help)
+    from tlswarm.logs.reader import RunLog
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -27,6 +28,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 def describe(log: RunLog) -> dict[str, Any]:
     """The facts `info` prints, as one JSON-ready object."""
+    from tlswarm.sim.jam import parse_detail
+
     robots: dict[int, dict[str, Any]] = {}
 
     def entry(robot: int) -> dict[str, Any]:
@@ -44,8 +47,11 @@ def describe(log: RunLog) -> dict[str, Any]:
         for item in log.messages(topic):
             status = item.message
             robot = entry(status.robot)
+            # A robot's ticks: the tick its outcome was decided at, else the ticks it ran
+            # (coordinator/summary.py's definition, README "Ticks").
+            if robot["outcome"] in ("undecided", "running"):
+                robot["ticks"] = item.tick + 1 if status.outcome == "running" else item.tick
             robot["outcome"] = status.outcome
-            robot["ticks"] = item.tick + 1
             robot["dfa_state"] = status.dfa_state
             robot["verdict"] = status.verdict
     for item in log.messages(log.topics("event")):
@@ -103,12 +109,14 @@ def describe(log: RunLog) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from tlswarm.logs.reader import open_log
+
     log = open_log(args.log, warn=False)
     facts = describe(log)
     if log.warning:
         print(f"tlswarm info: warning: {log.warning}", file=sys.stderr)
     if args.json:
-        print(json.dumps(facts, sort_keys=True))
+        print_json(facts)
         return 0
     print(_text(facts))
     return 0

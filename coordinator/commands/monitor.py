@@ -6,8 +6,7 @@ import argparse
 import json
 import sys
 
-from tlswarm.agents.logic.monitor import Monitor
-from tlswarm.agents.logic.translate import build_dfa
+from tlswarm.coordinator.commands._args import add_formula, print_json, read_formula
 from tlswarm.core.errors import TlswarmError
 
 
@@ -54,20 +53,31 @@ def _cell(value: int | None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    dfa = build_dfa(args.formula)  # formula errors first: they are about the command line
+    from tlswarm.agents.logic.monitor import Monitor
+    from tlswarm.agents.logic.translate import build_dfa
+
+    formula = read_formula(args.formula)
+    if args.formula == "@-" and args.trace == "-":
+        raise TraceError("FORMULA @- and --trace -: both from stdin; give one of them as a file")
+    dfa = build_dfa(formula)  # formula errors first: they are about the command line
     trace = read_trace(args.trace)
     steps = Monitor.of(dfa).trace(trace)
+    verdict = steps[-1].verdict
+    # The verdict after the whole trace decides the exit status, as for `tlswarm check`:
+    # good 0, bad 1 (a verdict, not an error); inconclusive 0 (nothing is violated yet).
+    code = 1 if verdict == "bad" else 0
     if args.json:
-        print(json.dumps([s.as_json() for s in steps]))
-        return 0
-    print(f"formula: {args.formula}")
+        print_json({"formula": formula, "verdict": verdict, "trace": [s.as_json() for s in steps]})
+        return code
+    print(f"formula: {formula}")
     print(f"{'step':>4}  {'verdict':<12}  {'to_good':>7}  {'to_bad':>6}  letter")
     for s in steps:
         letter = "" if s.step == 0 else "{" + ", ".join(sorted(set(trace[s.step - 1]))) + "}"
         print(
             f"{s.step:>4}  {s.verdict:<12}  {_cell(s.to_good):>7}  {_cell(s.to_bad):>6}  {letter}"
         )
-    return 0
+    print(f"verdict: {verdict}")
+    return code
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -76,14 +86,15 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="LTL3 verdicts of a trace against an scLTL formula",
         description="Run the LTL3 monitor of FORMULA over a trace and print, for every prefix "
         "length k = 0..n, the verdict (good / bad / inconclusive) and the fewest letters to a "
-        "good and to a bad prefix.",
+        "good and to a bad prefix. Exit 1 when the whole trace is bad, 0 when it is good or "
+        "inconclusive, 2 for bad input.",
     )
-    p.add_argument("formula", metavar="FORMULA", help="scLTL formula, e.g. 'F (a & F b)'")
+    add_formula(p, "F (a & F b)")
     p.add_argument(
         "--trace",
         required=True,
         metavar="FILE",
         help="JSON array of steps, each an array of the names true then (FILE or - for stdin)",
     )
-    p.add_argument("--json", action="store_true", help="one JSON array on stdout")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(handler=run)

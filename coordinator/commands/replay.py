@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
+
+from tlswarm.coordinator.commands._args import print_json
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -28,11 +29,15 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def run(args: argparse.Namespace) -> int:
-    from tlswarm.coordinator.resimulate import replay
     from tlswarm.logs.reader import open_log
-    from tlswarm.logs.replay import NotReplayable
 
-    log = open_log(args.log, warn=False)
+    if args.robot is not None:
+        # Only what that robot heard is read: its obs, its outputs and the robots' shares.
+        from tlswarm.logs.robot_replay import heard_by
+
+        log = open_log(args.log, warn=False, topics=heard_by(args.robot))
+    else:
+        log = open_log(args.log, warn=False)
     if log.warning:
         print(f"tlswarm replay: warning: {log.warning}", file=sys.stderr)
     if args.robot is not None:
@@ -40,22 +45,26 @@ def run(args: argparse.Namespace) -> int:
 
         result = replay_robot(log, args.robot)
         if args.json:
-            print(json.dumps(result.to_json(), sort_keys=True))
+            print_json(result.to_json())
         else:
             print(result.describe())
         return 0 if result.identical else 1
+    # Imported here, not above: a robot's replay needs no zenoh, launch or processes.
+    from tlswarm.coordinator.resimulate import replay
+    from tlswarm.logs.replay import NotReplayable
+
     try:
         outcome = replay(log, keep=args.keep)
     except NotReplayable as why:
         if args.json:
-            print(json.dumps({"identical": False, "replayable": False, "reason": str(why)}))
+            print_json({"identical": False, "replayable": False, "reason": str(why)})
         else:
             print(f"not replayable: {why}")
         return 1
     if args.json:
         data = {"replayable": True, **outcome.comparison.to_json()}
         data["replay_failures"] = list(outcome.failures)
-        print(json.dumps(data, sort_keys=True))
+        print_json(data)
     else:
         print(outcome.describe())
     return 0 if outcome.comparison.identical else 1

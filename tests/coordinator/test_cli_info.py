@@ -57,12 +57,12 @@ def test_text_summary(run_log):
     done = tlswarm("info", str(run_log))
     assert done.returncode == 0, done.stderr
     out = done.stdout
-    assert "ticks     6   messages" in out
+    assert "ticks     5   messages" in out  # README "Ticks": the end tick
     assert "outcome   unsatisfied  (run ended at tick 5)" in out
     assert re.search(rf"^{keys.obs_key(RUN, 1)}\s+tlswarm\.Obs\s+5$", out, re.MULTILINE)
     lines = {line.split()[0]: line.split() for line in out.splitlines() if line.strip()}
-    assert lines["0"][1:3] == ["satisfied", "6"]
-    assert lines["1"][1:3] == ["unsatisfiable", "6"]
+    assert lines["0"][1:3] == ["satisfied", "5"]  # decided at tick 5
+    assert lines["1"][1:3] == ["unsatisfiable", "5"]
     assert done.stderr == ""
 
 
@@ -70,7 +70,7 @@ def test_json_summary(run_log):
     done = tlswarm("info", str(run_log), "--json")
     assert done.returncode == 0, done.stderr
     facts = json.loads(done.stdout)
-    assert facts["ticks"] == 6 and facts["complete"] is True and facts["warning"] is None
+    assert facts["ticks"] == 5 and facts["complete"] is True and facts["warning"] is None
     assert facts["outcome"] == "unsatisfied"
     counts = {c["topic"]: c["count"] for c in facts["channels"]}
     assert counts[keys.clock_key(RUN)] == 5

@@ -109,7 +109,9 @@ def test_monitor_json_from_file(tmp_path: Path) -> None:
     trace.write_text(json.dumps([["a"], ["c", "unknown"], [], ["b"]]))
     done = tlswarm("monitor", "F (a & F b)", "--trace", str(trace), "--json")
     assert done.returncode == 0, done.stderr
-    assert json.loads(done.stdout) == [
+    data = json.loads(done.stdout)
+    assert data["formula"] == "F (a & F b)" and data["verdict"] == "good"
+    assert data["trace"] == [
         {"step": 0, "verdict": "inconclusive", "to_good": 1, "to_bad": None},
         {"step": 1, "verdict": "inconclusive", "to_good": 1, "to_bad": None},
         {"step": 2, "verdict": "inconclusive", "to_good": 1, "to_bad": None},
@@ -120,8 +122,8 @@ def test_monitor_json_from_file(tmp_path: Path) -> None:
 
 def test_monitor_stdin_and_text() -> None:
     done = tlswarm("monitor", "a U b", "--trace", "-", "--json", stdin='[["a"], []]')
-    assert done.returncode == 0, done.stderr
-    steps = json.loads(done.stdout)
+    assert done.returncode == 1, done.stderr  # README: a trace ending "bad" is a verdict, exit 1
+    steps = json.loads(done.stdout)["trace"]
     assert [s["verdict"] for s in steps] == ["inconclusive", "inconclusive", "bad"]
     assert [s["to_bad"] for s in steps] == [1, 1, 0]
     assert steps[2]["to_good"] is None

@@ -46,7 +46,7 @@ def test_complete_log_in_tick_order(tmp_path):
     assert log.complete and log.warning is None
     keys_in_order = [(m.tick, m.topic, m.sequence) for m in log.messages()]
     assert keys_in_order == sorted(keys_in_order)
-    assert log.ticks == 6 and log.last_tick == 5
+    assert log.ticks == 5 and log.last_tick == 5  # README "Ticks": the last tick, K
     assert log.robots == (0, 1)
     assert log.pids[keys.cmd_key(RUN, 1)] == (200,)
     assert log.pids[keys.cmd_key(RUN, 0)] == (100,)

@@ -197,7 +197,7 @@ def test_records_a_run_and_finishes_on_end_event(bus, tmp_path):
     assert log.metadata["end_reason"] == "end event"
     assert json.loads(log.metadata["versions"]) == {"tlswarm": "test"}
     assert "mcap" in json.loads(log.metadata["recorder_versions"])
-    assert log.robots == (0, 1) and log.ticks == 10
+    assert log.robots == (0, 1) and log.ticks == 9  # the end event's tick
     counts = {topic: info.count for topic, info in log.channels.items()}
     expected = {keys.meta_key(run_id): 1, keys.clock_key(run_id): 10, keys.event_key(run_id): 1}
     for i in (0, 1):
@@ -281,7 +281,7 @@ def test_sigterm_finishes_the_file(bus, tmp_path):
     assert recorder.wait(timeout=10) == 0
     log = open_log(out)
     assert log.complete and log.metadata["end_reason"] == "SIGTERM"
-    assert log.ticks == 1 and len(log.records) == 1 + len(list(tick_messages(run_id, 0)))
+    assert log.ticks == 0 and len(log.records) == 1 + len(list(tick_messages(run_id, 0)))
 
 
 def test_unreachable_router_is_exit_3_without_traceback(tmp_path):

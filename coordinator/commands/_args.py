@@ -1,0 +1,66 @@
+"""What every command shares: formula arguments (text, @FILE, @- for stdin) and the JSON layout."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from tlswarm.core.errors import TlswarmError
+
+FORMULA_HELP = "@FILE reads it from FILE, @- from stdin"
+# A formula file bigger than this is refused before it is read (a formula is a line, not data).
+MAX_FORMULA_BYTES = 1 << 20
+
+
+class ArgumentError(TlswarmError):
+    """A command-line value that cannot be used (exit 2)."""
+
+
+def add_formula(p: argparse.ArgumentParser, example: str, *, optional: bool = False) -> None:
+    """The positional FORMULA of dfa, monitor, plan, project, synth, check and csl."""
+    p.add_argument(
+        "formula",
+        metavar="FORMULA",
+        nargs="?" if optional else None,
+        help=f"the formula, e.g. {example!r} (quote it); {FORMULA_HELP}",
+    )
+
+
+def read_formula(text: str, what: str = "FORMULA") -> str:
+    """The formula itself: ``text``, or the contents of ``@FILE`` (``@-``: stdin), stripped.
+
+    '@' starts no formula of either syntax (scLTL, CSL), so the convention is unambiguous.
+    In a file, lines starting with '#' are comments and the other lines are joined by spaces.
+    """
+    if not text.startswith("@"):
+        return text
+    source = text[1:]
+    where = f"{what} {text}"
+    if not source:
+        raise ArgumentError("'@' names no file", where=where, expected="@FILE or @- (stdin)")
+    try:
+        if source == "-":
+            raw = sys.stdin.read(MAX_FORMULA_BYTES + 1)
+        else:
+            with open(source, encoding="utf-8") as handle:
+                raw = handle.read(MAX_FORMULA_BYTES + 1)
+    except OSError as error:
+        raise ArgumentError(f"cannot read it ({error.strerror or error})", where=where) from None
+    except UnicodeDecodeError:
+        raise ArgumentError("not UTF-8 text", where=where) from None
+    if len(raw) > MAX_FORMULA_BYTES:
+        raise ArgumentError(
+            f"more than {MAX_FORMULA_BYTES} characters", where=where, expected="a formula"
+        )
+    lines = [line.strip() for line in raw.splitlines()]
+    formula = " ".join(line for line in lines if line and not line.startswith("#"))
+    if not formula:
+        raise ArgumentError("no formula in it (empty or only comments)", where=where)
+    return formula
+
+
+def print_json(value: dict[str, Any]) -> None:
+    """The one `--json` layout: one JSON object on one line of stdout, keys sorted, no NaN."""
+    print(json.dumps(value, sort_keys=True, allow_nan=False))
