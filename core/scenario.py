@@ -54,11 +54,99 @@ class Semantics(Protocol):
         ...
 
 
+NONE_CLASS = "none"  # the observation class of a cell that holds no region (Fig. 5.1)
+CONFUSION_TOLERANCE = 1e-9  # how far a confusion row's sum may be from one
+
+
+@dataclass(frozen=True, eq=True)
+class Confusion:
+    """Observation classes with sensing errors between them (Fig. 5.1, issue 16 part 3).
+
+    ``classes`` are region names (sorted) then ``"none"`` (a cell with no region of the table);
+    ``matrix[t][o]`` = P(the sensor reports class ``o`` | the cell's true class is ``t``), each
+    row summing to one. A cell emits one class: the one label of its own among ``classes``, or
+    ``"none"``; labels outside the table are read exactly.
+    """
+
+    classes: tuple[str, ...]
+    matrix: tuple[tuple[float, ...], ...]
+
+    def __init__(self, *, classes: tuple[str, ...] | list[str], matrix: Any) -> None:
+        names = tuple(str(c) for c in classes)
+        rows = tuple(tuple(float(x) for x in row) for row in matrix)
+        if not names or names[-1] != NONE_CLASS or len(set(names)) != len(names):
+            raise TlswarmError(
+                f"confusion classes {list(names)}",
+                expected=f'distinct class names ending with "{NONE_CLASS}"',
+            )
+        if len(rows) != len(names) or any(len(row) != len(names) for row in rows):
+            raise TlswarmError(
+                f"confusion matrix of {len(rows)} rows for {len(names)} classes",
+                expected="a square matrix, one row and one column per class",
+            )
+        for name, row in zip(names, rows, strict=True):
+            if any(not (0.0 <= x <= 1.0) for x in row) or abs(sum(row) - 1) > CONFUSION_TOLERANCE:
+                raise TlswarmError(
+                    f"confusion row {name!r} = {list(row)}",
+                    expected=f"probabilities summing to 1 (within {CONFUSION_TOLERANCE})",
+                )
+        object.__setattr__(self, "classes", names)
+        object.__setattr__(self, "matrix", rows)
+
+    @staticmethod
+    def two_class(label: str, false_positive: float, false_negative: float) -> Confusion:
+        """Today's per-label bits for one label as a table: the two-class special case."""
+        fp, fn = float(false_positive), float(false_negative)
+        return Confusion(classes=(label, NONE_CLASS), matrix=((1 - fn, fn), (fp, 1 - fp)))
+
+    @property
+    def exact(self) -> bool:
+        """Whether every class is always reported as itself."""
+        return all(
+            x == (1.0 if t == o else 0.0)
+            for t, row in enumerate(self.matrix)
+            for o, x in enumerate(row)
+        )
+
+    def index(self, name: str) -> int:
+        return self.classes.index(name)
+
+    def p(self, true: str, observed: str) -> float:
+        """P(reported ``observed`` | true class ``true``)."""
+        return self.matrix[self.index(true)][self.index(observed)]
+
+    def class_of(self, labels: frozenset[str] | set[str] | tuple[str, ...]) -> str:
+        """The class a cell with these labels emits (its one label among the classes, or
+        "none"); the scenario refuses maps where a cell would hold two."""
+        mine = [c for c in self.classes[:-1] if c in labels]
+        if len(mine) > 1:
+            raise TlswarmError(
+                f"a cell labelled {sorted(labels)} holds the classes {mine}",
+                expected="at most one class of the confusion table per cell",
+            )
+        return mine[0] if mine else NONE_CLASS
+
+    def draw_order(self, true: str) -> tuple[tuple[int, ...], tuple[float, ...]]:
+        """Class indices in the order a uniform picks them, and the cumulative probabilities:
+        the errors first (table order), the true class last. For the two-class table this is
+        exactly today's draw (reported iff u < fp when absent, u >= fn when present)."""
+        t = self.index(true)
+        order = (*tuple(o for o in range(len(self.classes)) if o != t), t)
+        total, cum = 0.0, []
+        for o in order:
+            total += self.matrix[t][o]
+            cum.append(total)
+        return order, tuple(cum)
+
+
 @dataclass(frozen=True)
 class Sensing:
     range: int = 2
     false_positive: float = 0.0
     false_negative: float = 0.0
+    # Observation classes with their confusion table (issue 16 part 3); None: the per-label
+    # false-positive/false-negative bits above (the two-class case, per label).
+    confusion: Confusion | None = None
 
 
 @dataclass(frozen=True)
@@ -189,6 +277,7 @@ _SCHEMA: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
         "range": ((int,), False),
         "false_positive": (_NUM, False),
         "false_negative": (_NUM, False),
+        "confusion": ((dict,), False),
     },
     "motion": {"slip": (_NUM, False)},
     "task": {
@@ -237,6 +326,13 @@ class _Locator:
         return table_line or 1
 
 
+def locate(scenario: Scenario, table: str, key: str | None = None) -> str:
+    """``"<file>:<line>: [table] key"``: where a key of the scenario's text is, for the
+    messages of checks made after loading (team selection, launch)."""
+    line = _Locator(scenario.text).line_of(table, key)
+    return f"{scenario.source}:{line}: [{table}]" + (f" {key}" if key else "")
+
+
 def load_scenario(path: str | Path, semantics: Semantics) -> Scenario:
     path = Path(path)
     try:
@@ -263,11 +359,19 @@ class _Builder:
         self.where = _Locator(text)
         self.semantics = semantics
 
-    def fail(self, table: str, key: str | None, message: str, index: int | None = None) -> NoReturn:
+    def fail(
+        self,
+        table: str,
+        key: str | None,
+        message: str,
+        index: int | None = None,
+        *,
+        expected: str | None = None,
+    ) -> NoReturn:
         line = self.where.line_of(table, key, index)
         name = table if index is None else f"{table}[{index}]"
         item = f"[{name}]" + (f" {key}" if key else "")
-        raise ScenarioError(message, where=f"{self.source}:{line}: {item}")
+        raise ScenarioError(message, where=f"{self.source}:{line}: {item}", expected=expected)
 
     def table(self, data: dict[str, Any], name: str) -> dict[str, Any]:
         value = data.get(name, {})
@@ -327,6 +431,9 @@ class _Builder:
         if team_task is not None:
             self.team_services(robots, request_types, labels)
         uncertain = self.uncertain(data.get("uncertain", {}), grid)
+        if "confusion" in sensing_t:
+            confusion = self.confusion(sensing_t, grid, labels, uncertain)
+            sensing = replace(sensing, confusion=confusion)
         doors = self.doors(data.get("doors", {}), grid)
         if dice is not None:
             self.dice_world(grid, doors)
@@ -417,6 +524,137 @@ class _Builder:
             # A robot must at least see its 4-neighbours, or exploration could never move it.
             self.fail("sensing", "range", f"expected an integer >= 1, got {sensing.range}")
         return sensing
+
+    def confusion(
+        self,
+        table: dict[str, Any],
+        grid: Grid,
+        labels: dict[str, str],
+        uncertain: tuple[Uncertain, ...],
+    ) -> Confusion:
+        """``[sensing.confusion]``: rows = true class, columns = observed class, each a table
+        of probabilities; classes are regions (map labels or [uncertain.NAME]) and "none"."""
+        rows_t = table["confusion"]
+        if "false_positive" in table or "false_negative" in table:
+            self.fail(
+                "sensing",
+                "confusion",
+                "false_positive/false_negative given beside a confusion table",
+                expected="either the two rates or a confusion table, not both",
+            )
+        regions = set(grid.propositions()) | {u.name for u in uncertain}
+        declared = regions | set(labels.values())
+        if NONE_CLASS in declared:
+            self.fail(
+                "labels",
+                None,
+                f'a region is named "{NONE_CLASS}", the class of cells without a region',
+                expected="another name for the region",
+            )
+        known = [*sorted(declared), NONE_CLASS]
+
+        def check_name(name: str, row: str, col: str | None) -> None:
+            if name == NONE_CLASS or name in regions:
+                return
+            if name in declared:
+                self.confusion_fail(
+                    row,
+                    col,
+                    f"class {name!r} has no region: no cell of the map carries it and no "
+                    f"[uncertain.{name}] places it",
+                    expected="a class that some cell of the map or an [uncertain] table holds",
+                )
+            self.confusion_fail(row, col, f"unknown class {name!r}", expected=f"one of {known}")
+
+        for row, entries in rows_t.items():
+            check_name(row, row, None)
+            if not isinstance(entries, dict):
+                self.confusion_fail(
+                    row, None, "a row that is no table", expected="{observed class = probability}"
+                )
+            for col in entries:
+                check_name(col, row, col)
+        if NONE_CLASS not in rows_t:
+            self.fail(
+                "sensing.confusion",
+                None,
+                f'missing row "{NONE_CLASS}" (the cells without a region)',
+                expected="a row per class",
+            )
+        classes = (*tuple(sorted(set(rows_t) - {NONE_CLASS})), NONE_CLASS)
+        matrix = []
+        for row in classes:
+            entries = rows_t[row]
+            for col, value in entries.items():
+                if col not in rows_t:
+                    self.confusion_fail(
+                        row, col, f"observed class {col!r} has no row", expected="a row per class"
+                    )
+                ok = isinstance(value, int | float) and not isinstance(value, bool)
+                if not ok or not math.isfinite(value) or not 0.0 <= value <= 1.0:
+                    sign = "is negative" if ok and value < 0 else "is not a probability"
+                    self.confusion_fail(
+                        row, col, f"entry {value!r} {sign}", expected="a probability in [0, 1]"
+                    )
+            total = math.fsum(float(v) for v in entries.values())
+            if abs(total - 1.0) > CONFUSION_TOLERANCE:
+                self.confusion_fail(
+                    row,
+                    None,
+                    f"row {row!r} sums to {total!r}",
+                    expected=f"probabilities summing to 1 (within {CONFUSION_TOLERANCE})",
+                )
+            matrix.append(tuple(float(entries.get(col, 0.0)) for col in classes))
+        self.one_class_per_cell(classes, grid, uncertain)
+        return Confusion(classes=classes, matrix=tuple(matrix))
+
+    def one_class_per_cell(
+        self, classes: tuple[str, ...], grid: Grid, uncertain: tuple[Uncertain, ...]
+    ) -> None:
+        """Each cell emits one class (Fig. 5.1): no cell with two, and every uncertain region
+        a class whose candidates hold no other class, whichever placement is true."""
+        names = set(classes)
+        for r, c in np.argwhere(grid.free).tolist():
+            mine = sorted(names & grid.labels_at((r, c)))
+            if len(mine) > 1:
+                self.fail(
+                    "sensing.confusion",
+                    None,
+                    f"cell {[r, c]} holds the classes {mine}",
+                    expected="one class per cell",
+                )
+        seen: dict[Cell, str] = {}
+        for region in uncertain:
+            where = f"uncertain.{region.name}"
+            if region.name not in names:
+                self.fail(
+                    where,
+                    None,
+                    "an uncertain region that is no class of the [sensing] confusion table",
+                    expected=f"a row {region.name!r} in [sensing.confusion]",
+                )
+            for cell in region.candidates:
+                other = sorted((names & grid.labels_at(cell)) - {region.name})
+                if cell in seen or other:
+                    holder = seen.get(cell) or other[0]
+                    self.fail(
+                        where,
+                        "candidates",
+                        f"candidate {list(cell)} may hold class {holder!r} too",
+                        expected="one class per cell, whichever placement is true",
+                    )
+                seen[cell] = region.name
+
+    def confusion_fail(self, row: str, col: str | None, message: str, *, expected: str) -> NoReturn:
+        """Located at the row's own sub-table when it has one, else at the row's line."""
+        sub = f"sensing.confusion.{row}"
+        if re.search(rf"^\s*\[\s*{re.escape(sub)}\s*\]", self.text, re.MULTILINE):
+            self.fail(sub, col, message, expected=expected)
+        line = self.where.line_of("sensing.confusion", row)
+        item = row if col is None else f"{row}.{col}"
+        raise ScenarioError(
+            message, where=f"{self.source}:{line}: [sensing.confusion] {item}", expected=expected
+        )
 
     def task(self, table: dict[str, Any]) -> tuple[str | None, float | None]:
         """``[task]``: the team formula and the threshold, each optional."""

@@ -11,6 +11,7 @@ import numpy as np
 
 from tlswarm.core.grid import Cell, Grid
 from tlswarm.core.grid import line_of_sight as _line_of_sight
+from tlswarm.core.scenario import Confusion, Sensing
 from tlswarm.wire.messages import Reading
 
 T = TypeVar("T")
@@ -44,11 +45,25 @@ class SensingSpec:
 
     ``false_positive`` is P(a label the cell lacks is reported), ``false_negative`` is P(a label
     the cell holds is not reported), each drawn independently per cell, label and tick. 0 = exact.
+    ``confusion``, when given, replaces both: each cell emits one observation class (its one
+    label among the table's classes, or "none") and the reported class is drawn from that row
+    (``core.scenario.Confusion``); labels outside the table are read exactly.
     """
 
     range: int = 2
     false_positive: float = 0.0
     false_negative: float = 0.0
+    confusion: Confusion | None = None
+
+    @classmethod
+    def of(cls, sensing: Sensing) -> SensingSpec:
+        """The sensor a scenario's ``[sensing]`` table describes."""
+        return cls(
+            range=int(sensing.range),
+            false_positive=float(sensing.false_positive),
+            false_negative=float(sensing.false_negative),
+            confusion=sensing.confusion,
+        )
 
     def __post_init__(self) -> None:
         if isinstance(self.range, bool) or not isinstance(self.range, int) or self.range < 0:
@@ -60,6 +75,8 @@ class SensingSpec:
 
     @property
     def exact(self) -> bool:
+        if self.confusion is not None:
+            return self.confusion.exact
         return self.false_positive == 0.0 and self.false_negative == 0.0
 
 
@@ -85,6 +102,7 @@ class Sensor:
         self._visible: dict[Cell, tuple[Cell, ...]] = {}
         self._exact: dict[Cell, tuple[Reading, ...]] = {}
         self._noisy: dict[Cell, tuple[tuple[Cell, ...], tuple[Reading, ...], np.ndarray]] = {}
+        self._classes: dict[Cell, tuple[tuple[Any, ...], tuple[Reading, ...]]] = {}
         self._offsets = tuple(
             (dr, dc)
             for dr in range(-spec.range, spec.range + 1)
@@ -125,7 +143,11 @@ class Sensor:
         in row-major cell order and sorted label order, so the stream use is fixed by the cell.
         The robot's own cell is read exactly (the noise applies from distance 1 on).
         """
-        if self.spec.exact or not self.propositions:
+        if self.spec.exact:
+            return self.exact(cell)
+        if self.spec.confusion is not None:
+            return self._read_classes(cell, self.spec.confusion, rng)
+        if not self.propositions:
             return self.exact(cell)
         entry = self._noisy.get(cell)
         if entry is None:
@@ -153,6 +175,43 @@ class Sensor:
             )
             for v, row in zip(free_cells, reported, strict=True)
         ]
+        out.extend(walls)
+        out.sort(key=lambda x: x.cell)
+        return tuple(out)
+
+    def _read_classes(
+        self, cell: Cell, confusion: Confusion, rng: np.random.Generator
+    ) -> tuple[Reading, ...]:
+        """Readings under a confusion table: one uniform per visible free cell (row-major),
+        which picks the reported class from the row of the cell's true class (errors first,
+        the true class last: ``Confusion.draw_order``). The own cell reads exactly, its
+        uniform still drawn; labels that are no class of the table are read exactly."""
+        entry = self._classes.get(cell)
+        if entry is None:
+            readings = self.exact(cell)
+            classes = set(confusion.classes)
+            cells = []
+            for x in readings:
+                if not x.free:
+                    continue
+                rest = tuple(sorted(set(x.labels) - classes))
+                order, cum = confusion.draw_order(confusion.class_of(frozenset(x.labels)))
+                cells.append((x, rest, order, np.array(cum)))
+            entry = (tuple(cells), tuple(x for x in readings if not x.free))
+            self._classes[cell] = entry
+        cells, walls = entry
+        u = rng.random(len(cells))
+        names = confusion.classes
+        out = []
+        for (exact, rest, order, cum), ui in zip(cells, u, strict=True):
+            if exact.cell == cell:
+                out.append(exact)
+                continue
+            # side="right": u == cum[j] belongs to the next class, as u < fp does today.
+            j = min(int(np.searchsorted(cum, ui, side="right")), len(order) - 1)
+            seen = names[order[j]]
+            labels = rest if seen == names[-1] else tuple(sorted((*rest, seen)))
+            out.append(unchecked(Reading, cell=exact.cell, free=True, labels=labels))
         out.extend(walls)
         out.sort(key=lambda x: x.cell)
         return tuple(out)

@@ -78,14 +78,7 @@ class NoisyMind:
     @property
     def exact(self) -> bool:
         """No noise and nothing uncertain: the robot is the chapter-4 robot."""
-        s = self.sensor
-        return (
-            self.slip == 0.0
-            and s.false_positive == 0.0
-            and s.false_negative == 0.0
-            and not any(fp or fn for fp, fn in s.by_distance)
-            and not self.hidden.props
-        )
+        return self.slip == 0.0 and self.sensor.exact and not self.hidden.props
 
     @classmethod
     def build(
@@ -133,6 +126,7 @@ class NoisyMind:
                 range=int(scenario.sensing.range),
                 false_positive=float(scenario.sensing.false_positive),
                 false_negative=float(scenario.sensing.false_negative),
+                confusion=scenario.sensing.confusion,
             ),
             slip=float(scenario.motion.slip),
             threshold=scenario.threshold,

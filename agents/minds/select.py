@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 from tlswarm.agents.minds.base import Mind, MindClass, MindKind
 from tlswarm.agents.minds.steered import Steered
-from tlswarm.core.scenario import Scenario
+from tlswarm.core.scenario import Scenario, ScenarioError, locate
 
 if TYPE_CHECKING:
     from tlswarm.agents.logic.traces import Distribution
@@ -79,6 +79,7 @@ def mind_for(
     """
     kind = kind_for(scenario, robot)
     if kind == "team":
+        refuse_noisy_team(scenario)
         from tlswarm.agents.minds.team import TeamMind
 
         return in_traffic(TeamMind.build(scenario, robot, distribution=distribution))
@@ -90,11 +91,61 @@ def in_traffic(mind: Mind[Any]) -> Mind[Any]:
     return Steered(inner=mind, team=mind.kind == "team")
 
 
+def noise_source(scenario: Scenario) -> str | None:
+    """Where the scenario's noise is declared ("<file>:<line>: [table] key"), or None."""
+    for region in scenario.uncertain:
+        return locate(scenario, f"uncertain.{region.name}")
+    confusion = scenario.sensing.confusion
+    if confusion is not None and not confusion.exact:
+        return (
+            locate(scenario, "sensing", "confusion")
+            if _inline(scenario)
+            else locate(scenario, "sensing.confusion")
+        )
+    for key in ("false_positive", "false_negative"):
+        if getattr(scenario.sensing, key):
+            return locate(scenario, "sensing", key)
+    if scenario.motion.slip:
+        return locate(scenario, "motion", "slip")
+    return None
+
+
+def _inline(scenario: Scenario) -> bool:
+    """Whether the confusion table is written inline (``confusion = {...}`` in [sensing])."""
+    return "[sensing.confusion" not in scenario.text.replace(" ", "")
+
+
+def refuse_noisy_team(scenario: Scenario) -> None:
+    """Refuse team robots (chapter 4) under noisy sensing, slip or uncertain regions.
+
+    The team mind plans on its projected local DFA with readings taken as exact; the MOMDP
+    (chapter 5, ``minds.noisy``) is a one-robot plan whose belief does not take the partners'
+    shared readings or their serving in. Rather than run such a team silently wrong, the
+    scenario is refused, located at its noise (docs/momdp.md "Noise in teams").
+    """
+    team = [i for i in scenario.team() if kind_for(scenario, i) == "team"]
+    where = noise_source(scenario) if team else None
+    if where is None:
+        return
+    raise ScenarioError(
+        f"robots {team} share the team task [task] formula and the scenario has noisy "
+        "sensing, slip or uncertain regions; team robots (chapter 4) take readings and moves "
+        "as exact and the MOMDP robot (chapter 5) plans alone, so the run would be silently "
+        "wrong",
+        where=where,
+        expected="a team task without noise or [uncertain] tables, or robots with their own "
+        "'task' (each then runs the MOMDP alone)",
+    )
+
+
 def noisy(scenario: Scenario) -> bool:
-    """Whether the scenario has noisy sensing, slip or uncertain regions (chapter 5)."""
+    """Whether the scenario has noisy sensing (bits or a confusion table that is not the
+    identity), slip or uncertain regions (chapter 5)."""
+    confusion = scenario.sensing.confusion
     return bool(
         scenario.uncertain
         or scenario.sensing.false_positive
         or scenario.sensing.false_negative
+        or (confusion is not None and not confusion.exact)
         or scenario.motion.slip
     )

@@ -26,7 +26,7 @@ import numpy.typing as npt
 from tlswarm.agents.logic.dfa import DFA
 from tlswarm.core.errors import TlswarmError
 from tlswarm.core.grid import MOVES, Cell, line_of_sight
-from tlswarm.core.scenario import Uncertain
+from tlswarm.core.scenario import Confusion, Uncertain
 from tlswarm.wire.messages import Reading
 
 Floats = npt.NDArray[np.float64]  # probabilities per placement, beliefs, likelihoods
@@ -47,13 +47,25 @@ class SensorModel:
     ``false_positive`` = P(a label the cell lacks is reported), ``false_negative`` = P(a label
     the cell holds is not reported). ``by_distance``, when given, overrides both per distance
     band: entry ``k`` holds ``(fp, fn)`` for cells at distance in (k, k+1], the last entry beyond.
-    The robot's own cell (distance 0) is always exact.
+    ``confusion``, when given, replaces the bits: a cell emits one observation class and the
+    reported class follows the table's row of its true class (Fig. 5.1; every uncertain
+    proposition must be a class, and a candidate cell holds no other class). The robot's own
+    cell (distance 0) is always exact.
     """
 
     range: int = 2
     false_positive: float = 0.0
     false_negative: float = 0.0
     by_distance: tuple[tuple[float, float], ...] = ()
+    confusion: Confusion | None = None
+
+    @property
+    def exact(self) -> bool:
+        """No reading is ever wrong."""
+        if self.confusion is not None:
+            return self.confusion.exact
+        pairs = [(self.false_positive, self.false_negative), *self.by_distance]
+        return not any(fp or fn for fp, fn in pairs)
 
     def __post_init__(self) -> None:
         if isinstance(self.range, bool) or not isinstance(self.range, int) or self.range < 0:
@@ -203,6 +215,8 @@ def likelihood(
     if not hidden.props:
         return out
     kidx = {c: k for k, c in enumerate(hidden.cells)}
+    if sensor.confusion is not None:
+        return _class_likelihood(hidden, sensor.confusion, kidx, cell, readings)
     for r in readings:
         v = (int(r.cell[0]), int(r.cell[1]))
         k = kidx.get(v)
@@ -217,6 +231,52 @@ def likelihood(
             has = hidden.holds[:, k, p]
             rep = prop in names
             out = out * np.where(has, 1.0 - fn if rep else fn, fp if rep else 1.0 - fp)
+    return out
+
+
+def candidate_classes(hidden: Hidden, confusion: Confusion) -> npt.NDArray[np.int64]:
+    """``[h, k]``: the index (in ``confusion.classes``) of the class candidate cell ``k``
+    emits under placement ``h``: the uncertain proposition placed there, else "none"."""
+    missing = sorted(set(hidden.props) - set(confusion.classes))
+    if missing:
+        raise MomdpError(
+            f"uncertain propositions {missing} are no class of the confusion table "
+            f"{list(confusion.classes)}; expected a row for each"
+        )
+    pidx = np.array([confusion.index(p) for p in hidden.props], dtype=np.int64)
+    count = hidden.holds.sum(axis=2)
+    if (count > 1).any():
+        h, k = (int(x) for x in np.argwhere(count > 1)[0])
+        raise MomdpError(
+            f"placement {h} puts two classes on candidate {list(hidden.cells[k])}; expected "
+            "one class per cell"
+        )
+    none = len(confusion.classes) - 1
+    placed = (hidden.holds * (pidx[None, None, :] + 1)).sum(axis=2)  # 0: nothing placed
+    return np.where(placed > 0, placed - 1, none).astype(np.int64)
+
+
+def _class_likelihood(
+    hidden: Hidden,
+    confusion: Confusion,
+    kidx: Mapping[Cell, int],
+    cell: Cell,
+    readings: Iterable[Reading],
+) -> Floats:
+    """``likelihood`` under a confusion table: one class read per candidate cell."""
+    truth = candidate_classes(hidden, confusion)
+    matrix = np.array(confusion.matrix)
+    out = np.ones(hidden.size)
+    for r in readings:
+        v = (int(r.cell[0]), int(r.cell[1]))
+        k = kidx.get(v)
+        if k is None or not r.free:
+            continue
+        seen = confusion.index(confusion.class_of(frozenset(r.labels)))
+        if v == (int(cell[0]), int(cell[1])):
+            out = out * (truth[:, k] == seen)  # the own cell reads exactly
+        else:
+            out = out * matrix[truth[:, k], seen]
     return out
 
 
@@ -247,6 +307,9 @@ class View:
     pairs: tuple[tuple[int, int], ...]
     bits: npt.NDArray[np.bool_]
     z: Floats
+    # Under a confusion table: pairs are (candidate index, -1) and observation ``o`` is the row
+    # ``classes[o]`` of reported class indices, one per pair (``bits`` is then empty).
+    classes: npt.NDArray[np.int64] | None = None
 
 
 class Momdp:
@@ -292,6 +355,11 @@ class Momdp:
             names = labels[r, c] if labels is not None else _EMPTY
             self._base[(r, c)] = dfa.letter(set(names) - uncertain)
         self._kidx = {c: k for k, c in enumerate(hidden.cells)}
+        self._truth = (
+            candidate_classes(hidden, sensor.confusion)
+            if sensor.confusion is not None and hidden.props
+            else np.zeros((hidden.size, len(hidden.cells)), dtype=np.int64)
+        )
         pbits = np.array(
             [1 << dfa.propositions.index(p) if p in dfa.propositions else 0 for p in hidden.props],
             dtype=np.int64,
@@ -365,6 +433,10 @@ class Momdp:
         if got is not None:
             return got
         hidden = self.hidden
+        if self.sensor.confusion is not None:
+            got = self._class_view(cell, self.sensor.confusion)
+            self._views[cell] = got
+            return got
         pairs, rates = [], []
         info = hidden.informative
         if hidden.props:
@@ -394,6 +466,42 @@ class Momdp:
         got = View(pairs=tuple(pairs), bits=bits[keep], z=z[keep])
         self._views[cell] = got
         return got
+
+    def _class_view(self, cell: Cell, confusion: Confusion) -> View:
+        """The View under a confusion table: each visible candidate cell whose class differs
+        between placements reports one class; observations are the possible class tuples."""
+        truth = self._truth
+        matrix = np.array(confusion.matrix)
+        exact = np.eye(len(confusion.classes))
+        ks, likes, cols = [], [], []
+        for v in visible(self.free, cell, self.sensor.range):
+            k = self._kidx.get(v)
+            if k is None or (truth[:, k] == truth[0, k]).all():
+                continue  # not a candidate, or the same class under every placement
+            like = (exact if v == cell else matrix)[truth[:, k]]  # [h, reported]; own: exact
+            possible = np.flatnonzero(like.max(axis=0) > 0)  # reports some placement allows
+            ks.append(k)
+            likes.append(like[:, possible])
+            cols.append(possible)
+        combos = math.prod(len(c) for c in cols)
+        if combos > 1 << MAX_VIEW_BITS:
+            raise MomdpError(
+                f"{combos} class readings are possible in view of {list(cell)}; at most "
+                f"{1 << MAX_VIEW_BITS} are supported (fewer candidates or a shorter range)"
+            )
+        n = self.hidden.size
+        z = np.ones((1, n))
+        for like in likes:  # row-major over the cells' reports, as itertools.product
+            z = (z[:, None, :] * like.T[None, :, :]).reshape(-1, n)
+        combos_list = list(itertools.product(*cols))  # [()] when no candidate is in view
+        observed = np.array(combos_list, dtype=np.int64).reshape(len(combos_list), len(ks))
+        keep = z.max(axis=1) > 0
+        return View(
+            pairs=tuple((k, -1) for k in ks),
+            bits=np.zeros((int(keep.sum()), 0), dtype=bool),
+            z=z[keep],
+            classes=observed[keep],
+        )
 
     # -- queries ------------------------------------------------------------------------------
     @property

@@ -29,6 +29,7 @@ def belief_tree_value(
     visible: Callable[[Cell], Sequence[Cell]],
     start: Cell,
     horizon: int,
+    confusion: Mapping[str, Mapping[str, float]] | None = None,
 ) -> float:
     """Max over policies of P(the word of true labels reaches an accepting state within
     ``horizon`` moves), the start cell's reading (tick 0) included in what the robot knows.
@@ -36,6 +37,8 @@ def belief_tree_value(
     ``labels`` are the certain labels; placement ``h`` adds its labels on its cells. Uncertain
     propositions are those any placement puts somewhere; they are read at every visible cell
     that some placement may hold them on, own cell exactly, others with the given rates.
+    ``confusion`` ({true class: {observed class: p}}, "none" for a cell without a class)
+    replaces the rates: each visible candidate cell reports one class.
     """
     rows, cols = len(free), len(free[0])
     nh = len(placements)
@@ -48,8 +51,25 @@ def belief_tree_value(
     def letter(h: int, cell: Cell) -> int:
         return dfa.letter(label(h, cell))
 
-    def obs_probs(cell: Cell, h: int) -> dict[tuple[bool, ...], float]:
+    def class_probs(cell: Cell, h: int) -> dict[tuple[str, ...], float]:
+        """Distribution of the class read at each visible candidate cell under h."""
+        assert confusion is not None
+        seen = [v for v in visible(cell) if v in cand]
+        out: dict[tuple[str, ...], float] = {}
+        for obs in itertools.product(sorted(confusion), repeat=len(seen)):
+            pr = 1.0
+            for v, o in zip(seen, obs, strict=True):
+                here = [p for p in placements[h][0].get(v, frozenset()) if p in confusion]
+                true = here[0] if here else "none"
+                pr *= float(true == o) if v == cell else confusion[true].get(o, 0.0)
+            if pr > 0:
+                out[obs] = pr
+        return out
+
+    def obs_probs(cell: Cell, h: int) -> dict:
         """Distribution of the reading bits (visible candidate, uncertain label) under h."""
+        if confusion is not None:
+            return class_probs(cell, h)
         pairs = [(v, p) for v in visible(cell) if v in cand for p in uncertain]
         out: dict[tuple[bool, ...], float] = {}
         for bits in itertools.product((False, True), repeat=len(pairs)):
@@ -64,7 +84,7 @@ def belief_tree_value(
 
     def split(cell: Cell, q_of: dict[int, int], w: dict[int, float]):
         """Branches (q, weights) after arriving at ``cell`` and reading: one per observation."""
-        branches: dict[tuple[int, tuple[bool, ...]], dict[int, float]] = {}
+        branches: dict[tuple[int, tuple], dict[int, float]] = {}
         for h, p in w.items():
             for o, po in obs_probs(cell, h).items():
                 key = (q_of[h], o)
