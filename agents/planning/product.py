@@ -7,7 +7,11 @@ system. Product states are numbered ``p = s * n_dfa + q``; the product is never 
 of tuples but one CSR matrix, built with numpy from the system's CSR arrays and a DFA step table
 per (DFA state, distinct label) -- once per planner, then reused by every query:
 
-* unit costs: ``scipy.sparse.csgraph.breadth_first_order`` (a FIFO search in C);
+* unit costs: a FIFO search in Python over the CSR arrays while it has reached at most
+  ``PYTHON_BFS_NODES`` product states, else ``scipy.sparse.csgraph.breadth_first_order`` (in C;
+  the planner then stays with it). Both give the same order and predecessors; scipy.sparse
+  costs ~11 MB in every robot that imports it, and a robot's searches are mostly small
+  (issue 15's memory target);
 * weights: ``scipy.sparse.csgraph.dijkstra``.
 
 Product states whose DFA state is rejecting (a bad prefix) are never entered; accepting ones are
@@ -32,6 +36,11 @@ import numpy.typing as npt
 from tlswarm.agents.logic.dfa import DFA
 from tlswarm.agents.planning.transition_system import TransitionSystem
 from tlswarm.core.errors import TlswarmError
+
+# Product states a search may reach in Python before the planner hands it to scipy (in C). On
+# examples/swarm.toml a robot's searches reach ~1,300 states: 0.07 ms in Python, 0.02 in scipy;
+# past ~16k states the work wasted before switching (~5 ms once) stops being negligible.
+PYTHON_BFS_NODES = 1 << 14
 
 
 class PlanningError(TlswarmError):
@@ -108,7 +117,9 @@ class ProductPlanner:
         self.rejecting = np.zeros(n_q, dtype=bool)
         self.rejecting[list(dfa.rejecting)] = True
         self._label_of = ts.label_of
-        self._product: Any = None  # scipy.sparse.csr_matrix, built on first query
+        self._csr: _CSR | None = None  # the product's CSR arrays, built on first query
+        self._product: Any = None  # the same as a scipy.sparse.csr_matrix, on demand
+        self._big = False  # a search here outgrew PYTHON_BFS_NODES: scipy from now on
 
     # -- public queries ---------------------------------------------------------------------
     def initial_dfa_state(self, start: Any) -> int:
@@ -159,8 +170,17 @@ class ProductPlanner:
         DFA states are empty and no edge enters a rejecting one.
         """
         if self._product is None:
-            self._product = self._build()
+            import scipy.sparse as sp
+
+            csr = self._arrays()
+            size = csr.indptr.size - 1
+            self._product = sp.csr_matrix((csr.data, csr.indices, csr.indptr), shape=(size, size))
         return self._product
+
+    def _arrays(self) -> _CSR:
+        if self._csr is None:
+            self._csr = self._build()
+        return self._csr
 
     # -- internals --------------------------------------------------------------------------
     def _check_q(self, dfa_state: int) -> int:
@@ -169,10 +189,7 @@ class ProductPlanner:
             raise PlanningError(f"DFA state {dfa_state} is outside 0..{self._n_q - 1}")
         return q
 
-    def _build(self) -> Any:
-        # scipy is imported here, not at module load: the CLI registers every command at start-up.
-        import scipy.sparse as sp
-
+    def _build(self) -> _CSR:
         ts, n_q = self.ts, self._n_q
         n, n_e = ts.num_states, ts.num_edges
         deg = np.diff(ts.indptr)
@@ -203,13 +220,16 @@ class ProductPlanner:
             layout_w[pos] = np.broadcast_to(ts.weights[:, None], (n_e, n_q))
             data = layout_w[layout_ok]
         index_type = np.int32 if max(n * n_q, indices.size) < 2**31 - 1 else np.int64
-        return sp.csr_matrix(
-            (data, indices.astype(index_type), indptr.astype(index_type)),
-            shape=(n * n_q, n * n_q),
-        )
+        return _CSR(indptr=indptr.astype(index_type), indices=indices.astype(index_type), data=data)
 
     def _bfs(self, src: int) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
         """BFS order and parents (-1 for none) from one product state."""
+        if not self._big:
+            csr = self._arrays()
+            found = fifo_search(csr.indptr, csr.indices, src, PYTHON_BFS_NODES)
+            if found is not None:
+                return found
+            self._big = True
         breadth_first_order = _breadth_first_order()
         order, pred = breadth_first_order(
             self.matrix(), src, directed=True, return_predecessors=True
@@ -266,6 +286,48 @@ class ProductPlanner:
             states=states,
             dfa_states=[pp % n_q for pp in chain],
         )
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class _CSR:
+    """A product's CSR arrays: row p's successors are ``indices[indptr[p]:indptr[p + 1]]``."""
+
+    indptr: npt.NDArray[np.integer[Any]]
+    indices: npt.NDArray[np.integer[Any]]
+    data: npt.NDArray[np.float64]
+
+
+def fifo_search(
+    indptr: npt.NDArray[np.integer[Any]],
+    indices: npt.NDArray[np.integer[Any]],
+    src: int,
+    limit: int,
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]] | None:
+    """Breadth-first order and predecessors (-1: none) from ``src``, as scipy's FIFO search
+    gives them (successors in CSR order, first discoverer is the parent); None once more than
+    ``limit`` nodes are reached, so that the caller can hand a large search to C.
+
+    memoryviews give the loop plain ints without a ``tolist`` copy of the whole product.
+    """
+    starts, targets = memoryview(indptr.data), memoryview(indices.data)
+    seen = bytearray(len(starts) - 1)
+    seen[src] = 1
+    order, parents = [src], [-1]
+    head = 0
+    while head < len(order):
+        u = order[head]
+        head += 1
+        for v in targets[starts[u] : starts[u + 1]]:
+            if not seen[v]:
+                seen[v] = 1
+                order.append(v)
+                parents.append(u)
+        if len(order) > limit:
+            return None
+    reached = np.array(order, dtype=np.int64)
+    pred = np.full(len(seen), -1, dtype=np.int64)
+    pred[reached] = parents
+    return reached, pred
 
 
 def _breadth_first_order() -> Any:

@@ -104,3 +104,10 @@ def test_a_single_robot_leaves_the_ctmdp_solvers_out() -> None:
     modules = loaded("examples/swarm.toml", 0)
     assert under(modules, "tlswarm.agents.ctmdp") == []
     assert "tlswarm.agents.scenario" in modules
+
+
+def test_a_swarm_robot_leaves_scipy_out() -> None:
+    """Its searches are small enough for the planner's Python FIFO search: scipy (~11 MB of
+    every robot's memory with scipy.sparse) stays unloaded (issue 15's memory target)."""
+    modules = loaded("examples/swarm.toml", 0)
+    assert under(modules, "scipy") == []
