@@ -6,6 +6,7 @@ import argparse
 import itertools
 import json
 import math
+import sys
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -120,11 +121,16 @@ def check_records(records: list[ServedRecord], formula: str) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from tlswarm.coordinator.commands._args import print_json, read_formula
     from tlswarm.logs.reader import open_log
 
-    result = check(open_log(args.log, warn=True), args.formula)
+    formula = None if args.formula is None else read_formula(args.formula)
+    log = open_log(args.log, warn=False)
+    if log.warning:
+        print(f"tlswarm check: warning: {log.warning}", file=sys.stderr)
+    result = check(log, formula)
     if args.json:
-        print(json.dumps(result, sort_keys=True))
+        print_json(result)
     else:
         print(f"formula: {result['formula']}")
         print(f"{'tick':>6}  {'event':<14} {'robots':<12} {'cell':<10} verdict")
@@ -156,6 +162,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "change the verdict. Exit 0 when the verdict is good, 1 otherwise, 2 for bad input.",
     )
     p.add_argument("log", metavar="RUN.mcap", help="a tlswarm log")
-    p.add_argument("formula", metavar="FORMULA", nargs="?", help="scLTL formula to check")
+    p.add_argument(
+        "formula",
+        metavar="FORMULA",
+        nargs="?",
+        help="scLTL formula to check (default: the run's [task]); @FILE reads it from FILE, "
+        "@- from stdin",
+    )
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(handler=run)

@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import argparse
-import json
 import re
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-
+from tlswarm.coordinator.commands._args import FORMULA_HELP, print_json, read_formula
 from tlswarm.core.errors import TlswarmError
-from tlswarm.core.grid import Cell, Grid, MapError
+
+if TYPE_CHECKING:  # numpy and the planner are imported when the command runs (fast --help)
+    from tlswarm.core.grid import Cell, Grid
 
 _START = re.compile(r"\s*(-?\d+)\s*,\s*(-?\d+)\s*\Z")
 
@@ -30,14 +31,37 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
             "exists, 1 when none does, 2 for bad input."
         ),
     )
-    p.add_argument("formula", metavar="FORMULA", help="the scLTL task, e.g. 'F (a & F b)'")
-    p.add_argument("--map", required=True, metavar="FILE", help="the text map")
-    p.add_argument("--start", required=True, metavar="ROW,COL", help="start cell (0-based)")
+    p.add_argument(
+        "formula",
+        metavar="FORMULA",
+        nargs="?",
+        help=f"the scLTL task, e.g. 'F (a & F b)'; {FORMULA_HELP}; with --scenario, default: "
+        "the --robot's task",
+    )
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--map", metavar="FILE", help="the text map")
+    where.add_argument(
+        "--scenario",
+        metavar="S.toml",
+        help="take the map and its [labels] from a scenario (and the start and task of --robot)",
+    )
+    p.add_argument(
+        "--robot", type=int, default=0, metavar="ID", help="with --scenario: the robot (default 0)"
+    )
+    p.add_argument(
+        "--start",
+        metavar="ROW,COL",
+        help="start cell (0-based); with --scenario, default: the robot's start",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(handler=run)
 
 
 def load_map(path: str) -> Grid:
+    import numpy as np
+
+    from tlswarm.core.grid import Grid, MapError
+
     try:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as error:
@@ -87,30 +111,57 @@ def draw(grid: Grid, path: list[Cell]) -> str:
     return "\n".join("".join(row) for row in rows)
 
 
+def from_scenario(args: argparse.Namespace) -> tuple[Grid, Cell, str]:
+    """The map (labels applied), the start and the task that ``--scenario`` gives."""
+    from tlswarm.agents.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    ids = [r.id for r in scenario.robots]
+    if args.robot not in ids:
+        listed = ", ".join(map(str, ids)) or "none"
+        raise PlanInputError(
+            f"--robot {args.robot}: not a robot of {args.scenario}", expected=f"one of {listed}"
+        )
+    grid = scenario.grid
+    start = parse_start(args.start, grid) if args.start else scenario.robots[args.robot].start
+    if args.formula is not None:
+        formula = read_formula(args.formula)
+    else:
+        task = scenario.task_of(args.robot)
+        if task is None:
+            raise PlanInputError(
+                f"robot {args.robot} of {args.scenario} has no task of its own",
+                expected="FORMULA",
+            )
+        formula = task
+    return grid, start, formula
+
+
 def run(args: argparse.Namespace) -> int:
-    # Imported here: every tlswarm command loads this module to register it, and only `plan`
-    # needs the planner and the translator.
+    # Imported here: `plan --help` needs neither the planner nor the translator.
     from tlswarm.agents.logic.translate import to_dfa
     from tlswarm.agents.planning.product import plan
     from tlswarm.agents.planning.transition_system import TransitionSystem
 
-    grid = load_map(args.map)
-    start = parse_start(args.start, grid)
-    dfa = to_dfa(args.formula)
+    if args.scenario is not None:
+        grid, start, formula = from_scenario(args)
+    else:
+        if args.formula is None or args.start is None:
+            missing = "FORMULA" if args.formula is None else "--start"
+            raise PlanInputError(f"{missing}: missing", expected="FORMULA and --start with --map")
+        grid = load_map(args.map)
+        start = parse_start(args.start, grid)
+        formula = read_formula(args.formula)
+    dfa = to_dfa(formula)
     result = plan(TransitionSystem.from_grid(grid), dfa, start)
     path = [[int(r), int(c)] for r, c in result.path]
     if args.json:
-        print(
-            json.dumps(
-                {"satisfiable": result.satisfiable, "cost": result.cost, "path": path},
-                sort_keys=True,
-            )
-        )
+        print_json({"satisfiable": result.satisfiable, "cost": result.cost, "path": path})
     elif result.satisfiable:
         print(f"satisfiable: {result.cost} moves")
         print("path: " + " ".join(f"{r},{c}" for r, c in path))
         print(draw(grid, result.path))
     else:
-        print(f"unsatisfiable: no path from {start[0]},{start[1]} satisfies {args.formula!r}")
+        print(f"unsatisfiable: no path from {start[0]},{start[1]} satisfies {formula!r}")
         print(draw(grid, [start]))
     return 0 if result.satisfiable else 1

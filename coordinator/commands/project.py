@@ -3,17 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 import re
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from tlswarm.agents.logic.traces import (
-    DistributedAlphabet,
-    Distribution,
-    EventDFA,
-    TaskDistributionError,
-    analyse,
-)
+from tlswarm.coordinator.commands._args import add_formula, print_json, read_formula
+
+if TYPE_CHECKING:  # the trace analysis is imported when the command runs (fast --help)
+    from tlswarm.agents.logic.traces import DistributedAlphabet, Distribution, EventDFA
 
 _SPEC = re.compile(r"\s*([^=\s]*)\s*=(.*)\Z")
 
@@ -25,10 +21,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         description=(
             "Check whether the language of FORMULA over single events is trace-closed and a "
             "product language for the given distributed alphabet, and print the minimal DFA of "
-            "each projection. Exit 0 either way; 2 for bad input."
+            "each projection. Exit 0 when it is trace-closed, 1 when it is not (the robots "
+            "cannot split it), 2 for bad input."
         ),
     )
-    p.add_argument("formula", metavar="FORMULA", help="the team's scLTL task")
+    add_formula(p, "F a & F b")
     p.add_argument(
         "--alphabet",
         action="append",
@@ -48,6 +45,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 def parse_alphabets(specs: list[str]) -> DistributedAlphabet:
     """``["r1=a,b", "r2=b,c"]`` -> the distributed alphabet (TaskDistributionError if malformed)."""
+    from tlswarm.agents.logic.traces import DistributedAlphabet, TaskDistributionError
+
     agents: dict[str, list[str]] = {}
     for spec in specs:
         match = _SPEC.match(spec)
@@ -65,6 +64,8 @@ def parse_alphabets(specs: list[str]) -> DistributedAlphabet:
 
 
 def _names(text: str | None) -> list[str] | None:
+    from tlswarm.agents.logic.traces import TaskDistributionError
+
     if text is None:
         return None
     names = [p.strip() for p in text.split(",")]
@@ -136,10 +137,13 @@ def result_text(d: Distribution) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from tlswarm.agents.logic.traces import analyse
+
     alphabet = parse_alphabets(args.alphabet)
-    result = analyse(args.formula, alphabet, propositions=_names(args.propositions))
+    result = analyse(read_formula(args.formula), alphabet, propositions=_names(args.propositions))
     if args.json:
-        print(json.dumps(result_json(result), indent=2))
+        print_json(result_json(result))
     else:
         print(result_text(result))
-    return 0
+    # Not trace-closed: the team cannot split the task (README: 1, a well-formed "no").
+    return 0 if result.trace_closed else 1

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
+
+from tlswarm.coordinator.commands._args import add_formula, print_json, read_formula
 
 
 def _names(text: str | None, flag: str) -> list[str] | None:
@@ -34,7 +35,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
             "transition system Tc. Exit 0 realizable, 1 unrealizable, 2 bad input."
         ),
     )
-    p.add_argument("formula", metavar="FORMULA", help="the scLTL task, e.g. 'F (r -> F g)'")
+    add_formula(p, "F (r -> F g)")
     p.add_argument(
         "--inputs", default="", metavar="A,B", help="environment propositions (comma separated)"
     )
@@ -72,11 +73,12 @@ def run(args: argparse.Namespace) -> int:
         grid = load_map(args.map)
         start = parse_start(args.start, grid)
         ts = TransitionSystem.from_grid(grid)
-    result = synthesize(args.formula, inputs, outputs=outputs, ts=ts, start=start)
+    formula = read_formula(args.formula)
+    result = synthesize(formula, inputs, outputs=outputs, ts=ts, start=start)
     if args.json:
-        print(json.dumps(result_json(result, args.formula, start), sort_keys=True))
+        print_json(result_json(result, formula, start))
     elif args.dot:
-        print(result_dot(result, args.formula))
+        print(result_dot(result, formula))
     else:
-        print(result_text(result, args.formula))
+        print(result_text(result, formula))
     return 0 if result.realizable else 1

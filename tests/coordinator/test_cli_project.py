@@ -28,8 +28,10 @@ def project_json(formula: str, *alphabets: str) -> dict:
     for a in alphabets:
         args += ["--alphabet", a]
     done = tlswarm(*args, "--json")
-    assert done.returncode == 0, done.stderr
-    return json.loads(done.stdout)
+    out = json.loads(done.stdout)
+    # README: exit 0 when trace-closed, 1 when not (a well-formed "no"), never another code
+    assert done.returncode == (0 if out["trace_closed"] else 1), done.stderr
+    return out
 
 
 def accepts(local: dict, word) -> bool:
@@ -105,7 +107,7 @@ def test_json_shared_event_local_languages():
 
 def test_human_text():
     done = tlswarm("F (a & F b)", "--alphabet", "r1=a", "--alphabet", "r2=b")
-    assert done.returncode == 0, done.stderr
+    assert done.returncode == 1, done.stderr  # not trace-closed
     assert "trace-closed: no" in done.stdout
     assert '"a b"' in done.stdout and '"b a"' in done.stdout
     assert "local DFA of r1 over {a}: 2 states" in done.stdout
