@@ -24,7 +24,7 @@ Method (docs/logic.md, after Bacchus & Kabanza 1998):
 
 from __future__ import annotations
 
-from collections.abc import Callable, Generator, Iterable, Sequence
+from collections.abc import Generator, Iterable, Sequence
 from collections.abc import Set as AbstractSet
 from functools import cache
 from typing import Any
@@ -75,6 +75,7 @@ _DNF_FALSE: Dnf = frozenset()
 TRUE_ID = 0  # interned ids of the two constant residuals
 FALSE_ID = 1
 Int64s = npt.NDArray[np.int64]  # residual ids, letters and indices
+_SHIFT = 32  # pair keys of the operation caches: (smaller id << _SHIFT) | larger id
 Int32s = npt.NDArray[np.int32]  # state numbers
 #: A successor table, factorised: (support bits, distinct residual ids, index per valuation);
 #: the residual after valuation ``j`` of the support bits is ``vals[idx[j]]``.
@@ -194,8 +195,10 @@ class _Translator:
         true_id, false_id = self.intern(_DNF_TRUE), self.intern(_DNF_FALSE)
         assert (true_id, false_id) == (TRUE_ID, FALSE_ID)
         self.formula_cache: dict[Formula, int] = {}
-        self.and_cache: dict[tuple[int, int], int] = {}
-        self.or_cache: dict[tuple[int, int], int] = {}
+        # Keyed by (smaller id << 32) | larger id, so a fold can look up a whole array of pairs
+        # with one map(dict.get, ...) and call the operation only on the misses.
+        self.and_cache: dict[int, int] = {}
+        self.or_cache: dict[int, int] = {}
         self.term_tables: dict[Term, Table] = {}
         self.formula_implies: dict[tuple[Formula, Formula], bool] = {}
         # Implications between atoms, asked for lazily (only pairs that meet in a residual):
@@ -294,24 +297,79 @@ class _Translator:
             return j
         if j == TRUE_ID or i == FALSE_ID:
             return i
-        key = (i, j) if i < j else (j, i)
+        key = (i << _SHIFT | j) if i < j else (j << _SHIFT | i)
         r = self.and_cache.get(key)
         if r is None:
-            r = self.absorb(t1 | t2 for t1 in self.dnfs[i] for t2 in self.dnfs[j])
+            di, dj = self.dnfs[i], self.dnfs[j]
+            r = self.join_terms(di, dj) if len(di) == 1 == len(dj) else None
+            if r is None:
+                r = self.absorb(t1 | t2 for t1 in di for t2 in dj)
             self.and_cache[key] = r
         return r
+
+    def join_terms(self, di: Dnf, dj: Dnf) -> int | None:
+        """The conjunction of two one-term residuals, reduced across the two terms only.
+
+        Each term is already reduced (no atom implied by another of the same term), so only
+        pairs across the terms need asking; ``None`` (use :meth:`absorb`) when two atoms imply
+        each other, where the general reduction picks which one stays.
+        """
+        (t1,), (t2,) = di, dj
+        implies = self.implies
+        drop = set()
+        for a in t1 - t2:
+            for b in t2 - t1:
+                ab, ba = implies(a, b), implies(b, a)
+                if ab and ba:
+                    return None
+                if ab:
+                    drop.add(b)
+                elif ba:
+                    drop.add(a)
+        term = (t1 | t2) - drop
+        if not self.consistent(term):
+            return FALSE_ID
+        return self.intern(frozenset({term}))
 
     def disj(self, i: int, j: int) -> int:
         if i in (FALSE_ID, j) or j == TRUE_ID:
             return j
         if j == FALSE_ID or i == TRUE_ID:
             return i
-        key = (i, j) if i < j else (j, i)
+        key = (i << _SHIFT | j) if i < j else (j << _SHIFT | i)
         r = self.or_cache.get(key)
         if r is None:
             r = self.absorb(self.dnfs[i] | self.dnfs[j])
             self.or_cache[key] = r
         return r
+
+    def combine(self, conjunction: bool, left: Int64s, right: Int64s) -> Int64s:
+        """``conj`` (or ``disj``) of two arrays of residual ids, element-wise.
+
+        The constant and equal cases are decided with numpy, cached pairs by one C-level
+        dictionary pass; only new pairs run the Python operation.
+        """
+        lo, hi = np.minimum(left, right), np.maximum(left, right)
+        # TRUE_ID = 0 < FALSE_ID = 1 < every other id.
+        if conjunction:
+            out = np.where(lo == TRUE_ID, hi, np.where(lo == FALSE_ID, FALSE_ID, -1))
+        else:
+            out = np.where(lo == TRUE_ID, TRUE_ID, np.where(lo == FALSE_ID, hi, -1))
+        out[lo == hi] = lo[lo == hi]
+        rest = np.flatnonzero(out < 0)
+        if rest.size:
+            keys = (lo[rest] << _SHIFT | hi[rest]).tolist()
+            cache = self.and_cache if conjunction else self.or_cache
+            got = list(map(cache.get, keys))
+            if None in got:
+                op = self.conj if conjunction else self.disj
+                mask = (1 << _SHIFT) - 1
+                got = [
+                    op(key >> _SHIFT, key & mask) if g is None else g
+                    for key, g in zip(keys, got, strict=True)
+                ]
+            out[rest] = got
+        return out
 
     def formula(self, f: Formula) -> int:
         """The interned residual (canonical DNF) of a formula."""
@@ -401,37 +459,30 @@ class _Translator:
             self.atom_table[a] = entry
         return entry
 
-    def fold(self, op: Callable[[int, int], int], a: Table, b: Table) -> Table:
-        """Element-wise ``op`` of two tables over the union of their supports.
+    def fold(self, conjunction: bool, a: Table, b: Table) -> Table:
+        """Element-wise ``conj`` (or ``disj``) of two tables over the union of their supports.
 
         Tables are kept factorised (distinct residuals + an index per valuation), so a fold
-        is integer arithmetic on the indices and one ``op`` call per pair of residuals that
+        is integer arithmetic on the indices and one operation per pair of residuals that
         meet at some valuation; no sort of the whole table.
         """
         sa, va, ia = a
         sb, vb, ib = b
         s = sa | sb
-        if sa != s:
-            ia = ia[_index(s, sa)]
-        if sb != s:
-            ib = ib[_index(s, sb)]
-        na, nb = va.size, vb.size
+        ia = _expand(ia, sa, s)
+        ib = _expand(ib, sb, s)
+        nb = vb.size
         code = ia * nb + ib
-        left, right = va.tolist(), vb.tolist()
-        dense = na * nb <= 4 * code.size
+        dense = va.size * nb <= 4 * code.size
         if dense:  # pair codes are small: find the pairs present by counting
-            seen = np.flatnonzero(np.bincount(code, minlength=na * nb))
+            seen = np.flatnonzero(np.bincount(code, minlength=va.size * nb))
         else:
             seen, inverse = np.unique(code, return_inverse=True)
-        results = np.fromiter(
-            (op(left[c // nb], right[c % nb]) for c in seen.tolist()),
-            dtype=np.int64,
-            count=seen.size,
-        )
+        results = self.combine(conjunction, va[seen // nb], vb[seen % nb])
         vals, inv = np.unique(results, return_inverse=True)
         inv = inv.ravel()
         if dense:
-            remap = np.zeros(na * nb, dtype=np.int64)
+            remap = np.zeros(va.size * nb, dtype=np.int64)
             remap[seen] = inv
             return s, vals, remap[code]
         return s, vals, inv[inverse.ravel()]
@@ -459,7 +510,7 @@ class _Translator:
             if table[1].size == 1 and int(table[1][0]) == FALSE_ID:
                 pass  # false stays false: no need to read the remaining atoms
             else:
-                table = self.fold(self.conj, self.atom_successors(min(t)), table)
+                table = self.fold(True, self.atom_successors(min(t)), table)
             self.term_tables[t] = table
         return table
 
@@ -470,50 +521,84 @@ class _Translator:
         result: Table | None = None
         for term in sorted(self.dnfs[state], key=sorted):
             table = self.term_table(term)
-            result = table if result is None else self.fold(self.disj, result, table)
+            result = table if result is None else self.fold(False, result, table)
         assert result is not None  # a residual other than true and false has a term
         return result
 
 
-@cache
-def _index(outer: int, inner: int) -> Int64s:
-    """Map local indices over the ``outer`` bits to local indices over its sub-mask ``inner``."""
-    local = np.arange(1 << outer.bit_count(), dtype=np.int64)
-    m = np.zeros_like(local)
-    j = 0
-    pos = 0
-    for i in range(outer.bit_length()):
-        if outer >> i & 1:
-            if inner >> i & 1:
-                m |= ((local >> pos) & 1) << j
-                j += 1
-            pos += 1
-    m.setflags(write=False)
-    return m
+def _expand(idx: npt.NDArray[Any], inner: int, outer: int) -> npt.NDArray[Any]:
+    """A table over the ``inner`` bits as a table over the ``outer`` bits (a superset).
+
+    Local index ``j`` over a mask lists the mask's bits in increasing order (bit ``t`` of
+    ``j`` is the ``t``-th set bit), i.e. C order of a 2 x ... x 2 array whose first axis is
+    the highest bit; the inner table is that array with the outer-only axes of length one.
+    """
+    if inner == outer:
+        return idx
+    shape, full = _shape(inner, outer)
+    return np.broadcast_to(idx.reshape(shape), full).reshape(-1)
+
+
+def _edges(successors: list[Int32s]) -> tuple[Int64s, Int64s]:
+    """(source, target) of every distinct edge, as two arrays."""
+    sizes = np.fromiter((x.size for x in successors), dtype=np.int64, count=len(successors))
+    source = np.repeat(np.arange(len(successors), dtype=np.int64), sizes)
+    return source, np.concatenate(successors).astype(np.int64)
+
+
+def _by_target(source: Int64s, target: Int64s, n: int) -> tuple[Int64s, Int64s]:
+    """Predecessor lists in CSR form: the sources of the edges into ``r`` are
+    ``preds[start[r]:start[r + 1]]``."""
+    order = np.argsort(target, kind="stable")
+    start = np.concatenate([[0], np.cumsum(np.bincount(target, minlength=n))])
+    return source[order], start
+
+
+def _predecessors_of(frontier: Int64s, preds: Int64s, start: Int64s) -> Int64s:
+    """The concatenated predecessor lists of the states in ``frontier`` (with repeats)."""
+    lo, hi = start[frontier], start[frontier + 1]
+    sizes = hi - lo
+    if not sizes.sum():
+        return np.zeros(0, dtype=np.int64)
+    offsets = np.repeat(lo - np.concatenate([[0], np.cumsum(sizes)[:-1]]), sizes)
+    return preds[np.arange(int(sizes.sum())) + offsets]
 
 
 def _good_states(successors: list[Int32s], true_state: int | None) -> npt.NDArray[np.bool_]:
-    """Least fixpoint of Good = {true} ∪ {q : all successors in Good} (backward counting)."""
-    good = np.zeros(len(successors), dtype=bool)
+    """Least fixpoint of Good = {true} ∪ {q : all successors in Good} (backward counting).
+
+    Counting layer by layer with numpy: a state becomes good once all its distinct
+    successors are; each edge is looked at once.
+    """
+    n = len(successors)
+    good = np.zeros(n, dtype=bool)
     if true_state is None:
         return good
-    preds: list[list[int]] = [[] for _ in successors]
-    pending = [int(s.size) for s in successors]
-    for q, succ in enumerate(successors):
-        for r in succ.tolist():
-            preds[r].append(q)
+    source, target = _edges(successors)
+    preds, start = _by_target(source, target, n)
+    pending = np.bincount(source, minlength=n)
     good[true_state] = True
-    queue = [true_state]
-    while queue:
-        r = queue.pop()
-        for q in preds[r]:
-            if good[q]:
-                continue
-            pending[q] -= 1
-            if pending[q] == 0:
-                good[q] = True
-                queue.append(q)
+    frontier = np.array([true_state], dtype=np.int64)
+    while frontier.size:
+        into = _predecessors_of(frontier, preds, start)
+        into = into[~good[into]]
+        pending -= np.bincount(into, minlength=n)
+        frontier = np.unique(into[pending[into] == 0])
+        good[frontier] = True
     return good
+
+
+def _cannot_reach(source: Int64s, target: Int64s, n: int, targets: Iterable[int]) -> list[int]:
+    """States from which none of ``targets`` is reachable (backward search, by layers)."""
+    preds, start = _by_target(source, target, n)
+    alive = np.zeros(n, dtype=bool)
+    frontier = np.array(sorted(targets), dtype=np.int64)
+    alive[frontier] = True
+    while frontier.size:
+        into = _predecessors_of(frontier, preds, start)
+        frontier = np.unique(into[~alive[into]])
+        alive[frontier] = True
+    return np.flatnonzero(~alive).tolist()
 
 
 # Two primes below 2**31: products of two residues fit in int64.
@@ -521,28 +606,40 @@ _PRIMES = (2_147_483_647, 2_147_483_629)
 
 
 @cache
-def _weights(support: int, k: int, prime: int, seed: int) -> Int64s:
-    """Cell weights of a local table over ``support`` for the fingerprint of a letter function.
-
-    A function ``g`` of the full letter gets ``sum_L prod_i w_i(L_i) h(g(L))`` (mod prime), with
-    ``w_i(1) = u_i`` and ``w_i(0) = v_i``. Summing over the bits a table does not read gives
-    the factor ``u_i + v_i``, so equal functions have equal fingerprints whatever their
-    supports (a polynomial identity), while unequal ones collide with probability about
-    k / prime (Schwartz-Zippel).
-    """
-    rng = np.random.default_rng([seed, prime, k])
-    u = rng.integers(1, prime, size=k).tolist()
-    v = rng.integers(1, prime, size=k).tolist()
-    w = np.ones(1, dtype=np.int64)
-    factor = 1
-    for i in range(k):
-        if support >> i & 1:
-            w = np.concatenate([w * v[i] % prime, w * u[i] % prime])
-        else:
-            factor = factor * (u[i] + v[i]) % prime
-    out: Int64s = w * factor % prime
+def _spread_cached(mask: int) -> Int64s:
+    out = _spread(mask)
     out.setflags(write=False)
     return out
+
+
+def _weights(supports: list[int], k: int, prime: int) -> Int64s:
+    """Cell weights of the local tables for the fingerprint of a letter function.
+
+    A function ``g`` of the full letter gets ``sum_L prod_i w_i(L_i) h(g(L))`` (mod prime),
+    with ``w_i(1) = u_i`` and ``w_i(0) = v_i``. Summing over the bits a table does not read
+    gives the factor ``u_i + v_i``, so equal functions have equal fingerprints whatever their
+    supports (a polynomial identity), while unequal ones collide with probability about
+    k / prime (Schwartz-Zippel). The weight of the cell of letter ``L`` (zero off the
+    support ``s``) is ``C_s * prod_{i in L} u_i / v_i`` with
+    ``C_s = prod_{i in s} v_i * prod_{i not in s} (u_i + v_i)``.
+    """
+    rng = np.random.default_rng([prime, k])
+    u = rng.integers(1, prime, size=k).tolist()
+    v = rng.integers(1, prime, size=k).tolist()
+    letters = np.concatenate([_spread_cached(s) for s in supports])
+    sizes = np.fromiter((1 << s.bit_count() for s in supports), dtype=np.int64)
+    scale = {}
+    for s in set(supports):
+        c = 1
+        for i in range(k):
+            c = c * (v[i] if s >> i & 1 else u[i] + v[i]) % prime
+        scale[s] = c
+    w = np.repeat(np.array([scale[s] for s in supports], dtype=np.int64), sizes)
+    for i in range(k):
+        ratio = u[i] * pow(v[i], prime - 2, prime) % prime
+        hit = (letters >> i & 1).astype(bool)
+        w[hit] = w[hit] * ratio % prime
+    return w
 
 
 def _coarsest_blocks(
@@ -560,7 +657,7 @@ def _coarsest_blocks(
     cells = np.concatenate(rows).astype(np.int64)
     sizes = np.fromiter((r.size for r in rows), dtype=np.int64, count=n)
     offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    weights = [np.concatenate([_weights(s, k, p, 0) for s in supports]) for p in _PRIMES]
+    weights = [_weights(supports, k, p) for p in _PRIMES]
     rng = np.random.default_rng(1)
     hashes = [rng.integers(1, p, size=max(n, 2)) for p in _PRIMES]
     block = good.astype(np.int64)
@@ -581,8 +678,8 @@ def _coarsest_blocks(
     for q in np.flatnonzero(first[block] != np.arange(n)).tolist():
         r = int(first[block[q]])
         s = supports[q] | supports[r]
-        mine = block[rows[q][_index(s, supports[q])]]
-        theirs = block[rows[r][_index(s, supports[r])]]
+        mine = _expand(block[rows[q]], supports[q], s)
+        theirs = _expand(block[rows[r]], supports[r], s)
         if not np.array_equal(mine, theirs):
             return None
     return block
@@ -596,6 +693,13 @@ def _full_rows(rows: list[Int32s], supports: list[int], k: int) -> npt.NDArray[n
     return delta
 
 
+@cache
+def _shape(inner: int, outer: int) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """(shape of a table over ``inner`` seen inside ``outer``, shape of ``outer``'s table)."""
+    bits = [i for i in range(outer.bit_length()) if outer >> i & 1]
+    return tuple(2 if inner >> i & 1 else 1 for i in reversed(bits)), (2,) * len(bits)
+
+
 def _broadcast_row(target: npt.NDArray[np.int32], row: npt.NDArray[Any], s: int, k: int) -> None:
     """Write a local table over support ``s`` into a row of 2**k letters (a broadcast, no loop).
 
@@ -605,8 +709,8 @@ def _broadcast_row(target: npt.NDArray[np.int32], row: npt.NDArray[Any], s: int,
     if k == 0:
         target[0] = row[0]
         return
-    shape = tuple(2 if s >> i & 1 else 1 for i in reversed(range(k)))
-    target.reshape((2,) * k)[...] = row.reshape(shape)
+    inner, outer = _shape(s, (1 << k) - 1)
+    target.reshape(outer)[...] = row.reshape(inner)
 
 
 def _minimise(delta: npt.NDArray[np.int32], accepting: npt.NDArray[np.bool_]) -> Int64s:
@@ -626,25 +730,6 @@ def _minimise(delta: npt.NDArray[np.int32], accepting: npt.NDArray[np.bool_]) ->
             break
         count = len(ids)
     return block.astype(np.int64)
-
-
-def _cannot_reach(successors: list[list[int]], targets: Iterable[int]) -> list[int]:
-    """States from which none of ``targets`` is reachable (backward search)."""
-    preds: list[list[int]] = [[] for _ in successors]
-    for q, succ in enumerate(successors):
-        for r in succ:
-            preds[r].append(q)
-    alive = [False] * len(successors)
-    stack = list(targets)
-    for t in stack:
-        alive[t] = True
-    while stack:
-        r = stack.pop()
-        for q in preds[r]:
-            if not alive[q]:
-                alive[q] = True
-                stack.append(q)
-    return [q for q, a in enumerate(alive) if not a]
 
 
 _PARSED: dict[str, Formula] = {}
@@ -692,7 +777,8 @@ def to_dfa(
     k = len(props)
     tr = _Translator(props)
     initial = tr.formula(f)
-    number: dict[int, int] = {initial: 0}  # residual id -> state number
+    state_of = np.full(max(64, len(tr.dnfs)), -1, dtype=np.int64)  # residual id -> state
+    state_of[initial] = 0
     order: list[int] = [initial]
     rows: list[Int32s] = []  # per state: successor state per valuation of its support
     supports: list[int] = []
@@ -700,21 +786,26 @@ def to_dfa(
     cells = 0
     for residual in order:  # ``order`` grows while we walk it: breadth-first exploration
         support, vals, idx = tr.successors(residual)
-        ids = []
-        for r in vals.tolist():
-            j = number.get(r)
-            if j is None:
-                j = len(order)
-                if j >= max_states:
-                    raise TranslationError(
-                        f"the automaton has more than {max_states} states",
-                        where=f"formula {_short(str(f))!r}",
-                        expected=f"at most {max_states} states (raise max_states to allow more)",
-                    )
-                number[r] = j
-                order.append(r)
-            ids.append(j)
-        ids_arr = np.array(ids, dtype=np.int32)
+        top = int(vals[-1])  # vals are sorted
+        if top >= state_of.size:
+            grown = np.full(max(2 * state_of.size, top + 1), -1, dtype=np.int64)
+            grown[: state_of.size] = state_of
+            state_of = grown
+        ids = state_of[vals]
+        new = ids < 0
+        if new.any():
+            fresh = vals[new]
+            m = len(order)
+            if m + fresh.size > max_states:
+                raise TranslationError(
+                    f"the automaton has more than {max_states} states",
+                    where=f"formula {_short(str(f))!r}",
+                    expected=f"at most {max_states} states (raise max_states to allow more)",
+                )
+            ids[new] = np.arange(m, m + fresh.size)
+            state_of[fresh] = ids[new]
+            order.extend(fresh.tolist())
+        ids_arr = ids.astype(np.int32)
         rows.append(ids_arr[idx])
         supports.append(support)
         distinct.append(ids_arr)
@@ -725,19 +816,19 @@ def to_dfa(
                 where=f"formula {_short(str(f))!r}",
                 expected="a task with fewer propositions read at once or fewer states",
             )
-    good = _good_states(distinct, number.get(TRUE_ID))
+    true_state = int(state_of[TRUE_ID])
+    good = _good_states(distinct, None if true_state < 0 else true_state)
     block = _coarsest_blocks(rows, supports, good, k)
     if block is None:  # pragma: no cover - a fingerprint collision (probability ~1e-18)
         _check_cells(len(rows), k, f)
         block = _minimise(_full_rows(rows, supports, k), good)
-    return _quotient(props, rows, supports, distinct, good, block, f)
+    return _quotient(props, rows, supports, good, block, f)
 
 
 def _quotient(
     props: tuple[str, ...],
     rows: list[Int32s],
     supports: list[int],
-    distinct: list[Int32s],
     good: npt.NDArray[np.bool_],
     block: Int64s,
     f: Formula,
@@ -751,29 +842,36 @@ def _quotient(
     k = len(props)
     count = int(block.max()) + 1
     n = block.size
+    _check_cells(count, k, f)
     rep = np.full(count, n, dtype=np.int64)
     np.minimum.at(rep, block, np.arange(n))
+    rep_rows = [rows[q] for q in rep.tolist()]
+    sizes = np.fromiter((r.size for r in rep_rows), dtype=np.int64, count=count)
+    owner = np.repeat(np.arange(count, dtype=np.int64), sizes)
+    codes, first = np.unique(owner * count + block[np.concatenate(rep_rows)], return_index=True)
+    # Owners' cells are contiguous and in order, so sorting by first position sorts by owner,
+    # then by first occurrence within the owner's row.
+    codes = codes[np.argsort(first, kind="stable")]
+    succ_owner, succ_block = codes // count, codes % count
+    bounds = np.searchsorted(succ_owner, np.arange(count + 1)).tolist()
+    succ = succ_block.tolist()
     start = int(block[0])
     position = {start: 0}
     order = [start]
     for b in order:
-        succ, first = np.unique(block[rows[int(rep[b])]], return_index=True)
-        for c in succ[np.argsort(first, kind="stable")].tolist():
+        for c in succ[bounds[b] : bounds[b + 1]]:
             if c not in position:
                 position[c] = len(order)
                 order.append(c)
-    _check_cells(count, k, f)
     inverse = np.empty(count, dtype=np.int64)
     inverse[np.array(order)] = np.arange(count)
     relabel = inverse[block].astype(np.int32)
     delta = np.empty((count, 1 << k), dtype=np.int32)
-    successors: list[list[int]] = []
     for j, b in enumerate(order):
         q = int(rep[b])
         _broadcast_row(delta[j], relabel[rows[q]], supports[q], k)
-        successors.append(sorted(set(relabel[distinct[q]].tolist())))
     accepting = sorted({int(inverse[block[q]]) for q in np.flatnonzero(good).tolist()})
-    rejecting = _cannot_reach(successors, accepting)
+    rejecting = _cannot_reach(inverse[succ_owner], inverse[succ_block], count, accepting)
     return DFA(propositions=props, delta=delta, initial=0, accepting=accepting, rejecting=rejecting)
 
 
