@@ -75,6 +75,7 @@ _DNF_FALSE: Dnf = frozenset()
 TRUE_ID = 0  # interned ids of the two constant residuals
 FALSE_ID = 1
 Int64s = npt.NDArray[np.int64]  # residual ids, letters and indices
+_SMALL_FOLD = 64  # tables of at most this many valuations are folded in plain Python
 _SHIFT = 32  # pair keys of the operation caches: (smaller id << _SHIFT) | larger id
 Int32s = npt.NDArray[np.int32]  # state numbers
 #: A successor table, factorised: (support bits, distinct residual ids, index per valuation);
@@ -472,6 +473,8 @@ class _Translator:
         ia = _expand(ia, sa, s)
         ib = _expand(ib, sb, s)
         nb = vb.size
+        if ia.size <= _SMALL_FOLD:
+            return self.fold_small(conjunction, s, va.tolist(), ia.tolist(), vb.tolist(), ib)
         code = ia * nb + ib
         dense = va.size * nb <= 4 * code.size
         if dense:  # pair codes are small: find the pairs present by counting
@@ -486,6 +489,28 @@ class _Translator:
             remap[seen] = inv
             return s, vals, remap[code]
         return s, vals, inv[inverse.ravel()]
+
+    def fold_small(
+        self,
+        conjunction: bool,
+        s: int,
+        va: list[int],
+        ia: list[int],
+        vb: list[int],
+        ib: Int64s,
+    ) -> Table:
+        """:meth:`fold` for a few valuations, in plain Python (numpy calls cost more here)."""
+        op = self.conj if conjunction else self.disj
+        seen: dict[tuple[int, int], int] = {}
+        out = []
+        for x, y in zip(ia, ib.tolist(), strict=True):
+            r = seen.get((x, y))
+            if r is None:
+                r = seen[x, y] = op(va[x], vb[y])
+            out.append(r)
+        vals = sorted(set(out))
+        where = {v: i for i, v in enumerate(vals)}
+        return s, np.array(vals, dtype=np.int64), np.array([where[r] for r in out], dtype=np.int64)
 
     def term_table(self, term: Term) -> Table:
         """The table of a conjunction of atoms, folded from its suffixes (cached).
@@ -601,6 +626,22 @@ def _cannot_reach(source: Int64s, target: Int64s, n: int, targets: Iterable[int]
     return np.flatnonzero(~alive).tolist()
 
 
+def _residues(count: int, prime: int, salt: int) -> Int64s:
+    """``count`` fixed pseudo-random residues in 1..prime-1 (splitmix64 of the index).
+
+    Deterministic, and without numpy.random (whose import alone costs 20 ms at start-up).
+    """
+    with np.errstate(over="ignore"):
+        x = np.arange(count, dtype=np.uint64) + np.uint64(salt << 32 | prime & 0xFFFF)
+        x = x * np.uint64(0x9E3779B97F4A7C15)
+        x ^= x >> np.uint64(30)
+        x = x * np.uint64(0xBF58476D1CE4E5B9)
+        x ^= x >> np.uint64(27)
+        x = x * np.uint64(0x94D049BB133111EB)
+        x ^= x >> np.uint64(31)
+    return (x % np.uint64(prime - 1)).astype(np.int64) + 1
+
+
 # Two primes below 2**31: products of two residues fit in int64.
 _PRIMES = (2_147_483_647, 2_147_483_629)
 
@@ -623,9 +664,8 @@ def _weights(supports: list[int], k: int, prime: int) -> Int64s:
     support ``s``) is ``C_s * prod_{i in L} u_i / v_i`` with
     ``C_s = prod_{i in s} v_i * prod_{i not in s} (u_i + v_i)``.
     """
-    rng = np.random.default_rng([prime, k])
-    u = rng.integers(1, prime, size=k).tolist()
-    v = rng.integers(1, prime, size=k).tolist()
+    u = _residues(k, prime, 1).tolist()
+    v = _residues(k, prime, 2).tolist()
     letters = np.concatenate([_spread_cached(s) for s in supports])
     sizes = np.fromiter((1 << s.bit_count() for s in supports), dtype=np.int64)
     scale = {}
@@ -658,8 +698,7 @@ def _coarsest_blocks(
     sizes = np.fromiter((r.size for r in rows), dtype=np.int64, count=n)
     offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     weights = [_weights(supports, k, p) for p in _PRIMES]
-    rng = np.random.default_rng(1)
-    hashes = [rng.integers(1, p, size=max(n, 2)) for p in _PRIMES]
+    hashes = [_residues(max(n, 2), p, 3) for p in _PRIMES]
     block = good.astype(np.int64)
     count = int(np.unique(block).size)
     while True:
@@ -667,8 +706,13 @@ def _coarsest_blocks(
         sig = [block]
         for p, w, h in zip(_PRIMES, weights, hashes, strict=True):
             sig.append(np.add.reduceat(w * h[b] % p, offsets) % p)
-        _, new = np.unique(np.stack(sig, axis=1), axis=0, return_inverse=True)
-        block = new.ravel()
+        # Group equal (block, fingerprint, fingerprint) rows; lexsort, not unique(axis=0),
+        # which imports numpy.ma (50 ms) and sorts rows as structured values.
+        order = np.lexsort((sig[2], sig[1], sig[0]))
+        keys = np.stack([x[order] for x in sig])
+        fresh = np.concatenate([[True], (keys[:, 1:] != keys[:, :-1]).any(axis=0)])
+        block = np.empty(n, dtype=np.int64)
+        block[order] = np.cumsum(fresh) - 1
         new_count = int(block.max()) + 1
         if new_count == count:
             break
@@ -817,6 +861,8 @@ def to_dfa(
                 expected="a task with fewer propositions read at once or fewer states",
             )
     true_state = int(state_of[TRUE_ID])
+    if len(rows) << k <= _SMALL_CELLS:
+        return _small_dfa(props, rows, supports, distinct, true_state)
     good = _good_states(distinct, None if true_state < 0 else true_state)
     block = _coarsest_blocks(rows, supports, good, k)
     if block is None:  # pragma: no cover - a fingerprint collision (probability ~1e-18)
@@ -873,6 +919,90 @@ def _quotient(
     accepting = sorted({int(inverse[block[q]]) for q in np.flatnonzero(good).tolist()})
     rejecting = _cannot_reach(inverse[succ_owner], inverse[succ_block], count, accepting)
     return DFA(propositions=props, delta=delta, initial=0, accepting=accepting, rejecting=rejecting)
+
+
+#: Automata with at most this many explicit cells (states x 2**k) are finished in plain
+#: Python: for them numpy's per-call overhead is most of the time.
+_SMALL_CELLS = 2048
+
+
+def _small_dfa(
+    props: tuple[str, ...],
+    rows: list[Int32s],
+    supports: list[int],
+    distinct: list[Int32s],
+    true_state: int,
+) -> DFA:
+    """Good states, exact Moore refinement and BFS numbering on explicit rows, in Python.
+
+    The same result as the table path (:func:`_coarsest_blocks`, :func:`_quotient`).
+    """
+    k = len(props)
+    everything = (1 << k) - 1
+    full = [_expand(row, s, everything).tolist() for row, s in zip(rows, supports, strict=True)]
+    n = len(full)
+    succ = [d.tolist() for d in distinct]
+    preds: list[list[int]] = [[] for _ in range(n)]
+    for q, targets in enumerate(succ):
+        for r in targets:
+            preds[r].append(q)
+    good = [False] * n
+    if true_state >= 0:  # least fixpoint by counting, as in _good_states
+        pending = [len(t) for t in succ]
+        good[true_state] = True
+        queue = [true_state]
+        while queue:
+            r = queue.pop()
+            for q in preds[r]:
+                if not good[q]:
+                    pending[q] -= 1
+                    if pending[q] == 0:
+                        good[q] = True
+                        queue.append(q)
+    block = [int(g) for g in good]
+    count = len(set(block))
+    while True:
+        ids: dict[tuple[int, ...], int] = {}
+        block = [
+            ids.setdefault((block[q], *[block[r] for r in full[q]]), len(ids)) for q in range(n)
+        ]
+        if len(ids) == count:
+            break
+        count = len(ids)
+    rep = [-1] * count
+    for q in range(n - 1, -1, -1):
+        rep[block[q]] = q
+    position = {block[0]: 0}
+    order = [block[0]]
+    for b in order:
+        for r in full[rep[b]]:
+            c = block[r]
+            if c not in position:
+                position[c] = len(order)
+                order.append(c)
+    table = [[position[block[r]] for r in full[rep[b]]] for b in order]
+    accepting = sorted({position[block[q]] for q in range(n) if good[q]})
+    alive = [False] * count
+    stack = list(accepting)
+    back: list[set[int]] = [set() for _ in range(count)]
+    for j, row in enumerate(table):
+        for r in row:
+            back[r].add(j)
+    for a in stack:
+        alive[a] = True
+    while stack:
+        r = stack.pop()
+        for q in back[r]:
+            if not alive[q]:
+                alive[q] = True
+                stack.append(q)
+    return DFA(
+        propositions=props,
+        delta=table,
+        initial=0,
+        accepting=accepting,
+        rejecting=[q for q in range(count) if not alive[q]],
+    )
 
 
 def _short(text: str, limit: int = 60) -> str:
