@@ -5,6 +5,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from functools import cache
 
+import numpy as np
+
 from tlswarm.agents.logic.dfa import DFA
 
 __all__ = ["cubes", "guard", "labelled_edges"]
@@ -181,12 +183,36 @@ def labelled_edges(dfa: DFA) -> list[tuple[int, int, str]]:
 
     One edge per (from, to) pair; its guard covers exactly the letters that lead from one to
     the other. ``dfa`` is an :class:`agents.logic.dfa.DFA`.
+
+    Most edges of a task's automaton are taken on a cube of letters (a conjunction of
+    literals). Those are recognised with numpy per state (a letter set is a cube iff its size
+    is 2 to the number of bits that vary across it), which keeps ``tlswarm dfa`` on
+    ``F p1 & ... & F p11`` (177,147 edges) from running Quine-McCluskey once per edge; other
+    sets go through :func:`guard`.
     """
+    props = dfa.propositions
+    k = len(props)
+    letters = np.arange(1 << k, dtype=np.int64)
     edges: list[tuple[int, int, str]] = []
     for q in range(dfa.num_states):
-        by_target: dict[int, list[int]] = {}
-        for letter, r in enumerate(dfa.delta[q].tolist()):
-            by_target.setdefault(r, []).append(letter)
-        for r in sorted(by_target):
-            edges.append((q, r, guard(by_target[r], dfa.propositions)))
+        row = dfa.delta[q]
+        order = np.argsort(row, kind="stable")
+        targets, starts, counts = np.unique(row[order], return_index=True, return_counts=True)
+        members = letters[order]
+        all_and = np.bitwise_and.reduceat(members, starts)
+        all_or = np.bitwise_or.reduceat(members, starts)
+        varying = all_or & ~all_and
+        for r, lo, n, fixed_one, vary in zip(
+            targets.tolist(),
+            starts.tolist(),
+            counts.tolist(),
+            all_and.tolist(),
+            varying.tolist(),
+            strict=True,
+        ):
+            if n == 1 << vary.bit_count():
+                care = ((1 << k) - 1) & ~vary
+                edges.append((q, r, _cube_text((care, fixed_one), props)))
+            else:
+                edges.append((q, r, guard(members[lo : lo + n].tolist(), props)))
     return edges
