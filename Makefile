@@ -3,15 +3,26 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test lint format bench
+.PHONY: setup dev demo test lint format bench
 
+# `make demo` installs the runtime only: the package and its dependencies (zenoh, mcap, numpy,
+# scipy, pymunk, ...). `make demo EXTRAS=viz` adds rerun for `tlswarm view`.
+EXTRAS ?=
 $(BIN)/tlswarm: pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[dev]'
+	$(BIN)/pip install -q -e '.$(if $(EXTRAS),[$(EXTRAS)])'
 	touch $(BIN)/tlswarm
 
+# `make test` (and lint, format, bench) add the dev stack: pytest, ruff, mypy, and the test
+# oracles Spot and Storm, rerun, matplotlib (pyproject's `dev` extra).
+DEV := $(VENV)/.tlswarm-dev
+$(DEV): $(BIN)/tlswarm pyproject.toml
+	$(BIN)/pip install -q -e '.[dev]'
+	touch $(DEV)
+
 setup: $(BIN)/tlswarm
+dev: $(DEV)
 
 demo: setup
 	$(BIN)/tlswarm run examples/swarm.toml --out runs
@@ -30,20 +41,20 @@ MYPY := rm -rf $(TYPETREE) && mkdir -p $(TYPETREE) \
 	| while read pkg dir; do ln -s ../../../$$dir $(TYPETREE)/$${pkg\#tlswarm.}; done \
 	&& $(BIN)/python -m mypy $(MYPY_TARGETS)
 
-test: setup
+test: dev
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(MYPY)
 	$(BIN)/python -m pytest -q
 
-lint: setup
+lint: dev
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(MYPY)
 
-format: setup
+format: dev
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 
-bench: setup
+bench: dev
 	$(BIN)/python -m benchmarks

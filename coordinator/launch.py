@@ -312,11 +312,68 @@ def run(config: RunConfig, on_progress: Progress | None = None) -> RunResult:
     return result
 
 
-def _prepare(config: RunConfig) -> tuple[Scenario, Path]:
+SEED_LIMIT = 2**63
+"""Seeds are 0 <= seed < 2^63 (numpy's SeedSequence takes any non-negative integer; the
+scenario TOML holds signed 64-bit integers)."""
+PORT_RANGE = (1, 65535)
+
+
+def check_options(config: RunConfig) -> None:
+    """The command line's values, checked before the scenario is read (exit 2, one line)."""
+    if config.seed is not None and not 0 <= config.seed < SEED_LIMIT:
+        raise TlswarmError(
+            f"{config.seed} is out of range", where="--seed", expected="an integer 0 <= N < 2^63"
+        )
+    if config.max_ticks is not None and config.max_ticks < 1:
+        raise TlswarmError(
+            f"{config.max_ticks} is out of range", where="--max-ticks", expected="an integer >= 1"
+        )
+    if config.port is not None and not PORT_RANGE[0] <= config.port <= PORT_RANGE[1]:
+        raise TlswarmError(
+            f"{config.port} is out of range", where="--port", expected="a TCP port 1..65535"
+        )
+    if not config.join_timeout > 0:
+        raise TlswarmError(
+            f"{config.join_timeout:g}", where="--join-timeout", expected="a positive number"
+        )
+    if config.log_path is not None:
+        log = Path(config.log_path)
+        if log.is_dir():
+            raise TlswarmError(
+                f"{log} is a directory", where="--log", expected="a file path (use --out DIR)"
+            )
+        _check_folder(log.parent, "--log")
+    else:
+        _check_folder(Path(config.out_dir), "--out")
+
+
+def _check_folder(folder: Path, option: str) -> None:
+    """A folder the log can go in: it is one, or can be made (its nearest existing ancestor
+    is a writable folder). Nothing is created here."""
+    probe = folder
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        what = "is a file" if probe == folder else f"is under {probe}, which is a file"
+        raise TlswarmError(f"{folder} {what}", where=option, expected="a folder for the log")
+    if probe.exists() and not os.access(probe, os.W_OK | os.X_OK):
+        raise TlswarmError(f"{probe} is not writable", where=option, expected="a writable folder")
+
+
+def _prepare(config: RunConfig, *, create: bool = True) -> tuple[Scenario, Path]:
     """The run's scenario and log path, every check that needs no process done first."""
+    check_options(config)
     scenario = load_scenario(config.scenario).with_overrides(
         seed=config.seed, max_ticks=config.max_ticks
     )
+    if not scenario.robots:
+        raise TlswarmError(
+            "the scenario has no robots",
+            where=f"{config.scenario}: [[robot]]",
+            expected="at least one [[robot]] table",
+        )
     check_team(scenario)  # a team task the robots cannot split is refused before any process
     for robot in sorted(config.remote_robots):
         if not 0 <= robot < len(scenario.robots):
@@ -328,6 +385,8 @@ def _prepare(config: RunConfig) -> tuple[Scenario, Path]:
     log_path = (
         Path(config.log_path) if config.log_path else default_log_path(scenario, config.out_dir)
     )
+    if not create:
+        return scenario, log_path
     try:
         log_path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as error:
@@ -336,6 +395,42 @@ def _prepare(config: RunConfig) -> tuple[Scenario, Path]:
             f"{option}: cannot create the log's folder {log_path.parent} ({error.strerror})"
         ) from None
     return scenario, log_path
+
+
+def check_run(config: RunConfig) -> dict[str, object]:
+    """``tlswarm run --check``: every check a run makes, with no process started.
+
+    The launch checks (options, scenario, team task, log path), then what the children check
+    at start-up, in this process: the simulator's world (``World.from_scenario``) and every
+    local robot's mind (``mind_for``, which translates its task). Returns what was checked.
+    """
+    from tlswarm.agents.minds.select import mind_for
+    from tlswarm.sim.world import World
+
+    scenario, log_path = _prepare(config, create=False)
+    distribution = check_team(scenario)  # computed once, as the fork server shares it
+    World.from_scenario(scenario)
+    kinds = {}
+    for spec in scenario.robots:
+        if spec.id in config.remote_robots:
+            continue
+        try:
+            kinds[spec.id] = mind_for(scenario, spec.id, distribution=distribution).kind
+        except TlswarmError as error:
+            raise TlswarmError(f"robot {spec.id}: {error}", where=scenario.source) from None
+    return {
+        "scenario": config.scenario,
+        "name": scenario.name,
+        "seed": scenario.seed,
+        "max_ticks": scenario.max_ticks,
+        "rows": scenario.grid.rows,
+        "cols": scenario.grid.cols,
+        "log": str(log_path),
+        "robots": [
+            {"id": r.id, "mind": kinds.get(r.id, "remote"), "start": list(r.start)}
+            for r in scenario.robots
+        ],
+    }
 
 
 def _open_bus(stack: contextlib.ExitStack, config: RunConfig, run_id: str, watch: _Watch) -> _Bus:

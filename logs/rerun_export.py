@@ -313,8 +313,13 @@ def export_rerun(log: RunLog, out: str | Path) -> ExportStats:
         )
     rr, rrb = _import_rerun()
     out = Path(out)
+    # A missing folder is a typo more often than a wish: refused, not created (issue 19).
+    if not out.parent.is_dir():
+        what = "is not a folder" if out.parent.exists() else "does not exist"
+        raise ViewError(f"cannot write {out}: the folder {out.parent} {what}")
+    if out.is_dir():
+        raise ViewError(f"cannot write {out}: it is a folder", expected="a file path, RUN.rrd")
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
         with open(out, "wb"):
             pass  # a clear error for an unwritable path before rerun's own
     except OSError as error:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 
@@ -29,6 +28,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no live progress line")
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="validate everything a run would (scenario, team task, every robot's mind, the "
+        "world, the log path, the options) and start no process; exit 0 or 2",
+    )
     p.set_defaults(handler=handle)
 
 
@@ -56,7 +61,7 @@ class _Progress:
 def handle(args: argparse.Namespace) -> int:
     # Imported here: every `tlswarm` command pays only for what it uses (zenoh, mcap).
     from tlswarm.coordinator.host import parse_ranges
-    from tlswarm.coordinator.launch import RunConfig, run
+    from tlswarm.coordinator.launch import RunConfig, check_run, run
     from tlswarm.coordinator.summary import format_table, summarise
     from tlswarm.logs.reader import open_log
 
@@ -71,6 +76,19 @@ def handle(args: argparse.Namespace) -> int:
         remote_robots=parse_ranges(args.remote, "--remote") if args.remote else frozenset(),
         join_timeout=args.join_timeout,
     )
+    if args.check:
+        report = check_run(config)
+        if args.json:
+            from tlswarm.coordinator.commands._args import print_json
+
+            print_json(report)
+        else:
+            print(
+                f"{args.scenario}: ok: {len(report['robots'])} robots, "
+                f"{report['rows']}x{report['cols']} map, seed {report['seed']}, max_ticks "
+                f"{report['max_ticks']}, log {report['log']} (nothing started)"
+            )
+        return 0
     progress = _Progress(not args.quiet)
     try:
         result = run(config, on_progress=progress)
@@ -78,7 +96,9 @@ def handle(args: argparse.Namespace) -> int:
         progress.close()
     summary = summarise(open_log(result.log, warn=False))
     if args.json:
-        print(json.dumps(summary.to_json(), sort_keys=True))
+        from tlswarm.coordinator.commands._args import print_json
+
+        print_json(summary.to_json())
     else:
         print(format_table(summary))
         print(f"{result.ticks} ticks in {result.wall_s:.1f} s ({result.ended or 'ended'})")
