@@ -237,11 +237,7 @@ class World:
                 )
                 for r in s.robots
             ),
-            sensing=SensingSpec(
-                range=int(s.sensing.range),
-                false_positive=float(s.sensing.false_positive),
-                false_negative=float(s.sensing.false_negative),
-            ),
+            sensing=SensingSpec.of(s.sensing),
             slip=float(s.motion.slip),
             physics=physics or Physics(),
             propositions=s.propositions(),

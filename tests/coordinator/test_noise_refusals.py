@@ -10,7 +10,7 @@ from tests.agents.minds.test_team import TINY
 from tests.cli import tlswarm
 from tlswarm.agents.minds.select import kind_for, mind_for, refuse_noisy_team
 from tlswarm.agents.scenario import parse_scenario
-from tlswarm.coordinator.teams import check_sensing, check_team
+from tlswarm.coordinator.teams import check_team
 from tlswarm.core.scenario import ScenarioError
 from tlswarm.sim.world import World
 
@@ -74,18 +74,13 @@ def test_tlswarm_run_refuses_a_noisy_team_with_exit_2(tmp_path) -> None:
     assert len(lines) == 1 and f"{path}:{_line(text, start)}: {key}: " in lines[0], got.stderr
 
 
-def test_a_confusion_table_runs_only_if_the_simulator_draws_from_it(tmp_path) -> None:
-    """sim/world.py's World.from_scenario must hand the table to its sensor; until it does,
-    the launch refuses the scenario (the run would sense exactly) and says where."""
+def test_a_confusion_table_reaches_the_simulators_sensor(tmp_path) -> None:
+    """The sim draws from the scenario's table (not from range and the two rates only), and a
+    run with one starts and ends with a verdict."""
     scenario = parse_scenario(CONFUSION, source="c.toml")
-    passes = World.from_scenario(scenario).sensing.confusion == scenario.sensing.confusion
-    if passes:
-        check_sensing(scenario)
-        return
-    with pytest.raises(ScenarioError) as info:
-        check_sensing(scenario)
-    assert str(info.value).startswith(f"c.toml:{_line(CONFUSION, '[sensing.confusion]')}: ")
+    assert World.from_scenario(scenario).sensing.confusion == scenario.sensing.confusion
     path = tmp_path / "c.toml"
     path.write_text(CONFUSION)
-    got = tlswarm("run", str(path), "--out", str(tmp_path / "runs"), timeout=60)
-    assert got.returncode == 2 and "does not draw readings" in got.stderr, got.stderr
+    got = tlswarm("run", str(path), "--out", str(tmp_path / "runs"), timeout=120)
+    assert got.returncode in (0, 1), got.stderr
+    assert list((tmp_path / "runs").rglob("*.mcap")), got.stdout
