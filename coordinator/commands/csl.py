@@ -12,6 +12,8 @@ from tlswarm.coordinator.commands._args import (
     print_json,
     read_formula,
 )
+from tlswarm.core.errors import TlswarmError
+from tlswarm.core.exits import BAD_INPUT, exit_code
 
 if TYPE_CHECKING:  # the solvers (scipy) are imported when the command runs (fast --help)
     from tlswarm.agents.ctmdp.model import CTMDP
@@ -139,10 +141,11 @@ def run(args: argparse.Namespace) -> int:
     for line, text in specs:
         try:
             results.append(synthesize(model, text, epsilon=args.epsilon, method=args.method))
-        except CTMDPError as error:
-            if args.specs is None:
+        except TlswarmError as error:
+            if single or exit_code(error) != BAD_INPUT:
                 raise
-            raise CTMDPError(str(error), where=f"{args.specs}:{line}") from None
+            # A specification's error is located at its line of the file.
+            raise ArgumentError(str(error), where=f"{args.specs}:{line}") from None
     code = 0 if all(_holds(r) for r in results) else 1
     if args.json:
         if args.specs is None:
