@@ -152,10 +152,13 @@ def _implies_rules(x: Formula, y: Formula) -> Generator[tuple[Formula, Formula],
     if isinstance(y, Eventually):  # x ⊨ g gives x ⊨ F g; F and U both imply F of their goal
         if (yield (x, y.arg)):
             return True
+        # F f ⊨ F g when f ⊨ g, and also when f ⊨ F g (F F g = F g): without the second,
+        # F (a & F (b & F c)) did not absorb F (b & F c), and a product of two sequences
+        # (genltl's ccj-alpha) grew DNFs of every pair of progress levels.
         if isinstance(x, Eventually):
-            return (yield (x.arg, y.arg))
+            return (yield (x.arg, y.arg)) or (yield (x.arg, y))
         if isinstance(x, Until):
-            return (yield (x.right, y.arg))
+            return (yield (x.right, y.arg)) or (yield (x.right, y))
         return False
     if isinstance(y, Until):  # x ⊨ g gives x ⊨ f U g; U is monotone in both arguments
         if (yield (x, y.right)):
