@@ -18,6 +18,7 @@ import zenoh
 
 from tlswarm.agents.minds.base import Mind
 from tlswarm.agents.minds.select import mind_for
+from tlswarm.agents.planning.product import avoid_scipy
 from tlswarm.agents.scenario import load_scenario
 from tlswarm.core.errors import TlswarmError
 from tlswarm.core.exits import exit_code
@@ -236,6 +237,8 @@ def prepare(config: RobotConfig) -> tuple[Mind[Any], Any]:
     Only the chosen mind's modules are imported (minds.select), so what this loads is what
     the robot process holds; tests/agents/test_robot_imports.py checks it.
     """
+    # Many robot processes share one host: their searches stay out of scipy (~11 MB each).
+    avoid_scipy()
     scenario = loaded_scenario(config.scenario).with_overrides(
         seed=config.seed, max_ticks=config.max_ticks
     )

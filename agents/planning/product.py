@@ -7,11 +7,11 @@ system. Product states are numbered ``p = s * n_dfa + q``; the product is never 
 of tuples but one CSR matrix, built with numpy from the system's CSR arrays and a DFA step table
 per (DFA state, distinct label) -- once per planner, then reused by every query:
 
-* unit costs: a FIFO search in Python over the CSR arrays while it has reached at most
-  ``PYTHON_BFS_NODES`` product states, else ``scipy.sparse.csgraph.breadth_first_order`` (in C;
-  the planner then stays with it). Both give the same order and predecessors; scipy.sparse
-  costs ~11 MB in every robot that imports it, and a robot's searches are mostly small
-  (issue 15's memory target);
+* unit costs: a FIFO search over the CSR arrays (Python, then numpy) while it has reached at
+  most ``PYTHON_BFS_NODES`` product states, else ``scipy.sparse.csgraph.breadth_first_order``
+  (in C; the planner then stays with it). Both give the same order and predecessors. A robot
+  process (``avoid_scipy``) never hands a search to scipy below 262,144 product states:
+  scipy.sparse costs ~11 MB in every robot that imports it (issue 15's memory target);
 * weights: ``scipy.sparse.csgraph.dijkstra``.
 
 Product states whose DFA state is rejecting (a bad prefix) are never entered; accepting ones are
@@ -37,10 +37,26 @@ from tlswarm.agents.logic.dfa import DFA
 from tlswarm.agents.planning.transition_system import TransitionSystem
 from tlswarm.core.errors import TlswarmError
 
-# Product states a search may reach in Python before the planner hands it to scipy (in C). On
-# examples/swarm.toml a robot's searches reach ~1,300 states: 0.07 ms in Python, 0.02 in scipy;
-# past ~16k states the work wasted before switching (~5 ms once) stops being negligible.
+# Product states a search may reach without scipy before the planner hands it to scipy's C
+# search. On examples/swarm.toml a robot's searches reach ~1,300 states: 0.07 ms in Python,
+# 0.02 in scipy; past ~16k states the work wasted before switching stops being negligible.
 PYTHON_BFS_NODES = 1 << 14
+# Queue segments at least this long are dequeued in numpy, shorter ones in Python (~0.6 us a
+# node in Python against ~40 us a numpy step plus ~0.05 us a node).
+_WIDE_SEGMENT = 128
+# Products up to this many states are searched without scipy whatever they reach, when a
+# process asks for it (``avoid_scipy``): robot processes, where scipy.sparse would cost ~11 MB
+# in each of many processes (issue 15), for a search 2-10x slower than scipy's on big products.
+_WITHOUT_SCIPY_UP_TO = 0
+
+
+def avoid_scipy(up_to_states: int = 1 << 18) -> None:
+    """Search products of up to ``up_to_states`` states without importing scipy (this process).
+
+    The answers are the same either way (tests/agents/planning/test_fifo_search.py).
+    """
+    global _WITHOUT_SCIPY_UP_TO
+    _WITHOUT_SCIPY_UP_TO = up_to_states
 
 
 class PlanningError(TlswarmError):
@@ -226,7 +242,9 @@ class ProductPlanner:
         """BFS order and parents (-1 for none) from one product state."""
         if not self._big:
             csr = self._arrays()
-            found = fifo_search(csr.indptr, csr.indices, src, PYTHON_BFS_NODES)
+            size = csr.indptr.size - 1
+            light = size <= _WITHOUT_SCIPY_UP_TO
+            found = fifo_search(csr.indptr, csr.indices, src, size if light else PYTHON_BFS_NODES)
             if found is not None:
                 return found
             self._big = True
@@ -307,27 +325,73 @@ def fifo_search(
     gives them (successors in CSR order, first discoverer is the parent); None once more than
     ``limit`` nodes are reached, so that the caller can hand a large search to C.
 
-    memoryviews give the loop plain ints without a ``tolist`` copy of the whole product.
+    The queue is dequeued a segment at a time (``_expand``): narrow segments in Python
+    (memoryviews give the loop plain ints without a ``tolist`` copy of the product), wide ones
+    in numpy, whose fixed ~40 us a step only pays off over many nodes.
     """
     starts, targets = memoryview(indptr.data), memoryview(indices.data)
-    seen = bytearray(len(starts) - 1)
-    seen[src] = 1
-    order, parents = [src], [-1]
-    head = 0
-    while head < len(order):
-        u = order[head]
-        head += 1
-        for v in targets[starts[u] : starts[u + 1]]:
-            if not seen[v]:
-                seen[v] = 1
-                order.append(v)
-                parents.append(u)
-        if len(order) > limit:
+    n = len(starts) - 1
+    seen_bytes = bytearray(n)
+    seen_bytes[src] = 1
+    seen = np.frombuffer(seen_bytes, dtype=np.bool_)  # the same memory, for numpy's steps
+    nodes: list[Any] = [[src]]
+    parents: list[Any] = [[-1]]
+    segment: Any = [src]
+    found: Any
+    by: Any
+    size = 1
+    while len(segment):
+        if len(segment) < _WIDE_SEGMENT:
+            segment = segment if isinstance(segment, list) else segment.tolist()
+            found, by = [], []
+            for u in segment:
+                for v in targets[starts[u] : starts[u + 1]]:
+                    if not seen_bytes[v]:
+                        seen_bytes[v] = 1
+                        found.append(v)
+                        by.append(u)
+        else:
+            wide = np.asarray(segment, dtype=np.int64)
+            found, by = _expand(indptr, indices, wide, seen)
+        nodes.append(found)
+        parents.append(by)
+        segment = found
+        size += len(found)
+        if size > limit:
             return None
-    reached = np.array(order, dtype=np.int64)
-    pred = np.full(len(seen), -1, dtype=np.int64)
-    pred[reached] = parents
+    reached = np.concatenate([np.asarray(part, dtype=np.int64) for part in nodes])
+    pred = np.full(n, -1, dtype=np.int64)
+    pred[reached] = np.concatenate([np.asarray(part, dtype=np.int64) for part in parents])
     return reached, pred
+
+
+def _expand(
+    indptr: npt.NDArray[np.integer[Any]],
+    indices: npt.NDArray[np.integer[Any]],
+    segment: npt.NDArray[np.int64],
+    seen: npt.NDArray[np.bool_],
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    """Dequeue a whole queue segment at once: the nodes FIFO appends meanwhile, in order, and
+    their parents (``seen`` is updated).
+
+    FIFO appends, while it dequeues ``segment`` in order, each unseen successor (CSR order) the
+    first time it meets it; so the segment's successors concatenated in that order, unseen ones
+    kept at their first occurrence, are exactly the next stretch of the queue.
+    """
+    first = indptr[segment].astype(np.int64)
+    degree = indptr[segment + 1] - first
+    total = int(degree.sum())
+    ends = np.cumsum(degree)
+    successors = indices[np.arange(total) + np.repeat(first - (ends - degree), degree)]
+    fresh = ~seen[successors]
+    found = successors[fresh].astype(np.int64)
+    by = np.repeat(segment, degree)[fresh]
+    _, at = np.unique(found, return_index=True)
+    if at.size != found.size:  # two segment nodes share an unseen successor
+        at.sort()
+        found, by = found[at], by[at]
+    seen[found] = True
+    return found, by
 
 
 def _breadth_first_order() -> Any:

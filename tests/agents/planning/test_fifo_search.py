@@ -30,6 +30,10 @@ def graphs(draw: st.DrawFn) -> tuple[sp.csr_matrix, int]:
 @settings(max_examples=300, deadline=None)
 @given(graphs())
 def test_order_and_parents_equal_scipys(case: tuple[sp.csr_matrix, int]) -> None:
+    same_as_scipy(case)
+
+
+def same_as_scipy(case: tuple[sp.csr_matrix, int]) -> None:
     matrix, src = case
     want_order, want_pred = breadth_first_order(
         matrix, src, directed=True, return_predecessors=True
@@ -75,3 +79,35 @@ def test_plans_are_the_same_when_the_search_is_handed_to_scipy(
     assert in_python == in_c
     assert reach_python.dist.tolist() == reach_c.dist.tolist()
     assert reach_python.parent.tolist() == reach_c.parent.tolist()
+
+
+@st.composite
+def wide_graphs(draw: st.DrawFn) -> tuple[sp.csr_matrix, int]:
+    """Graphs whose queue gets wide enough for the search's numpy steps."""
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2_100, 6_000))
+    degree = rng.integers(0, 5, size=n)
+    degree[0] = 4
+    indptr = np.r_[0, np.cumsum(degree)].astype(np.int32)
+    indices = rng.integers(0, n, size=int(degree.sum())).astype(np.int32)
+    # Duplicate successors in a row are legal in CSR and must keep the first-occurrence rule.
+    return sp.csr_matrix((np.ones(indices.size), indices, indptr), shape=(n, n)), 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(wide_graphs())
+def test_the_numpy_phase_keeps_scipys_order_and_parents(case: tuple[sp.csr_matrix, int]) -> None:
+    same_as_scipy(case)
+
+
+def test_a_robot_process_searches_big_products_without_scipy(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setattr(product, "PYTHON_BFS_NODES", 3)
+    monkeypatch.setattr(product, "_WITHOUT_SCIPY_UP_TO", 0)
+    product.avoid_scipy(10_000)
+    ts = TransitionSystem.from_grid(Grid.parse(MAP.strip("\n")))
+    planner = ProductPlanner(ts, to_dfa("F c & F b & F a"))
+    planner.plan((1, 1))
+    assert not planner._big and planner._product is None
