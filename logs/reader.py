@@ -20,8 +20,8 @@ from mcap.stream_reader import StreamReader
 from tlswarm.core.errors import TlswarmError
 from tlswarm.logs.format import FORMAT_VERSION, MESSAGE_ENCODING, METADATA_NAME, SCHEMA_ENCODING
 from tlswarm.wire import keys
-from tlswarm.wire.codec import decode_json
-from tlswarm.wire.messages import WireError, from_dict, type_for_schema
+from tlswarm.wire.codec import decode_fast, decode_json
+from tlswarm.wire.messages import WireError, type_for_schema
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -145,20 +145,22 @@ class RunLog:
         # An empty list selects nothing; None selects every topic.
         wanted = None if topics is None else {topics} if isinstance(topics, str) else set(topics)
         types = {t: type_for_schema(info.schema) for t, info in self.channels.items()}
+        memo: dict[Any, Any] = {}  # decode_fast's memo: payloads repeat but for their tick
         for record in self.records:
             if wanted is not None and record.topic not in wanted:
                 continue
-            data = decode_json(record.data, f"{record.topic} #{record.sequence}")
             if decode == "dataclass":
+                # decode_fast: the values and errors of the strict decode, at a fraction of
+                # its cost on the codec's own output (`tlswarm info` decodes every status).
                 try:
-                    value = from_dict(types[record.topic], data)
+                    value = decode_fast(types[record.topic], record.data, memo)
                 except WireError as error:
                     raise LogError(
                         f"{self.path}: message #{record.sequence} on {record.topic} "
                         f"(tick {record.tick}) does not fit its type: {error}"
                     ) from None
             else:
-                value = data
+                value = decode_json(record.data, f"{record.topic} #{record.sequence}")
             yield LoggedMessage(
                 tick=record.tick,
                 topic=record.topic,

@@ -28,8 +28,6 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 def describe(log: RunLog) -> dict[str, Any]:
     """The facts `info` prints, as one JSON-ready object."""
-    from tlswarm.sim.jam import parse_detail
-
     robots: dict[int, dict[str, Any]] = {}
 
     def entry(robot: int) -> dict[str, Any]:
@@ -59,6 +57,9 @@ def describe(log: RunLog) -> dict[str, Any]:
         if event.kind == "end":
             end = {"tick": item.tick, "detail": event.detail}
         elif event.kind == "jammed":
+            # Imported here: sim.jam brings the world (numpy, pymunk), which only a jam needs.
+            from tlswarm.sim.jam import parse_detail
+
             found = parse_detail(event.detail, item.tick)
             robots_at = [] if found is None else found.robots
             jam = {
