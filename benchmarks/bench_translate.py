@@ -2,9 +2,14 @@
 
 Run ``.venv/bin/python -m benchmarks.bench_translate [--quick] [--repeats N]``. Writes
 ``benchmarks/out/bench_translate.json`` and ``benchmarks/results/bench_translate.md``.
-Families: ``F p1 & ... & F pk`` (2^k states), sequencing ``F(p1 & F(p2 & ... F pk))`` and
-until chains ``p1 U (p2 U (... U pk))``. Each time is the best of ``repeats`` fresh runs in
-this process; Spot runs ``translate(f, 'deterministic', 'complete', 'sbacc')``.
+Families, each for n = 1..12 (issue 19 part 3): ``F p1 & ... & F pn`` (genltl ``--and-f``,
+2^n states), sequencing ``F(p1 & F(p2 & ... F pn))``, until chains ``p1 U (p2 U (... U pn))``
+(``--u-right``), and from Spot's ``genltl`` (``spot.gen``) the syntactically co-safe
+families ``--u-left``, ``--ccj-alpha`` (2n propositions, so n <= 8, and by default n <= 6:
+Spot takes 40 s at n = 8), ``--ccj-beta``, ``--ccj-beta-prime`` and ``--eil-gsi``. Each time
+is the best of ``repeats`` fresh runs in this process (one run when the first takes over a
+second); Spot runs ``translate(f, 'deterministic', 'complete', 'sbacc')``. A last table times
+whole ``tlswarm dfa --json`` processes beside a Python process running Spot and printing HOA.
 """
 
 from __future__ import annotations
@@ -49,11 +54,42 @@ def until_chain(k: int) -> str:
     return text
 
 
-FAMILIES: dict[str, Callable[[int], str]] = {
-    "conjunction": conjunction,
-    "sequence": sequence,
-    "until": until_chain,
+def _genltl(name: str) -> Callable[[int], str]:
+    def make(k: int) -> str:
+        import spot.gen
+
+        return our_text(spot.gen.ltl_pattern(getattr(spot.gen, name), k))
+
+    return make
+
+
+def our_text(f: object) -> str:
+    """A Spot formula in our syntax (fully parenthesised; ``X[!]`` is our ``X``)."""
+    kind = f.kindstr()  # type: ignore[attr-defined]
+    if kind == "ap":
+        return f.ap_name()  # type: ignore[attr-defined]
+    if kind in ("tt", "ff"):
+        return "true" if kind == "tt" else "false"
+    args = [our_text(c) for c in f]  # type: ignore[attr-defined]
+    unary = {"Not": "!", "X": "X ", "strong_X": "X ", "F": "F "}
+    if kind in unary:
+        return f"{unary[kind]}({args[0]})"
+    binary = {"U": "U", "Implies": "->", "And": "&", "Or": "|"}
+    return f" {binary[kind]} ".join(f"({a})" for a in args)
+
+
+#: family -> (formula of n, largest n by default)
+FAMILIES: dict[str, tuple[Callable[[int], str], int]] = {
+    "conjunction": (conjunction, 12),
+    "sequence": (sequence, 12),
+    "until": (until_chain, 12),
+    "u-left": (_genltl("LTL_U_LEFT"), 12),
+    "ccj-alpha": (_genltl("LTL_CCJ_ALPHA"), 6),
+    "ccj-beta": (_genltl("LTL_CCJ_BETA"), 12),
+    "ccj-beta-prime": (_genltl("LTL_CCJ_BETA_PRIME"), 12),
+    "eil-gsi": (_genltl("LTL_EIL_GSI"), 12),
 }
+GENLTL = {"u-left", "ccj-alpha", "ccj-beta", "ccj-beta-prime", "eil-gsi"}
 
 
 def best_time(fn: Callable[[], object], repeats: int) -> tuple[float, object]:
@@ -62,6 +98,8 @@ def best_time(fn: Callable[[], object], repeats: int) -> tuple[float, object]:
         start = time.perf_counter()
         value = fn()
         best = min(best, time.perf_counter() - start)
+        if best > 1.0:  # long runs vary little; repeating them would blow the time budget
+            break
     return best, value
 
 
@@ -77,7 +115,7 @@ def spot_text(text: str) -> str:
 
 
 def measure(family: str, k: int, repeats: int) -> dict[str, object]:
-    text = FAMILIES[family](k)
+    text = FAMILIES[family][0](k)
     ours_s, dfa = best_time(lambda: to_dfa(text), repeats)
     row: dict[str, object] = {
         "family": family,
@@ -98,6 +136,27 @@ def measure(family: str, k: int, repeats: int) -> dict[str, object]:
     return row
 
 
+def cli_row(k: int) -> dict[str, object]:
+    """Whole processes: ``tlswarm dfa --json`` beside Python + Spot translating and printing HOA."""
+    import subprocess
+
+    text = conjunction(k)
+    exe = str(Path(sys.executable).with_name("tlswarm"))
+    start = time.perf_counter()
+    ours = subprocess.run([exe, "dfa", text, "--json"], capture_output=True, check=True)
+    ours_s = time.perf_counter() - start
+    row: dict[str, object] = {"k": k, "ours_s": ours_s, "bytes": len(ours.stdout), "spot_s": None}
+    if spot is not None:
+        code = (
+            "import spot, sys; sys.stdout.write(spot.translate(sys.argv[1], 'deterministic', "
+            "'complete', 'sbacc').to_str('hoa'))"
+        )
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-c", code, text], capture_output=True, check=True)
+        row["spot_s"] = time.perf_counter() - start
+    return row
+
+
 def markdown(result: dict) -> str:
     lines = [
         "# scLTL translation: tlswarm vs Spot",
@@ -113,7 +172,7 @@ def markdown(result: dict) -> str:
         f"**{result['target']['seconds'] * 1e3:.1f} ms, "
         f"{'met' if result['target']['met'] else 'NOT met'}**.",
         "",
-        "| family | k | states | Spot states | ours (ms) | Spot (ms) | ours/Spot |",
+        "| family | n | states | Spot states | ours (ms) | Spot (ms) | ours/Spot |",
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for r in result["rows"]:
@@ -126,10 +185,23 @@ def markdown(result: dict) -> str:
         )
     lines += [
         "",
-        "Formulas: conjunction = `F p1 & ... & F pk`, sequence = `F (p1 & F (p2 & ... F pk))`, "
-        "until = `p1 U (p2 U (... U pk))`.",
+        "Formulas: conjunction = `F p1 & ... & F pn`, sequence = `F (p1 & F (p2 & ... F pn))`, "
+        "until = `p1 U (p2 U (... U pn))`; the others are Spot's `genltl --<family>=n` "
+        "(`X[!]` read as our `X`).",
         "",
     ]
+    if result.get("cli"):
+        lines += [
+            "Whole processes (`tlswarm dfa --json 'F p1 & ... & F pn'` against "
+            "`python -c` importing Spot, translating and printing HOA):",
+            "",
+            "| n | tlswarm dfa --json (s) | JSON bytes | Python + Spot (s) |",
+            "| ---: | ---: | ---: | ---: |",
+        ]
+        for c in result["cli"]:
+            spot_s = "n/a" if c["spot_s"] is None else f"{c['spot_s']:.2f}"
+            lines.append(f"| {c['k']} | {c['ours_s']:.2f} | {c['bytes']} | {spot_s} |")
+        lines.append("")
     return "\n".join(lines)
 
 
@@ -137,14 +209,21 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.bench_translate")
     parser.add_argument("--quick", action="store_true", help="k up to 5, one repeat")
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--max-k", type=int, default=10, help="largest k (default 10)")
+    parser.add_argument("--max-k", type=int, default=12, help="largest n (default 12)")
     args = parser.parse_args(argv)
     repeats = 1 if args.quick else max(1, args.repeats)
     max_k = 5 if args.quick else args.max_k
-    rows = [measure(family, k, repeats) for family in FAMILIES for k in range(1, max_k + 1)]
+    rows = []
+    for family, (_, family_max) in FAMILIES.items():
+        if family in GENLTL and spot is None:
+            continue  # the formulas come from spot.gen
+        for k in range(1, min(family_max, max_k) + 1):
+            rows.append(measure(family, k, repeats))
+            print(f"{family} {k}: {rows[-1]['ours_s']:.4f} s", file=sys.stderr, flush=True)
     target_row = next((r for r in rows if r["family"] == "conjunction" and r["k"] == 8), None)
     if target_row is None:  # --quick: measure the target case anyway
         target_row = measure("conjunction", 8, 1)
+    cli = [] if args.quick else [cli_row(k) for k in (10, 11)]
     spot_version = spot.version() if spot is not None else "absent"
     result = {
         "command": "python -m benchmarks.bench_translate"
@@ -153,6 +232,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{platform.python_version()}, numpy {np.__version__}, Spot {spot_version}",
         "repeats": repeats,
         "rows": rows,
+        "cli": cli,
         "target": {
             "case": target_row["formula"],
             "states": target_row["states"],

@@ -343,9 +343,33 @@ class _Translator:
         key = (i << _SHIFT | j) if i < j else (j << _SHIFT | i)
         r = self.or_cache.get(key)
         if r is None:
-            r = self.absorb(self.dnfs[i] | self.dnfs[j])
+            r = self.join_dnfs(self.dnfs[i], self.dnfs[j])
+            if r is None:
+                r = self.absorb(self.dnfs[i] | self.dnfs[j])
             self.or_cache[key] = r
         return r
+
+    def join_dnfs(self, da: Dnf, db: Dnf) -> int | None:
+        """The disjunction of two absorbed residuals, absorbing across the two only.
+
+        Terms within each side already absorb nothing of their side, so only pairs across
+        the sides are asked (|a| x |b| instead of (|a| + |b|)^2); ``None`` (use
+        :meth:`absorb`) when two terms cover each other.
+        """
+        covers = self.covers
+        by: dict[Term, Term] = {}  # dropped term -> a term that covers it
+        for t in da - db:
+            for u in db - da:
+                tu, ut = covers(t, u), covers(u, t)
+                if tu and ut:
+                    return None
+                if tu:
+                    by[t] = u
+                elif ut:
+                    by[u] = t
+        if any(k in by for k in by.values()):
+            return None  # a chain of covers across the sides: let absorb pick the survivor
+        return self.intern((da | db) - by.keys())
 
     def combine(self, conjunction: bool, left: Int64s, right: Int64s) -> Int64s:
         """``conj`` (or ``disj``) of two arrays of residual ids, element-wise.
