@@ -369,7 +369,7 @@ class _Translator:
                     by[u] = t
         if any(k in by for k in by.values()):
             return None  # a chain of covers across the sides: let absorb pick the survivor
-        return self.intern((da | db) - by.keys())
+        return self.intern(frozenset((da | db) - by.keys()))
 
     def combine(self, conjunction: bool, left: Int64s, right: Int64s) -> Int64s:
         """``conj`` (or ``disj``) of two arrays of residual ids, element-wise.
