@@ -35,7 +35,7 @@ from tlswarm.agents.logic.monitor import Monitor
 from tlswarm.agents.minds import common
 from tlswarm.agents.minds.base import MindKind, StepResult
 from tlswarm.agents.minds.single import RobotState, SingleMind
-from tlswarm.agents.momdp.hsvi import Hsvi
+from tlswarm.agents.momdp.hsvi import Hsvi, seeded
 from tlswarm.agents.momdp.model import Hidden, Momdp, SensorModel, likelihood
 from tlswarm.agents.momdp.solve import Bounds
 from tlswarm.agents.planning.explore import Knowledge
@@ -335,7 +335,7 @@ def _plan(
         or (steps is not None and (sol.horizon is None or steps > sol.horizon))
     )
     if fresh:
-        sol = Hsvi(model, horizon=steps)
+        sol = seeded(model, root, horizon=steps)
         sol.improve(root, k=steps, epsilon=mind.epsilon, max_backups=mind.max_beliefs)
         state = replace(state, replans=state.replans + 1)
     else:

@@ -33,6 +33,7 @@ import numpy.typing as npt
 import scipy.sparse as sp
 
 from tlswarm.agents.momdp.model import ACTIONS, Momdp, MomdpError
+from tlswarm.agents.momdp.plans import UNBOUNDED_STAGES, Plan, build_plan
 from tlswarm.agents.momdp.solve import Bounds, _distances
 
 Floats = npt.NDArray[np.float64]
@@ -53,7 +54,7 @@ class Hsvi:
     shares the (immutable) arrays, for a pure caller that must not change an older state.
     """
 
-    def __init__(self, model: Momdp, *, horizon: int | None) -> None:
+    def __init__(self, model: Momdp, *, horizon: int | None, plan: Plan | None = None) -> None:
         if horizon is not None and (isinstance(horizon, bool) or int(horizon) < 0):
             raise MomdpError(f"horizon must be None or an integer >= 0, got {horizon!r}")
         self.model = model
@@ -66,6 +67,8 @@ class Hsvi:
         self.points: list[Floats] = [np.zeros((0, nh)) for _ in range(n)]
         self.values: list[Floats] = [np.zeros(0) for _ in range(n)]
         self.point_stage: list[Ints] = [np.zeros(0, dtype=np.int64) for _ in range(n)]
+        # A complete plan's exact values (agents/momdp/plans.py): alpha-vectors of every stage.
+        self.plan = plan
         self.trials = 0
         self.backups = 0
         self.seconds = 0.0
@@ -93,6 +96,12 @@ class Hsvi:
         """Steps to go after one move from stage ``k``."""
         return 0 if self.horizon is None else k - 1
 
+    def _plan_stage(self, k: int) -> int:
+        """The plan's stage serving ``k`` steps to go (unbounded: its last, a lower bound on
+        P(eventually))."""
+        assert self.plan is not None
+        return self.plan.last if self.horizon is None else k
+
     def corner(self, k: int) -> Floats:
         """Fully observable values (n, nh) bounding V_k from above (the next stored stage)."""
         return self._corners[int(self._corner_of[min(max(k, 0), len(self._corner_of) - 1)])]
@@ -105,6 +114,8 @@ class Hsvi:
             return np.zeros(beliefs.shape[0])
         a = self.alphas[j][self.alpha_stage[j] <= k]
         out: Floats = (beliefs @ a.T).max(axis=1)
+        if self.plan is not None and self.plan.nodes_of[j].size:
+            out = np.maximum(out, (beliefs @ self.plan.at(j, self._plan_stage(k))[0].T).max(axis=1))
         return out
 
     def upper_many(self, j: int, beliefs: Floats, k: int) -> Floats:
@@ -228,6 +239,9 @@ class Hsvi:
                     continue
                 sel = self.alpha_stage[j] <= kb
                 g, gs = self.alphas[j][sel], self.alpha_stage[j][sel]
+                if self.plan is not None and self.plan.nodes_of[j].size:
+                    pv, ps = self.plan.at(j, self._plan_stage(kb))
+                    g, gs = np.vstack([g, pv]), np.append(gs, np.full(len(pv), ps))
                 z = model.views[j].z
                 x = z * bw[None, :]
                 idx = (x @ g.T).argmax(axis=1)
@@ -470,6 +484,13 @@ def _action_matrices(model: Momdp) -> sp.csr_matrix:
     return stacked
 
 
+def seeded(model: Momdp, roots: Sequence[Root], *, horizon: int | None) -> Hsvi:
+    """A solver whose lower bound starts from the complete plan of agents/momdp/plans.py
+    (built from ``roots``) instead of 0."""
+    stages = UNBOUNDED_STAGES if horizon is None else int(horizon)
+    return Hsvi(model, horizon=horizon, plan=build_plan(model, roots, stages))
+
+
 def solve_hsvi(
     model: Momdp,
     *,
@@ -479,10 +500,12 @@ def solve_hsvi(
     max_trials: int = 200,
     seconds: float | None = None,
     on_trial: Callable[[Hsvi], None] | None = None,
+    plan: bool = True,
 ) -> tuple[Hsvi, list[Root]]:
     """Bounds for the weighted ``roots`` (default: the start beliefs after the tick-0 reading)
-    with ``horizon`` steps to go (None: unbounded); returns the solver and the roots."""
-    solver = Hsvi(model, horizon=horizon)
+    with ``horizon`` steps to go (None: unbounded), the lower bound seeded with the complete
+    plan unless ``plan`` is False; returns the solver and the roots."""
     rts = list(model.start_beliefs() if roots is None else roots)
+    solver = seeded(model, rts, horizon=horizon) if plan else Hsvi(model, horizon=horizon)
     solver.improve(rts, epsilon=epsilon, max_trials=max_trials, seconds=seconds, on_trial=on_trial)
     return solver, rts

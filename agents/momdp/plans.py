@@ -1,0 +1,198 @@
+"""A complete plan that seeds HSVI's lower bound: visit the candidates, evaluated exactly.
+
+HSVI trials follow the upper bound, which long horizons leave flat (the robot that sees x_h
+almost surely finishes), so they rarely build the branches "the first candidate was empty, go
+to the next room" (docs/momdp.md, Limits). This module builds one complete plan and its exact
+value for every number of steps to go:
+
+* The plan's memory is the set S of placements consistent with the x_v seen so far (stepping
+  on a candidate reads it exactly, so the DFA state tells whether a region is there); noisy
+  readings are ignored. A node is (x_v, S); from the start, S is the support of the belief.
+* Its action heads for acceptance the shortest way were the likeliest placement of S (by the
+  prior) the truth, over moves that can enter no rejecting x_v under any placement (hazard
+  candidates are walls to it); only when no such way exists does it take the shortest way
+  with the belief mass of rejecting successors (within S) weighed by ``RISK`` per unit.
+* Its value ``values[k, n, h]`` = P(acceptance within k moves | placement h, start at node n),
+  for k = 0 .. ``last`` (one sparse product per step; the plan is stationary, so the values
+  grow with k and ``values[last]`` bounds every k >= last from below).
+
+Every row is the value of a conditional plan from its x_v, so it is a lower bound at every
+belief of that x_v. ``Hsvi`` takes them (``Hsvi(..., plan=...)``) as alpha-vectors of stage
+min(k, last) at k steps to go: the values at stage k are the one-step backup (the plan's
+action) of the values at stage k-1, and past ``last`` the lookahead from stage ``last``
+reaches values[last + 1] >= values[last], so the lookahead policy still achieves the lower
+bound (docs/momdp.md, "Policy").
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import scipy.sparse as sp
+
+from tlswarm.agents.momdp.model import ACTIONS, Momdp
+
+Floats = npt.NDArray[np.float64]
+Ints = npt.NDArray[np.int64]
+RISK = 1000.0  # cost per unit of belief mass on a rejecting successor, in moves
+UNBOUNDED_STAGES = 100_000  # stages tried for P(eventually): a fixed point or PLAN_FLOATS ends
+PLAN_FLOATS = 3_000_000  # values kept for at most this many floats (stages past it: the last)
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """A complete plan's nodes (x_v, S), actions and exact values per stage."""
+
+    xv: Ints  # x_v of each node
+    support: tuple[int, ...]  # S of each node, a bit mask over placements
+    action: Ints  # the plan's action index at each node
+    values: Floats  # (last + 1, nodes, |x_h|)
+    nodes_of: tuple[Ints, ...]  # per x_v: the nodes there
+
+    @property
+    def last(self) -> int:
+        return int(self.values.shape[0]) - 1
+
+    def at(self, j: int, k: int) -> tuple[Floats, int]:
+        """The value rows of x_v ``j``'s nodes with ``k`` steps to go, and their stage."""
+        s = min(max(k, 0), self.last)
+        return self.values[s, self.nodes_of[j]], s
+
+
+def _safe_moves(model: Momdp) -> npt.NDArray[np.bool_]:
+    """(n, actions): moves that can enter no rejecting x_v under any placement."""
+    n = model.num_states
+    safe = np.ones((n, len(ACTIONS)), dtype=bool)
+    for i in range(n):
+        for a in range(len(ACTIONS)):
+            for j, w in model.succ[i][a]:
+                if model.rejecting[j] and j != i and (w > 0).any():
+                    safe[i, a] = False
+    return safe
+
+
+def _distances(model: Momdp, allowed: npt.NDArray[np.bool_]) -> Floats:
+    """Fewest moves to acceptance per (x_v, placement) over the allowed moves (inf: none)."""
+    n, nh = model.num_states, model.hidden.size
+    edges = [
+        (i, j, w > 0)
+        for i in range(n)
+        for a in range(len(ACTIONS))
+        if allowed[i, a]
+        for j, w in model.succ[i][a]
+        if j != i
+    ]
+    d = np.full((n, nh), np.inf)
+    d[model.accepting] = 0.0
+    if not edges:
+        return d
+    src = np.array([e[0] for e in edges])
+    dst = np.array([e[1] for e in edges])
+    pos = np.array([e[2] for e in edges])
+    for _ in range(n):
+        new = d.copy()
+        np.minimum.at(new, src, np.where(pos, d[dst] + 1.0, np.inf))
+        if np.array_equal(new, d):
+            break
+        d = new
+    return d
+
+
+def _mask(p: Floats) -> int:
+    return sum(1 << int(h) for h in np.flatnonzero(p > 0))
+
+
+def build_plan(model: Momdp, roots: Sequence[tuple[int, float, Floats]], horizon: int) -> Plan:
+    """The plan from the ``roots`` (x_v, weight, belief) and its values for 0 .. ``horizon``
+    steps to go (or fewer stages: see PLAN_FLOATS; use ``horizon`` = 0 for none)."""
+    nh = model.hidden.size
+    prior = np.asarray(model.hidden.prior, dtype=float)
+    safe = _safe_moves(model)
+    dist_safe = _distances(model, safe)
+    dist_any = _distances(model, np.ones_like(safe))
+    bits = [1 << h for h in range(nh)]
+
+    def _cost(i: int, a: int, t: int, dist: Floats) -> float:
+        # Expected moves left were placement t the truth (a slip stays: no progress).
+        return sum(float(w[t]) * min(float(dist[j, t]), 1e6) for j, w in model.succ[i][a])
+
+    def act(i: int, s: int) -> int:
+        inside = np.array([bool(s & bits[h]) for h in range(nh)])
+        p = np.where(inside, prior, -1.0)
+        t = int(np.argmax(p))
+        if np.isfinite(dist_safe[i, t]):
+            moves = [a for a in range(len(ACTIONS)) if safe[i, a]]
+            return min(moves, key=lambda a: (_cost(i, a, t, dist_safe), a))
+        pin = np.where(inside, prior, 0.0)
+        pin = pin / pin.sum()
+
+        def risky(a: int) -> tuple[float, int]:
+            c = _cost(i, a, t, dist_any)
+            for j, w in model.succ[i][a]:
+                if model.rejecting[j] and j != i:
+                    c += RISK * float(pin @ w)
+            return (c, a)
+
+        return min(range(len(ACTIONS)), key=risky)
+
+    index: dict[tuple[int, int], int] = {}
+    xv: list[int] = []
+    sup: list[int] = []
+    todo: deque[int] = deque()
+
+    def node(i: int, s: int) -> int:
+        got = index.get((i, s))
+        if got is None:
+            got = index[(i, s)] = len(xv)
+            xv.append(i)
+            sup.append(s)
+            todo.append(got)
+        return got
+
+    for i, _, b in roots:
+        node(i, _mask(np.asarray(b, dtype=float)))
+    actions: list[int] = []
+    edges: list[tuple[Ints, int, int, Floats]] = []  # (placements, node, successor, weights)
+    while todo:
+        n = todo.popleft()  # FIFO: node n is the n-th taken
+        i, s = xv[n], sup[n]
+        a = 0 if model.terminal(i) else act(i, s)
+        actions.append(a)  # nodes are taken in creation order
+        for j, w in model.succ[i][a]:
+            m = _mask(w)
+            # S after seeing j; a placement outside S (empty: S restarts) still follows a
+            # fixed rule, so every row is some plan's value.
+            n2 = node(j, s & m or m)
+            nz = np.flatnonzero(w > 0)
+            edges.append((nz, n, n2, w[nz]))
+    nn = len(xv)
+    r = np.concatenate([hs * nn + n for hs, n, _, _ in edges])
+    c = np.concatenate([hs * nn + n2 for hs, _, n2, _ in edges])
+    w_all = np.concatenate([w for _, _, _, w in edges])
+    step = sp.csr_matrix((w_all, (r, c)), shape=(nn * nh, nn * nh))
+    acc = model.accepting[np.array(xv)].astype(float)
+    v = np.tile(acc, nh)  # placement-major: index h * nn + node
+    last = max(0, min(int(horizon), PLAN_FLOATS // max(1, nn * nh) - 1))
+    out = [v.reshape(nh, nn).T.copy()]
+    for _ in range(last):
+        nxt = step @ v
+        if np.array_equal(nxt, v):
+            break  # a fixed point: every later stage has the same values
+        v = nxt
+        out.append(v.reshape(nh, nn).T.copy())
+    xs = np.array(xv, dtype=np.int64)
+    nodes_of = [np.zeros(0, dtype=np.int64) for _ in range(model.num_states)]
+    order = np.argsort(xs, kind="stable")
+    for j in np.unique(xs):
+        nodes_of[int(j)] = order[xs[order] == j]
+    return Plan(
+        xv=xs,
+        support=tuple(sup),
+        action=np.array(actions, dtype=np.int64),
+        values=np.stack(out),
+        nodes_of=tuple(nodes_of),
+    )

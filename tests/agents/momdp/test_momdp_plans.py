@@ -1,0 +1,159 @@
+"""The complete plan that seeds HSVI: exact values, below the optimum, an honest policy."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from benchmarks.bench_momdp_validate import model_of
+from benchmarks.momdp_worlds import world
+from tests.agents.momdp.belief_tree import belief_tree_value
+from tests.agents.momdp.momdp_cases import AVOID, CORRIDOR, TWO
+from tlswarm.agents.momdp import plans
+from tlswarm.agents.momdp.hsvi import Hsvi, seeded
+from tlswarm.agents.momdp.model import ACTIONS
+from tlswarm.agents.momdp.solve import rollout
+from tlswarm.agents.scenario import parse_scenario
+
+CASES = [(CORRIDOR, 5), (TWO, 5), (AVOID, 2)]
+
+
+@functools.cache
+def exact(name: str, horizon: int) -> float:
+    case = {c.name: c for c, _ in CASES}[name]
+    return belief_tree_value(horizon=horizon, **case.oracle_args())
+
+
+def _mask(w) -> int:
+    return sum(1 << int(h) for h in np.flatnonzero(np.asarray(w) > 0))
+
+
+def recursive_value(model, plan, node: int, h: int, k: int, memo: dict) -> float:
+    """P(acceptance within k | h) following the plan's actions and its memory rule, by plain
+    recursion over (node, k) (independent of the sparse powers in build_plan)."""
+    i = int(plan.xv[node])
+    if model.accepting[i]:
+        return 1.0
+    if model.rejecting[i] or k == 0:
+        return 0.0
+    key = (node, h, k)
+    if key not in memo:
+        s = plan.support[node]
+        total = 0.0
+        for j, w in model.succ[i][int(plan.action[node])]:
+            if w[h] <= 0:
+                continue
+            m = _mask(w)
+            nxt = [n for n in plan.nodes_of[j] if plan.support[n] == (s & m or m)]
+            assert len(nxt) == 1
+            total += float(w[h]) * recursive_value(model, plan, nxt[0], h, k - 1, memo)
+        memo[key] = total
+    return memo[key]
+
+
+@pytest.mark.parametrize(("case", "horizon"), CASES, ids=[c.name for c, _ in CASES])
+def test_plan_values_are_the_plans_own_probabilities(case, horizon: int) -> None:
+    model = case.model()
+    plan = plans.build_plan(model, model.start_beliefs(), horizon)
+    memo: dict = {}
+    for k in range(plan.last + 1):
+        for n in range(len(plan.xv)):
+            for h in range(model.hidden.size):
+                want = recursive_value(model, plan, n, h, k, memo)
+                assert plan.values[k, n, h] == pytest.approx(want, abs=1e-12)
+
+
+@pytest.mark.parametrize(("case", "horizon"), CASES, ids=[c.name for c, _ in CASES])
+def test_the_seeded_bounds_bracket_the_belief_tree(case, horizon: int) -> None:
+    model = case.model()
+    roots = model.start_beliefs()
+    for k in range(1, horizon + 1):
+        sol = seeded(model, roots, horizon=k)
+        b = sol.bounds(roots)  # the plan alone
+        assert b.lower <= exact(case.name, k) + 1e-9 <= b.upper + 2e-9
+        sol.improve(roots, epsilon=1e-9)
+        b = sol.bounds(roots)
+        assert (
+            abs(b.lower - exact(case.name, k)) < 1e-6 and abs(b.upper - exact(case.name, k)) < 1e-6
+        )
+
+
+@settings(max_examples=12, deadline=None)
+@given(case=st.sampled_from([CORRIDOR, TWO]), horizon=st.integers(2, 5), backups=st.integers(0, 30))
+def test_every_budget_of_a_seeded_solver_brackets_the_value(case, horizon, backups) -> None:
+    model = case.model()
+    roots = model.start_beliefs()
+    sol = seeded(model, roots, horizon=horizon).improve(roots, epsilon=1e-9, max_backups=backups)
+    b = sol.bounds(roots)
+    assert b.lower - 1e-9 <= exact(case.name, horizon) <= b.upper + 1e-9
+
+
+def _walk(sol: Hsvi, model, roots, horizon: int, rng: np.random.Generator) -> None:
+    """Sampled runs of the policy: the chosen action's lookahead never below the lower bound."""
+    i, _, b = roots[int(rng.integers(len(roots)))]
+    h = int(rng.choice(model.hidden.size, p=b))
+    for k in range(horizon, 0, -1):
+        if model.terminal(i):
+            return
+        a = ACTIONS.index(sol.action(i, b, k))
+        # Readings of mass <= 1e-15 are left out of the lookahead (Hsvi.children): with
+        # thousands of possible readings in view that is up to ~1e-11 per step.
+        assert sol.lookahead(i, b, k)[a] >= sol.lower(i, b, k) - 1e-9
+        succ = model.succ[i][a]
+        p = np.array([w[h] for _, w in succ])
+        j, w = succ[int(rng.choice(len(succ), p=p / p.sum()))]
+        z = model.views[j].z
+        o = int(rng.choice(z.shape[0], p=z[:, h] / z[:, h].sum()))
+        b = b * w * z[o]
+        b = b / b.sum()
+        i = j
+
+
+@pytest.mark.parametrize("cap", [None, 40])
+def test_the_policy_keeps_a_seeded_guarantee_at_every_step(cap, monkeypatch) -> None:
+    # A 14x14 generated world with two regions (the plan matters: HSVI alone starts at 0);
+    # with ``cap`` the plan keeps fewer stages than the horizon (its last stage serves the rest).
+    w = world(7, rows=14, cols=14, regions=2, max_ticks=120)
+    _, model = model_of(parse_scenario(w.text))
+    if cap is not None:
+        monkeypatch.setattr(plans, "PLAN_FLOATS", cap * 400)
+    roots = model.start_beliefs()
+    sol = seeded(model, roots, horizon=119)
+    assert cap is None or sol.plan.last < 119
+    sol.improve(roots, epsilon=0.01, max_backups=300)
+    rng = np.random.default_rng(11)
+    for _ in range(12):
+        _walk(sol, model, roots, 119, rng)
+
+
+def test_seeded_rollouts_achieve_the_reported_bound() -> None:
+    w = world(7, rows=14, cols=14, regions=2, max_ticks=120)
+    _, model = model_of(parse_scenario(w.text))
+    roots = model.start_beliefs()
+    sol = seeded(model, roots, horizon=119).improve(roots, epsilon=0.01, max_backups=300)
+    lower = sol.bounds(roots).lower
+    assert lower > 0.5  # the plan is worth something here
+    rng = np.random.default_rng(2026)
+    n = 200
+    hits = sum(
+        rollout(sol, int(rng.choice(model.hidden.size, p=model.hidden.prior)), rng, horizon=119)
+        for _ in range(n)
+    )
+    half = 2.576 * np.sqrt(max(lower * (1 - lower), 1e-3) / n) + 0.5 / n
+    assert hits / n >= lower - half, (hits / n, lower)
+
+
+def test_both_bench_worlds_close_the_gap_from_the_plan() -> None:
+    # Issue 16 part 2: 20x20, three regions of three candidates, max_ticks 500.
+    for seed in (1, 2):
+        w = world(seed, rows=20, cols=20, regions=3, max_ticks=500)
+        mind, model = model_of(parse_scenario(w.text))
+        roots = model.start_beliefs()
+        sol = seeded(model, roots, horizon=mind.horizon)
+        sol.improve(roots, epsilon=0.01, max_backups=2000)
+        b = sol.bounds(roots)
+        assert b.upper - b.lower <= 0.02, (seed, b)
