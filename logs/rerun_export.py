@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import datetime as dt
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -12,6 +14,7 @@ import numpy as np
 from tlswarm.agents.scenario import parse_scenario
 from tlswarm.core.errors import TlswarmError
 from tlswarm.logs.reader import RunLog
+from tlswarm.logs.rrd_normal import normalise
 
 APP_ID = "tlswarm"
 UNKNOWN, FREE, WALL = 0, 1, 2  # class ids of the map images; labels are 3, 4, ...
@@ -29,6 +32,9 @@ class ViewError(TlswarmError):
 
 def _import_rerun() -> tuple[Any, Any]:
     """rerun and its blueprint module; rerun is the optional ``viz`` extra."""
+    # The export writes no footer on purpose (rrd_normal): rerun's warning about it is noise
+    # on the command line (read when rerun is first imported; a user's RUST_LOG wins).
+    os.environ.setdefault("RUST_LOG", "warn,re_log_encoding::rrd::file_sink=error")
     try:
         import rerun as rr
         import rerun.blueprint as rrb
@@ -325,18 +331,29 @@ def export_rerun(log: RunLog, out: str | Path) -> ExportStats:
     except OSError as error:
         raise ViewError(f"cannot write {out}: {error.strerror}") from None
     started = time.monotonic()
-    rec = rr.RecordingStream(APP_ID, recording_id=log.run_id or None, send_properties=True)
+    # Reproducible bytes (docs/replay.md): the recording id is the run's; no properties (they
+    # carry the wall-clock start time) but the name; chunks cut by row and byte counts only,
+    # never by the batcher's clock; no footer (its byte offsets would not survive the rewrite);
+    # then rrd_normal replaces rerun's time-based row and chunk ids by ranks.
+    recording_id = log.run_id or log.path.stem
+    batching = rr.ChunkBatcherConfig(
+        flush_tick=dt.timedelta(days=365), flush_num_bytes=1 << 20, flush_num_rows=4096
+    )
+    rec = rr.RecordingStream(
+        APP_ID, recording_id=recording_id, send_properties=False, batcher_config=batching
+    )
     # Only the simulated timelines: a wall-clock log_time would make two exports differ.
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
-    rec.save(out, default_blueprint=blueprint(rrb, log.robots))
-    rec.send_recording_name(log.run_id or log.path.stem)
+    rec.save(out, default_blueprint=blueprint(rrb, log.robots), write_footer=False)
+    rec.send_recording_name(recording_id)
     exporter = _Exporter(rr, rec, log)
     try:
         exporter.run()
     finally:
         rec.flush()
         rec.disconnect()
+    normalise(out, recording_id)
     stats = exporter.stats
     stats.path = out
     stats.bytes = out.stat().st_size

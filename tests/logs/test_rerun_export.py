@@ -122,7 +122,8 @@ def test_the_command_line_writes_the_file(tmp_path):
     out = tmp_path / "g.rrd"
     result = tlswarm("view", str(GOLDEN_MCAP), "-o", str(out))
     assert result.returncode == 0, result.stderr
-    assert result.stdout.startswith(f"wrote {out} (8 ticks, ") and out.stat().st_size > 5_000
+    # README "Ticks": the golden run ended at tick 7
+    assert result.stdout.startswith(f"wrote {out} (7 ticks, ") and out.stat().st_size > 5_000
 
 
 def test_without_rerun_the_message_names_the_extra(golden, tmp_path, monkeypatch):
