@@ -1,18 +1,22 @@
-"""Parser of scLTL text into negation-normal-form formulas, with column-exact errors.
+"""Parser of scLTL text (our syntax and Spot's where it means the same) into NNF formulas.
 
 Grammar (loosest binding first; see docs/logic.md)::
 
     formula  := implies
-    implies  := or ( '->' implies )?          right-associative
-    or       := and ( '|' and )*               left-associative
-    and      := until ( '&' until )*           left-associative
-    until    := unary ( 'U' until )?           right-associative
-    unary    := ( '!' | 'X' | 'F' ) unary | atom
-    atom     := 'true' | 'false' | NAME | '(' formula ')'
+    implies  := or ( ('->' | '<->') implies )?     right-associative
+    or       := xor ( ('|' | '||') xor )*          left-associative
+    xor      := and ( 'xor' and )*                 left-associative
+    and      := until ( ('&' | '&&') until )*      left-associative
+    until    := unary ( ('U' | 'M') until )?       right-associative
+    unary    := ( '!' | 'X' | 'F' | '<>' ) unary | atom
+    atom     := 'true' | 'false' | '1' | '0' | NAME | '"' NAME '"' | '(' formula ')'
 
-``!`` and ``->`` are pushed into the formula (``!(f & g)`` = ``!f | !g``, ``!X f`` = ``X !f``,
-``f -> g`` = ``!f | g``); a negation that reaches ``F`` or ``U`` has no co-safe normal form
-and is an error, as is ``G``, ``R`` or ``W`` anywhere.
+``!``, ``->``, ``<->`` and ``xor`` are pushed into the formula (``!(f & g)`` = ``!f | !g``,
+``!X f`` = ``X !f``, ``f -> g`` = ``!f | g``, ``f <-> g`` = ``(f & g) | (!f & !g)``), and
+``f M g`` is ``g U (f & g)``; a negation that reaches ``F``, ``U`` or ``M`` has no co-safe
+normal form and is an error, as is ``G`` (``[]``), ``R`` or ``W`` anywhere. Operators nest
+at most :data:`MAX_NESTING` deep (checked while parsing, so deep input is an error, never a
+``RecursionError``). Messages quote a window of the text around the column, not all of it.
 """
 
 from __future__ import annotations
@@ -35,7 +39,31 @@ from tlswarm.agents.logic.syntax import (
 )
 from tlswarm.core.errors import TlswarmError
 
-__all__ = ["FormulaError", "parse"]
+__all__ = ["MAX_EQUIVALENCE_NESTING", "MAX_NESTING", "FormulaError", "parse"]
+
+#: Deepest nesting of operators and parentheses accepted (``!!!...a``, ``((...))``,
+#: ``a U (b U ...)``); ``&`` and ``|`` chains are flat and do not count. Formulas, their
+#: printing and the translation recurse about this deep, well inside Python's limit.
+MAX_NESTING = 300
+#: Characters of the formula quoted around the column in a message.
+WINDOW = 60
+
+
+def _window(text: str, column: int) -> tuple[str, int]:
+    """(the part of ``text`` shown around ``column``, the caret's 0-based offset in it)."""
+    shown = text.replace("\t", " ").replace("\n", " ").replace("\r", " ")
+    if len(shown) <= WINDOW + 20:
+        return shown, column - 1
+    start = max(0, min(column - 1 - WINDOW // 2, len(shown) - WINDOW))
+    end = min(len(shown), start + WINDOW)
+    prefix = "..." if start > 0 else ""
+    suffix = "..." if end < len(shown) else ""
+    return prefix + shown[start:end] + suffix, len(prefix) + column - 1 - start
+
+
+def _clip(text: str, limit: int = 40) -> str:
+    """A piece of the input short enough to quote in a one-line reason."""
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 class FormulaError(TlswarmError):
@@ -45,22 +73,23 @@ class FormulaError(TlswarmError):
         self.reason = reason
         self.column = column
         self.text = text
-        shown = text.replace("\t", " ").replace("\n", " ")
-        super().__init__(f"column {column}: {reason}\n  {shown}\n  {' ' * (column - 1)}^")
+        shown, caret = _window(text, column)
+        super().__init__(f"column {column}: {reason}\n  {shown}\n  {' ' * caret}^")
 
 
 @dataclass(frozen=True)
 class _Token:
-    kind: str  # "name", "const", an operator text ("(", ")", "!", "&", "|", "->", "X", ...), "end"
+    kind: str  # "name", "const", an operator ("(", ")", "!", "&", "|", "->", "X", ...), "end"
     text: str
     start: int  # 0-based offset in the input
+    end: int
 
 
 @dataclass(frozen=True)
 class _Node:
     """A parse-tree node before negations are pushed inward; spans give error columns."""
 
-    op: str  # "const", "name", "!", "X", "F", "&", "|", "U", "->"
+    op: str  # "const", "name", "!", "X", "F", "&", "|", "xor", "U", "M", "->", "<->"
     start: int
     end: int
     args: tuple[_Node, ...] = ()
@@ -68,12 +97,41 @@ class _Node:
     op_start: int = 0  # offset of the operator token (for binary and prefix operators)
 
 
-_OPERATORS = ("->", "(", ")", "!", "&", "|")
+# Spot's spellings with the same meaning, and ours; longest first.
+_OPERATORS = (
+    ("<->", "<->"),
+    ("->", "->"),
+    ("<>", "F"),
+    ("[]", "G"),
+    ("&&", "&"),
+    ("||", "|"),
+    ("(", "("),
+    (")", ")"),
+    ("!", "!"),
+    ("&", "&"),
+    ("|", "|"),
+)
+_WORDS = {"xor": "xor", "M": "M", "1": "const", "0": "const"}
 _UNSUPPORTED = {
     "G": "'G' (always) is not co-safe, so scLTL has no 'G'",
     "R": "'R' (release) is not co-safe, so scLTL has no 'R'",
     "W": "'W' (weak until) is not co-safe, so scLTL has no 'W'",
 }
+# Binary operators: (binding strength, right-associative); higher binds tighter.
+_BINARY = {
+    "->": (1, True),
+    "<->": (1, True),
+    "|": (2, False),
+    "xor": (3, False),
+    "&": (4, False),
+    "U": (5, True),
+    "M": (5, True),
+}
+_PREFIX = ("!", "X", "F")
+_EXPECTED = (
+    "expected a proposition, 'true', 'false', '!', 'X', 'F', 'U', 'M', '&', '|', 'xor', "
+    "'->', '<->' or a parenthesis"
+)
 
 
 def _tokenize(text: str) -> list[_Token]:
@@ -85,40 +143,59 @@ def _tokenize(text: str) -> list[_Token]:
             i += 1
             continue
         m = NAME_PATTERN.match(text, i)
-        if m:
-            word = m.group()
+        if m or c in "01":
+            word = m.group() if m else c
             if word in ("true", "false"):
                 kind = "const"
+            elif word in _WORDS:
+                kind = _WORDS[word]
             elif word in RESERVED:
                 kind = word
             else:
                 kind = "name"
-            tokens.append(_Token(kind, word, i))
-            i = m.end()
+            value = {"1": "true", "0": "false"}.get(word, word)
+            tokens.append(_Token(kind, value, i, i + len(word)))
+            i += len(word)
             continue
-        for op in _OPERATORS:
-            if text.startswith(op, i):
-                tokens.append(_Token(op, op, i))
-                i += len(op)
+        if c == '"':
+            close = text.find('"', i + 1)
+            if close < 0:
+                raise FormulaError("this '\"' is never closed", column=i + 1, text=text)
+            name = text[i + 1 : close]
+            if not NAME_PATTERN.fullmatch(name) or name in RESERVED or name in _WORDS:
+                raise FormulaError(
+                    f"quoted proposition {_clip(name)!r} is not a tlswarm name "
+                    "(expected letters, digits and '_', not starting with a digit, and not "
+                    "an operator word)",
+                    column=i + 1,
+                    text=text,
+                )
+            tokens.append(_Token("name", name, i, close + 1))
+            i = close + 1
+            continue
+        for spelling, kind in _OPERATORS:
+            if text.startswith(spelling, i):
+                tokens.append(_Token(kind, spelling, i, i + len(spelling)))
+                i += len(spelling)
                 break
         else:
-            raise FormulaError(
-                f"unknown token {c!r} (expected a proposition, 'true', 'false', '!', 'X', 'F', "
-                f"'U', '&', '|', '->' or a parenthesis)",
-                column=i + 1,
-                text=text,
-            )
-    tokens.append(_Token("end", "", n))
+            raise FormulaError(f"unknown token {c!r} ({_EXPECTED})", column=i + 1, text=text)
+    tokens.append(_Token("end", "", n, n))
     return tokens
 
 
 class _Parser:
-    """Recursive descent over the token list; builds ``_Node`` trees."""
+    """Precedence climbing over the token list; builds ``_Node`` trees.
+
+    Recursion happens only where the input nests (prefix operators, parentheses, the right
+    operand of a right-associative operator), and :data:`MAX_NESTING` bounds it.
+    """
 
     def __init__(self, text: str) -> None:
         self.text = text
         self.tokens = _tokenize(text)
         self.pos = 0
+        self.depth = 0
 
     def error(self, reason: str, offset: int) -> FormulaError:
         return FormulaError(reason, column=offset + 1, text=self.text)
@@ -132,60 +209,63 @@ class _Parser:
         self.pos += 1
         return tok
 
+    def enter(self, tok: _Token) -> None:
+        self.depth += 1
+        if self.depth > MAX_NESTING:
+            raise self.error(
+                f"formula nested more than {MAX_NESTING} levels deep (operators and "
+                "parentheses inside one another)",
+                tok.start,
+            )
+
     def parse(self) -> _Node:
         if self.tok.kind == "end":
             raise self.error("empty formula (expected a formula such as 'F a')", 0)
-        node = self.implies()
+        node = self.expression(0)
         tok = self.tok
         if tok.kind == ")":
             raise self.error("unbalanced parentheses: ')' has no matching '('", tok.start)
         if tok.kind != "end":
             raise self.error(
-                f"unexpected {tok.text!r} after a complete formula (expected an operator "
-                "'&', '|', 'U', '->' or the end)",
+                f"unexpected {_clip(tok.text)!r} after a complete formula (expected an "
+                "operator '&', '|', 'U', '->' or the end)",
                 tok.start,
             )
         return node
 
-    def binary(self, op: str, left: _Node, op_tok: _Token, right: _Node) -> _Node:
-        return _Node(op, left.start, right.end, (left, right), op_start=op_tok.start)
-
-    def implies(self) -> _Node:
-        left = self.disjunction()
-        if self.tok.kind == "->":
-            op_tok = self.advance()
-            right = self.implies()
-            return self.binary("->", left, op_tok, right)
-        return left
-
-    def disjunction(self) -> _Node:
-        node = self.conjunction()
-        while self.tok.kind == "|":
-            op_tok = self.advance()
-            node = self.binary("|", node, op_tok, self.conjunction())
-        return node
-
-    def conjunction(self) -> _Node:
-        node = self.until()
-        while self.tok.kind == "&":
-            op_tok = self.advance()
-            node = self.binary("&", node, op_tok, self.until())
-        return node
-
-    def until(self) -> _Node:
+    def expression(self, min_strength: int) -> _Node:
         left = self.unary()
-        if self.tok.kind == "U":
-            op_tok = self.advance()
-            return self.binary("U", left, op_tok, self.until())
-        if self.tok.kind in ("R", "W"):
-            raise self.error(_UNSUPPORTED[self.tok.kind], self.tok.start)
-        return left
+        while True:
+            tok = self.tok
+            if tok.kind in ("R", "W"):
+                raise self.error(_UNSUPPORTED[tok.kind], tok.start)
+            spec = _BINARY.get(tok.kind)
+            if spec is None or spec[0] < min_strength:
+                return left
+            strength, right_assoc = spec
+            self.advance()
+            if right_assoc:
+                self.enter(tok)
+                right = self.expression(strength)
+                self.depth -= 1
+            else:
+                right = self.expression(strength + 1)
+            if tok.kind in ("&", "|") and left.op == tok.kind and left.value == "flat":
+                # n-ary and flat: a 1,000-operand chain is one node, not 1,000 nested ones.
+                left = _Node(tok.kind, left.start, right.end, (*left.args, right), "flat", 0)
+            else:
+                value = "flat" if tok.kind in ("&", "|") else ""
+                left = _Node(tok.kind, left.start, right.end, (left, right), value, tok.start)
 
     def unary(self) -> _Node:
         tok = self.tok
-        if tok.kind in ("!", "X", "F"):
+        if tok.kind in _PREFIX:
             self.advance()
+            self.enter(tok)
+            if self.tok.kind == "end":
+                raise self.error(f"expected a formula after {tok.text!r}", self.tok.start)
             arg = self.unary()
+            self.depth -= 1
             return _Node(tok.kind, tok.start, arg.end, (arg,), op_start=tok.start)
         if tok.kind == "G":
             raise self.error(_UNSUPPORTED["G"], tok.start)
@@ -193,34 +273,31 @@ class _Parser:
 
     def atom(self) -> _Node:
         tok = self.tok
-        if tok.kind == "name":
+        if tok.kind in ("name", "const"):
             self.advance()
-            return _Node("name", tok.start, tok.start + len(tok.text), value=tok.text)
-        if tok.kind == "const":
-            self.advance()
-            return _Node("const", tok.start, tok.start + len(tok.text), value=tok.text)
+            return _Node(tok.kind, tok.start, tok.end, value=tok.text)
         if tok.kind == "(":
             self.advance()
+            self.enter(tok)
             if self.tok.kind == ")":
                 raise self.error("expected a formula inside '()'", self.tok.start)
-            inner = self.implies()
+            inner = self.expression(0)
             if self.tok.kind != ")":
                 if self.tok.kind == "end":
                     raise self.error("unbalanced parentheses: this '(' is never closed", tok.start)
                 raise self.error(
                     f"expected ')' to close the '(' at column {tok.start + 1}, "
-                    f"found {self.tok.text!r}",
+                    f"found {_clip(self.tok.text)!r}",
                     self.tok.start,
                 )
             close = self.advance()
-            # Keep the parentheses in the span so messages quote what the user wrote.
-            return _Node(
-                inner.op,
-                tok.start,
-                close.start + 1,
-                inner.args,
-                inner.value,
-                inner.op_start,
+            self.depth -= 1
+            # Keep the parentheses in the span so messages quote what the user wrote; a
+            # parenthesised chain is closed (a & (b & c) is not extended in place).
+            return (
+                _Node(inner.op, tok.start, close.end, inner.args, "", inner.op_start)
+                if (inner.op in ("&", "|"))
+                else _Node(inner.op, tok.start, close.end, inner.args, inner.value, inner.op_start)
             )
         raise self.missing_operand(tok)
 
@@ -231,11 +308,11 @@ class _Parser:
             return self.error(f"expected a formula{after}", tok.start)
         if tok.kind in ("R", "W"):
             return self.error(_UNSUPPORTED[tok.kind], tok.start)
-        return self.error(f"expected a formula{after}, found {tok.text!r}", tok.start)
+        return self.error(f"expected a formula{after}, found {_clip(tok.text)!r}", tok.start)
 
 
 def _nnf(node: _Node, negation: _Node | None, text: str) -> Formula:
-    """The negation normal form of ``node``; ``negation`` is the enclosing active ``!``/``->``."""
+    """The negation normal form of ``node``; ``negation`` is the enclosing active negation."""
     op = node.op
     negated = negation is not None
     if op == "const":
@@ -255,15 +332,27 @@ def _nnf(node: _Node, negation: _Node | None, text: str) -> Formula:
         if negated:  # !(f -> g) = f & !g
             return conj(_nnf(left, None, text), _nnf(right, negation, text))
         return disj(_nnf(left, node, text), _nnf(right, None, text))
+    if op in ("<->", "xor"):
+        left, right = node.args
+        # f <-> g = (f & g) | (!f & !g); f xor g = !(f <-> g) = (f & !g) | (!f & g).
+        same = (op == "<->") != negated
+        f, g = _nnf(left, None, text), _nnf(right, None, text)
+        nf, ng = _nnf(left, node, text), _nnf(right, node, text)
+        return disj(conj(f, g), conj(nf, ng)) if same else disj(conj(f, ng), conj(nf, g))
     if negated:
         assert negation is not None
-        sub = text[node.start : node.end].strip()
+        sub = _clip(text[node.start : node.end].strip())
         if negation.op == "->":
             where = f"on the left of '->' at column {negation.op_start + 1} (f -> g means !f | g)"
+        elif negation.op in ("<->", "xor"):
+            where = (
+                f"beside {negation.op!r} at column {negation.op_start + 1} (both sides are "
+                "also read negated)"
+            )
         else:
             where = f"under the negation at column {negation.op_start + 1}"
         raise FormulaError(
-            f"{sub!r} is not co-safe {where}: !(F f) and !(f U g) have no co-safe "
+            f"{sub!r} is not co-safe {where}: !(F f), !(f U g) and !(f M g) have no co-safe "
             "negation normal form",
             column=node.start + 1,
             text=text,
@@ -272,6 +361,9 @@ def _nnf(node: _Node, negation: _Node | None, text: str) -> Formula:
         return Eventually(arg=_nnf(node.args[0], None, text))
     if op == "U":
         return Until(left=_nnf(node.args[0], None, text), right=_nnf(node.args[1], None, text))
+    if op == "M":  # f M g = g U (f & g)
+        f, g = _nnf(node.args[0], None, text), _nnf(node.args[1], None, text)
+        return Until(left=g, right=conj(f, g))
     raise AssertionError(f"unknown node {op}")  # pragma: no cover
 
 
@@ -280,6 +372,33 @@ def parse(text: str) -> Formula:
     if not isinstance(text, str):
         raise TypeError(f"parse() needs a str, got {type(text).__name__}")
     try:
-        return _nnf(_Parser(text).parse(), None, text)
+        tree = _Parser(text).parse()
+        _check_equivalences(tree, text)
+        return _nnf(tree, None, text)
     except RecursionError:
-        raise FormulaError("formula nested too deeply", column=1, text=text) from None
+        # A backstop: MAX_NESTING keeps every formula we know of well inside the limit.
+        raise FormulaError(
+            f"formula nested too deeply (at most {MAX_NESTING} levels)", column=1, text=text
+        ) from None
+
+
+#: ``f <-> g`` and ``f xor g`` write each side twice in negation normal form; this many of
+#: them inside one another already make a formula 2**12 times its text.
+MAX_EQUIVALENCE_NESTING = 12
+
+
+def _check_equivalences(tree: _Node, text: str) -> None:
+    """Refuse more than MAX_EQUIVALENCE_NESTING ``<->``/``xor`` inside one another."""
+    stack = [(tree, 0)]
+    while stack:
+        node, count = stack.pop()
+        if node.op in ("<->", "xor"):
+            count += 1
+            if count > MAX_EQUIVALENCE_NESTING:
+                raise FormulaError(
+                    f"more than {MAX_EQUIVALENCE_NESTING} '<->'/'xor' inside one another "
+                    "(each doubles the formula in negation normal form)",
+                    column=node.op_start + 1,
+                    text=text,
+                )
+        stack.extend((a, count) for a in node.args)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import re
 from collections.abc import Iterable
 from dataclasses import dataclass
-from functools import cached_property
 from itertools import pairwise
 
 __all__ = [
@@ -70,6 +69,40 @@ def _wrap(f: Formula, min_prec: int) -> str:
     """The text of ``f``, in parentheses when it binds looser than ``min_prec``."""
     text = str(f)
     return f"({text})" if f.precedence < min_prec else text
+
+
+def _children(f: Formula) -> tuple[Formula, ...]:
+    if isinstance(f, And | Or):
+        return f.args
+    if isinstance(f, Next | Eventually):
+        return (f.arg,)
+    if isinstance(f, Until):
+        return (f.left, f.right)
+    return ()
+
+
+def _text_of(f: Formula) -> str:
+    """The canonical text of a composite node, cached on it.
+
+    Children are printed first from an explicit stack, so a formula nested a few hundred
+    deep (the parser allows ``parser.MAX_NESTING``) prints without deep recursion.
+    """
+    text = f.__dict__.get("_text")
+    if text is not None:
+        return text
+    stack = [f]
+    while stack:
+        g = stack[-1]
+        if "_text" in g.__dict__:
+            stack.pop()
+            continue
+        pending = [c for c in _children(g) if _children(c) and "_text" not in c.__dict__]
+        if pending:
+            stack.extend(pending)
+            continue
+        g.__dict__["_text"] = g._render()  # type: ignore[attr-defined]
+        stack.pop()
+    return f.__dict__["_text"]
 
 
 @dataclass(frozen=True)
@@ -166,10 +199,9 @@ class And(_NAry):
         self._validate()
 
     def __str__(self) -> str:
-        return self._text
+        return _text_of(self)
 
-    @cached_property
-    def _text(self) -> str:
+    def _render(self) -> str:
         return " & ".join(_wrap(a, _PREC_AND) for a in self.args)
 
 
@@ -187,10 +219,9 @@ class Or(_NAry):
         self._validate()
 
     def __str__(self) -> str:
-        return self._text
+        return _text_of(self)
 
-    @cached_property
-    def _text(self) -> str:
+    def _render(self) -> str:
         return " | ".join(_wrap(a, _PREC_OR) for a in self.args)
 
 
@@ -204,10 +235,9 @@ class Next(Formula):
     arg: Formula
 
     def __str__(self) -> str:
-        return self._text
+        return _text_of(self)
 
-    @cached_property
-    def _text(self) -> str:
+    def _render(self) -> str:
         return f"X {_wrap(self.arg, _PREC_UNARY)}"
 
 
@@ -221,10 +251,9 @@ class Eventually(Formula):
     arg: Formula
 
     def __str__(self) -> str:
-        return self._text
+        return _text_of(self)
 
-    @cached_property
-    def _text(self) -> str:
+    def _render(self) -> str:
         return f"F {_wrap(self.arg, _PREC_UNARY)}"
 
 
@@ -240,10 +269,9 @@ class Until(Formula):
     precedence = _PREC_UNTIL
 
     def __str__(self) -> str:
-        return self._text
+        return _text_of(self)
 
-    @cached_property
-    def _text(self) -> str:
+    def _render(self) -> str:
         # U is right-associative: a U b U c is a U (b U c), so only the left needs parentheses.
         return f"{_wrap(self.left, _PREC_UNARY)} U {_wrap(self.right, _PREC_UNTIL)}"
 
@@ -261,7 +289,8 @@ _KIND_ORDER: dict[type, int] = {
 
 #: Proposition names: ASCII identifiers other than the operator and constant keywords.
 NAME_PATTERN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
-RESERVED = frozenset({"X", "F", "G", "U", "R", "W", "true", "false"})
+#: ``M`` and ``xor`` are operators in Spot's syntax, which the parser also reads.
+RESERVED = frozenset({"X", "F", "G", "U", "R", "W", "M", "xor", "true", "false"})
 
 
 def _nary(
