@@ -34,7 +34,8 @@ import scipy.sparse as sp
 
 from tlswarm.agents.momdp.model import ACTIONS, Momdp, MomdpError
 from tlswarm.agents.momdp.plans import UNBOUNDED_STAGES, Plan, build_plan
-from tlswarm.agents.momdp.solve import Bounds, _distances
+from tlswarm.agents.momdp.plans import distances as _distances
+from tlswarm.agents.momdp.solve import Bounds
 
 Floats = npt.NDArray[np.float64]
 Ints = npt.NDArray[np.int64]

@@ -9,9 +9,11 @@ value for every number of steps to go:
   on a candidate reads it exactly, so the DFA state tells whether a region is there); noisy
   readings are ignored. A node is (x_v, S); from the start, S is the support of the belief.
 * Its action heads for acceptance the shortest way were the likeliest placement of S (by the
-  prior) the truth, over moves that can enter no rejecting x_v under any placement (hazard
-  candidates are walls to it); only when no such way exists does it take the shortest way
-  with the belief mass of rejecting successors (within S) weighed by ``RISK`` per unit.
+  prior, among those still reachable from x_v) the truth, over moves that can enter no
+  rejecting x_v under any placement (hazard candidates are walls to it); only when no such
+  way exists does it take the shortest way under that placement (crossing a candidate it
+  cannot rule out), the least risky of the moves that make progress (risk: the mass within
+  S of rejecting successors).
 * Its value ``values[k, n, h]`` = P(acceptance within k moves | placement h, start at node n),
   for k = 0 .. ``last`` (one sparse product per step; the plan is stationary, so the values
   grow with k and ``values[last]`` bounds every k >= last from below).
@@ -38,7 +40,6 @@ from tlswarm.agents.momdp.model import ACTIONS, Momdp
 
 Floats = npt.NDArray[np.float64]
 Ints = npt.NDArray[np.int64]
-RISK = 1000.0  # cost per unit of belief mass on a rejecting successor, in moves
 UNBOUNDED_STAGES = 100_000  # stages tried for P(eventually): a fixed point or PLAN_FLOATS ends
 PLAN_FLOATS = 3_000_000  # values kept for at most this many floats (stages past it: the last)
 
@@ -75,14 +76,15 @@ def _safe_moves(model: Momdp) -> npt.NDArray[np.bool_]:
     return safe
 
 
-def _distances(model: Momdp, allowed: npt.NDArray[np.bool_]) -> Floats:
-    """Fewest moves to acceptance per (x_v, placement) over the allowed moves (inf: none)."""
+def distances(model: Momdp, allowed: npt.NDArray[np.bool_] | None = None) -> Floats:
+    """Fewest moves to acceptance per (x_v, placement) over the allowed moves (default: all),
+    ignoring slips (inf: none)."""
     n, nh = model.num_states, model.hidden.size
     edges = [
         (i, j, w > 0)
         for i in range(n)
         for a in range(len(ACTIONS))
-        if allowed[i, a]
+        if allowed is None or allowed[i, a]
         for j, w in model.succ[i][a]
         if j != i
     ]
@@ -93,9 +95,14 @@ def _distances(model: Momdp, allowed: npt.NDArray[np.bool_]) -> Floats:
     src = np.array([e[0] for e in edges])
     dst = np.array([e[1] for e in edges])
     pos = np.array([e[2] for e in edges])
+    order = np.argsort(src, kind="stable")  # edges grouped by source: one reduceat per pass
+    src, dst, pos = src[order], dst[order], pos[order]
+    starts = np.flatnonzero(np.r_[True, src[1:] != src[:-1]])
+    heads = src[starts]
     for _ in range(n):
+        best = np.minimum.reduceat(np.where(pos, d[dst] + 1.0, np.inf), starts, axis=0)
         new = d.copy()
-        np.minimum.at(new, src, np.where(pos, d[dst] + 1.0, np.inf))
+        new[heads] = np.minimum(d[heads], best)
         if np.array_equal(new, d):
             break
         d = new
@@ -112,8 +119,8 @@ def build_plan(model: Momdp, roots: Sequence[tuple[int, float, Floats]], horizon
     nh = model.hidden.size
     prior = np.asarray(model.hidden.prior, dtype=float)
     safe = _safe_moves(model)
-    dist_safe = _distances(model, safe)
-    dist_any = _distances(model, np.ones_like(safe))
+    dist_safe = distances(model, safe)
+    dist_any = distances(model)
     bits = [1 << h for h in range(nh)]
 
     def _cost(i: int, a: int, t: int, dist: Floats) -> float:
@@ -122,7 +129,10 @@ def build_plan(model: Momdp, roots: Sequence[tuple[int, float, Floats]], horizon
 
     def act(i: int, s: int) -> int:
         inside = np.array([bool(s & bits[h]) for h in range(nh)])
-        p = np.where(inside, prior, -1.0)
+        # The target: the likeliest placement of S that can still be reached from here (one
+        # that cannot would stall the plan). It stays the target along its way (a rule that
+        # preferred safely reachable ones would change with the cell and oscillate).
+        p = np.where(inside, prior, -1.0) + 2.0 * np.isfinite(dist_any[i])
         t = int(np.argmax(p))
         if np.isfinite(dist_safe[i, t]):
             moves = [a for a in range(len(ACTIONS)) if safe[i, a]]
@@ -130,12 +140,10 @@ def build_plan(model: Momdp, roots: Sequence[tuple[int, float, Floats]], horizon
         pin = np.where(inside, prior, 0.0)
         pin = pin / pin.sum()
 
-        def risky(a: int) -> tuple[float, int]:
-            c = _cost(i, a, t, dist_any)
-            for j, w in model.succ[i][a]:
-                if model.rejecting[j] and j != i:
-                    c += RISK * float(pin @ w)
-            return (c, a)
+        def risky(a: int) -> tuple[float, float, int]:
+            # Progress first (waiting would be safe and never arrive), then the least risk.
+            risk = sum(float(pin @ w) for j, w in model.succ[i][a] if model.rejecting[j] and j != i)
+            return (_cost(i, a, t, dist_any), risk, a)
 
         return min(range(len(ACTIONS)), key=risky)
 

@@ -157,3 +157,12 @@ def test_both_bench_worlds_close_the_gap_from_the_plan() -> None:
         sol.improve(roots, epsilon=0.01, max_backups=2000)
         b = sol.bounds(roots)
         assert b.upper - b.lower <= 0.02, (seed, b)
+
+
+def test_fast_distances_equal_the_baseline() -> None:
+    from tlswarm.agents.momdp.solve import _distances
+
+    models = [c.model() for c, _ in CASES]
+    models.append(model_of(parse_scenario(world(3, rows=14, cols=14, regions=3).text))[1])
+    for model in models:
+        assert np.array_equal(plans.distances(model), _distances(model))
