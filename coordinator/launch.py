@@ -18,6 +18,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType, TracebackType
+from typing import Any
 
 import zenoh
 
@@ -397,7 +398,7 @@ def _prepare(config: RunConfig, *, create: bool = True) -> tuple[Scenario, Path]
     return scenario, log_path
 
 
-def check_run(config: RunConfig) -> dict[str, object]:
+def check_run(config: RunConfig) -> dict[str, Any]:
     """``tlswarm run --check``: every check a run makes, with no process started.
 
     The launch checks (options, scenario, team task, log path), then what the children check
