@@ -81,7 +81,8 @@ def test_the_module_command_line(tmp_path):
     assert result.returncode == 0, (result.stdout, result.stderr)
     data = json.loads(result.stdout)
     assert data["identical"] is True and data["max_ticks"] == 10
-    assert data["comparison"]["ticks"] == 11 and data["problem"] is None
+    # README "Ticks": cut at max_ticks 10, the run is K = 10 ticks
+    assert data["comparison"]["ticks"] == 10 and data["problem"] is None
 
 
 def test_bad_scenario_is_one_line_and_exit_2(tmp_path):
