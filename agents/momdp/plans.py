@@ -1,15 +1,16 @@
-"""A complete plan that seeds HSVI's lower bound: visit the candidates, evaluated exactly.
+"""Complete plans that seed HSVI's lower bound: visit the candidates, evaluated exactly.
 
 HSVI trials follow the upper bound, which long horizons leave flat (the robot that sees x_h
 almost surely finishes), so they rarely build the branches "the first candidate was empty, go
-to the next room" (docs/momdp.md, Limits). This module builds one complete plan and its exact
-value for every number of steps to go:
+to the next room" (docs/momdp.md, Limits). This module builds two complete plans and their
+exact values for every number of steps to go:
 
 * The plan's memory is the set S of placements consistent with the x_v seen so far (stepping
   on a candidate reads it exactly, so the DFA state tells whether a region is there); noisy
   readings are ignored. A node is (x_v, S); from the start, S is the support of the belief.
-* Its action heads for acceptance the shortest way were the likeliest placement of S (by the
-  prior, among those still reachable from x_v) the truth, over moves that can enter no
+* Its action heads for acceptance the shortest way were the target placement the truth: the
+  likeliest of S (by the prior, among those still reachable from x_v), or in the second plan
+  the nearest (short runs cannot afford the likeliest first), over moves that can enter no
   rejecting x_v under any placement (hazard candidates are walls to it); only when no such
   way exists does it take the shortest way under that placement (crossing a candidate it
   cannot rule out), the least risky of the moves that make progress (risk: the mass within
@@ -41,6 +42,7 @@ from tlswarm.agents.momdp.model import ACTIONS, Momdp
 Floats = npt.NDArray[np.float64]
 Ints = npt.NDArray[np.int64]
 UNBOUNDED_STAGES = 100_000  # stages tried for P(eventually): a fixed point or PLAN_FLOATS ends
+RULES = 2  # target rules, one plan each: the likeliest placement, the nearest one
 PLAN_FLOATS = 3_000_000  # values kept for at most this many floats (stages past it: the last)
 
 
@@ -50,6 +52,7 @@ class Plan:
 
     xv: Ints  # x_v of each node
     support: tuple[int, ...]  # S of each node, a bit mask over placements
+    rule: Ints  # the target rule of each node's plan (0: likeliest, 1: nearest)
     action: Ints  # the plan's action index at each node
     values: Floats  # (last + 1, nodes, |x_h|)
     nodes_of: tuple[Ints, ...]  # per x_v: the nodes there
@@ -127,13 +130,17 @@ def build_plan(model: Momdp, roots: Sequence[tuple[int, float, Floats]], horizon
         # Expected moves left were placement t the truth (a slip stays: no progress).
         return sum(float(w[t]) * min(float(dist[j, t]), 1e6) for j, w in model.succ[i][a])
 
-    def act(i: int, s: int) -> int:
+    def act(i: int, s: int, rule: int) -> int:
         inside = np.array([bool(s & bits[h]) for h in range(nh)])
-        # The target: the likeliest placement of S that can still be reached from here (one
-        # that cannot would stall the plan). It stays the target along its way (a rule that
-        # preferred safely reachable ones would change with the cell and oscillate).
-        p = np.where(inside, prior, -1.0) + 2.0 * np.isfinite(dist_any[i])
-        t = int(np.argmax(p))
+        reach = inside & np.isfinite(dist_any[i])
+        if rule == 0 or not reach.any():
+            # The likeliest placement of S that can still be reached from here (one that
+            # cannot would stall the plan). It stays the target along its way (a rule that
+            # preferred safely reachable ones would change with the cell and oscillate).
+            t = int(np.argmax(np.where(inside, prior, -1.0) + 2.0 * reach))
+        else:
+            # The nearest one (ties: likelier): the one the run's end cuts short least.
+            t = min(np.flatnonzero(reach), key=lambda h: (dist_any[i, h], -prior[h], h))
         if np.isfinite(dist_safe[i, t]):
             moves = [a for a in range(len(ACTIONS)) if safe[i, a]]
             return min(moves, key=lambda a: (_cost(i, a, t, dist_safe), a))
@@ -147,34 +154,37 @@ def build_plan(model: Momdp, roots: Sequence[tuple[int, float, Floats]], horizon
 
         return min(range(len(ACTIONS)), key=risky)
 
-    index: dict[tuple[int, int], int] = {}
+    index: dict[tuple[int, int, int], int] = {}
     xv: list[int] = []
     sup: list[int] = []
+    rules: list[int] = []
     todo: deque[int] = deque()
 
-    def node(i: int, s: int) -> int:
-        got = index.get((i, s))
+    def node(i: int, s: int, rule: int) -> int:
+        got = index.get((rule, i, s))
         if got is None:
-            got = index[(i, s)] = len(xv)
+            got = index[(rule, i, s)] = len(xv)
             xv.append(i)
             sup.append(s)
+            rules.append(rule)
             todo.append(got)
         return got
 
-    for i, _, b in roots:
-        node(i, _mask(np.asarray(b, dtype=float)))
+    for rule in range(RULES):
+        for i, _, b in roots:
+            node(i, _mask(np.asarray(b, dtype=float)), rule)
     actions: list[int] = []
     edges: list[tuple[Ints, int, int, Floats]] = []  # (placements, node, successor, weights)
     while todo:
         n = todo.popleft()  # FIFO: node n is the n-th taken
-        i, s = xv[n], sup[n]
-        a = 0 if model.terminal(i) else act(i, s)
+        i, s, rule = xv[n], sup[n], rules[n]
+        a = 0 if model.terminal(i) else act(i, s, rule)
         actions.append(a)  # nodes are taken in creation order
         for j, w in model.succ[i][a]:
             m = _mask(w)
             # S after seeing j; a placement outside S (empty: S restarts) still follows a
             # fixed rule, so every row is some plan's value.
-            n2 = node(j, s & m or m)
+            n2 = node(j, s & m or m, rule)
             nz = np.flatnonzero(w > 0)
             edges.append((nz, n, n2, w[nz]))
     nn = len(xv)
@@ -200,6 +210,7 @@ def build_plan(model: Momdp, roots: Sequence[tuple[int, float, Floats]], horizon
     return Plan(
         xv=xs,
         support=tuple(sup),
+        rule=np.array(rules, dtype=np.int64),
         action=np.array(actions, dtype=np.int64),
         values=np.stack(out),
         nodes_of=tuple(nodes_of),

@@ -48,7 +48,11 @@ def recursive_value(model, plan, node: int, h: int, k: int, memo: dict) -> float
             if w[h] <= 0:
                 continue
             m = _mask(w)
-            nxt = [n for n in plan.nodes_of[j] if plan.support[n] == (s & m or m)]
+            nxt = [
+                n
+                for n in plan.nodes_of[j]
+                if plan.support[n] == (s & m or m) and plan.rule[n] == plan.rule[node]
+            ]
             assert len(nxt) == 1
             total += float(w[h]) * recursive_value(model, plan, nxt[0], h, k - 1, memo)
         memo[key] = total
