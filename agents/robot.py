@@ -30,9 +30,11 @@ from tlswarm.wire.messages import Control, Event, Obs, Reading, Share
 from tlswarm.wire.session import (
     Publisher,
     close_session,
+    declare_cached_publisher,
     declare_publisher,
     declare_token,
     open_client,
+    subscribe_with_history,
     watch_liveliness,
 )
 
@@ -40,10 +42,13 @@ from tlswarm.wire.session import (
 # it. The share is published before the neighbour's cmd, and the sim listed the neighbour only
 # because that cmd arrived, so a missing share means the neighbour died in between.
 SHARE_WAIT_S = 5.0
-# A neighbour's share normally arrives on the subscription; after this long the robot asks the
-# neighbour's queryable instead (a share can be in flight when its subscription is declared).
+# A neighbour's share arrives on the subscription (a new subscription's history brings the one
+# published before it existed); after this long the robot asks the neighbour's queryable too.
 SHARE_GRACE_S = 0.05
 SHARE_KEEP = 4  # ticks of own shares kept for such queries
+# Shares a new subscription fetches from the neighbour's cache: its newest is of tick k - 1 or,
+# if it already answered obs k, of tick k (it cannot be further ahead: obs k + 1 waits for us).
+SHARE_HISTORY = 2
 # A robot follows (subscribes to) exactly the neighbours its obs lists, and lets a subscription
 # go once that robot has been out of range this many ticks: a robot at the edge of the range
 # then does not cost a declaration and a query every tick, while one that walked away stops
@@ -76,9 +81,8 @@ class _Bus:
         self.inbox: Inbox = queue.Queue()
         self.shares: dict[tuple[int, int], Share] = {}
         self.share_ready = threading.Condition()
-        self.share_subs: dict[int, zenoh.Subscriber[None]] = {}
+        self.share_subs: dict[int, zenoh.ext.AdvancedSubscriber[None]] = {}
         self.last_listed: dict[int, int] = {}  # followed robot -> last tick its obs listed it
-        self.fresh: set[int] = set()  # followed since the last collect: their share is missed
         self.sent: dict[int, bytes] = {}
         self.queryable = session.declare_queryable(
             keys.robot_key(run_id, robot, "share"), self._on_query
@@ -107,10 +111,15 @@ class _Bus:
                 continue
             self.last_listed[j] = tick
             if j not in self.share_subs:
-                self.share_subs[j] = self.session.declare_subscriber(
-                    keys.robot_key(self.run_id, j, "share"), self._on_share
+                # The share asked for next (tick - 1) was published before this subscription
+                # existed; the history brings it from j's cache, answered by zenoh in j without
+                # j's Python (a Python queryable there waits for j's GIL: ~5 ms a query).
+                self.share_subs[j] = subscribe_with_history(
+                    self.session,
+                    keys.robot_key(self.run_id, j, "share"),
+                    self._on_share,
+                    keep=SHARE_HISTORY,
                 )
-                self.fresh.add(j)
         for j in [j for j, seen in self.last_listed.items() if seen < tick - FOLLOW_LINGER]:
             del self.last_listed[j]
             _quietly(self.share_subs.pop(j).undeclare)
@@ -146,13 +155,6 @@ class _Bus:
         """Shares of ``tick`` from every listed neighbour: subscription first, query the rest."""
         deadline = time.monotonic() + SHARE_WAIT_S
         wanted = [(tick, j) for j in neighbours if j != self.robot]
-        # A subscription declared for this obs came after the neighbour published the share
-        # asked for (it published before its cmd, the sim listed it after the cmd): ask its
-        # queryable at once rather than after the grace.
-        fresh = [(tick, j) for j in neighbours if j in self.fresh]
-        self.fresh.clear()
-        if fresh:
-            self._query(fresh)
         queried = False
         with self.share_ready:
             while True:
@@ -188,8 +190,10 @@ class _Bus:
 
     def close(self) -> None:
         """Undeclare every subscription and the queryable (again: nothing happens)."""
-        for sub in [*self.subs, *self.share_subs.values()]:
+        for sub in self.subs:
             _quietly(sub.undeclare)
+        for share_sub in self.share_subs.values():
+            _quietly(share_sub.undeclare)
         _quietly(self.queryable.undeclare)
 
 
@@ -265,7 +269,7 @@ def main(config: RobotConfig) -> int:
     mind, state = prepare(config)
     run_id, i = config.run_id, config.robot
     with contextlib.ExitStack() as held:
-        session = open_client(config.router)
+        session = open_client(config.router, timestamping=True)  # for the cached share
         held.callback(close_session, session)
         stop = threading.Event()
         bus = _Bus(session, run_id, i)
@@ -280,7 +284,9 @@ def main(config: RobotConfig) -> int:
         # three leave in one batch, one write, in this order (the sim's listing of us as a
         # neighbour follows our cmd, so our share must not come after it).
         pubs = _Outputs(
-            share=declare_publisher(session, keys.robot_key(run_id, i, "share"), express=False),
+            share=declare_cached_publisher(
+                session, keys.robot_key(run_id, i, "share"), keep=SHARE_HISTORY, express=False
+            ),
             status=declare_publisher(session, keys.robot_key(run_id, i, "status"), express=False),
             cmd=declare_publisher(session, keys.robot_key(run_id, i, "cmd")),
         )

@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 import zenoh
+import zenoh.ext
 
 from tlswarm.core.errors import RuntimeFailure, TlswarmError
 from tlswarm.wire.codec import encode
@@ -70,10 +71,17 @@ def router_config(port: int, *, host: str = LOOPBACK) -> zenoh.Config:
     return config
 
 
-def client_config(endpoint: str, *, timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S) -> zenoh.Config:
-    """Client mode connected to one router; ``open`` fails after ``timeout_s`` if none answers."""
+def client_config(
+    endpoint: str, *, timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S, timestamping: bool = False
+) -> zenoh.Config:
+    """Client mode connected to one router; ``open`` fails after ``timeout_s`` if none answers.
+
+    ``timestamping``: stamp every sample sent (zenoh-ext's cached publishers need it).
+    """
     check_endpoint(endpoint)
     config = _base_config("client")
+    if timestamping:
+        config.insert_json5("timestamping/enabled", "true")
     config.insert_json5("connect/endpoints", json.dumps([endpoint]))
     ms = max(1, int(timeout_s * 1000))
     config.insert_json5("connect/timeout_ms", json.dumps({"router": ms, "peer": ms, "client": ms}))
@@ -130,9 +138,11 @@ def open_router(port: int | None = None, *, host: str = LOOPBACK) -> Router:
     raise BusFailure(f"cannot open the Zenoh router on tcp/{host}:{port}: {_first_line(last)}")
 
 
-def open_client(endpoint: str, *, timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S) -> zenoh.Session:
+def open_client(
+    endpoint: str, *, timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S, timestamping: bool = False
+) -> zenoh.Session:
     """A client session connected to the router at ``endpoint`` (BusFailure if unreachable)."""
-    config = client_config(endpoint, timeout_s=timeout_s)
+    config = client_config(endpoint, timeout_s=timeout_s, timestamping=timestamping)
     try:
         return zenoh.open(config)
     except zenoh.ZError as error:
@@ -185,7 +195,7 @@ class Publisher:
 
     __slots__ = ("_attachment", "_publisher", "key")
 
-    def __init__(self, publisher: zenoh.Publisher, key: str) -> None:
+    def __init__(self, publisher: zenoh.Publisher | zenoh.ext.AdvancedPublisher, key: str) -> None:
         self._publisher = publisher
         self._attachment = pid_attachment()
         self.key = key
@@ -217,8 +227,37 @@ def declare_publisher(session: zenoh.Session, key: str, *, express: bool = True)
     return Publisher(publisher, key)
 
 
+def declare_cached_publisher(
+    session: zenoh.Session, key: str, *, keep: int, express: bool = True
+) -> Publisher:
+    """Like ``declare_publisher``, and its last ``keep`` samples stay in a cache that zenoh
+    itself serves to a late subscriber's history query (``subscribe_with_history``), without
+    this process's Python: an answer waits on no GIL. The session needs ``timestamping``.
+    """
+    publisher = zenoh.ext.declare_advanced_publisher(
+        session,
+        key,
+        encoding=zenoh.Encoding.APPLICATION_JSON,
+        congestion_control=zenoh.CongestionControl.BLOCK,
+        reliability=zenoh.Reliability.RELIABLE,
+        express=express,
+        cache=zenoh.ext.CacheConfig(max_samples=keep),
+    )
+    return Publisher(publisher, key)
+
+
 # --------------------------------------------------------------------------------------------
 # Subscribing
+
+
+def subscribe_with_history(
+    session: zenoh.Session, key: str, callback: Callable[[zenoh.Sample], Any], *, keep: int
+) -> zenoh.ext.AdvancedSubscriber[None]:
+    """A callback subscriber that first receives the last ``keep`` samples cached by the
+    ``declare_cached_publisher`` publishers on ``key``, then the live ones."""
+    return zenoh.ext.declare_advanced_subscriber(
+        session, key, callback, history=zenoh.ext.HistoryConfig(max_samples=keep)
+    )
 
 
 class Inbox:
