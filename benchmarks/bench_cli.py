@@ -15,6 +15,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import statistics
 import subprocess
 import sys
@@ -35,19 +36,36 @@ def tlswarm() -> list[str]:
     return [str(script)] if script.exists() else [sys.executable, "-m", "tlswarm"]
 
 
-def wall(cmd: list[str], *, ok: tuple[int, ...] = (0,)) -> float:
+def _children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def timed(cmd: list[str], *, ok: tuple[int, ...] = (0,)) -> tuple[float, float]:
+    """Wall and CPU seconds (user + system, the process and its children) of one command."""
+    cpu = _children_cpu()
     started = time.perf_counter()
     done = subprocess.run(cmd, capture_output=True, cwd=ROOT)
     elapsed = time.perf_counter() - started
     if done.returncode not in ok:
         raise SystemExit(f"{' '.join(cmd)}: exit {done.returncode}: {done.stderr.decode()[-500:]}")
-    return elapsed
+    return elapsed, _children_cpu() - cpu
+
+
+def wall(cmd: list[str], *, ok: tuple[int, ...] = (0,)) -> float:
+    return timed(cmd, ok=ok)[0]
 
 
 def median_of(cmd: list[str], repeat: int, ok: tuple[int, ...] = (0,)) -> dict[str, float]:
-    wall(cmd, ok=ok)  # warm the file cache: every row is measured warm, as the baseline
-    times = [wall(cmd, ok=ok) for _ in range(repeat)]
-    return {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times)}
+    timed(cmd, ok=ok)  # warm the file cache: every row is measured warm, as the baseline
+    samples = [timed(cmd, ok=ok) for _ in range(repeat)]
+    times = [w for w, _ in samples]
+    return {
+        "median_s": statistics.median(times),
+        "min_s": min(times),
+        "max_s": max(times),
+        "cpu_s": statistics.median(c for _, c in samples),
+    }
 
 
 def load() -> float:
@@ -66,15 +84,12 @@ def main(argv: list[str] | None = None) -> int:
     model = str(ROOT / "examples" / "ctmdp" / "example_3_2.json")
 
     load_before = load()
-    runs = []
+    runs, run_cpu = [], []
     for k in range(args.run_repeat):
         log = work / f"run{k}.mcap"
-        runs.append(
-            wall(
-                [*cli, "run", "examples/swarm.toml", "--log", str(log), "--quiet"],
-                ok=(0, 1),
-            )
-        )
+        w, c = timed([*cli, "run", "examples/swarm.toml", "--log", str(log), "--quiet"], ok=(0, 1))
+        runs.append(w)
+        run_cpu.append(c)
     run_s = statistics.median(runs)
     log = str(work / "run0.mcap")
 
@@ -110,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
             "median_s": run_s,
             "min_s": min(runs),
             "max_s": max(runs),
+            "cpu_s": statistics.median(run_cpu),  # the coordinator and every child process
         }
     )
     base = rows[0]["median_s"]
@@ -120,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
         r["ratio_to_baseline"] = m / base
         r["met"] = None if r["target"] is None else m <= TARGET_S
     speedup = run_s / replay["median_s"]
+    cpu_ratio = statistics.median(run_cpu) / replay["cpu_s"]
     data = {
         "machine": {
             "platform": platform.platform(),
@@ -132,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         "run_repeat": args.run_repeat,
         "rows": rows,
         "replay_speedup": speedup,
+        "replay_cpu_ratio": cpu_ratio,
         "replay_target": REPLAY_TARGET,
         "replay_met": speedup >= REPLAY_TARGET,
     }
@@ -154,20 +172,24 @@ def table(data: dict) -> str:
         f"{data['run_repeat']}), wall clock, after one warm-up; ratio = median / the "
         "`python -c pass` baseline measured the same way in the same run. Target: 0.3 s.",
         "",
-        "| command | median (s) | min (s) | ratio to `python -c pass` | target 0.3 s |",
-        "| --- | ---: | ---: | ---: | :---: |",
+        "`cpu` is the median user + system time of the process and its children: on this "
+        "shared box it moves less with the load than wall time does.",
+        "",
+        "| command | median (s) | min (s) | cpu (s) | ratio to `python -c pass` | target 0.3 s |",
+        "| --- | ---: | ---: | ---: | ---: | :---: |",
     ]
     for r in data["rows"]:
         met = "" if r["met"] is None else ("met" if r["met"] else "**missed**")
         lines.append(
-            f"| `{r['command']}` | {r['median_s']:.3f} | {r['min_s']:.3f} | "
+            f"| `{r['command']}` | {r['median_s']:.3f} | {r['min_s']:.3f} | {r['cpu_s']:.3f} | "
             f"{r['ratio_to_baseline']:.1f} | {met} |"
         )
     verdict = "met" if data["replay_met"] else "**missed**"
     lines += [
         "",
         f"`tlswarm replay DEMO.mcap --robot 0` is **{data['replay_speedup']:.1f}x** faster than "
-        f"the run it replays (target {data['replay_target']:.0f}x: {verdict}).",
+        f"the run it replays, wall clock (target {data['replay_target']:.0f}x: {verdict}); "
+        f"{data['replay_cpu_ratio']:.1f}x in CPU time (the run's CPU summed over its processes).",
         "",
     ]
     return "\n".join(lines)
