@@ -7,7 +7,7 @@ from pathlib import Path
 from tlswarm.agents.logic.csl import CSLError, parse_csl
 from tlswarm.agents.logic.parser import FormulaError
 from tlswarm.agents.logic.syntax import propositions
-from tlswarm.agents.logic.translate import parse_memo
+from tlswarm.agents.logic.translate import MAX_PROPOSITIONS, parse_memo
 from tlswarm.core import scenario as _structure
 from tlswarm.core.grid import Cell
 from tlswarm.core.scenario import Scenario, SemanticError
@@ -18,10 +18,18 @@ class LogicSemantics:
 
     def formula_propositions(self, text: str) -> tuple[str, ...]:
         try:
-            return propositions(parse_memo(text))
+            found = propositions(parse_memo(text))
         except FormulaError as error:
             # One line: the formula's column and reason (the caret drawing is for the CLI).
             raise SemanticError(f"column {error.column}: {error.reason}") from None
+        # The robot translating this task would refuse it at start-up (translate.to_dfa's
+        # limit): refused here, before any process starts.
+        if len(found) > MAX_PROPOSITIONS:
+            raise SemanticError(
+                f"the formula has {len(found)} propositions, more than a robot's task may have "
+                f"(at most {MAX_PROPOSITIONS}: its DFA reads 2**{len(found)} letters)"
+            )
+        return found
 
     def check_csl(self, text: str) -> None:
         try:
