@@ -44,7 +44,8 @@ def handle(args: argparse.Namespace) -> int:
             for p in spec.points
         ]
         if args.json:
-            print(json.dumps(points, default=str))
+            # One object, as every --json output (README): the points under "points".
+            print(json.dumps({"sweep": spec.name, "points": points}, default=str, sort_keys=True))
         else:
             for p in spec.points:
                 print(f"{p.key}  {p.label(spec.swept)} seed={p.seed}")

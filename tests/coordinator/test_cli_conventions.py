@@ -243,3 +243,31 @@ def test_run_check_applies_the_overrides() -> None:
     done = tlswarm_cli("run", str(scenario), "--check", "--seed", "3", "--max-ticks", "9")
     assert done.returncode == 0, done.stderr
     assert "seed 3, max_ticks 9" in done.stdout
+
+
+def test_every_json_output_is_one_sorted_object_on_one_line(tmp_path: Path) -> None:
+    golden = str(ROOT / "tests" / "data" / "golden.mcap")
+    map_file = tmp_path / "map.txt"
+    map_file.write_text("#####\n#a.b#\n#####\n")
+    sweep = sorted((EXAMPLES / "sweeps").glob("*.toml"))[0]
+    calls = [
+        ("dfa", "F a"),
+        ("monitor", "F a", "--trace", "-"),
+        ("plan", "F (a & F b)", "--map", str(map_file), "--start", "1,2"),
+        ("project", "F a & F b", "--alphabet", "r1=a", "--alphabet", "r2=b"),
+        ("csl", str(EXAMPLES / "ctmdp" / "example_3_2.json"), "Pmax=? [F<=1 b]"),
+        ("synth", "F g", "--outputs", "g"),
+        ("run", str(EXAMPLES / "explore.toml"), "--check"),
+        ("info", golden),
+        ("check", golden, "F a"),
+        ("replay", golden, "--robot", "0"),
+        ("sweep", str(sweep), "--dry-run"),
+        ("world", "--size", "8x9", "--seed", "1"),
+    ]
+    for call in calls:
+        done = tlswarm_cli(*call, "--json", stdin="[]")
+        assert done.returncode in (0, 1), (call, done.stderr)
+        line = one_line(done.stdout)
+        value = json.loads(line)
+        assert isinstance(value, dict), call
+        assert line == json.dumps(value, sort_keys=True), call
