@@ -1,23 +1,26 @@
 """Chapter-5 validation: the start guarantee against the satisfaction rate of seeded runs.
 
-Run: .venv/bin/python -m benchmarks.bench_momdp_validate [--quick] [--world-runs N] [--only W].
-Writes benchmarks/out/bench_momdp_validate.json and benchmarks/results/bench_momdp_validate.md
-(with pymunk runs ..._world, with --only ..._<world>).
+Run: .venv/bin/python -m benchmarks.bench_momdp_validate [--quick] [--runs N] [--model-runs N]
+[--only W] [--render]. Each world's row goes to benchmarks/out/bench_momdp_validate/<W>.json
+(so worlds can run in separate processes with --only); the markdown
+benchmarks/results/bench_momdp_validate.md is rendered from every row present.
 
-Worlds: five generated ones (benchmarks/momdp_worlds.py: worldgen maps, random candidate sets,
-Dirichlet priors, random noise and slip; seeds 101..105, not tuned on), examples/noisy.toml and
-the three-corridor world of issue 16's report.
-For each, the robot's mind (``NoisyMind``, horizon = the run's remaining moves) is solved once
-from its start beliefs (one per possible tick-0 reading) with the mind's budget; then
+Worlds (fixed before any was run with the seeded solver, not tuned on): five generated ones
+(benchmarks/momdp_worlds.py: worldgen maps, random candidate sets, Dirichlet priors, random
+noise and slip; seeds 101..105 at sizes 14-20, two or three regions, two of them with a random
+[sensing.confusion] table), examples/noisy.toml and the three-corridor world of issue 16.
+For each:
 
-* ``model`` runs: the policy in the MOMDP's own model (``solve.rollout``: placement drawn from
-  the prior, slips and readings from the model's probabilities), ``runs`` seeds;
-* ``world`` runs: the real mind in the pymunk world (``coordinator.harness.run_lone``, the true
-  placement drawn from the prior and written into the map), ``--world-runs`` seeds (slow: each
-  run solves again at tick 0).
+* ``bound``: the robot's solver (``hsvi.seeded`` then ``improve`` with the mind's budget and
+  horizon = the run's remaining moves) from the start beliefs, one per tick-0 reading, weighted;
+* ``pymunk`` runs: the real mind in the pymunk world (``coordinator.harness.run_lone``; the
+  true placement drawn from the prior and written into the map, seed = run index), each
+  solving again at tick 0 from its own reading and reporting its start lower bound;
+* ``model`` runs: the same policy in the MOMDP's own model (``solve.rollout``), a check that
+  separates model error from world error.
 
-A guarantee is honest when the rate is not significantly below it: lower <= rate + the 99%
-half-width (Wilson). It is tight when the lower bound also lies inside the interval.
+The reported start lower bound (the mean over the runs of what each run reported, and the
+weighted bound) is checked to lie inside the 99% Wilson interval of the pymunk rate.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ import numpy as np
 
 from benchmarks.momdp_worlds import world
 from tlswarm.agents.minds.noisy import NoisyMind
-from tlswarm.agents.momdp.hsvi import Hsvi
+from tlswarm.agents.momdp.hsvi import seeded
 from tlswarm.agents.momdp.model import Momdp
 from tlswarm.agents.momdp.solve import rollout
 from tlswarm.agents.scenario import load_scenario, parse_scenario
@@ -131,12 +134,39 @@ def _labels(text: str) -> dict[str, str]:
     return out
 
 
-def validate(name: str, text: str, runs: int, world_runs: int) -> dict:
+# name -> (seed, size, regions, max_ticks, confusion): fixed before any run.
+GENERATED = {
+    "gen101": (101, 20, 3, 500, False),
+    "gen102": (102, 16, 3, 300, False),
+    "gen103": (103, 14, 2, 200, False),
+    "gen104": (104, 18, 3, 400, True),
+    "gen105": (105, 14, 3, 250, True),
+}
+
+
+def cases() -> dict[str, str]:
+    out = {}
+    for name, (seed, size, regions, ticks, table) in GENERATED.items():
+        w = world(seed, rows=size, cols=size, regions=regions, max_ticks=ticks, confusion=table)
+        out[name] = w.text
+    out["noisy.toml"] = (ROOT.parent / "examples" / "noisy.toml").read_text()
+    out["issue16"] = ISSUE16
+    return out
+
+
+def noise_of(scenario: Scenario) -> str:
+    s = scenario.sensing
+    if s.confusion is not None:
+        return f"table ({len(s.confusion.classes)} classes)"
+    return f"fp {s.false_positive:.2f} fn {s.false_negative:.2f}"
+
+
+def validate(name: str, text: str, runs: int, model_runs: int) -> dict:
     scenario = parse_scenario(text, source=f"{name}.toml")
     mind, model = model_of(scenario)
     roots = model.start_beliefs()
     t0 = time.perf_counter()
-    sol = Hsvi(model, horizon=mind.horizon)
+    sol = seeded(model, roots, horizon=mind.horizon)
     sol.improve(roots, epsilon=mind.epsilon, max_backups=mind.max_beliefs)
     solve_s = time.perf_counter() - t0
     b = sol.bounds(roots)
@@ -144,13 +174,16 @@ def validate(name: str, text: str, runs: int, world_runs: int) -> dict:
     hits = 0
     t1 = time.perf_counter()
     horizon = mind.horizon if mind.horizon is not None else 10 * model.num_states
-    for _ in range(runs):
+    for _ in range(model_runs):
         h = int(rng.choice(model.hidden.size, p=model.hidden.prior))
         hits += rollout(sol, h, rng, horizon=horizon)  # type: ignore[arg-type]
-    t2 = time.perf_counter()
-    lo, hi = wilson(hits, runs)
+    model_s = time.perf_counter() - t1
     row = {
         "world": name,
+        "rows": int(model.free.shape[0]),
+        "cols": int(model.free.shape[1]),
+        "noise": noise_of(scenario),
+        "slip": mind.slip,
         "xv": model.num_states,
         "xh": model.hidden.size,
         "horizon": mind.horizon,
@@ -158,106 +191,101 @@ def validate(name: str, text: str, runs: int, world_runs: int) -> dict:
         "upper": b.upper,
         "solve_s": solve_s,
         "backups": sol.backups,
-        "runs": runs,
-        "rate": hits / runs,
-        "ci99": [lo, hi],
-        "honest": b.lower <= hi,
-        "tight": lo <= b.lower <= hi,
-        "model_s": t2 - t1,
+        "model_runs": model_runs,
+        "model_rate": hits / model_runs if model_runs else None,
+        "model_ci99": list(wilson(hits, model_runs)) if model_runs else None,
+        "model_s": model_s,
     }
-    if world_runs:
-        from tlswarm.coordinator.harness import run_lone
+    from tlswarm.coordinator.harness import run_lone
 
-        wh, probs = 0, []
-        t3 = time.perf_counter()
-        for seed in range(world_runs):
-            h = int(rng.choice(model.hidden.size, p=model.hidden.prior))
-            scen = with_truth(scenario, text, mind, h).with_overrides(seed=seed)
-            out = run_lone(scen)
-            wh += out.outcome == "satisfied"
-            probs.append(out.probability)
-        wlo, whi = wilson(wh, world_runs)
-        mean_p = float(np.mean([p for p in probs if p is not None]))
-        row["world_runs"] = {
-            "runs": world_runs,
-            "rate": wh / world_runs,
-            "ci99": [wlo, whi],
-            "mean_start_lower": mean_p,
-            "honest": mean_p <= whi,
-            "seconds": time.perf_counter() - t3,
+    wh, probs, ticks = 0, [], []
+    rng = np.random.default_rng(16)
+    t3 = time.perf_counter()
+    for seed in range(runs):
+        h = int(rng.choice(model.hidden.size, p=model.hidden.prior))
+        out = run_lone(with_truth(scenario, text, mind, h).with_overrides(seed=seed))
+        wh += out.outcome == "satisfied"
+        probs.append(out.probability)
+        ticks.append(out.ticks)
+    lo, hi = wilson(wh, runs)
+    mean_p = float(np.mean([p for p in probs if p is not None]))
+    row.update(
+        {
+            "runs": runs,
+            "rate": wh / runs,
+            "ci99": [lo, hi],
+            "mean_reported": mean_p,
+            "inside": lo - 1e-9 <= mean_p <= hi + 1e-9,
+            "bound_inside": lo - 1e-9 <= b.lower <= hi + 1e-9,
+            "mean_ticks": float(np.mean(ticks)),
+            "world_s": time.perf_counter() - t3,
         }
+    )
     return row
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--quick", action="store_true", help="two worlds, 100 runs")
-    parser.add_argument("--runs", type=int, default=500)
-    parser.add_argument("--world-runs", type=int, default=0, help="pymunk runs per world")
-    parser.add_argument("--size", type=int, default=14, help="generated worlds are size^2")
+    parser.add_argument("--quick", action="store_true", help="two worlds, 50 runs")
+    parser.add_argument("--runs", type=int, default=500, help="pymunk runs per world")
+    parser.add_argument("--model-runs", type=int, default=500, help="runs in the MOMDP model")
     parser.add_argument("--only", default=None, help="one world by name (e.g. noisy.toml)")
+    parser.add_argument("--render", action="store_true", help="only redo the markdown")
     args = parser.parse_args()
-    runs = 100 if args.quick else args.runs
-    seeds = [101, 102] if args.quick else [101, 102, 103, 104, 105]
-    cases = []
-    for s in seeds:
-        w = world(s, rows=args.size, cols=args.size, regions=2, max_ticks=200)
-        cases.append((f"gen{s}", w.text))
-    noisy = (ROOT.parent / "examples" / "noisy.toml").read_text()
-    cases.append(("noisy.toml", noisy))
-    cases.append(("issue16", ISSUE16))
-    load_scenario(ROOT.parent / "examples" / "noisy.toml")  # the example itself must load
-    if args.only is not None:
-        cases = [c for c in cases if c[0] == args.only]
-    stem = "bench_momdp_validate" + ("_world" if args.world_runs else "")
-    if args.only is not None:
-        stem += "_" + args.only.split(".")[0]
-    rows = []
-    for name, text in cases:
-        rows.append(validate(name, text, runs, args.world_runs))
-        print(json.dumps(rows[-1]), flush=True)
-    out = {"machine": platform.platform(), "rows": rows}
-    (ROOT / "out").mkdir(exist_ok=True)
-    (ROOT / "out" / f"{stem}.json").write_text(json.dumps(out, indent=2))
+    folder = ROOT / "out" / "bench_momdp_validate"
+    folder.mkdir(parents=True, exist_ok=True)
+    if not args.render:
+        load_scenario(ROOT.parent / "examples" / "noisy.toml")  # the example itself must load
+        todo = cases()
+        if args.quick:
+            todo = {k: todo[k] for k in ("gen103", "noisy.toml")}
+        if args.only is not None:
+            todo = {args.only: todo[args.only]}
+        runs = 50 if args.quick else args.runs
+        for name, text in todo.items():
+            row = validate(name, text, runs, 50 if args.quick else args.model_runs)
+            row["machine"] = platform.platform()
+            (folder / f"{name}.json").write_text(json.dumps(row, indent=2))
+            print(json.dumps(row), flush=True)
+    render(folder)
+
+
+def render(folder: Path) -> None:
+    order = list(cases())
+    rows = [
+        json.loads((folder / f"{n}.json").read_text())
+        for n in order
+        if (folder / f"{n}.json").exists()
+    ]
+    machine = rows[0]["machine"] if rows else platform.platform()
     md = [
-        "# bench_momdp_validate: the start guarantee against seeded runs",
+        "# bench_momdp_validate: the start guarantee against seeded pymunk runs",
         "",
-        f"`.venv/bin/python -m benchmarks.bench_momdp_validate` on {out['machine']} (the shared",
-        f"2-core box, loaded). Generated worlds: {args.size}x{args.size} worldgen maps, two",
-        "uncertain regions of three candidates (9 placements), task `F (exit & F base)`,",
-        "random priors, fp, fn, slip, max_ticks 200; examples/noisy.toml; issue 16's world",
-        "(three corridors, hazard on one of three, max_ticks 400). Horizon = the",
-        "run's remaining moves (max_ticks - 1). `lower`/`upper`: the mind's start bounds (its",
-        "budget, weighted over the tick-0 readings). Model runs: the policy in the MOMDP's own",
-        "model. 99% Wilson intervals; honest = lower <= interval top; tight = lower inside.",
+        f"`.venv/bin/python -m benchmarks.bench_momdp_validate` on {machine} (the shared",
+        "2-core box, loaded by other jobs). Worlds: see the module docstring (gen10x: worldgen",
+        "maps, random candidates, priors, noise and slip; regions exit, base and hazard with task",
+        "`!hazard U (exit & (!hazard U base))`, or exit and base with `F (exit & F base)`).",
+        "Horizon = the run's remaining moves (max_ticks - 1). `lower`/`upper`: the robot's",
+        "solver from the start beliefs, weighted over the tick-0 readings. Pymunk: the real mind",
+        "in the pymunk world (`harness.run_lone`), the true placement drawn from the prior;",
+        "`reported`: the mean of the start lower bounds the runs reported. 99% Wilson intervals;",
+        "inside = the reported bound lies in the pymunk rate's interval. Model: the same policy",
+        "in the MOMDP's own model.",
         "",
-        "| world | \\|x_v\\| | \\|x_h\\| | horizon | lower | upper | solve s | runs | rate | "
-        "99% interval | honest | tight |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| world | size | noise | slip | \\|x_v\\| | \\|x_h\\| | horizon | lower | upper | "
+        "solve s | pymunk runs | rate | 99% interval | reported | inside | model rate (runs) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
+        model = "-" if r["model_rate"] is None else f"{r['model_rate']:.4f} ({r['model_runs']})"
         md.append(
-            f"| {r['world']} | {r['xv']} | {r['xh']} | {r['horizon']} | {r['lower']:.4f} | "
-            f"{r['upper']:.4f} | {r['solve_s']:.1f} | {r['runs']} | {r['rate']:.4f} | "
-            f"[{r['ci99'][0]:.4f}, {r['ci99'][1]:.4f}] | {r['honest']} | {r['tight']} |"
+            f"| {r['world']} | {r['rows']}x{r['cols']} | {r['noise']} | {r['slip']:.3f} | "
+            f"{r['xv']} | {r['xh']} | {r['horizon']} | {r['lower']:.4f} | {r['upper']:.4f} | "
+            f"{r['solve_s']:.2f} | {r['runs']} | {r['rate']:.4f} | "
+            f"[{r['ci99'][0]:.4f}, {r['ci99'][1]:.4f}] | {r['mean_reported']:.4f} | "
+            f"{'yes' if r['inside'] else 'NO'} | {model} |"
         )
-    if any("world_runs" in r for r in rows):
-        md += [
-            "",
-            "Pymunk world (`harness.run_lone`, the real mind, true placement from the prior):",
-            "",
-            "| world | runs | rate | 99% interval | mean start lower | honest | seconds |",
-            "|---|---|---|---|---|---|---|",
-        ]
-        for r in rows:
-            if "world_runs" in r:
-                w = r["world_runs"]
-                md.append(
-                    f"| {r['world']} | {w['runs']} | {w['rate']:.4f} | [{w['ci99'][0]:.4f}, "
-                    f"{w['ci99'][1]:.4f}] | {w['mean_start_lower']:.4f} | {w['honest']} | "
-                    f"{w['seconds']:.0f} |"
-                )
-    (ROOT / "results" / f"{stem}.md").write_text("\n".join(md) + "\n")
+    (ROOT / "results" / "bench_momdp_validate.md").write_text("\n".join(md) + "\n")
     print("\n".join(md))
 
 

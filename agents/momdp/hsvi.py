@@ -196,10 +196,20 @@ class Hsvi:
         return self._q(i, np.asarray(b, dtype=float), s)[0]
 
     def action(self, i: int, b: Floats, k: int | None = None) -> str:
-        """The policy: best lookahead on the lower bound; ties to the shortest expected
-        fully observable distance to acceptance, then ACTIONS order."""
+        """The policy: best lookahead on the lower bound; ties to the best lookahead with
+        fewer steps to go (half, a quarter, ...), then the shortest expected fully observable
+        distance to acceptance, then ACTIONS order."""
         values = self.lookahead(i, b, k)
         ties = [a for a in range(len(ACTIONS)) if values[a] >= values.max() - _TIE]
+        s = self.stage(k)
+        while len(ties) > 1 and self.horizon is not None and s > 1:
+            # Long horizons round values to 1 (waiting in place then ties with heading on,
+            # and a robot could wait until the run ends); with fewer steps left the value
+            # of time shows. Any tie keeps the guarantee (within _TIE).
+            s //= 2
+            fewer = self.lookahead(i, b, s)
+            top = max(fewer[a] for a in ties)
+            ties = [a for a in ties if fewer[a] >= top - _TIE]
         if len(ties) == 1:
             return ACTIONS[ties[0]]
         if self._dist is None:
