@@ -190,14 +190,14 @@ class Sensor:
         if entry is None:
             readings = self.exact(cell)
             classes = set(confusion.classes)
-            cells = []
+            found: list[tuple[Reading, tuple[str, ...], tuple[int, ...], Any]] = []
             for x in readings:
                 if not x.free:
                     continue
                 rest = tuple(sorted(set(x.labels) - classes))
                 order, cum = confusion.draw_order(confusion.class_of(frozenset(x.labels)))
-                cells.append((x, rest, order, np.array(cum)))
-            entry = (tuple(cells), tuple(x for x in readings if not x.free))
+                found.append((x, rest, order, np.array(cum)))
+            entry = (tuple(found), tuple(x for x in readings if not x.free))
             self._classes[cell] = entry
         cells, walls = entry
         u = rng.random(len(cells))

@@ -87,7 +87,7 @@ def _text_of(f: Formula) -> str:
     Children are printed first from an explicit stack, so a formula nested a few hundred
     deep (the parser allows ``parser.MAX_NESTING``) prints without deep recursion.
     """
-    text = f.__dict__.get("_text")
+    text: str | None = f.__dict__.get("_text")
     if text is not None:
         return text
     stack = [f]
@@ -102,7 +102,8 @@ def _text_of(f: Formula) -> str:
             continue
         g.__dict__["_text"] = g._render()  # type: ignore[attr-defined]
         stack.pop()
-    return f.__dict__["_text"]
+    done: str = f.__dict__["_text"]
+    return done
 
 
 @dataclass(frozen=True)

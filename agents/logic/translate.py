@@ -613,7 +613,8 @@ def _predecessors_of(frontier: Int64s, preds: Int64s, start: Int64s) -> Int64s:
     if not sizes.sum():
         return np.zeros(0, dtype=np.int64)
     offsets = np.repeat(lo - np.concatenate([[0], np.cumsum(sizes)[:-1]]), sizes)
-    return preds[np.arange(int(sizes.sum())) + offsets]
+    found: Int64s = preds[np.arange(int(sizes.sum())) + offsets]
+    return found
 
 
 def _good_states(successors: list[Int32s], true_state: int | None) -> npt.NDArray[np.bool_]:
@@ -1072,9 +1073,9 @@ def _check_cells(states: int, k: int, f: Formula) -> None:
         )
 
 
-def build_dfa(text: str, **limits: int) -> DFA:
-    """``to_dfa(parse(text))``: the DFA of good prefixes of a formula given as text.
-
-    ``limits`` are passed on to :func:`to_dfa` (``max_states``, ``max_propositions``).
-    """
-    return to_dfa(parse(text), **limits)
+def build_dfa(
+    text: str, *, max_states: int = MAX_STATES, max_propositions: int = MAX_PROPOSITIONS
+) -> DFA:
+    """``to_dfa(parse(text))``: the DFA of good prefixes of a formula given as text, within
+    the limits of :func:`to_dfa`."""
+    return to_dfa(parse(text), max_states=max_states, max_propositions=max_propositions)
