@@ -236,6 +236,24 @@ def simulate_until(
     Piecewise policies switch action at their breakpoints of remaining time even in the
     middle of a sojourn (late policies); by memorylessness the holding time is redrawn there.
     """
+    first = model.initial if start is None else start
+    success, _ = until_runs(model, policy, safe, goal, bound, starts=np.full(runs, first), rng=rng)
+    return success
+
+
+def until_runs(
+    model: CTMDP,
+    policy: Policy,
+    safe: Mask,
+    goal: Mask,
+    bound: float,
+    *,
+    starts: Ints,
+    rng: np.random.Generator,
+) -> tuple[Mask, Ints]:
+    """``simulate_until`` from one start state per run: (success, state where each run
+    ended: the goal state it entered, the unsafe state, or where the bound passed)."""
+    runs = int(starts.size)
     if not math.isfinite(bound):
         raise CTMDPError("simulate_until needs a finite time bound")
     sampler = _Sampler(model)
@@ -243,7 +261,7 @@ def simulate_until(
     # piece boundaries in elapsed time: piece k covers remaining time (b[k], b[k+1]]
     inner = np.asarray(policy.breakpoints[1:-1] if policy.kind == "piecewise" else (), float)
     lows = np.concatenate([[0.0], inner])  # piece k covers remaining time (lows[k], ...]
-    state = np.full(runs, model.initial if start is None else start)
+    state = np.array(starts, dtype=np.int64, copy=True)
     clock = np.zeros(runs)
     # the piece is tracked, not recomputed from the clock, so rounding cannot repeat a switch
     piece_of = np.full(runs, min(int(np.searchsorted(inner, bound, side="left")), len(table) - 1))
@@ -270,7 +288,7 @@ def simulate_until(
         success[live[hit]] = True
         done[live[hit | fail | timeout]] = True
         live = live[~(hit | fail | timeout)]
-    return success
+    return success, state
 
 
 def simulate_fraction(

@@ -195,14 +195,36 @@ def scenario_toml(*, doors: Iterable[str], formula: str, seed: int, max_ticks: i
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="write the DICE scenario (examples/dice)")
     parser.add_argument("--out", default="examples/dice/dice.toml")
+    parser.add_argument(
+        "--nested",
+        action="store_true",
+        help="the nested task (NESTED_SPEC, examples/dice/dice_nested.toml)",
+    )
     args = parser.parse_args(argv)
-    text = scenario_toml(doors=dice.REDUCED_DOORS, formula=SPEC_3_1, seed=4, max_ticks=40)
+    if args.nested:
+        text = nested_toml()
+    else:
+        text = scenario_toml(doors=dice.REDUCED_DOORS, formula=SPEC_3_1, seed=4, max_ticks=40)
     Path(args.out).write_text(text, encoding="utf-8")
     return 0
 
 
+def nested_toml() -> str:
+    """examples/dice/dice_nested.toml: NESTED_SPEC on the reduced model's doors."""
+    return scenario_toml(
+        doors=dice.REDUCED_DOORS, formula=NESTED_SPEC, seed=NESTED_SEED, max_ticks=NESTED_TICKS
+    )
+
+
 # Specification 3.1 (examples/dice/specs.csl): the example scenario's task.
 SPEC_3_1 = 'Pmax=? [ ("S" | "R") U<=3 ("DA" | "DB") ]'
+# A time-sequential task (docs/dice.md "Nested tasks"): reach destination B within 3 min
+# through S or R regions, arriving where an extinguisher can be reached within 2 min avoiding
+# U with probability >= 0.3; then go there, the clock reset on entering B (the reset event).
+NESTED_SPEC = 'Pmax=? [ ("S" | "R") U<=3 ("DB" & P>=0.3 [ !"U" U<=2 "E" ]) ]'
+# Its example: a seed whose run completes both phases; 3 + 2 min is 45 control periods.
+NESTED_SEED = 1
+NESTED_TICKS = 48
 
 
 def scenario_doors_toml(doors: Iterable[str]) -> str:

@@ -298,3 +298,20 @@ def synthesize(
         method=method,
         error_bound=c.error,
     )
+
+
+def operator_values(
+    model: CTMDP, f: Prob | Steady, *, epsilon: float = 1e-6, method: str = "unif"
+) -> tuple[Floats, Policy]:
+    """A nested operator's values at *every* state and its policy (``reset=True``): what a
+    robot executes when the formula around it is satisfied (docs/dice.md "Nested tasks")."""
+    c = _Checker(model, epsilon=epsilon, method=method, text=str(f))
+    maximise = f.comparison in (">", ">=")
+    if isinstance(f, Prob):
+        return c.path(f.path, maximise, str(f), reset=True)
+    return c.steady(f.operand, maximise, str(f), reset=True)
+
+
+def state_set(model: CTMDP, f: Formula, *, epsilon: float = 1e-6, method: str = "unif") -> Mask:
+    """The truth set of a state formula (its nested operators evaluated bottom-up)."""
+    return _Checker(model, epsilon=epsilon, method=method, text=str(f)).sat(f)

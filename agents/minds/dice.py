@@ -12,9 +12,9 @@ import numpy as np
 
 from tlswarm.agents.ctmdp import dice
 from tlswarm.agents.ctmdp.dice_layout import LAYOUT, DiceLayout, check_world, route
-from tlswarm.agents.ctmdp.model import CTMDP
-from tlswarm.agents.ctmdp.synthesis import Policy, synthesize
-from tlswarm.agents.logic.csl import CslUntil, ProbQuery, SteadyQuery, parse_csl
+from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError
+from tlswarm.agents.ctmdp.phases import Phase, chain_value, plan_phases
+from tlswarm.agents.ctmdp.synthesis import Policy
 from tlswarm.agents.minds.base import MindKind, StepResult
 from tlswarm.agents.minds.common import action_along, capped, cell_of, verdict_of
 from tlswarm.core.errors import TlswarmError
@@ -32,10 +32,13 @@ class DiceError(TlswarmError):
 
 @dataclass(frozen=True, kw_only=True, eq=False)
 class Plan:
-    """What the checker gives the robot: the policy and the sets its outcome is judged on.
+    """What the checker gives the robot: the phases of the task and the first one's fields.
 
-    Until queries (``safe U<=bound goal``): ``safe`` and ``goal`` are the truth sets of the
-    operands. Long-run queries: ``target`` is the operand's truth set, ``bound`` is inf.
+    ``phases``: the outer operator, then each operator nested in the previous one's goal
+    (``ctmdp.phases.plan_phases``: reset clocks). ``policy`` ... ``target`` repeat the first
+    phase (until queries ``safe U<=bound goal``: the operands' truth sets; long-run queries:
+    ``target``, bound inf). ``chains[i]``: per state, the probability of completing the until
+    phases from the i-th on, by executing them (``phases.chain_value``).
     """
 
     formula: str
@@ -46,43 +49,37 @@ class Plan:
     goal: np.ndarray | None = None
     target: np.ndarray | None = None
     fallback: tuple[str, ...]  # the first action of each state: where the policy says None
+    phases: tuple[Phase, ...]
+    chains: tuple[np.ndarray, ...]
 
 
 _PLANS: dict[tuple[tuple[str, ...], str, float], tuple[CTMDP, Plan]] = {}
 
 
 def synthesise(doors: tuple[str, ...], formula: str, epsilon: float) -> tuple[CTMDP, Plan]:
-    """The DICE CTMDP of ``doors`` and the policy for ``formula`` (memoised: it is pure)."""
+    """The DICE CTMDP of ``doors`` and the phases for ``formula`` (memoised: it is pure)."""
     key = (doors, formula, epsilon)
     if key not in _PLANS:
         model = dice.build_dice(doors)
-        tree = parse_csl(formula)
-        result = synthesize(model, tree, epsilon=epsilon)
-        if result.policy is None or not isinstance(tree, ProbQuery | SteadyQuery):
-            raise DiceError(f"[dice] formula {formula!r}: expected a Pmax/Pmin or Smax/Smin query")
+        try:
+            phases = plan_phases(model, formula, epsilon=epsilon)
+        except CTMDPError as exc:
+            raise DiceError(f"[dice] formula {formula!r}: {exc.what}") from None
         fallback = tuple(model.pair_name(int(k)) for k in model.pair_ptr[:-1])
-        if isinstance(tree, ProbQuery):
-            p = tree.path
-            if not isinstance(p, CslUntil) or not math.isfinite(p.bound):
-                raise DiceError(f"[dice] formula {formula!r}: expected a time-bounded until")
-            plan = Plan(
-                formula=formula,
-                policy=result.policy,
-                values=result.values,
-                bound=float(p.bound),
-                safe=synthesize(model, p.left, epsilon=epsilon).values,
-                goal=synthesize(model, p.right, epsilon=epsilon).values,
-                fallback=fallback,
-            )
-        else:
-            plan = Plan(
-                formula=formula,
-                policy=result.policy,
-                values=result.values,
-                bound=math.inf,
-                target=synthesize(model, tree.operand, epsilon=epsilon).values,
-                fallback=fallback,
-            )
+        first = phases[0]
+        chains = tuple(chain_value(model, phases[i:]) for i in range(len(phases)))
+        plan = Plan(
+            formula=formula,
+            policy=first.policy,
+            values=first.values,
+            bound=first.bound,
+            safe=first.safe,
+            goal=first.goal,
+            target=first.target,
+            fallback=fallback,
+            phases=phases,
+            chains=chains,
+        )
         _PLANS[key] = (model, plan)
     return _PLANS[key]
 
@@ -129,7 +126,8 @@ class DiceMind:
             model=model,
             plan=plan,
             minutes_per_tick=float(s.control_period) / 60.0,
-            start_value=float(plan.values[s0]),
+            # a nested task: the probability of completing every phase (phases.chain_value)
+            start_value=float(plan.chains[0][s0] if len(plan.phases) > 1 else plan.values[s0]),
         )
 
     def initial(self) -> DiceState:
@@ -148,6 +146,9 @@ class DiceState:
     outcome: Outcome = "running"
     reason: str = ""
     decided_tick: int | None = None
+    phase: int = 0  # the phase being executed (plan.phases)
+    phase_tick: int = 0  # the tick it began: its clock is reset there
+    phase_value: float | None = None  # plan.chains[phase] where it began (None: phase 0)
 
 
 def ctmdp_state(mind: DiceMind, cell: Cell, doors: tuple[Door, ...]) -> int:
@@ -160,9 +161,9 @@ def ctmdp_state(mind: DiceMind, cell: Cell, doors: tuple[Door, ...]) -> int:
     return dice.state_index(mind.layout.region_of[cell], bits, len(mind.doors))
 
 
-def choose(mind: DiceMind, state: int, remaining: float) -> str:
-    """The policy's action in ``state`` with ``remaining`` minutes of the bound left."""
-    action = mind.plan.policy.action(state, remaining)
+def choose(mind: DiceMind, state: int, remaining: float, phase: int = 0) -> str:
+    """Phase ``phase``'s action in ``state`` with ``remaining`` minutes of its bound left."""
+    action = mind.plan.phases[phase].policy.action(state, remaining)
     return mind.plan.fallback[state] if action is None else action
 
 
@@ -197,34 +198,27 @@ def step(
     via = via or cell == waypoint(mind.layout, region)
     state = replace(state, region=region, via=via)
     s = ctmdp_state(mind, cell, obs.doors)
-    plan = mind.plan
-    elapsed = obs.tick * mind.minutes_per_tick
-    remaining = plan.bound - elapsed
-    if state.outcome == "running" and plan.goal is not None and plan.safe is not None:
-        if plan.goal[s]:
-            state = _decide(
-                state, "satisfied", f"goal reached in {region} at {elapsed:.3f} min", obs
-            )
-        elif not plan.safe[s]:
-            state = _decide(state, "unsatisfiable", f"entered {region}, outside the safe set", obs)
-        elif remaining <= TIME_SLACK:
-            state = _decide(state, "unsatisfiable", f"the bound {plan.bound:g} min passed", obs)
+    state, remaining = _judge(mind, state, s, region, obs)
     path: tuple[Cell, ...] = (cell,)
     action: Action = "stay"
     choice = ""
     if state.outcome == "running":
-        choice = choose(mind, s, remaining)
+        choice = choose(mind, s, remaining, state.phase)
         if choice.startswith("go_"):
             path = drive(mind.layout, cell, region, via, choice[3:]) or (cell,)
         action = action_along(path)
     done = state.outcome != "running"
     verdict = verdict_of(state.outcome)
+    n = len(mind.plan.phases)
     if done:
         reason = state.reason
     elif math.isfinite(remaining):
         reason = f"{region}: {choice}, {remaining:.3f} min left"
     else:
         reason = f"{region}: {choice}"
+    if n > 1 and not done:
+        reason = f"phase {state.phase + 1}/{n} from tick {state.phase_tick}: {reason}"
+    value = mind.start_value if state.phase_value is None else state.phase_value
     status = Status(
         tick=obs.tick,
         robot=mind.robot,
@@ -234,10 +228,46 @@ def step(
         mode="plan" if not done else "idle",
         plan=capped(path),
         reason=reason,
-        probability=round(mind.start_value, 6),
+        probability=round(value, 6),
     )
     cmd = Cmd(tick=obs.tick, robot=mind.robot, action=action, done=done)
     return state, cmd, Share(tick=obs.tick, robot=mind.robot, cells=()), status
+
+
+def _judge(
+    mind: DiceMind, state: DiceState, s: int, region: str, obs: Obs
+) -> tuple[DiceState, float]:
+    """The outcome on CTMDP state ``s``, phase by phase: entering an until phase's goal
+    starts the next phase with its clock reset at this tick (the seed's reset event) and is
+    judged again there; the last phase's goal satisfies the task. Returns the state and the
+    current phase's remaining minutes."""
+    phases = mind.plan.phases
+    n = len(phases)
+    while True:
+        ph = phases[state.phase]
+        elapsed = (obs.tick - state.phase_tick) * mind.minutes_per_tick
+        remaining = ph.bound - elapsed
+        if state.outcome != "running" or ph.goal is None or ph.safe is None:
+            return state, remaining
+        tag = f"phase {state.phase + 1}/{n}: " if n > 1 else ""
+        if ph.goal[s]:
+            if state.phase + 1 < n:
+                nxt = state.phase + 1
+                value = float(mind.plan.chains[nxt][s])
+                state = replace(state, phase=nxt, phase_tick=obs.tick, phase_value=value)
+                continue
+            total = obs.tick * mind.minutes_per_tick
+            where = f"goal reached in {region} at {elapsed:.3f} min"
+            if n > 1:
+                where += f" ({total:.3f} min in all)"
+            state = _decide(state, "satisfied", tag + where, obs)
+        elif not ph.safe[s]:
+            state = _decide(
+                state, "unsatisfiable", f"{tag}entered {region}, outside the safe set", obs
+            )
+        elif remaining <= TIME_SLACK:
+            state = _decide(state, "unsatisfiable", f"{tag}the bound {ph.bound:g} min passed", obs)
+        return state, remaining
 
 
 def _decide(state: DiceState, outcome: Outcome, reason: str, obs: Obs) -> DiceState:
