@@ -11,7 +11,7 @@ noise and slip; seeds 101..105 at sizes 14-20, two or three regions, two of them
 [sensing.confusion] table), examples/noisy.toml and the three-corridor world of issue 16.
 For each:
 
-* ``bound``: the robot's solver (``hsvi.seeded`` then ``improve`` with the mind's budget and
+* ``bound``: the robot's solver (``hsvi.solve_start`` with the mind's budget and
   horizon = the run's remaining moves) from the start beliefs, one per tick-0 reading, weighted;
 * ``pymunk`` runs: the real mind in the pymunk world (``coordinator.harness.run_lone``; the
   true placement drawn from the prior and written into the map, seed = run index), each
@@ -36,7 +36,7 @@ import numpy as np
 
 from benchmarks.momdp_worlds import world
 from tlswarm.agents.minds.noisy import NoisyMind
-from tlswarm.agents.momdp.hsvi import seeded
+from tlswarm.agents.momdp.hsvi import solve_start
 from tlswarm.agents.momdp.model import Momdp
 from tlswarm.agents.momdp.solve import rollout
 from tlswarm.agents.scenario import load_scenario, parse_scenario
@@ -166,8 +166,9 @@ def validate(name: str, text: str, runs: int, model_runs: int) -> dict:
     mind, model = model_of(scenario)
     roots = model.start_beliefs()
     t0 = time.perf_counter()
-    sol = seeded(model, roots, horizon=mind.horizon)
-    sol.improve(roots, epsilon=mind.epsilon, max_backups=mind.max_beliefs)
+    sol = solve_start(
+        model, roots, horizon=mind.horizon, epsilon=mind.epsilon, max_backups=mind.max_beliefs
+    )
     solve_s = time.perf_counter() - t0
     b = sol.bounds(roots)
     rng = np.random.default_rng(2026)

@@ -35,7 +35,7 @@ from tlswarm.agents.logic.monitor import Monitor
 from tlswarm.agents.minds import common
 from tlswarm.agents.minds.base import MindKind, StepResult
 from tlswarm.agents.minds.single import RobotState, SingleMind
-from tlswarm.agents.momdp.hsvi import Hsvi, seeded
+from tlswarm.agents.momdp.hsvi import Hsvi, solve_start
 from tlswarm.agents.momdp.model import Hidden, Momdp, SensorModel, likelihood
 from tlswarm.agents.momdp.solve import Bounds
 from tlswarm.agents.planning.explore import Knowledge
@@ -335,8 +335,9 @@ def _plan(
         or (steps is not None and (sol.horizon is None or steps > sol.horizon))
     )
     if fresh:
-        sol = seeded(model, root, horizon=steps)
-        sol.improve(root, k=steps, epsilon=mind.epsilon, max_backups=mind.max_beliefs)
+        sol = solve_start(
+            model, root, horizon=steps, epsilon=mind.epsilon, max_backups=mind.max_beliefs
+        )
         state = replace(state, replans=state.replans + 1)
     else:
         assert sol is not None

@@ -72,6 +72,7 @@ class Hsvi:
         self.plan = plan
         self.trials = 0
         self.backups = 0
+        self.added = 0  # alpha-vectors and upper points added so far
         self.seconds = 0.0
         self._dist: Floats | None = None
         self._stages, self._corners = _corners(model, self.horizon)
@@ -276,10 +277,12 @@ class Hsvi:
             keep[0] = True
             self.alphas[i] = np.vstack([old[keep], best_alpha[None, :]])
             self.alpha_stage[i] = np.append(olds[keep], stage)
+            self.added += 1
         if best_up < self.upper_many(i, b[None, :], k)[0] - _IMPROVE:
             self.points[i] = np.vstack([self.points[i], b[None, :]])
             self.values[i] = np.append(self.values[i], best_up)
             self.point_stage[i] = np.append(self.point_stage[i], k)
+            self.added += 1
 
     # -- trials -------------------------------------------------------------------------------
     def _expected_distance(self, i: int, b: Floats, a: int) -> float:
@@ -404,15 +407,17 @@ class Hsvi:
         # often it was played (deterministic, so every placement gets its turn); the others
         # follow HSVI's largest excess gap.
         uses = np.zeros(self.model.hidden.size)
-        still, before = 0, -1.0
+        still, before, added = 0, -1.0, self.added
         for n in range(max_trials):
             gaps = [w * (self.upper(i, b, s) - self.lower(i, b, s)) for i, w, b in roots]
             if sum(gaps) <= epsilon:
                 break
-            # Trials that leave the root's gap as it was (every child within epsilon) are
-            # given up after every placement had its turn.
-            still = still + 1 if sum(gaps) == before else 0
-            before = sum(gaps)
+            # Trials that leave the root's gap as it was and add nothing anywhere (every child
+            # within epsilon) are given up after every placement had its turn. (Trials that
+            # add vectors deep down go on: a seeded lower bound is beaten at the root only
+            # once a whole better plan is backed up.)
+            still = still + 1 if sum(gaps) == before and self.added == added else 0
+            before, added = sum(gaps), self.added
             if still > max(self.model.hidden.size + 2, 12):
                 break
             i, _, b = roots[int(np.argmax(gaps))]
@@ -496,10 +501,55 @@ def _action_matrices(model: Momdp) -> sp.csr_matrix:
 
 
 def seeded(model: Momdp, roots: Sequence[Root], *, horizon: int | None) -> Hsvi:
-    """A solver whose lower bound starts from the complete plan of agents/momdp/plans.py
+    """A solver whose lower bound starts from the complete plans of agents/momdp/plans.py
     (built from ``roots``) instead of 0."""
     stages = UNBOUNDED_STAGES if horizon is None else int(horizon)
     return Hsvi(model, horizon=horizon, plan=build_plan(model, roots, stages))
+
+
+def solve_start(
+    model: Momdp,
+    roots: Sequence[Root],
+    *,
+    horizon: int | None,
+    epsilon: float,
+    max_backups: int,
+    seconds: float | None = None,
+    on_trial: Callable[[Hsvi], None] | None = None,
+) -> Hsvi:
+    """The robot's first solve: the seeded plans; if their gap is above ``epsilon``, half the
+    budget on plain HSVI trials (guided by their own vectors: a seeded lower bound steers
+    trials down the plan's way, past plans that read and wait, e.g. before crossing a hazard
+    candidate), whose vectors and upper points join the seeded solver's, then the rest on
+    the seeded solver (which mixes both). Every joined vector is a backup of vectors of its
+    own set, a subset of the union, so the lookahead policy still achieves the bound."""
+    t0 = time.perf_counter()
+    sol = seeded(model, roots, horizon=horizon)
+    k = None if horizon is None else horizon
+    if on_trial is not None:
+        on_trial(sol)
+    if sum(w * (sol.upper(i, b, k) - sol.lower(i, b, k)) for i, w, b in roots) <= epsilon:
+        return sol
+    plain = sol.copy()
+    plain.plan = None
+    half = None if seconds is None else seconds / 2
+    plain.improve(roots, epsilon=epsilon, max_backups=max_backups // 2, seconds=half)
+    for j in range(model.num_states):
+        if plain.alphas[j].shape[0] > 1:
+            sol.alphas[j] = np.vstack([sol.alphas[j], plain.alphas[j][1:]])
+            sol.alpha_stage[j] = np.append(sol.alpha_stage[j], plain.alpha_stage[j][1:])
+        if plain.points[j].shape[0]:
+            sol.points[j] = np.vstack([sol.points[j], plain.points[j]])
+            sol.values[j] = np.append(sol.values[j], plain.values[j])
+            sol.point_stage[j] = np.append(sol.point_stage[j], plain.point_stage[j])
+    sol.trials, sol.backups, sol.added = plain.trials, plain.backups, plain.added
+    if on_trial is not None:
+        on_trial(sol)
+    left = None if seconds is None else max(0.0, seconds - (time.perf_counter() - t0))
+    rest = max_backups - plain.backups
+    if rest > 0 and (left is None or left > 0):
+        sol.improve(roots, epsilon=epsilon, max_backups=rest, seconds=left, on_trial=on_trial)
+    return sol
 
 
 def solve_hsvi(

@@ -170,3 +170,20 @@ def test_fast_distances_equal_the_baseline() -> None:
     models.append(model_of(parse_scenario(world(3, rows=14, cols=14, regions=3).text))[1])
     for model in models:
         assert np.array_equal(plans.distances(model), _distances(model))
+
+
+def test_the_robots_first_solve_joins_plain_trials_and_stays_honest() -> None:
+    # Issue 16's three corridors: each has a hazard candidate, so the seeded plans must cross
+    # one blind (0.7); plain HSVI trials find the plans that read before crossing, and their
+    # vectors join the seeded solver's.
+    from benchmarks.bench_momdp_validate import ISSUE16
+    from tlswarm.agents.momdp.hsvi import solve_start
+
+    mind, model = model_of(parse_scenario(ISSUE16, source="issue16.toml"))
+    roots = model.start_beliefs()
+    assert seeded(model, roots, horizon=mind.horizon).bounds(roots).lower < 0.75
+    sol = solve_start(model, roots, horizon=mind.horizon, epsilon=0.01, max_backups=4000)
+    assert sol.bounds(roots).lower > 0.98
+    rng = np.random.default_rng(3)
+    for _ in range(2):
+        _walk(sol, model, roots, mind.horizon, rng)
