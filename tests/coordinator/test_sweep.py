@@ -278,7 +278,8 @@ def test_a_failing_point_is_recorded_and_the_sweep_goes_on(tmp_path: Path) -> No
     assert "1 of 2 runs failed" in result.stderr
     rows = json.loads((out / "results.json").read_text())["rows"]
     assert [r["status"] for r in rows] == ["failed", "ok"]
-    assert rows[0]["exit_code"] == 3 and "recorder" in rows[0]["error"]
+    # refused at the front door (issue 19: `run --log DIR` is bad input, exit 2)
+    assert rows[0]["exit_code"] == 2 and "is a directory" in rows[0]["error"]
     assert rows[0]["ticks"] is None and rows[1]["outcome"] == "satisfied"
     assert len(read_journal(out / JOURNAL)) == 2
 
