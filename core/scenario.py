@@ -54,6 +54,18 @@ class Semantics(Protocol):
         ...
 
 
+class SynthSemantics(Semantics, Protocol):
+    """A ``Semantics`` that can also decide a ``[synth]`` table's game (issue 18): a
+    ``Semantics`` without ``check_synth`` gets the structural checks only, and the robot and
+    the simulator refuse an unrealizable task at start-up instead."""
+
+    def check_synth(
+        self, task: str, synth: Synth, grid: Grid, start: Cell, doors: tuple[DoorDef, ...]
+    ) -> None:
+        """Solve the game: realizable without an adversary, unrealizable with one."""
+        ...
+
+
 NONE_CLASS = "none"  # the observation class of a cell that holds no region (Fig. 5.1)
 CONFUSION_TOLERANCE = 1e-9  # how far a confusion row's sum may be from one
 
@@ -183,6 +195,39 @@ class Dice:
 
 
 @dataclass(frozen=True)
+class InputSource:
+    """Where the world sets one input proposition of a ``[synth]`` task (docs/synth.md):
+    ``door`` (true while that door is open), or a seeded request schedule (a false input
+    becomes true with probability ``appear`` per tick, a true one false with ``disappear``)."""
+
+    name: str
+    door: str | None = None
+    appear: float = 0.0
+    disappear: float = 0.0
+    initial: bool = False
+
+    @property
+    def kind(self) -> Literal["door", "schedule"]:
+        return "door" if self.door is not None else "schedule"
+
+
+@dataclass(frozen=True)
+class Synth:
+    """A ``[synth]`` table: the robot's task has environment inputs (issue 18, part 3).
+
+    ``inputs`` (sorted) are the task's propositions the world sets; the robot's are the rest
+    (``outputs``, when the file lists them, checked as a partition). Either every input has a
+    ``source`` (input order), or ``adversary``: the simulator plays the environment's
+    counter-strategy of the (unrealizable) task for all of them.
+    """
+
+    inputs: tuple[str, ...]
+    sources: tuple[InputSource, ...] = ()
+    adversary: bool = False
+    outputs: tuple[str, ...] | None = None
+
+
+@dataclass(frozen=True)
 class RobotSpec:
     id: int
     start: Cell
@@ -224,6 +269,8 @@ class Scenario:
     # What a noisy robot's guarantee covers (issue 16): "run" (the run's remaining moves, the
     # default), "unbounded" (eventually), or a number of moves.
     horizon: int | Literal["run", "unbounded"] = "run"
+    # Environment inputs of the robot's task (issue 18, docs/synth.md); None: no [synth].
+    synth: Synth | None = None
 
     def with_overrides(self, *, seed: int | None = None, max_ticks: int | None = None) -> Scenario:
         return replace(
@@ -298,6 +345,18 @@ _SCHEMA: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
         "open": ((bool,), False),
     },
     "dice": {"formula": ((str,), True), "epsilon": (_NUM, False)},
+    "synth": {
+        "inputs": ((list,), True),
+        "outputs": ((list,), False),
+        "adversary": ((bool,), False),
+        "source": ((dict,), False),
+    },
+    "source": {
+        "door": ((str,), False),
+        "appear": (_NUM, False),
+        "disappear": (_NUM, False),
+        "initial": ((bool,), False),
+    },
 }
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 
@@ -437,6 +496,9 @@ class _Builder:
         doors = self.doors(data.get("doors", {}), grid)
         if dice is not None:
             self.dice_world(grid, doors)
+        synth = None
+        if "synth" in data:
+            synth = self.synth(data["synth"], robots, team_task, grid, labels, doors, known_mode)
         return Scenario(
             name=name,
             seed=seed,
@@ -461,10 +523,11 @@ class _Builder:
             dice=dice,
             jam_ticks=jam_ticks,
             horizon=horizon,
+            synth=synth,
         )
 
     def top_tables(self, data: dict[str, Any]) -> None:
-        known_tables = (set(_SCHEMA) - {"door"}) | {"uncertain", "doors"}
+        known_tables = (set(_SCHEMA) - {"door", "source"}) | {"uncertain", "doors"}
         for key in data:
             if key not in known_tables:
                 line = self.where.line_of(key)
@@ -901,6 +964,172 @@ class _Builder:
             out.append(
                 DoorDef(name=name, cells=tuple(cells), open=table.get("open", True), **rates)
             )
+        return tuple(out)
+
+    def synth(
+        self,
+        table: Any,
+        robots: tuple[RobotSpec, ...],
+        team_task: str | None,
+        grid: Grid,
+        labels: dict[str, str],
+        doors: tuple[DoorDef, ...],
+        known_mode: str,
+    ) -> Synth:
+        """``[synth]``: the robot task's inputs and where the world sets each (docs/synth.md).
+
+        One robot (the game is that robot against the environment), on a map it is given
+        (``known = "all"``: the strategy is synthesised on it); every input a proposition of
+        its task, no map label, with one source or the adversary; then the game itself when
+        the semantics can solve it (realizable, or unrealizable with ``adversary = true``).
+        """
+        if not isinstance(table, dict):
+            self.fail("synth", None, "expected a table")
+        self.check_keys("synth", table)
+        if len(robots) != 1:
+            self.fail(
+                "synth",
+                None,
+                f"a [synth] scenario has {len(robots)} robots",
+                expected="exactly one [[robot]]: the game is one robot against the environment",
+            )
+        if known_mode != "all":
+            self.fail(
+                "world",
+                "known",
+                f"a [synth] robot's strategy is synthesised on the map, but known = {known_mode!r}",
+                expected='known = "all"',
+            )
+        task = robots[0].task if robots[0].task is not None else team_task
+        if task is None:  # pragma: no cover - robots() refuses a robot without a task
+            self.fail("synth", None, "the robot has no task")
+        props = set(self.formula_props(task))
+        inputs = self.names("synth", "inputs", table["inputs"])
+        for name in inputs:
+            if name not in props:
+                self.fail(
+                    "synth",
+                    "inputs",
+                    f"input {name!r} is not a proposition of the robot's task {task!r}",
+                    expected=f"some of {sorted(props)}",
+                )
+            letters = sorted(k for k, v in labels.items() if v == name)
+            if name in grid.propositions():
+                self.fail(
+                    "labels" if letters else "synth",
+                    letters[0] if letters else "inputs",
+                    f"map label {name!r} is an input of the task",
+                    expected="map labels among the robot's outputs (the environment sets inputs)",
+                )
+        outputs = None
+        if "outputs" in table:
+            outputs = self.names("synth", "outputs", table["outputs"])
+            both = sorted(set(inputs) & set(outputs))
+            stray = sorted(set(outputs) - props)
+            missing = sorted(props - set(inputs) - set(outputs))
+            if both:
+                self.fail(
+                    "synth",
+                    "outputs",
+                    f"proposition {both[0]!r} is both an input and an output",
+                    expected="disjoint inputs and outputs",
+                )
+            if stray or missing:
+                what = (
+                    f"output {stray[0]!r} is not a proposition of the task"
+                    if stray
+                    else f"proposition {missing[0]!r} is in neither inputs nor outputs"
+                )
+                self.fail(
+                    "synth",
+                    "outputs",
+                    what,
+                    expected=f"inputs and outputs partitioning {sorted(props)}",
+                )
+        adversary = bool(table.get("adversary", False))
+        given = table.get("source", {})
+        if adversary and given:
+            self.fail(
+                "synth.source",
+                None,
+                "adversary = true sets every input; a source here would set one twice",
+                expected="either adversary = true or one source per input",
+            )
+        sources = () if adversary else self.sources(given, inputs, doors)
+        synth = Synth(
+            inputs=tuple(sorted(inputs)), sources=sources, adversary=adversary, outputs=outputs
+        )
+        check = getattr(self.semantics, "check_synth", None)
+        if check is not None:
+            try:
+                check(task, synth, grid, robots[0].start, doors)
+            except SemanticError as error:
+                self.fail("synth", "adversary" if adversary else None, error.reason)
+        return synth
+
+    def names(self, table: str, key: str, value: list[Any]) -> tuple[str, ...]:
+        """A list of distinct proposition names."""
+        for name in value:
+            if not isinstance(name, str) or not _IDENT.match(name):
+                self.fail(table, key, f"expected proposition names, got {name!r}")
+        if len(set(value)) != len(value):
+            self.fail(table, key, f"{value} names a proposition twice")
+        return tuple(value)
+
+    def sources(
+        self, given: dict[str, Any], inputs: tuple[str, ...], doors: tuple[DoorDef, ...]
+    ) -> tuple[InputSource, ...]:
+        """``[synth.source]``: one ``{door = NAME}`` or ``{appear, disappear[, initial]}`` per
+        input, in input order."""
+        for name in given:
+            if name not in inputs:
+                self.fail(
+                    "synth.source",
+                    name,
+                    f"a source for {name!r}, which is not an input",
+                    expected=f"sources for {sorted(inputs)}",
+                )
+        out = []
+        names = sorted(d.name for d in doors)
+        for name in sorted(inputs):
+            item = given.get(name)
+            if item is None:
+                self.fail(
+                    "synth",
+                    "inputs",
+                    f"input {name!r} has no source",
+                    expected=f"a [synth.source] {name} = {{ door = ... }} or "
+                    "{ appear = ..., disappear = ... }, or adversary = true",
+                )
+            if not isinstance(item, dict):
+                self.fail("synth.source", name, "expected an inline table")
+            self.check_keys("source", item, table="synth.source")
+            door = item.get("door")
+            schedule = "appear" in item or "disappear" in item
+            if (door is None) == (not schedule):
+                self.fail(
+                    "synth.source",
+                    name,
+                    "expected one source: door = NAME, or appear and disappear",
+                )
+            if door is not None:
+                if door not in names:
+                    self.fail(
+                        "synth.source",
+                        name,
+                        f"no door {door!r}",
+                        expected=f"one of the [doors] {names}" if names else "a [doors.NAME] table",
+                    )
+                if "initial" in item:
+                    self.fail("synth.source", name, "a door input starts as its door does")
+                out.append(InputSource(name=name, door=door))
+                continue
+            rates = {}
+            for key in ("appear", "disappear"):
+                if key not in item:
+                    self.fail("synth.source", name, f"a schedule needs {key!r} (per tick)")
+                rates[key] = self.number("synth.source", name, item[key], 0.0, 1.0)
+            out.append(InputSource(name=name, initial=bool(item.get("initial", False)), **rates))
         return tuple(out)
 
     def dice(self, table: Any) -> Dice:

@@ -98,7 +98,8 @@ class ObsEncoder:
     The codec walks every reading of every Obs each tick (most of the sim's cost with 32
     robots); the fragments of a cell's readings never change for an exact sensor, and noisy
     readings repeat too, so each is rendered once. Any Obs with doors (whose shape this does not
-    render) goes through the codec. The tests compare both on every Obs of real runs.
+    render) goes through the codec, as does an InputObs. The tests compare both on every Obs
+    of real runs.
     """
 
     def __init__(self) -> None:
@@ -124,7 +125,7 @@ class ObsEncoder:
         return text
 
     def encode(self, obs: Obs) -> bytes:
-        if obs.doors:
+        if obs.doors or type(obs) is not Obs:  # doors, or an InputObs of a [synth] run
             return encode(obs)
         r, c = obs.cell
         x, y, t = obs.pose

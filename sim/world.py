@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pymunk
@@ -14,7 +16,10 @@ from tlswarm.core.scenario import Scenario
 from tlswarm.sim.doors import SECONDS_PER_MINUTE, DoorChain, DoorSpec, door_edges, overlaps
 from tlswarm.sim.sensing import SensingSpec, Sensor, neighbours, unchecked
 from tlswarm.sim.streams import MOTION_STREAM, SENSING_STREAM, sim_stream
-from tlswarm.wire.messages import Door, Obs, Seen
+from tlswarm.wire.messages import Door, InputObs, Obs, Seen
+
+if TYPE_CHECKING:
+    from tlswarm.sim.inputs import Inputs
 
 Pose = tuple[float, float, float]
 
@@ -115,6 +120,8 @@ class WorldState:
     robots: tuple[RobotState, ...]
     services: tuple[Service, ...] = ()
     doors: tuple[bool, ...] = ()
+    # The [synth] task's inputs true at this tick (sim/inputs.py), sorted; () without [synth].
+    inputs: tuple[str, ...] = ()
 
     @property
     def failed(self) -> tuple[int, ...]:
@@ -188,6 +195,9 @@ class World:
     # run's seed); a closed door stops bodies entering its cells, a body inside may leave.
     doors: tuple[DoorSpec, ...] = ()
     seed: int = 0
+    # A [synth] scenario's environment inputs (sim/inputs.py): every Obs is then an InputObs
+    # carrying them. None: plain Obs, exactly as before [synth] existed.
+    inputs: Inputs | None = None
 
     def __post_init__(self) -> None:
         self.robots = tuple(sorted(self.robots, key=lambda r: r.id))
@@ -223,8 +233,13 @@ class World:
 
     @staticmethod
     def from_scenario(scenario: Scenario, physics: Physics | None = None) -> World:
-        """The world of a scenario: its map, robots, sensing, slip, doors and seed."""
+        """The world of a scenario: its map, robots, sensing, slip, doors, seed and inputs."""
         s = scenario
+        inputs = None
+        if s.synth is not None:
+            from tlswarm.sim.inputs import Inputs
+
+            inputs = Inputs(s.synth, int(s.seed), [d.name for d in s.doors], s)
         return World(
             grid=s.grid,
             cell_size=float(s.cell_size),
@@ -253,6 +268,7 @@ class World:
                 for d in s.doors
             ),
             seed=int(s.seed),
+            inputs=inputs,
         )
 
     # ---------------------------------------------------------------- construction
@@ -365,6 +381,8 @@ class World:
             ),
             doors=self._chain.advance(0.0) if self._chain else (),
         )
+        if self.inputs is not None:
+            state = dataclasses.replace(state, inputs=self.inputs.first(state.doors))
         return state, self.observe(state, noise)
 
     def step(
@@ -437,12 +455,18 @@ class World:
                 )
             )
         time = (state.tick + 1) * self.control_period
+        doors = self._chain.advance(time / SECONDS_PER_MINUTE) if self._chain else ()
+        inputs: tuple[str, ...] = ()
+        if self.inputs is not None:
+            # The game's robot is the scenario's one robot: its move drives the adversary.
+            inputs = self.inputs.advance(state.robots[0].cell, robots[0].cell, doors)
         new = WorldState(
             tick=state.tick + 1,
             time=time,
             robots=tuple(robots),
             services=services,
-            doors=self._chain.advance(time / SECONDS_PER_MINUTE) if self._chain else (),
+            doors=doors,
+            inputs=inputs,
         )
         return new, self.observe(new, noise)
 
@@ -522,12 +546,14 @@ class World:
         )
         seen = self._seen(state)
         out = []
+        # InputObs only in a [synth] world: every other world's Obs keep their bytes.
+        cls, extra = (Obs, {}) if self.inputs is None else (InputObs, {"inputs": state.inputs})
         for r in state.robots:
             if r.failed:
                 continue
             out.append(
                 unchecked(
-                    Obs,
+                    cls,
                     tick=state.tick,
                     robot=r.id,
                     pose=r.pose,
@@ -538,6 +564,7 @@ class World:
                     doors=doors,
                     failed=failed,
                     robots=seen[r.id],
+                    **extra,
                 )
             )
         return tuple(out)

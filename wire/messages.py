@@ -154,6 +154,21 @@ class Obs(_Validated):
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
+class InputObs(Obs):
+    """An Obs that also carries the environment's input propositions true at this tick.
+
+    Only a run with [synth] inputs (issue 18, docs/synth.md) sends it, on the robot's obs key
+    as an Obs with one more field, ``inputs``; every other run's Obs keeps its bytes. Decoding
+    an Obs payload that has the field gives an InputObs (``from_dict``), so a robot, a log
+    reader and a replay read the inputs wherever an Obs is read.
+    """
+
+    # The input letter i_k of the game: the inputs true this tick, sorted. The robot answers
+    # it in Cmd(k); the letter of step k is these inputs with the labels of the cell entered.
+    inputs: tuple[str, ...] = ()
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
 class Cmd(_Validated):
     """Robot i -> sim: the motion primitive (or service action) for this tick."""
 
@@ -230,9 +245,20 @@ MESSAGE_TYPES: dict[str, type[_Validated]] = {
 }
 """Top-level message types by class name (the schema name is ``tlswarm.<name>``)."""
 
-_RECORD_TYPES: tuple[type[_Validated], ...] = (Reading, Door, Seen, *MESSAGE_TYPES.values())
+_RECORD_TYPES: tuple[type[_Validated], ...] = (
+    Reading,
+    Door,
+    Seen,
+    *MESSAGE_TYPES.values(),
+    InputObs,
+)
 for _cls in _RECORD_TYPES:
     _cls.schema_name = SCHEMA_PREFIX + _cls.__name__
+InputObs.schema_name = Obs.schema_name  # an Obs on the wire and in logs
+
+_EXTENDED: dict[type, type] = {Obs: InputObs}
+"""A message type and its extension with more fields: a payload with exactly the extension's
+fields decodes as the extension (added fields never change the base type's bytes)."""
 
 
 def schema_name(cls: type) -> str:
@@ -501,6 +527,11 @@ def _record_converter(cls: type) -> Converter:
 def _build(cls: type[_R], data: Mapping[str, Any]) -> _R:
     """A record from a mapping with exactly its fields (the codec always writes them all)."""
     convs = _converters(cls)
+    wider = _EXTENDED.get(cls)
+    if wider is not None and len(data) > len(convs):
+        more = _converters(wider)
+        if len(data) == len(more) and all(name in data for name, _ in more):
+            cls, convs = cast("type[_R]", wider), more
     if len(data) != len(convs) or any(name not in data for name, _ in convs):
         names = [name for name, _ in convs]
         unknown = sorted(k for k in data if k not in names)

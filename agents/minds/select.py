@@ -1,4 +1,4 @@
-"""Which mind a robot runs: DICE, team, chapter-5 noisy or the single-robot mind, by scenario."""
+"""Which mind a robot runs: DICE, synthesis, team, chapter-5 noisy or the single-robot mind."""
 
 from __future__ import annotations
 
@@ -22,6 +22,7 @@ _WHERE: dict[MindKind, tuple[str, str]] = {
     "team": ("tlswarm.agents.minds.team", "TeamMind"),
     "noisy": ("tlswarm.agents.minds.noisy", "NoisyMind"),
     "dice": ("tlswarm.agents.minds.dice", "DiceMind"),
+    "synth": ("tlswarm.agents.minds.synth", "SynthMind"),  # type: ignore[dict-item]
 }
 
 
@@ -52,13 +53,16 @@ def kind_for(scenario: Scenario, robot: int) -> MindKind:
     """The kind of mind robot ``robot`` runs.
 
     A [dice] table makes every robot the DICE mind (it executes the policy synthesised for the
-    CSL formula, docs/dice.md). A robot without its own task under a [task] formula is a team
-    robot, except one robot alone with noise, which is the chapter-5 robot. Otherwise noisy
-    sensing, slip or uncertain regions make the chapter-5 (MOMDP) robot, and the rest run the
-    single-robot mind of their own task.
+    CSL formula, docs/dice.md); a [synth] table the synthesis mind (it executes the Mealy
+    strategy of its task against the world's inputs, docs/synth.md). A robot without its own
+    task under a [task] formula is a team robot, except one robot alone with noise, which is
+    the chapter-5 robot. Otherwise noisy sensing, slip or uncertain regions make the chapter-5
+    (MOMDP) robot, and the rest run the single-robot mind of their own task.
     """
     if scenario.dice is not None:
         return "dice"
+    if scenario.synth is not None:
+        return cast(MindKind, "synth")
     alone = len(scenario.robots) == 1
     if (
         scenario.robots[robot].task is None

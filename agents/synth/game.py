@@ -158,6 +158,15 @@ def free_arena(spec: Spec) -> Arena:
     )
 
 
+@dataclass(frozen=True)
+class Gate:
+    """A door on the map: transition-system ``states`` that cannot be entered from outside
+    while input bit ``bit`` (the door's "open" input) is false."""
+
+    states: tuple[int, ...]
+    bit: int
+
+
 def move_codes(ts: TransitionSystem) -> tuple[Int64s, Int64s, Int64s]:
     """Every state's answers: ``(ptr, to, code)``, stay first, then its successors in CSR order.
 
@@ -184,12 +193,14 @@ def move_codes(ts: TransitionSystem) -> tuple[Int64s, Int64s, Int64s]:
     return ptr, to, code
 
 
-def map_arena(spec: Spec, ts: TransitionSystem, start: int) -> Arena:
+def map_arena(spec: Spec, ts: TransitionSystem, start: int, gates: tuple[Gate, ...] = ()) -> Arena:
     """The game on a map: node ``(s, q)`` is ``s * n_q + q``; the robot answers with a move.
 
     Input letter ``i`` and the move to ``t`` (``t = s`` for "stay") read the DFA letter
     ``in_letter[i] | labels(t)``: the start cell's own label is not read before the first move.
     Map labels outside the formula are ignored; a label that is an input is refused.
+    ``gates``: doors whose input is false while they are closed; a move from outside a closed
+    gate into it is not on offer (the wall stops it), so the robot's answer is "stay" there.
     """
     for names in ts.label_sets:
         clash = sorted(set(names) & set(spec.inputs))
@@ -216,12 +227,27 @@ def map_arena(spec: Spec, ts: TransitionSystem, start: int) -> Arena:
     qi = np.arange(n_q * n_in, dtype=np.int64)
     pos = (n_q * n_in * ptr[src])[:, None] + qi[None, :] * m[src][:, None] + local[:, None]
     vals = to[:, None] * n_q + step.reshape(n_q * n_in, n_s)[:, to].T  # (K, q*n_in + i)
+    codes = np.repeat(code[:, None], n_q * n_in, axis=1)
+    emits = np.repeat(out_of_state[to][:, None], n_q * n_in, axis=1)
+    for gate in gates:
+        # Entries (answer k, column q*n_in+i) whose move enters the closed gate from outside
+        # become "stay": same successor, code and output as the row's own stay entry.
+        inside = np.zeros(n_s, dtype=bool)
+        inside[list(gate.states)] = True
+        moves = np.flatnonzero(inside[to] & ~inside[src])
+        closed = np.flatnonzero(((qi % n_in) >> gate.bit & 1) == 0)
+        if moves.size and closed.size:
+            stay = ptr[src[moves]]  # each row's stay answer comes first
+            rows, cols = np.ix_(moves, closed)
+            vals[rows, cols] = vals[stay][:, closed]
+            codes[rows, cols] = 0
+            emits[rows, cols] = emits[stay][:, closed]
     target = np.empty(to.size * n_q * n_in, dtype=np.int64)
     target[pos.reshape(-1)] = vals.reshape(-1)
     choice = np.empty_like(target)
-    choice[pos.reshape(-1)] = np.repeat(code, n_q * n_in)
+    choice[pos.reshape(-1)] = codes.reshape(-1)
     emitted = np.empty_like(target)
-    emitted[pos.reshape(-1)] = np.repeat(out_of_state[to], n_q * n_in)
+    emitted[pos.reshape(-1)] = emits.reshape(-1)
     row_len = np.repeat(m, n_q * n_in)
     indptr = np.zeros(n_s * n_q * n_in + 1, dtype=np.int64)
     np.cumsum(row_len, out=indptr[1:])
