@@ -33,7 +33,7 @@ import numpy as np
 from benchmarks.bench_momdp_validate import model_of
 from benchmarks.momdp_worlds import world
 from tlswarm.agents.logic.translate import to_dfa
-from tlswarm.agents.momdp.hsvi import Hsvi
+from tlswarm.agents.momdp.hsvi import Hsvi, solve_start
 from tlswarm.agents.momdp.model import Hidden, Momdp, SensorModel, to_drn
 from tlswarm.agents.momdp.solve import solve
 from tlswarm.agents.scenario import parse_scenario
@@ -162,35 +162,57 @@ def ring_row(width: int, cands: int, horizon: int) -> dict[str, Any]:
     }
 
 
-def anytime(seed: int, seconds: float, limits: list[int]) -> dict[str, Any]:
-    w = world(seed, rows=20, cols=20, regions=3, max_ticks=500)
-    mind, model = model_of(parse_scenario(w.text))
-    roots = model.start_beliefs()
+def _curve(make: Any, roots: list, seconds: float) -> tuple[list, float, Hsvi]:
+    """(wall s, lower, upper) after each trial of ``make(seconds, on_trial)``; init s."""
     t0 = time.perf_counter()
-    sol = Hsvi(model, horizon=mind.horizon)
-    init_s = time.perf_counter() - t0
     curve: list[tuple[float, float, float]] = []
 
     def mark(s: Hsvi) -> None:
         b = s.bounds(roots)
         curve.append((time.perf_counter() - t0, b.lower, b.upper))
 
+    sol = make(seconds, mark)
     mark(sol)
-    sol.improve(roots, epsilon=0.01, seconds=seconds, on_trial=mark)
-    reach = next((t for t, lo, up in curve if up - lo <= 0.02), None)
+    return curve, curve[0][0], sol
+
+
+def anytime(
+    seed: int, seconds: float, limits: list[int], *, max_ticks: int = 500, with_storm: bool = True
+) -> dict[str, Any]:
+    """Ours (solve_start) and the plain HSVI baseline on one generated 20x20 world; with
+    ``with_storm`` also both unbounded, beside Storm."""
+    w = world(seed, rows=20, cols=20, regions=3, max_ticks=max_ticks)
+    mind, model = model_of(parse_scenario(w.text))
+    roots = model.start_beliefs()
+
+    def ours(horizon: int | None) -> Any:
+        return lambda s, mark: solve_start(
+            model,
+            roots,
+            horizon=horizon,
+            epsilon=0.01,
+            max_backups=10**9,
+            seconds=s,
+            on_trial=mark,
+        )
+
+    def plain(horizon: int | None) -> Any:
+        def run(s: float, mark: Any) -> Hsvi:
+            sol = Hsvi(model, horizon=horizon)
+            mark(sol)
+            return sol.improve(roots, epsilon=0.01, seconds=s, on_trial=mark)
+
+        return run
+
+    curve, init_s, sol = _curve(ours(mind.horizon), roots, seconds)
+    base, _, _ = _curve(plain(mind.horizon), roots, seconds)
     # The same model without a horizon: the question Storm's DRN can hold at this size.
-    t1 = time.perf_counter()
-    unb = Hsvi(model, horizon=None)
-    ucurve: list[tuple[float, float, float]] = []
-
-    def umark(s: Hsvi) -> None:
-        b = s.bounds(roots)
-        ucurve.append((time.perf_counter() - t1, b.lower, b.upper))
-
-    umark(unb)
-    unb.improve(roots, epsilon=0.01, seconds=max(limits), on_trial=umark)
+    ucurve = _curve(ours(None), roots, max(limits))[0] if with_storm else []
+    reach = next((t for t, lo, up in curve if up - lo <= 0.02), None)
+    breach = next((t for t, lo, up in base if up - lo <= 0.02), None)
     return {
         "seed": seed,
+        "max_ticks": max_ticks,
         "xv": model.num_states,
         "xh": model.hidden.size,
         "horizon": mind.horizon,
@@ -199,10 +221,14 @@ def anytime(seed: int, seconds: float, limits: list[int]) -> dict[str, Any]:
         "slip": w.slip,
         "init_s": init_s,
         "curve": curve,
+        "baseline_curve": base,
         "backups": sol.backups,
         "reach_0.02_s": reach,
+        "baseline_reach_0.02_s": breach,
         "unbounded_curve": ucurve,
-        "storm_unbounded": storm(model, None, limits, timeout=sum(limits) + 50),
+        "storm_unbounded": storm(model, None, limits, timeout=sum(limits) + 50)
+        if with_storm
+        else None,
     }
 
 
@@ -233,7 +259,21 @@ def main() -> None:
     for s in seeds:
         worlds.append(anytime(s, seconds, limits))
         print(json.dumps({k: v for k, v in worlds[-1].items() if "curve" not in k}), flush=True)
-    out = {"machine": platform.platform(), "rings": rows, "worlds": worlds, "limits": limits}
+    sweep = []
+    ticks = [500] if args.quick else [500, 150, 80]
+    for mt in ticks:
+        for s in range(3, 5 if args.quick else 13):
+            sweep.append(anytime(s, 2.0, limits, max_ticks=mt, with_storm=False))
+            print(json.dumps({k: v for k, v in sweep[-1].items() if "curve" not in k}), flush=True)
+    load = Path("/proc/loadavg").read_text().split()[:3] if Path("/proc/loadavg").exists() else []
+    out = {
+        "machine": platform.platform(),
+        "load": load,
+        "rings": rows,
+        "worlds": worlds,
+        "sweep": sweep,
+        "limits": limits,
+    }
     (ROOT / "out").mkdir(exist_ok=True)
     (ROOT / "out" / "bench_momdp.json").write_text(json.dumps(out, indent=2))
     render(out)
@@ -246,7 +286,8 @@ def render(out: dict[str, Any]) -> None:
         "# bench_momdp: HSVI bounds, anytime curve, beside PBVI and Storm's belief exploration",
         "",
         f"`.venv/bin/python -m benchmarks.bench_momdp` on {out['machine']} (the shared 2-core",
-        "box; wall clock under load from other jobs, so times are noisy).",
+        "box; wall clock under load from other jobs, so times are noisy; load average at the",
+        f"end: {' '.join(out.get('load', [])) or '-'}).",
         "",
         "## Small models, finite horizons: converged values",
         "",
@@ -277,21 +318,53 @@ def render(out: dict[str, Any]) -> None:
         "worldgen maps (benchmarks/momdp_worlds.py), regions exit, base, hazard with three",
         "candidates each, task `!hazard U (exit & (!hazard U base))`, random priors, fp, fn,",
         "slip. Horizon 499 moves (the run's). Gap = upper - lower at the start beliefs after",
-        "the given wall time (initialisation included); `to 0.02`: first time the gap was at",
-        "most 0.02 (- = not within the budget).",
+        "the given wall time (model built; the solver's set-up included); `to 0.02`: first time",
+        "the gap was at most 0.02 (- = not within the budget). Ours: `hsvi.solve_start` (the",
+        "robot's first solve: seeded plans, then HSVI). Baseline: plain HSVI from a zero lower",
+        "bound (the solver before the plans), same process.",
         "",
-        "| seed | \\|x_v\\| | \\|x_h\\| | init s | "
+        "| seed | \\|x_v\\| | \\|x_h\\| | first mark s | "
         + " | ".join(f"gap @{m:g}s" for m in MARKS)
-        + " | to 0.02 | final lower | final upper |",
-        "|---|---|---|---|" + "---|" * len(MARKS) + "---|---|---|",
+        + " | to 0.02 | final lower | final upper | baseline gap @2s | baseline to 0.02 |",
+        "|---|---|---|---|" + "---|" * len(MARKS) + "---|---|---|---|---|",
     ]
     for w in worlds:
         c = w["curve"]
-        reach = w["reach_0.02_s"]
+        reach, breach = w["reach_0.02_s"], w.get("baseline_reach_0.02_s")
         md.append(
             f"| {w['seed']} | {w['xv']} | {w['xh']} | {w['init_s']:.2f} | "
             + " | ".join(at(c, m) for m in MARKS)
-            + f" | {'-' if reach is None else f'{reach:.1f}'} | {c[-1][1]:.4f} | {c[-1][2]:.4f} |"
+            + f" | {'-' if reach is None else f'{reach:.2f}'} | {c[-1][1]:.4f} | "
+            f"{c[-1][2]:.4f} | {at(w.get('baseline_curve', []), 2.0)} | "
+            f"{'-' if breach is None else f'{breach:.1f}'} |"
+        )
+    sweep = out.get("sweep", [])
+    if sweep:
+        md += [
+            "",
+            "More generated 20x20 worlds (seeds 3-12, 27 placements), 2 s each, by max_ticks:",
+            "",
+            "| max_ticks | worlds | gap <= 0.02 within 2 s | median s to 0.02 | max s to 0.02 | "
+            "worst gap @2s | baseline: gap <= 0.02 within 2 s |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for mt in sorted({w["max_ticks"] for w in sweep}, reverse=True):
+            ws = [w for w in sweep if w["max_ticks"] == mt]
+            ok = [w["reach_0.02_s"] for w in ws if w["reach_0.02_s"] is not None]
+            bok = [w for w in ws if w["baseline_reach_0.02_s"] is not None]
+            worst = max(float(at(w["curve"], 2.0)) for w in ws)
+            md.append(
+                f"| {mt} | {len(ws)} | {len(ok)} | "
+                f"{np.median(ok) if ok else float('nan'):.2f} | "
+                f"{max(ok) if ok else float('nan'):.2f} | {worst:.3f} | {len(bok)} |"
+            )
+        md.append("")
+        md.append(
+            "Per world (seed, max_ticks: final lower / upper at 2 s): "
+            + "; ".join(
+                f"{w['seed']}, {w['max_ticks']}: {w['curve'][-1][1]:.3f} / {w['curve'][-1][2]:.3f}"
+                for w in sweep
+            )
         )
     md += [
         "",

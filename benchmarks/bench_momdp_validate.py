@@ -29,6 +29,7 @@ import argparse
 import json
 import math
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -208,6 +209,8 @@ def validate(name: str, text: str, runs: int, model_runs: int) -> dict:
         wh += out.outcome == "satisfied"
         probs.append(out.probability)
         ticks.append(out.ticks)
+        if (seed + 1) % 50 == 0:
+            print(f"{name}: {seed + 1} runs, {wh} satisfied", file=sys.stderr, flush=True)
     lo, hi = wilson(wh, runs)
     mean_p = float(np.mean([p for p in probs if p is not None]))
     row.update(

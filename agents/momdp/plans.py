@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
+from scipy.sparse.csgraph import shortest_path
 
 from tlswarm.agents.momdp.model import ACTIONS, Momdp
 
@@ -98,17 +99,15 @@ def distances(model: Momdp, allowed: npt.NDArray[np.bool_] | None = None) -> Flo
     src = np.array([e[0] for e in edges])
     dst = np.array([e[1] for e in edges])
     pos = np.array([e[2] for e in edges])
-    order = np.argsort(src, kind="stable")  # edges grouped by source: one reduceat per pass
-    src, dst, pos = src[order], dst[order], pos[order]
-    starts = np.flatnonzero(np.r_[True, src[1:] != src[:-1]])
-    heads = src[starts]
-    for _ in range(n):
-        best = np.minimum.reduceat(np.where(pos, d[dst] + 1.0, np.inf), starts, axis=0)
-        new = d.copy()
-        new[heads] = np.minimum(d[heads], best)
-        if np.array_equal(new, d):
-            break
-        d = new
+    # Per placement, a breadth-first search (scipy's, in C) on the reversed moves from a
+    # virtual node joined to every accepting x_v; its distance minus one.
+    goals = np.flatnonzero(model.accepting)
+    for h in range(nh):
+        on = pos[:, h]
+        rows = np.concatenate([dst[on], np.full(goals.size, n)])
+        cols = np.concatenate([src[on], goals])
+        graph = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n + 1, n + 1))
+        d[:, h] = shortest_path(graph, unweighted=True, indices=n)[:n] - 1.0
     return d
 
 
