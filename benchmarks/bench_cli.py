@@ -78,7 +78,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--run-repeat", type=int, default=3, help="demo runs (median)")
     args = p.parse_args(argv)
     cli = tlswarm()
-    work = Path(tempfile.mkdtemp(prefix="bench-cli-"))
+    with tempfile.TemporaryDirectory(prefix="bench-cli-") as folder:
+        return _measure(args, cli, Path(folder))
+
+
+def _measure(args: argparse.Namespace, cli: list[str], work: Path) -> int:
     map_file = work / "map.txt"
     map_file.write_text(MAP)
     model = str(ROOT / "examples" / "ctmdp" / "example_3_2.json")
