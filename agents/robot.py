@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import ctypes
 import os
 import queue
 import signal
@@ -235,14 +236,29 @@ def loaded_scenario(path: str) -> Scenario:
     return loaded
 
 
+def _lean_memory() -> None:
+    """Keep a robot process small: many of them share one host (issue 15: <= 50 MB each).
+
+    Its searches stay out of scipy (~11 MB), and glibc keeps a fixed mmap threshold: by
+    default it raises the threshold each time a big block is freed, so the planner's
+    temporary product arrays (megabytes on a 130x40 hall) would then come from the heap and
+    stay there after use (lanes of 128 robots: 45.7 -> 40.8 MB at start-up).
+    """
+    avoid_scipy()
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None).mallopt(_M_MMAP_THRESHOLD, 128 * 1024)  # glibc; elsewhere a no-op
+
+
+_M_MMAP_THRESHOLD = -3  # glibc's malloc.h
+
+
 def prepare(config: RobotConfig) -> tuple[Mind[Any], Any]:
     """The robot's mind and initial state, warmed up: everything a robot does before the bus.
 
     Only the chosen mind's modules are imported (minds.select), so what this loads is what
     the robot process holds; tests/agents/test_robot_imports.py checks it.
     """
-    # Many robot processes share one host: their searches stay out of scipy (~11 MB each).
-    avoid_scipy()
+    _lean_memory()
     scenario = loaded_scenario(config.scenario).with_overrides(
         seed=config.seed, max_ticks=config.max_ticks
     )

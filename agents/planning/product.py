@@ -190,7 +190,8 @@ class ProductPlanner:
 
             csr = self._arrays()
             size = csr.indptr.size - 1
-            self._product = sp.csr_matrix((csr.data, csr.indices, csr.indptr), shape=(size, size))
+            data = np.ones(csr.indices.size) if csr.data is None else csr.data
+            self._product = sp.csr_matrix((data, csr.indices, csr.indptr), shape=(size, size))
         return self._product
 
     def _arrays(self) -> _CSR:
@@ -229,8 +230,9 @@ class ProductPlanner:
         indptr = np.zeros(n * n_q + 1, dtype=np.int64)
         np.cumsum(counts, out=indptr[1:])
         indices = layout_child[layout_ok]
+        data: npt.NDArray[np.float64] | None
         if ts.weights is None:
-            data = np.ones(indices.size, dtype=np.float64)
+            data = None  # unit weights: ones, made only for scipy (8 bytes an edge)
         else:
             layout_w = np.empty(size, dtype=np.float64)
             layout_w[pos] = np.broadcast_to(ts.weights[:, None], (n_e, n_q))
@@ -312,7 +314,7 @@ class _CSR:
 
     indptr: npt.NDArray[np.integer[Any]]
     indices: npt.NDArray[np.integer[Any]]
-    data: npt.NDArray[np.float64]
+    data: npt.NDArray[np.float64] | None  # edge weights; None: all 1
 
 
 def fifo_search(
