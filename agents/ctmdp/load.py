@@ -4,9 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from tlswarm.agents.ctmdp.drn import ModelFormatError, load_drn
 from tlswarm.agents.ctmdp.model import CTMDP
-from tlswarm.agents.ctmdp.prism import load_explicit
 
 FORMATS = {".json": "MODEL.json", ".drn": "Storm DRN", ".tra": "PRISM explicit (.tra/.lab/.sta)"}
 
@@ -17,10 +15,17 @@ def load_model(path: str | Path) -> CTMDP:
     ext = path.suffix.lower()
     if ext == ".json":
         return CTMDP.load(path)
+    # the readers are imported by extension: MODEL.json, the common case, needs neither
     if ext == ".drn":
+        from tlswarm.agents.ctmdp.drn import load_drn
+
         return load_drn(path)
     if ext == ".tra":
+        from tlswarm.agents.ctmdp.prism import load_explicit
+
         return load_explicit(path)
+    from tlswarm.agents.ctmdp.drn import ModelFormatError
+
     raise ModelFormatError(
         f"{path}: unknown model format {ext or '(no extension)'!r}; expected "
         + ", ".join(f"{e} ({what})" for e, what in FORMATS.items())

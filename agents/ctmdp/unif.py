@@ -39,6 +39,11 @@ NO_CHOICE_TAIL = 1e-3
 
 # The guide and its occupation measure only steer the step control: a loose Poisson tail.
 GUIDE_TAIL = 1e-6
+# The guide steps by single uniformised jumps, x <- P_pi x, one product per 1/q of time
+# (not e^{Q_pi / q} x, ~10 products): it only steers the weighted pass, whose bound is
+# computed exactly and checked. On ftwc-4 (q t = 2015) the solve went from 1.47 to 0.90 s
+# CPU, the other literature models within noise (benchmarks/results/bench_ctmdp_lit.md).
+JUMP_GUIDE = True
 
 # Each interval's Poisson tails (and the loss series' global rests) may take this share of
 # its slice of epsilon.
@@ -60,6 +65,7 @@ class _Sweep:
     best: list[Ints]
     steps: int
     predicted: float = 0.0
+    jumps: bool = False  # a guide whose intervals are single uniformised jumps (_rough)
 
 
 def _sweep(
@@ -306,7 +312,7 @@ def _hot_pairs(
 
 
 def _occupation(
-    gen: Generator, breaks: list[float], best: list[Ints], start: int
+    gen: Generator, breaks: list[float], best: list[Ints], start: int, *, jumps: bool = False
 ) -> tuple[list[Floats], int]:
     """The distribution of the process from undecided state ``start`` (its index) under a
     piecewise policy, on the undecided states, at each breakpoint of remaining time (forward
@@ -316,10 +322,15 @@ def _occupation(
     out = [mu] * len(breaks)
     steps = 0
     for k in range(len(best) - 1, -1, -1):
-        w, _ = poisson_weights(gen.q * (breaks[k + 1] - breaks[k]), GUIDE_TAIL)
-        mu = poisson_sum(mu, gen.select(best[k]).jump.rmatvec, w)
+        lam = gen.q * (breaks[k + 1] - breaks[k])
+        if jumps:
+            mu = gen.select(best[k]).jump.rmatvec(mu)
+            steps += 1
+        else:
+            w, _ = poisson_weights(lam, GUIDE_TAIL)
+            mu = poisson_sum(mu, gen.select(best[k]).jump.rmatvec, w)
+            steps += w.size - 1
         out[k] = mu
-        steps += w.size - 1
     return out, steps
 
 
@@ -402,7 +413,7 @@ def _focused(
     steps += guide.steps
     scale = FOCUS_SCALE
     for _ in range(3):
-        table, n = _occupation(gen, guide.breaks, guide.best, spot)
+        table, n = _occupation(gen, guide.breaks, guide.best, spot, jumps=guide.jumps)
         steps += n
         run = _sweep(
             gen,
@@ -471,9 +482,13 @@ def _rough(gen: Generator, t: float, sign: float) -> _Sweep:
     out = _Sweep(x=x, bound=np.zeros_like(x), breaks=[0.0], best=[], steps=0)
     for i in range(k):
         best, pol, n = choose(gen, gen.values(x), sign)
-        x, _, n2 = evolve(pol, gen.q, x, h, GUIDE_TAIL, value=True)
+        if JUMP_GUIDE:
+            x, n2 = pol.step(x, True), 1
+        else:
+            x, _, n2 = evolve(pol, gen.q, x, h, GUIDE_TAIL, value=True)
         out.steps += 1 + n + n2
         out.breaks.append((i + 1) * h)
         out.best.append(best)
     out.x = x
+    out.jumps = JUMP_GUIDE
     return out
