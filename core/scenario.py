@@ -1129,7 +1129,14 @@ class _Builder:
                 if key not in item:
                     self.fail("synth.source", name, f"a schedule needs {key!r} (per tick)")
                 rates[key] = self.number("synth.source", name, item[key], 0.0, 1.0)
-            out.append(InputSource(name=name, initial=bool(item.get("initial", False)), **rates))
+            out.append(
+                InputSource(
+                    name=name,
+                    appear=rates["appear"],
+                    disappear=rates["disappear"],
+                    initial=bool(item.get("initial", False)),
+                )
+            )
         return tuple(out)
 
     def dice(self, table: Any) -> Dice:
