@@ -9,8 +9,8 @@ from tlswarm.agents.logic.parser import FormulaError
 from tlswarm.agents.logic.syntax import propositions
 from tlswarm.agents.logic.translate import MAX_PROPOSITIONS, parse_memo
 from tlswarm.core import scenario as _structure
-from tlswarm.core.grid import Cell
-from tlswarm.core.scenario import Scenario, SemanticError
+from tlswarm.core.grid import Cell, Grid
+from tlswarm.core.scenario import DoorDef, Scenario, SemanticError, Synth
 
 
 class LogicSemantics:
@@ -51,6 +51,21 @@ class LogicSemantics:
         problem = check_world(free, doors, rates)
         if problem is not None:
             raise SemanticError(problem)
+
+    def check_synth(
+        self,
+        task: str,
+        synth: Synth,
+        grid: Grid,
+        start: Cell,
+        doors: tuple[DoorDef, ...],
+    ) -> None:
+        """Refuse a [synth] task the robot could not play (unrealizable without an adversary,
+        realizable with one) before any process starts."""
+        # Imported here: the game solver is needed only by a scenario with a [synth] table.
+        from tlswarm.agents.synth.runtime import check
+
+        check(task, synth, grid, start, doors)
 
 
 LOGIC = LogicSemantics()

@@ -9,7 +9,7 @@ from tlswarm.wire.messages import Cmd, Obs, Share, Status
 
 S = TypeVar("S")
 
-MindKind = Literal["single", "team", "noisy", "dice"]
+MindKind = Literal["single", "team", "noisy", "dice", "synth"]
 """Which mind a robot runs; a log replay names it in its messages."""
 
 StepResult = tuple[S, Cmd, Share, Status]

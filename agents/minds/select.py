@@ -22,7 +22,7 @@ _WHERE: dict[MindKind, tuple[str, str]] = {
     "team": ("tlswarm.agents.minds.team", "TeamMind"),
     "noisy": ("tlswarm.agents.minds.noisy", "NoisyMind"),
     "dice": ("tlswarm.agents.minds.dice", "DiceMind"),
-    "synth": ("tlswarm.agents.minds.synth", "SynthMind"),  # type: ignore[dict-item]
+    "synth": ("tlswarm.agents.minds.synth", "SynthMind"),
 }
 
 
@@ -62,7 +62,7 @@ def kind_for(scenario: Scenario, robot: int) -> MindKind:
     if scenario.dice is not None:
         return "dice"
     if scenario.synth is not None:
-        return cast(MindKind, "synth")
+        return "synth"
     alone = len(scenario.robots) == 1
     if (
         scenario.robots[robot].task is None

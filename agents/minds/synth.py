@@ -48,7 +48,7 @@ class SynthMind:
     (satisfied, done); a bad prefix too (unsatisfiable, done).
     """
 
-    kind: ClassVar[MindKind] = "synth"  # type: ignore[assignment]  # base.MindKind lacks it
+    kind: ClassVar[MindKind] = "synth"
     transposable: ClassVar[bool] = False
 
     robot: int

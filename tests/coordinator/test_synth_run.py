@@ -148,12 +148,6 @@ def test_the_game_is_decided_at_load(tmp_path: Path, text: str, what: str) -> No
     assert result.returncode == 2 and what in result.stderr, result.stderr
 
 
-@pytest.mark.xfail(
-    not hasattr(LogicSemantics, "check_synth"),
-    strict=True,
-    reason="agents/scenario.py's LogicSemantics has no check_synth yet: the robot refuses the "
-    "unrealizable task at start-up (exit 3), not the launch (docs/synth.md)",
-)
 def test_tlswarm_run_refuses_an_unrealizable_task_before_any_process(tmp_path: Path) -> None:
     path = tmp_path / "u.toml"
     path.write_text(UNREALIZABLE)
