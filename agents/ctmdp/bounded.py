@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -15,6 +16,7 @@ from tlswarm.agents.ctmdp.choices import (
     poisson_weights,
     split_masks,
 )
+from tlswarm.agents.ctmdp.limits import MAX_UNIF_STEPS, check_steps
 from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError, Floats, Ints, Mask
 from tlswarm.agents.ctmdp.unif import until_uniformised
 
@@ -31,6 +33,8 @@ __all__ = [
 # The seed's discretisation needs (E t)^2 / (2 epsilon) steps; beyond this it is refused
 # with a message rather than left running for hours.
 DEFAULT_MAX_STEPS = 20_000_000
+# A time bound whose E*t is below this share of epsilon is answered as t = 0 (error E*t).
+TINY_STEPS = 1e-3
 
 
 def next_bounded(model: CTMDP, target: Mask, t: float, *, maximise: bool) -> tuple[Floats, Ints]:
@@ -123,20 +127,60 @@ def until_bounded(
     maximise: bool,
     method: str = "unif",
     focus: int | None = None,
+    max_steps: float = MAX_UNIF_STEPS,
+    where: str = "U<=t",
 ) -> BoundedResult:
     """Dispatch U<=t to 'unif' (default, fast, any CTMDP) or 'discretise' (the seed's).
 
     ``focus``: the state whose value must be within epsilon (None: every state). The seed's
-    discretisation bounds every state at once and ignores it.
+    discretisation bounds every state at once and ignores it. ``max_steps``: the limit on
+    'unif''s E*t (``where`` names the operator in its message), checked before any step.
     """
     if not (epsilon > 0 and math.isfinite(epsilon)):
         raise CTMDPError(f"epsilon must be a positive number, got {epsilon!r}")
     if not t >= 0:
         raise CTMDPError(f"time bound must be non-negative, got {t!r}")
     if method == "unif":
+        qt = _check_steps(model, safe, goal, t, max_steps=max_steps, where=where)
+        if 0.0 < qt <= TINY_STEPS * epsilon:
+            # No jump within t but with probability <= 1 - e^{-qt} <= qt: the value of t = 0
+            # (goal 1, else 0) is within qt, and the bounds' Taylor terms (h^4) would
+            # underflow for bounds like 1e-320.
+            return _no_time(model, safe, goal, qt, maximise=maximise, focus=focus)
         return until_uniformised(
             model, safe, goal, t, epsilon=epsilon, maximise=maximise, focus=focus
         )
     if method == "discretise":
         return until_discretised(model, safe, goal, t, epsilon=epsilon, maximise=maximise)
     raise CTMDPError(f"unknown method {method!r} for U<=t; expected 'unif' or 'discretise'")
+
+
+def _no_time(
+    model: CTMDP, safe: Mask, goal: Mask, qt: float, *, maximise: bool, focus: int | None
+) -> BoundedResult:
+    """U<=t for q t <= TINY_STEPS * epsilon: the t = 0 answer, within qt."""
+    res = until_uniformised(model, safe, goal, 0.0, epsilon=1.0, maximise=maximise, focus=focus)
+    und = np.asarray(safe, bool) & ~np.asarray(goal, bool)
+    lower, upper = res.values.copy(), res.values.copy()
+    if maximise:
+        upper[und] = np.minimum(upper[und] + qt, 1.0)
+    else:
+        lower[und] = np.maximum(lower[und] - qt, 0.0)
+    return dataclasses.replace(res, lower=lower, upper=upper, error_bound=qt)
+
+
+def _check_steps(
+    model: CTMDP, safe: Mask, goal: Mask, t: float, *, max_steps: float, where: str
+) -> float:
+    """E*t of the states still undecided (safe, not goal) against the limit (limits.py);
+    returns E*t (0 where nothing is undecided)."""
+    if t <= 0:
+        return 0.0
+    pairs = np.flatnonzero((np.asarray(safe, bool) & ~np.asarray(goal, bool))[model.pair_state])
+    if pairs.size == 0:
+        return 0.0
+    k = int(pairs[np.argmax(model.exit_rates[pairs])])
+    q = float(model.exit_rates[k])
+    detail = f"exit rate {q:g} of state {int(model.pair_state[k])}, action {model.pair_name(k)!r}"
+    check_steps(q, t, where=where, detail=detail, max_steps=max_steps)
+    return q * t

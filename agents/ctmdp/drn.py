@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
 
+from tlswarm.agents.ctmdp.limits import MAX_STATES, MAX_TRANSITIONS, check_file, rate_problem
 from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError
 
 # Joint choices of the immediate states one jump of a Markovian state reaches (the CTMDP's
@@ -52,7 +53,7 @@ def _strip_rewards(tokens: list[str]) -> list[str]:
     return out
 
 
-def read_drn(text: str, *, source: str = "MODEL.drn") -> CTMDP:
+def read_drn(text: str, *, source: str = "MODEL.drn", **limits: int) -> CTMDP:
     """Parse DRN text (``@type: CTMC`` or ``Markov Automaton``) into a CTMDP.
 
     A CTMC's entries are rates; each state gets its one action. In a Markov automaton a
@@ -123,7 +124,7 @@ def read_drn(text: str, *, source: str = "MODEL.drn") -> CTMDP:
             if v < 0:
                 raise ModelFormatError(f"{where}: negative value {val.strip()}")
             current.choices[-1][1].append((int(dst), v))
-    return _build(header, states, source)
+    return _build(header, states, source, limits)
 
 
 def _state_line(tokens: list[str], where: str, no: int, states: dict[int, _State]) -> _State:
@@ -143,13 +144,20 @@ def _state_line(tokens: list[str], where: str, no: int, states: dict[int, _State
         rest = rest[1:]
         if rate == 0.0:
             rate = None
+        elif (problem := rate_problem(rate)) is not None:
+            raise ModelFormatError(f"{where}: exit rate {rate!r} {problem}")
     labels = tuple(t.strip('"') for t in rest)
     st = _State(line=no, rate=rate, labels=labels)
     states[sid] = st
     return st
 
 
-def _build(header: dict[str, tuple[int, str]], states: dict[int, _State], source: str) -> CTMDP:
+def _build(
+    header: dict[str, tuple[int, str]],
+    states: dict[int, _State],
+    source: str,
+    limits: dict[str, int],
+) -> CTMDP:
     if "@type" not in header:
         raise ModelFormatError(f"{source}: no '@type:' line")
     tline, kind = header["@type"]
@@ -185,8 +193,8 @@ def _build(header: dict[str, tuple[int, str]], states: dict[int, _State], source
                         f"{source}, line {st.line}: state {sid} goes to {dst}, not in 0..{n - 1}"
                     )
     if kind == "CTMC":
-        return _ctmc(states, source)
-    return _ma(states, source)
+        return _ctmc(states, source, limits)
+    return _ma(states, source, limits)
 
 
 def _initial(states: dict[int, _State], source: str) -> int:
@@ -216,7 +224,7 @@ def _unique(names: list[str]) -> list[str]:
     return out
 
 
-def _ctmc(states: dict[int, _State], source: str) -> CTMDP:
+def _ctmc(states: dict[int, _State], source: str, limits: dict[str, int]) -> CTMDP:
     trans: list[tuple[int, str, int, float]] = []
     for sid, st in states.items():
         if len(st.choices) != 1:
@@ -227,7 +235,8 @@ def _ctmc(states: dict[int, _State], source: str) -> CTMDP:
         name, dist = st.choices[0]
         trans += [(sid, name, d, v) for d, v in _merge(dist).items() if v > 0]
     keep = {s: s for s in states}
-    return _checked(len(states), _initial(states, source), _labels(states, keep), trans, source)
+    labels = _labels(states, keep)
+    return _checked(len(states), _initial(states, source), labels, trans, source, limits)
 
 
 def _merge(dist: list[tuple[int, float]]) -> dict[int, float]:
@@ -240,7 +249,7 @@ def _merge(dist: list[tuple[int, float]]) -> dict[int, float]:
 Outcome = tuple[str, dict[int, float]]  # joint choice name, distribution over Markovian states
 
 
-def _ma(states: dict[int, _State], source: str) -> CTMDP:
+def _ma(states: dict[int, _State], source: str, limits: dict[str, int]) -> CTMDP:
     markov = [s for s, st in states.items() if st.rate is not None]
     index = {s: k for k, s in enumerate(markov)}
     memo: dict[int, list[Outcome]] = {}
@@ -297,7 +306,7 @@ def _ma(states: dict[int, _State], source: str) -> CTMDP:
     else:
         init_m = index[init]
     _check_immediate_labels(states, markov, outcomes, source)
-    return _checked(len(markov), init_m, _labels(states, index), trans, source)
+    return _checked(len(markov), init_m, _labels(states, index), trans, source, limits)
 
 
 def _own(st: _State) -> frozenset[str]:
@@ -382,19 +391,26 @@ def _checked(
     labels: dict[str, list[int]],
     trans: list[tuple[int, str, int, float]],
     source: str,
+    limits: dict[str, int],
 ) -> CTMDP:
     try:
-        return CTMDP.from_transitions(n_states=n, initial=initial, labels=labels, transitions=trans)
+        return CTMDP.from_transitions(
+            n_states=n, initial=initial, labels=labels, transitions=trans, **limits
+        )
     except CTMDPError as error:
         raise ModelFormatError(f"{source}: {error}") from None
 
 
-def load_drn(path: str | Path) -> CTMDP:
+def load_drn(
+    path: str | Path, *, max_states: int = MAX_STATES, max_transitions: int = MAX_TRANSITIONS
+) -> CTMDP:
+    """Read a DRN file; its size is checked against ``max_transitions`` before reading."""
     path = Path(path)
+    check_file(path, max_transitions)
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as error:
         raise ModelFormatError(f"cannot read model {str(path)!r}: {error.strerror}") from None
     except UnicodeDecodeError:
         raise ModelFormatError(f"{path}: not UTF-8 text") from None
-    return read_drn(text, source=str(path))
+    return read_drn(text, source=str(path), max_states=max_states, max_transitions=max_transitions)

@@ -15,6 +15,13 @@ import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
 
+from tlswarm.agents.ctmdp.limits import (
+    MAX_STATES,
+    MAX_TRANSITIONS,
+    check_file,
+    check_size,
+    rate_problem,
+)
 from tlswarm.core.errors import TlswarmError
 
 Floats = npt.NDArray[np.float64]  # rates, probabilities, values
@@ -183,8 +190,18 @@ class CTMDP:
         initial: int,
         labels: Mapping[str, Iterable[int]],
         transitions: Sequence[Transition | tuple[int, str, int, float]],
+        max_states: int = MAX_STATES,
+        max_transitions: int = MAX_TRANSITIONS,
     ) -> CTMDP:
-        """Build from rate entries (src, action, dst, rate); duplicate entries are errors."""
+        """Build from rate entries (src, action, dst, rate); duplicate entries are errors.
+        ``max_states`` and ``max_transitions``: the limits (docs/ctmdp.md "Limits")."""
+        check_size(
+            n_states,
+            len(transitions),
+            where="the model",
+            max_states=max_states,
+            max_transitions=max_transitions,
+        )
         rows, r_idx, c_idx, vals = _rate_entries(transitions, n_states)
         action_names, new_row, pair_state, pair_action = _pair_layout(rows, n_states)
         rates = sp.csr_matrix(
@@ -202,7 +219,14 @@ class CTMDP:
         )
 
     @classmethod
-    def from_json(cls, data: object, *, source: str = "MODEL.json") -> CTMDP:
+    def from_json(
+        cls,
+        data: object,
+        *,
+        source: str = "MODEL.json",
+        max_states: int = MAX_STATES,
+        max_transitions: int = MAX_TRANSITIONS,
+    ) -> CTMDP:
         """Validate the MODEL.json object (see docs/ctmdp.md) and build the model."""
         if not isinstance(data, dict):
             raise CTMDPError(f"{source}: the top level must be a JSON object")
@@ -235,6 +259,10 @@ class CTMDP:
         trans = data["transitions"]
         if not isinstance(trans, list):
             raise CTMDPError(f"{source}: 'transitions' must be a list")
+        # before any array of that size: 'states' = 10^12 is a message, not a MemoryError
+        check_size(
+            n, len(trans), where=source, max_states=max_states, max_transitions=max_transitions
+        )
         entries = []
         for i, tr in enumerate(trans):
             if not isinstance(tr, dict):
@@ -249,14 +277,27 @@ class CTMDP:
             entries.append((tr["from"], tr["action"], tr["to"], tr["rate"]))
         try:
             return cls.from_transitions(
-                n_states=n, initial=initial, labels=labels, transitions=entries
+                n_states=n,
+                initial=initial,
+                labels=labels,
+                transitions=entries,
+                max_states=max_states,
+                max_transitions=max_transitions,
             )
         except CTMDPError as error:
             raise CTMDPError(f"{source}: {error}") from None
 
     @classmethod
-    def load(cls, path: str | Path) -> CTMDP:
+    def load(
+        cls,
+        path: str | Path,
+        *,
+        max_states: int = MAX_STATES,
+        max_transitions: int = MAX_TRANSITIONS,
+    ) -> CTMDP:
+        """Read MODEL.json; its size is checked against ``max_transitions`` before reading."""
         path = Path(path)
+        check_file(path, max_transitions)
         try:
             text = path.read_text(encoding="utf-8")
         except OSError as error:
@@ -267,7 +308,9 @@ class CTMDP:
             raise CTMDPError(
                 f"{path}: not valid JSON at line {error.lineno}, column {error.colno}: {error.msg}"
             ) from None
-        return cls.from_json(data, source=str(path))
+        return cls.from_json(
+            data, source=str(path), max_states=max_states, max_transitions=max_transitions
+        )
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -400,6 +443,11 @@ def _rate_entries(
             raise CTMDPError(
                 f"{where}: rate {rate!r} (from {src}, action {action!r}, to {dst}) must be "
                 "a positive finite number"
+            )
+        problem = rate_problem(float(rate))
+        if problem is not None:
+            raise CTMDPError(
+                f"{where}: rate {rate!r} (from {src}, action {action!r}, to {dst}) {problem}"
             )
         key3 = (int(src), action, int(dst))
         if key3 in seen:

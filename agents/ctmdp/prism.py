@@ -7,6 +7,13 @@ import re
 from pathlib import Path
 
 from tlswarm.agents.ctmdp.drn import ModelFormatError
+from tlswarm.agents.ctmdp.limits import (
+    MAX_STATES,
+    MAX_TRANSITIONS,
+    LimitError,
+    check_file,
+    rate_problem,
+)
 from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError
 
 _LAB_DECL = re.compile(r'^(\d+)="([^"]*)"$')
@@ -34,10 +41,15 @@ def _rate(text: str, where: str) -> float:
         raise ModelFormatError(f"{where}: rate {text!r} is not a number") from None
     if not (math.isfinite(v) and v > 0):
         raise ModelFormatError(f"{where}: rate {text!r} must be a positive finite number")
+    problem = rate_problem(v)
+    if problem is not None:
+        raise ModelFormatError(f"{where}: rate {text!r} {problem}")
     return v
 
 
-def read_tra(lines: list[str], source: str) -> tuple[int, list[tuple[int, str, int, float]]]:
+def read_tra(
+    lines: list[str], source: str, *, max_states: int = MAX_STATES
+) -> tuple[int, list[tuple[int, str, int, float]]]:
     """Rate entries of a .tra file: the CTMC layout (header ``STATES TRANSITIONS``, lines
     ``SRC DST RATE``) or the nondeterministic one (header ``STATES CHOICES TRANSITIONS``,
     lines ``SRC CHOICE DST RATE [ACTION]``, PRISM's MDP layout with rates for probabilities).
@@ -57,6 +69,13 @@ def read_tra(lines: list[str], source: str) -> tuple[int, list[tuple[int, str, i
     nondet = len(head) == 3
     if n < 1:
         raise ModelFormatError(f"{hwhere}: a model needs at least one state")
+    if n > max_states:  # before the .lab reader allocates a mask of n states
+        raise LimitError(
+            f"header: {n:,} states are more than the limit of {max_states:,}",
+            where=hwhere,
+            expected=f"at most {max_states:,}; raise it with max_states= (tlswarm csl "
+            "--max-states)",
+        )
     trans: list[tuple[int, str, int, float]] = []
     names: dict[tuple[int, int], str] = {}
     seen: dict[tuple[int, str, int], int] = {}
@@ -154,11 +173,15 @@ def check_sta(lines: list[str], source: str, n: int) -> None:
         raise ModelFormatError(f"{source}: {len(body) - 1} states listed; the .tra has {n}")
 
 
-def load_explicit(path: str | Path) -> CTMDP:
+def load_explicit(
+    path: str | Path, *, max_states: int = MAX_STATES, max_transitions: int = MAX_TRANSITIONS
+) -> CTMDP:
     """Read MODEL.tra with MODEL.lab (labels, the initial state; else state 0) and MODEL.sta
-    (checked only) when they exist beside it."""
+    (checked only) when they exist beside it. The .tra file's size, then its header's
+    state and transition counts, are checked against the limits before the work."""
     tra = Path(path)
-    n, trans = read_tra(_read(tra), str(tra))
+    check_file(tra, max_transitions)
+    n, trans = read_tra(_read(tra), str(tra), max_states=max_states)
     labels: dict[str, list[int]] = {}
     initial: int | None = None
     lab = tra.with_suffix(".lab")
@@ -169,7 +192,12 @@ def load_explicit(path: str | Path) -> CTMDP:
         check_sta(_read(sta), str(sta), n)
     try:
         return CTMDP.from_transitions(
-            n_states=n, initial=initial or 0, labels=labels, transitions=trans
+            n_states=n,
+            initial=initial or 0,
+            labels=labels,
+            transitions=trans,
+            max_states=max_states,
+            max_transitions=max_transitions,
         )
     except CTMDPError as error:
         raise ModelFormatError(f"{tra}: {error}") from None

@@ -10,6 +10,7 @@ import numpy as np
 import numpy.typing as npt
 
 from tlswarm.agents.ctmdp.bounded import until_bounded
+from tlswarm.agents.ctmdp.limits import MAX_UNIF_STEPS, check_epsilon
 from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError, Floats, Ints, Mask
 from tlswarm.agents.ctmdp.next_late import SCHEDULER, next_switching
 from tlswarm.agents.logic.csl import (
@@ -126,11 +127,20 @@ def _stationary(model: CTMDP, formula: str, choice: Ints, reset: bool) -> Policy
 
 
 class _Checker:
-    def __init__(self, model: CTMDP, *, epsilon: float, method: str, text: str) -> None:
+    def __init__(
+        self,
+        model: CTMDP,
+        *,
+        epsilon: float,
+        method: str,
+        text: str,
+        max_steps: float = MAX_UNIF_STEPS,
+    ) -> None:
         self.model = model
         self.epsilon = epsilon
         self.method = method
         self.text = text
+        self.max_steps = max_steps
         self.policies: list[Policy] = []
         self.error = 0.0
 
@@ -214,6 +224,8 @@ class _Checker:
                 maximise=maximise,
                 method=self.method,
                 focus=focus,
+                max_steps=self.max_steps,
+                where=_quoted(self.text),
             )
             self.error = max(self.error, r.error_bound)
             names = _pair_name_rows(m, r.decisions) if len(r.decisions) else ()
@@ -237,6 +249,11 @@ class _Checker:
         return res.values, _stationary(self.model, text, res.choice, reset)
 
 
+def _quoted(text: str) -> str:
+    """The formula for a message's ``where``: a long one is cut (messages stay one line)."""
+    return f"formula {text if len(text) <= 80 else text[:77] + '...'!r}"
+
+
 def _compare(values: Floats, op: str, p: float) -> Mask:
     if op == ">=":
         return values >= p
@@ -253,19 +270,21 @@ def synthesize(
     *,
     epsilon: float = 1e-6,
     method: str = "unif",
+    max_steps: float = MAX_UNIF_STEPS,
 ) -> SynthesisResult:
     """Evaluate a CSL formula (text or tree) on the model: values, policy and error bound.
 
     Queries (Pmax=?, Pmin=?, Smax=?, Smin=?) give probabilities / fractions; state formulas
     give truth values, with the policy of the outermost operator and those of nested ones.
+    ``epsilon`` in [1e-12, 1); ``max_steps``: the limit on each U<=t's uniformisation steps
+    E*t (docs/ctmdp.md "Limits"), checked before the work.
     """
-    if not (isinstance(epsilon, int | float) and 0 < epsilon < 1):
-        raise CTMDPError(f"epsilon must be a number in (0, 1), got {epsilon!r}")
+    epsilon = check_epsilon(epsilon)
     if method not in METHODS:
         raise CTMDPError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
     text = formula if isinstance(formula, str) else str(formula)
     tree = parse_csl(formula) if isinstance(formula, str) else formula
-    c = _Checker(model, epsilon=epsilon, method=method, text=text)
+    c = _Checker(model, epsilon=epsilon, method=method, text=text, max_steps=max_steps)
     values: Floats | Mask
     if isinstance(tree, ProbQuery):
         # A query reports the initial state's value: epsilon is guaranteed there (the other
