@@ -351,7 +351,8 @@ def _markdown(d: dict) -> str:
         lines.append(f"| total (`replay_robot`) | {total:.3f} | 100% |")
         steps = max(1, first.get("steps", 1))
         step_ms = 1000 * prof[_STEPS] / steps
-        tick_ms = 1000 * first["original_lockstep_s"] / max(1, first["ticks"] - 1)
+        # log.ticks is K, the lockstep steps (README "Ticks"): K Clock-to-Clock intervals.
+        tick_ms = 1000 * first["original_lockstep_s"] / max(1, first["ticks"])
         lines += [
             "",
             f"Per tick: the original lockstep took {tick_ms:.1f} ms for the whole swarm; a "

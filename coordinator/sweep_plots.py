@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import stats
+from scipy.special import stdtrit  # not scipy.stats: 1.4 s of imports for one quantile
 
 from tlswarm.coordinator.sweep_metrics import METRICS
 
@@ -26,7 +26,7 @@ def t_interval(values: Sequence[float], level: float = 0.95) -> tuple[float, flo
     if n == 1:
         return mean, 0.0, 1
     sem = float(arr.std(ddof=1)) / math.sqrt(n)
-    return mean, float(stats.t.ppf(0.5 + level / 2, n - 1)) * sem, n
+    return mean, float(stdtrit(n - 1, 0.5 + level / 2)) * sem, n
 
 
 def aggregate(rows: list[dict[str, Any]], swept: Sequence[str]) -> list[dict[str, Any]]:
