@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from tlswarm.agents.ctmdp import dice
-from tlswarm.agents.ctmdp.dice_layout import scenario_toml
+from tlswarm.agents.ctmdp import dice, phases
+from tlswarm.agents.ctmdp.dice_layout import NESTED_SPEC, scenario_toml
 from tlswarm.agents.minds import dice as dice_robot
 from tlswarm.agents.scenario import parse_scenario
 from tlswarm.sim.world import World, make_noise
@@ -28,8 +28,10 @@ def pymunk_samples(doors: tuple[str, ...], text: str, runs: int, seed: int) -> n
     """``runs`` seeded runs of the pymunk world with these doors and the DICE robot's mind,
     stepped in this process (the same world and step the processes run, without the bus).
 
-    Until specs: 1.0 where the robot's outcome is satisfied. Long-run specs: the fraction of
-    the window's control periods that start in a state of the target set.
+    Until specs: 1.0 where the robot completes every until phase (nested tasks: the outer
+    goal, then each inner one with its clock reset; a long-run inner phase counts as reached
+    on entering it). Long-run specs: the fraction of the window's control periods that start
+    in a state of the target set.
     """
     scenario = parse_scenario(scenario_toml(doors=doors, formula=text, seed=0, max_ticks=1))
     mind = dice_robot.DiceMind.build(scenario, 0)
@@ -38,6 +40,8 @@ def pymunk_samples(doors: tuple[str, ...], text: str, runs: int, seed: int) -> n
     if plan.target is not None:
         per = mind.minutes_per_tick
         window = (round(BURN_IN / per), round((BURN_IN + HORIZON) / per))
+    # the first long-run phase of a nested until task: reaching it completes the until phases
+    last = next((k for k, p in enumerate(plan.phases) if not p.until), len(plan.phases))
     sensor = None
     out = np.zeros(runs)
     for i in range(runs):
@@ -59,11 +63,14 @@ def pymunk_samples(doors: tuple[str, ...], text: str, runs: int, seed: int) -> n
                 if tick >= window[0]:
                     inside += bool(plan.target[dice_robot.ctmdp_state(mind, o.cell, o.doors)])
             state, cmd, _, _ = dice_robot.step(mind, state, o, ())
-            if cmd.done:
+            if cmd.done or (window is None and state.phase >= last):
                 break
             wstate, obs = world.step(wstate, {0: cmd.action}, noise)
             tick += 1
-        out[i] = inside / (window[1] - window[0]) if window else state.outcome == "satisfied"
+        if window:
+            out[i] = inside / (window[1] - window[0])
+        else:
+            out[i] = state.outcome == "satisfied" or state.phase >= last
     return out
 
 
@@ -73,10 +80,15 @@ def row(doors, name: str, text: str, runs: int, seed: int, pymunk_runs: int) -> 
     solve = time.perf_counter() - t0
     rng = np.random.default_rng(seed)
     t1 = time.perf_counter()
+    chain = None
     if plan.goal is not None:
         samples = dice.simulate_until(
             model, plan.policy, plan.safe, plan.goal, plan.bound, runs=runs, rng=rng
         )
+        # the whole nested policy: every until phase, each with its clock reset on entry
+        whole, _ = phases.simulate_phases(model, plan.phases, runs=runs, rng=rng)
+        chain = float(plan.chains[0][model.initial])
+        c_mean, c_lo, c_hi = dice.mean_interval(whole.astype(float))
     else:
         samples = dice.simulate_fraction(
             model, plan.policy, plan.target, burn_in=BURN_IN, horizon=HORIZON, runs=runs, rng=rng
@@ -102,6 +114,10 @@ def row(doors, name: str, text: str, runs: int, seed: int, pymunk_runs: int) -> 
         "world_lo": w_lo,
         "world_hi": w_hi,
         "world_runs": pymunk_runs,
+        "phases": len(plan.phases),
+        "chain": chain,
+        "chain_mc": None if chain is None else (c_mean, c_lo, c_hi),
+        "chain_inside": None if chain is None else bool(c_lo - 1e-4 <= chain <= c_hi + 1e-4),
         "solve_s": solve,
         "sim_s": sim,
         "world_s": pym,
@@ -118,8 +134,8 @@ def main(argv: list[str] | None = None) -> int:
         "--world-fraction-runs", type=int, default=200, help="pymunk runs per S spec (3.2, 3.3)"
     )
     args = parser.parse_args(argv)
-    specs = dice.load_specs("examples/dice/specs.csl")
-    names = ["3.1", "3.2", "3.3", "3.4"]
+    specs = [*dice.load_specs("examples/dice/specs.csl"), NESTED_SPEC]
+    names = ["3.1", "3.2", "3.3", "3.4", "N"]
     long_run = {"3.2", "3.3"}
 
     def world_runs(name: str) -> int:
@@ -150,19 +166,36 @@ def main(argv: list[str] | None = None) -> int:
         "",
         "Pymunk world: seeded runs of sim/world.py with the doors of the model (exact "
         "exponential door chains, one-way door walls) and the DICE robot's mind "
-        "(agents/dice_robot.py) executing the same policy, stepped in this process; "
+        "(agents/minds/dice.py) executing the same policy, stepped in this process; "
         "examples/dice/dice.toml's time scaling (docs/dice.md). Its traversal times are "
         "fixed numbers of moves, not exponential, and its motion never drifts, so its rate "
         "is not expected to equal the CTMDP's value (as the seed's real-robot column).",
         "",
-        "| spec | model | computed | Monte-Carlo mean | 95% interval | inside | pymunk world |"
+        "Whole task (until specs): the probability of completing every until phase of the"
+        " nested policy - the outer goal, then the inner operator's policy with its clock"
+        " reset on entering the goal (`phases.chain_value`, exact policy evaluation) - and"
+        " the Monte-Carlo of the whole nested policy (`phases.simulate_phases`, same runs);"
+        " the pymunk column counts the same whole task. Spec N: "
+        f"`{NESTED_SPEC}`. For 3.4 the inner phase is long-run (it never ends): the whole"
+        " task is its outer phase.",
+        "",
+        "| spec | model | phases | computed | Monte-Carlo mean | 95% interval | inside |"
+        " whole task computed | whole task Monte-Carlo [95%] | inside | pymunk world |"
         " pymunk 95% interval | pymunk runs | solve (s) | simulate (s) | pymunk (s) |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+        " --- | --- |",
     ]
     for r in rows:
+        if r["chain"] is None:
+            whole = "- | - | -"
+        else:
+            cm, clo, chi = r["chain_mc"]
+            flag = "yes" if r["chain_inside"] else "no"
+            whole = f"{r['chain']:.4f} | {cm:.4f} [{clo:.4f}, {chi:.4f}] | {flag}"
         lines.append(
-            f"| {r['spec']} | {r['model']} | {r['value']:.4f} | {r['mc_mean']:.4f} | "
-            f"[{r['mc_lo']:.4f}, {r['mc_hi']:.4f}] | {'yes' if r['inside'] else 'no'} | "
+            f"| {r['spec']} | {r['model']} | {r['phases']} | {r['value']:.4f} | "
+            f"{r['mc_mean']:.4f} | [{r['mc_lo']:.4f}, {r['mc_hi']:.4f}] | "
+            f"{'yes' if r['inside'] else 'no'} | {whole} | "
             f"{r['world_mean']:.4f} | [{r['world_lo']:.4f}, {r['world_hi']:.4f}] | "
             f"{r['world_runs']} | {r['solve_s']:.2f} | {r['sim_s']:.2f} | {r['world_s']:.2f} |"
         )
