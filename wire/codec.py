@@ -6,6 +6,7 @@ import dataclasses
 import json
 import re
 import sys
+import threading
 import types
 import typing
 from collections.abc import Callable
@@ -179,17 +180,27 @@ class _FastCompiler:
         }
         self.done: dict[type, str] = {}
         self.counter = 0
+        # Builders are generated on first use, and a robot decodes on several threads (its
+        # main loop and the subscription callbacks): one generation at a time, or a second
+        # thread finds a name in ``done`` whose function is not defined yet (KeyError), or
+        # two share a counter value.
+        self.lock = threading.RLock()
 
     def name(self, prefix: str) -> str:
-        self.counter += 1
-        return f"{prefix}{self.counter}"
+        with self.lock:
+            self.counter += 1
+            return f"{prefix}{self.counter}"
 
     def record(self, cls: type) -> str:
         """The name of the generated builder of ``cls`` (generating it once)."""
+        with self.lock:
+            return self._record(cls)
+
+    def _record(self, cls: type) -> str:
         fn = self.done.get(cls)
         if fn is not None:
             return fn
-        fn = self.done[cls] = f"_fast_{cls.__name__}"
+        fn = f"_fast_{cls.__name__}"
         hints = typing.get_type_hints(cls)
         fields = [f.name for f in dataclasses.fields(cls)]
         self.env[f"_cls_{cls.__name__}"] = cls
@@ -206,6 +217,7 @@ class _FastCompiler:
             lines.append(f"    _set(o, {name!r}, {v})")
         lines.append("    return o")
         exec("\n".join(lines), self.env)  # the source is generated from the annotations
+        self.done[cls] = fn  # only once defined
         return fn
 
     def check(self, tp: Any, v: str) -> list[str]:
@@ -273,6 +285,10 @@ class _FastCompiler:
 
     def items(self, tp: Any) -> _Builder:
         """A generated function that checks and normalises one value of type ``tp``."""
+        with self.lock:
+            return self._items(tp)
+
+    def _items(self, tp: Any) -> _Builder:
         fn = self.name("_fast_value")
         lines = [f"def {fn}(v):", *("    " + x for x in self.check(tp, "v")), "    return v"]
         exec("\n".join(lines), self.env)  # generated from the annotation, as in record()
@@ -400,7 +416,8 @@ def _decode_memo(cls: type, build: _Builder, data: bytes, memo: DecodeMemo) -> A
     try:
         how = _MEMOISED[cls]
     except KeyError:
-        how = _MEMOISED[cls] = _memoised(cls)
+        with _FAST.lock:  # generated code in the shared namespace: one thread at a time
+            how = _MEMOISED[cls] = _memoised(cls)
     if how is None:
         return None
     at = data.find(_TICK)
@@ -444,7 +461,8 @@ def decode_fast(
     """
     build = _FAST_BUILDERS.get(cls)
     if build is None:
-        build = _FAST_BUILDERS[cls] = _FAST.env[_FAST.record(cls)]
+        with _FAST.lock:
+            build = _FAST_BUILDERS[cls] = _FAST.env[_FAST.record(cls)]
     # The generated builders are untyped; the one for ``cls`` returns a ``cls`` (so: T).
     if memo is not None and type(data) is bytes:
         out: T | None = _decode_memo(cls, build, data, memo)
