@@ -16,7 +16,8 @@ import sys, threading
 sys.setswitchinterval(1e-6)  # switch threads as often as possible
 from tlswarm.wire.codec import decode_fast, encode
 from tlswarm.wire.messages import Share, Status, Obs, Reading
-share = Share(tick=3, robot=1, cells=(Reading(cell=(1, 2), free=True, labels=()),), intent=((1, 2), (1, 3)))
+here = (Reading(cell=(1, 2), free=True, labels=()),)
+share = Share(tick=3, robot=1, cells=here, intent=((1, 2), (1, 3)))
 obs = Obs(tick=2, robot=0, pose=(0.0, 0.0, 0.0), cell=(1, 1),
           readings=(Reading(cell=(1, 1), free=True, labels=("a",)),))
 payloads = [(Share, encode(share)), (Obs, encode(obs))]
