@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import platform
 import resource
 import subprocess
@@ -32,14 +33,16 @@ t1 = time.perf_counter()
 model = stormpy.build_model_from_drn(sys.argv[1])
 t2 = time.perf_counter()
 prop = stormpy.parse_properties(sys.argv[2])[0]
-best = None
+walls, cpus = [], []
 for _ in range(int(sys.argv[3])):
-    s = time.perf_counter()
+    s, c = time.perf_counter(), time.process_time()
     res = stormpy.model_checking(model, prop, only_initial_states=True)
-    d = time.perf_counter() - s
-    best = d if best is None else min(best, d)
+    walls.append(time.perf_counter() - s)
+    cpus.append(time.process_time() - c)
 value = res.get_value(model.initial_states[0])
-print(json.dumps({"value": value, "check_s": best, "import_s": t1 - t0, "parse_s": t2 - t1}))
+print(json.dumps({"value": value, "check_s": min(walls), "check_cpu_s": min(cpus),
+                  "extra_s": sum(walls[1:]), "extra_cpu_s": sum(cpus[1:]),
+                  "import_s": t1 - t0, "parse_s": t2 - t1}))
 """
 
 
@@ -67,10 +70,16 @@ def ode(model: CTMDP, goal, safe, t: float, maximise: bool, rtol: float, atol: f
 
     rhs = miller_rhs(model, goal, safe, maximise)
     x0 = goal.astype(np.float64)
-    start = time.perf_counter()
+    start, c = time.perf_counter(), time.process_time()
     sol = solve_ivp(rhs, (0.0, t), x0, method="DOP853", rtol=rtol, atol=atol)
     secs = time.perf_counter() - start
-    return {"value": float(sol.y[model.initial, -1]), "s": secs, "nfev": int(sol.nfev)}
+    cpu = time.process_time() - c
+    return {
+        "value": float(sol.y[model.initial, -1]),
+        "s": secs,
+        "cpu_s": cpu,
+        "nfev": int(sol.nfev),
+    }
 
 
 def cli_run(model_path: Path, formula: str, repeats: int) -> dict:
@@ -96,6 +105,7 @@ def cli_run(model_path: Path, formula: str, repeats: int) -> dict:
 
 def storm_run(drn: Path, formula: str, repeats: int, timeout: float) -> dict:
     start = time.perf_counter()
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     try:
         done = subprocess.run(
             [sys.executable, "-c", STORM_CHILD, str(drn), formula, str(repeats)],
@@ -109,7 +119,11 @@ def storm_run(drn: Path, formula: str, repeats: int, timeout: float) -> dict:
     if done.returncode != 0:
         return {"error": done.stderr.strip().splitlines()[-1][:120]}
     res = json.loads(done.stdout.strip().splitlines()[-1])
-    res["process_s"] = wall
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    # one process answering once, as `tlswarm csl` does: the repeated checks taken out
+    res["process_s"] = wall - res.pop("extra_s")
+    res["process_cpu_s"] = cpu - res.pop("extra_cpu_s")
     res["warnings"] = sum("unreliable" in ln.lower() for ln in done.stderr.splitlines())
     return res
 
@@ -121,12 +135,13 @@ def bench(entry: dict, repeats: int, storm_timeout: float) -> dict:
     model = CTMDP.load(path)
     load_s = time.perf_counter() - t0
     formula = entry["formula"]
-    best = math.inf
+    best = best_cpu = math.inf
     res = None
     for _ in range(repeats):
-        s = time.perf_counter()
+        s, c = time.perf_counter(), time.process_time()
         res = synthesize(model, formula, epsilon=EPS)
         best = min(best, time.perf_counter() - s)
+        best_cpu = min(best_cpu, time.process_time() - c)
     assert res is not None
     goal = model.labels["goal"]
     safe = model.labels.get("safe", np.ones(model.n_states, dtype=bool))
@@ -139,6 +154,7 @@ def bench(entry: dict, repeats: int, storm_timeout: float) -> dict:
         **entry,
         "load_s": load_s,
         "synth_s": best,
+        "synth_cpu_s": best_cpu,
         "value": float(res.value),
         "error_bound": res.error_bound,
         "cli": cli_run(path, formula, repeats),
@@ -151,18 +167,31 @@ def bench(entry: dict, repeats: int, storm_timeout: float) -> dict:
     return row
 
 
+LOAD: list[str] = []
+
+
+def _load() -> str:
+    return ", ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
+def _ratio(num: float | None, den: float) -> str:
+    return "-" if num is None or den <= 0 else f"{num / den:.3g}x"
+
+
 def fmt(x: float | None, digits: int = 3) -> str:
     return "-" if x is None else f"{x:.{digits}g}"
 
 
 def write(rows: list[dict], argv: list[str]) -> None:
     OUT_JSON.parent.mkdir(parents=True, exist_ok=True)
-    OUT_JSON.write_text(json.dumps({"argv": argv, "rows": rows}, indent=1))
+    OUT_JSON.write_text(json.dumps({"argv": argv, "rows": rows, "load": LOAD}, indent=1))
     head = (
         "| model | type | states | pairs | query | value (ours) | proven bound | |ours - ODE ref| "
         "| Storm value | ours synth s | ours load s | tlswarm csl wall s | cpu s | Storm check s "
         "| Storm process s | scipy DOP853 s (err) | Storm check / ours whole "
-        "| Storm process / ours whole | scipy / ours synth |"
+        "| Storm process / ours whole | scipy / ours synth | ours synth cpu s "
+        "| Storm check cpu s | Storm check / ours synth (cpu) | ours csl cpu s "
+        "| Storm process cpu s | Storm process / ours csl (cpu) | scipy / ours synth (cpu) |"
     )
     lines = [
         "# Literature CTMDPs (QVBS): tlswarm csl, Storm, scipy's ODE solve of Miller's equation",
@@ -198,7 +227,11 @@ def write(rows: list[dict], argv: list[str]) -> None:
             f"| {storm_val}{warn} | {fmt(r['synth_s'])} | {fmt(r['load_s'])} "
             f"| {fmt(r['cli']['wall_s'])} | {fmt(r['cli']['cpu_s'])} | {fmt(st.get('check_s'))} "
             f"| {fmt(st.get('process_s'))} | {fmt(r['ode']['s'])} ({fmt(r['err_ode'], 2)}) "
-            f"| {ratio} | {proc} | {sc} |"
+            f"| {ratio} | {proc} | {sc} | {fmt(r['synth_cpu_s'])} | {fmt(st.get('check_cpu_s'))} "
+            f"| {_ratio(st.get('check_cpu_s'), r['synth_cpu_s'])} | {fmt(r['cli']['cpu_s'])} "
+            f"| {fmt(st.get('process_cpu_s'))} "
+            f"| {_ratio(st.get('process_cpu_s'), r['cli']['cpu_s'])} "
+            f"| {_ratio(r['ode']['cpu_s'], r['synth_cpu_s'])} |"
         )
     ok = [r for r in rows if "check_s" in r["storm"]]
     if ok:
@@ -209,11 +242,23 @@ def write(rows: list[dict], argv: list[str]) -> None:
         geo_p = math.exp(
             sum(math.log(r["storm"]["process_s"] / r["cli"]["wall_s"]) for r in ok) / len(ok)
         )
+
+        def gm(num: str, den) -> float:
+            return math.exp(sum(math.log(r["storm"][num] / den(r)) for r in ok) / len(ok))
+
+        geo_sc = gm("check_cpu_s", lambda r: r["synth_cpu_s"])
+        geo_pc = gm("process_cpu_s", lambda r: r["cli"]["cpu_s"])
         lines += [
             "",
             f"Geometric means ({len(ok)} models; above 1: tlswarm faster): Storm's check time"
             f" over tlswarm's whole process {geo:.3g}x; Storm's whole process over tlswarm's"
-            f" {geo_p:.3g}x; Storm's check over tlswarm's synthesis alone {geo_s:.3g}x.",
+            f" {geo_p:.3g}x; Storm's check over tlswarm's synthesis alone {geo_s:.3g}x. CPU"
+            f" time (user + system, less moved by the box's load): Storm's check over our"
+            f" synthesis {geo_sc:.3g}x; Storm's whole process over `tlswarm csl`'s {geo_pc:.3g}x."
+            f" Storm's process is one answer: its import, DRN parse and the first check (the"
+            f" repeated checks are taken out).",
+            "",
+            f"Load average (1, 5, 15 min) at the start {LOAD[0]}, at the end {LOAD[1]}.",
         ]
     OUT_MD.write_text("\n".join(lines) + "\n")
 
@@ -230,9 +275,11 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.table_only:
         last = json.loads(OUT_JSON.read_text())
+        LOAD.extend(last.get("load", ["?", "?"]))
         write(last["rows"], last["argv"])
         return 0
     index = json.loads((MODELS / "index.json").read_text())
+    LOAD.append(_load())
     rows = []
     for entry in index:
         if args.only and entry["name"] not in args.only:
@@ -249,6 +296,7 @@ def main(argv: list[str] | None = None) -> int:
             flush=True,
         )
         rows.append(row)
+    LOAD.append(_load())
     write(rows, argv)
     return 0
 

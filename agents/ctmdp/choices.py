@@ -31,6 +31,10 @@ class BoundedResult:
     method: str
 
 
+# Tables wider than this many actions use reduceat over the pairs instead of column loops.
+WIDE = 8
+
+
 def row_opt(g: Floats, op: np.ufunc) -> Floats:
     """Row-wise max/min of a (states x actions) table, column by column: numpy's reduction
     along a short axis is ~30x slower than a few elementwise passes, and it is the inner loop
@@ -76,6 +80,13 @@ class Choices:
             and np.array_equal(self.table.ravel(), np.arange(self.und.size * w))
         )
         self.fill = -np.inf if maximise else np.inf
+        # Many actions in some state (eliminated Markov automata: jobs-5-2 has 36): the
+        # column loops of row_opt would take one pass per column; one reduceat over the
+        # pairs, contiguous per state, takes one.
+        self.wide = w > WIDE
+        self.row = np.repeat(np.arange(self.und.size), np.diff(model.pair_ptr)[self.und])
+        self.starts = np.flatnonzero(np.r_[True, self.row[1:] != self.row[:-1]])
+        self.local = np.arange(self.pairs.size)
 
     def grid(self, q: Floats, fill: float | None = None) -> Floats:
         """q per (undecided state, action); missing actions padded with ``fill`` (default:
@@ -85,11 +96,26 @@ class Choices:
         return np.append(q, self.fill if fill is None else fill)[self.table]
 
     def opt(self, q: Floats) -> Floats:
-        return row_opt(self.grid(q), np.maximum if self.maximise else np.minimum)
+        op = np.maximum if self.maximise else np.minimum
+        if self.wide:
+            out: Floats = op.reduceat(q, self.starts)
+            return out
+        return row_opt(self.grid(q), op)
 
     def opt_max(self, q: Floats) -> Floats:
         """Per-state maximum whatever the objective (error bounds propagate adversarially)."""
+        if self.wide:
+            out: Floats = np.maximum.reduceat(q, self.starts)
+            return out
         return row_opt(self.grid(q, -np.inf), np.maximum)
+
+    def first_max(self, q: Floats) -> tuple[Floats, Ints]:
+        """Per undecided state: the maximum of q over its pairs and the first local pair
+        attaining it (``wide`` tables: one reduceat each instead of a loop over columns)."""
+        top: Floats = np.maximum.reduceat(q, self.starts)
+        cand = np.where(q >= top[self.row], self.local, self.pairs.size)
+        best: Ints = np.minimum.reduceat(cand, self.starts)
+        return top, best
 
     def argopt(self, q: Floats) -> Ints:
         """Local pair index of the best action per undecided state (first on ties)."""

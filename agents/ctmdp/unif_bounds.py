@@ -82,6 +82,8 @@ def choose(gen: Generator, qw: Floats, sign: float) -> tuple[Ints, PolicyRows, i
     """The next interval's policy: greedy on the derivative qw = Q_a w, ties broken by the second
     derivative (Miller's lexicographic rule). Returns (local pairs, policy rows, products)."""
     ch = gen.ch
+    if ch.wide:
+        return _choose_wide(gen, qw, sign)
     states = np.arange(ch.und.size)
     grid = ch.grid(sign * qw, -np.inf)
     top, arg = row_argmax(grid)
@@ -95,6 +97,21 @@ def choose(gen: Generator, qw: Floats, sign: float) -> tuple[Ints, PolicyRows, i
     z = qw[best]  # Q_pi w
     second = np.where(near, ch.grid(sign * gen.apply(z), -np.inf), -np.inf)
     best = ch.table[states, row_argmax(second)[1]]
+    return best, gen.select(best), 1
+
+
+def _choose_wide(gen: Generator, qw: Floats, sign: float) -> tuple[Ints, PolicyRows, int]:
+    """``choose`` on the pairs directly (states with many actions): the same first maximum
+    and the same tie rule, by reduceat over each state's contiguous pairs."""
+    ch = gen.ch
+    g = sign * qw
+    top, best = ch.first_max(g)
+    near = g >= (top - 1e-12 * (1.0 + np.abs(top)))[ch.row]
+    if int(np.add.reduceat(near.astype(np.int64), ch.starts).max(initial=0)) <= 1:
+        return best, gen.select(best), 0
+    z = qw[best]  # Q_pi w
+    second = np.where(near, sign * gen.apply(z), -np.inf)
+    best = ch.first_max(second)[1]
     return best, gen.select(best), 1
 
 
