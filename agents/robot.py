@@ -25,7 +25,7 @@ from tlswarm.core.errors import TlswarmError
 from tlswarm.core.exits import exit_code
 from tlswarm.core.scenario import Scenario
 from tlswarm.wire import keys
-from tlswarm.wire.codec import decode_fast, encode
+from tlswarm.wire.codec import compile_fast, decode_fast, encode
 from tlswarm.wire.lifeline import watch_parent
 from tlswarm.wire.messages import Control, Event, Obs, Reading, Share
 from tlswarm.wire.session import (
@@ -237,7 +237,7 @@ def loaded_scenario(path: str) -> Scenario:
 
 
 def _lean_memory() -> None:
-    """Keep a robot process small: many of them share one host (issue 15: <= 50 MB each).
+    """Keep a robot process small and quick to start: many of them share one host (issue 15).
 
     Its searches stay out of scipy (~11 MB), and glibc keeps a fixed mmap threshold: by
     default it raises the threshold each time a big block is freed, so the planner's
@@ -245,6 +245,7 @@ def _lean_memory() -> None:
     stay there after use (lanes of 128 robots: 45.7 -> 40.8 MB at start-up).
     """
     avoid_scipy()
+    compile_fast(Obs, Share, Event, Control)  # before a fork server forks: once for all
     with contextlib.suppress(OSError, AttributeError):
         ctypes.CDLL(None).mallopt(_M_MMAP_THRESHOLD, 128 * 1024)  # glibc; elsewhere a no-op
 

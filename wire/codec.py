@@ -446,6 +446,15 @@ def _decode_memo(cls: type, build: _Builder, data: bytes, memo: DecodeMemo) -> A
     return out
 
 
+def compile_fast(*classes: type) -> None:
+    """Generate ``decode_fast``'s builders for ``classes`` now (a fork server does it once for
+    all its robots, instead of every robot on its first message)."""
+    with _FAST.lock:
+        for cls in classes:
+            if cls not in _FAST_BUILDERS:
+                _FAST_BUILDERS[cls] = _FAST.env[_FAST.record(cls)]
+
+
 def decode_fast(
     cls: type[T], data: bytes | bytearray | memoryview | str, memo: DecodeMemo | None = None
 ) -> T:
