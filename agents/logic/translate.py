@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Generator, Iterable, Sequence
 from collections.abc import Set as AbstractSet
+from dataclasses import dataclass
 from functools import cache
 from typing import Any
 
@@ -53,9 +54,11 @@ __all__ = [
     "MAX_CELLS",
     "MAX_PROPOSITIONS",
     "MAX_STATES",
+    "LocalTables",
     "TranslationError",
     "build_dfa",
     "to_dfa",
+    "to_dfa_tables",
 ]
 
 #: Default bound on the propositions of one task (``max_propositions`` raises it).
@@ -821,6 +824,19 @@ def parse_memo(text: str) -> Formula:
     return f
 
 
+@dataclass(frozen=True, eq=False)
+class LocalTables:
+    """A DFA's rows as the translation reads them: state ``j`` reads only the propositions of
+    ``supports[j]`` (a bitmask over the DFA's propositions) and ``rows[j][c]`` is its successor
+    on the ``c``-th valuation of them, valuations in increasing letter order (the valuation
+    ``c`` is the letter ``_spread(supports[j])[c]``). Exactly ``DFA.delta`` without the 2**k
+    columns: ``delta[j, L] == rows[j][c]`` for the ``c`` with ``spread[c] == L & supports[j]``.
+    """
+
+    supports: tuple[int, ...]
+    rows: tuple[Int32s, ...]
+
+
 def to_dfa(
     formula: Formula | str,
     propositions: Sequence[str] | None = None,
@@ -828,6 +844,19 @@ def to_dfa(
     max_states: int = MAX_STATES,
     max_propositions: int = MAX_PROPOSITIONS,
 ) -> DFA:
+    """The minimal complete DFA of good prefixes of ``formula`` (see :func:`to_dfa_tables`)."""
+    return to_dfa_tables(
+        formula, propositions, max_states=max_states, max_propositions=max_propositions
+    )[0]
+
+
+def to_dfa_tables(
+    formula: Formula | str,
+    propositions: Sequence[str] | None = None,
+    *,
+    max_states: int = MAX_STATES,
+    max_propositions: int = MAX_PROPOSITIONS,
+) -> tuple[DFA, LocalTables]:
     """The minimal complete DFA over 2^AP accepting exactly the good prefixes of ``formula``.
 
     AP is the sorted union of the formula's propositions and ``propositions``; letters are
@@ -839,6 +868,9 @@ def to_dfa(
     propositions (checked before any work; the letter table has 2**k columns, so raising it
     past :data:`HARD_MAX_PROPOSITIONS` is refused), at most ``max_states`` residual states
     explored, and at most :data:`MAX_CELLS` table cells.
+
+    Also returns the DFA's :class:`LocalTables` (what each state reads), which games over a
+    split alphabet use instead of the 2**k columns.
     """
     f = parse_memo(formula) if isinstance(formula, str) else formula
     if not isinstance(f, Formula):
@@ -906,7 +938,7 @@ def _quotient(
     good: npt.NDArray[np.bool_],
     block: Int64s,
     f: Formula,
-) -> DFA:
+) -> tuple[DFA, LocalTables]:
     """The DFA of the blocks, numbered breadth-first from the initial state's block.
 
     Successors are visited in letter order, exactly as ``DFA.minimize`` numbers them: the
@@ -941,12 +973,19 @@ def _quotient(
     inverse[np.array(order)] = np.arange(count)
     relabel = inverse[block].astype(np.int32)
     delta = np.empty((count, 1 << k), dtype=np.int32)
+    local_supports: list[int] = []
+    local_rows: list[Int32s] = []
     for j, b in enumerate(order):
         q = int(rep[b])
-        _broadcast_row(delta[j], relabel[rows[q]], supports[q], k)
+        row = relabel[rows[q]]
+        row.setflags(write=False)
+        local_supports.append(supports[q])
+        local_rows.append(row)
+        _broadcast_row(delta[j], row, supports[q], k)
     accepting = sorted({int(inverse[block[q]]) for q in np.flatnonzero(good).tolist()})
     rejecting = _cannot_reach(inverse[succ_owner], inverse[succ_block], count, accepting)
-    return DFA(propositions=props, delta=delta, initial=0, accepting=accepting, rejecting=rejecting)
+    dfa = DFA(propositions=props, delta=delta, initial=0, accepting=accepting, rejecting=rejecting)
+    return dfa, LocalTables(supports=tuple(local_supports), rows=tuple(local_rows))
 
 
 #: Automata with at most this many explicit cells (states x 2**k) are finished in plain
@@ -960,7 +999,7 @@ def _small_dfa(
     supports: list[int],
     distinct: list[Int32s],
     true_state: int,
-) -> DFA:
+) -> tuple[DFA, LocalTables]:
     """Good states, exact Moore refinement and BFS numbering on explicit rows, in Python.
 
     The same result as the table path (:func:`_coarsest_blocks`, :func:`_quotient`).
@@ -1024,13 +1063,15 @@ def _small_dfa(
             if not alive[q]:
                 alive[q] = True
                 stack.append(q)
-    return DFA(
+    dfa = DFA(
         propositions=props,
         delta=table,
         initial=0,
         accepting=accepting,
         rejecting=[q for q in range(count) if not alive[q]],
     )
+    # Small automata: every state "reads" every proposition (its full row is its local table).
+    return dfa, LocalTables(supports=(everything,) * count, rows=tuple(dfa.delta))
 
 
 def _short(text: str, limit: int = 60) -> str:

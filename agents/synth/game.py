@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 import numpy.typing as npt
 
 from tlswarm.agents.planning.transition_system import TransitionSystem
-from tlswarm.agents.synth.spec import Spec, SynthInputError
+from tlswarm.agents.synth.spec import Spec, SynthInputError, spread
 from tlswarm.core.grid import MOVES
 
 Int64s = npt.NDArray[np.int64]
@@ -50,7 +51,7 @@ class Arena:
     initial: int
     ts: TransitionSystem | None
     answers: Int64s | None
-    delta: Int64s | None
+    delta: npt.NDArray[np.integer] | None
 
     def __init__(
         self,
@@ -66,7 +67,7 @@ class Arena:
         initial: int,
         ts: TransitionSystem | None = None,
         answers: Int64s | None = None,
-        delta: Int64s | None = None,
+        delta: npt.NDArray[np.integer] | None = None,
     ) -> None:
         n_env = int(goal.size)
         if indptr.size != n_env * n_in + 1 or not target.size == choice.size == emitted.size:
@@ -92,7 +93,11 @@ class Arena:
         object.__setattr__(self, "initial", int(initial))
         object.__setattr__(self, "ts", ts)
         object.__setattr__(self, "answers", None if answers is None else _frozen(answers.copy()))
-        object.__setattr__(self, "delta", None if delta is None else _frozen(delta.copy()))
+        # The DFA's table is already read-only and may be large (states x 2**k): shared, not
+        # copied.
+        if delta is not None and delta.flags.writeable:
+            delta = _frozen(delta.copy())
+        object.__setattr__(self, "delta", delta)
 
     @property
     def n_robot(self) -> int:
@@ -106,9 +111,20 @@ class Arena:
         return slice(int(self.indptr[r]), int(self.indptr[r + 1]))
 
 
-# Above this many (robot node, DFA state) cells the free arena keeps one edge per output letter
-# instead of building the table of distinct successors (memory; the game is the same).
-DEDUP_CELLS = 1 << 25
+def _project(letters: Int64s, bits: list[int]) -> Int64s:
+    """Each DFA letter read over a sub-alphabet: bit ``j`` of the result is DFA bit ``bits[j]``."""
+    out = np.zeros_like(letters)
+    for j, b in enumerate(bits):
+        out |= (letters >> b & 1) << j
+    return out
+
+
+@cache
+def _cells(support: int) -> Int64s:
+    """The DFA letters over the bits of ``support``, in increasing order (a local table's cells)."""
+    out = spread([b for b in range(support.bit_length()) if support >> b & 1])
+    out.setflags(write=False)
+    return out
 
 
 def free_arena(spec: Spec) -> Arena:
@@ -118,43 +134,62 @@ def free_arena(spec: Spec) -> Arena:
     Answers with the same successor are one edge (the game only sees successors), labelled
     with the least such output letter; edges of a robot node are in successor order. The full
     answer table stays recoverable from ``answers`` (the counter-strategy needs every answer).
+
+    Built from the DFA's local tables (``spec.tables``), never from its 2**k columns: state
+    ``q`` reads only its support, so its letters fall into one class per local cell, and the
+    cell's own letter, split into an input part ``i_c`` and an output part ``o_c``, stands for
+    all of them. Every input letter ``i`` with ``i & a_q == i_c`` (``a_q`` = the inputs ``q``
+    reads) may answer the cell, and ``o_c`` is the least output letter that reaches it (any
+    other agrees with ``o_c`` on the support and only adds bits). So the edges of robot node
+    ``(q, i)`` are those of the group ``(q, i & a_q)``: the distinct successors over that
+    group's cells, each with its least ``o_c``. One sort of the cells; the dense letter table
+    is never read.
     """
-    delta = spec.dfa.delta
-    n_q, n_in, n_out = delta.shape[0], spec.num_inputs, spec.num_outputs
-    letters = spec.in_letter[:, None] | spec.out_letter[None, :]  # (n_in, n_out)
-    n_rows = n_q * n_in
-    if n_rows * n_q <= DEDUP_CELLS:
-        # first[r, t]: the least output letter leading robot node r to t (n_out: none). One
-        # vectorised scatter per output letter, highest first so the least one stays.
-        first = np.full((n_rows, n_q), n_out, dtype=np.int32)
-        flat = first.reshape(-1)
-        base = np.arange(n_rows, dtype=np.int64) * n_q
-        by_letter = np.ascontiguousarray(delta.T)  # (letter, q): one row per DFA letter
-        columns = np.ascontiguousarray(letters.T)  # (o, i)
-        for o in range(n_out - 1, -1, -1):
-            flat[base + by_letter[columns[o]].T.reshape(-1)] = o  # rows (q, i) row-major
-        row, target = np.nonzero(first < n_out)
-        choice = first[row, target]
-        indptr = np.zeros(n_rows + 1, dtype=np.int64)
-        np.cumsum(np.bincount(row, minlength=n_rows), out=indptr[1:])
-    else:
-        target = delta[:, letters].reshape(-1).astype(np.int64)  # (q, i, o) row-major
-        choice = np.tile(np.arange(n_out, dtype=np.int64), n_rows)
-        indptr = np.arange(n_rows + 1, dtype=np.int64) * n_out
+    tables = spec.tables
+    n_q, n_in, n_out = spec.dfa.num_states, spec.num_inputs, spec.num_outputs
+    index = {p: b for b, p in enumerate(spec.dfa.propositions)}
+    in_bits = [index[p] for p in spec.inputs]
+    out_bits = [index[p] for p in spec.outputs]
+    supports = np.array(tables.supports, dtype=np.int64)
+    sizes = np.fromiter((r.size for r in tables.rows), dtype=np.int64, count=n_q)
+    owner = np.repeat(np.arange(n_q, dtype=np.int64), sizes)
+    letters = np.concatenate([_cells(s) for s in tables.supports])
+    succ = np.concatenate(tables.rows).astype(np.int64)
+    # key = (group, successor, output) with group = q * n_in + i_c: one sort puts each group's
+    # successors in order, each with its least output letter first.
+    key = ((owner * n_in + _project(letters, in_bits)) * n_q + succ) * n_out
+    key += _project(letters, out_bits)
+    key.sort()
+    head = key // n_out
+    first = np.ones(head.size, dtype=bool)
+    first[1:] = head[1:] != head[:-1]
+    group_target = head[first] % n_q
+    group_choice = key[first] % n_out
+    group_ptr = np.zeros(n_q * n_in + 1, dtype=np.int64)
+    np.cumsum(np.bincount(head[first] // n_q, minlength=n_q * n_in), out=group_ptr[1:])
+    reads = _project(supports, in_bits)  # a_q: the input bits state q reads
+    group_of_row = (
+        np.arange(n_q, dtype=np.int64)[:, None] * n_in
+        + (np.arange(n_in, dtype=np.int64)[None, :] & reads[:, None])
+    ).reshape(-1)
+    edges, _ = _gather(group_ptr, group_of_row)
+    indptr = np.zeros(n_q * n_in + 1, dtype=np.int64)
+    np.cumsum(group_ptr[group_of_row + 1] - group_ptr[group_of_row], out=indptr[1:])
+    choice = group_choice[edges]
     goal = np.zeros(n_q, dtype=bool)
     goal[list(spec.dfa.accepting)] = True
     return Arena(
         n_in=n_in,
         indptr=indptr,
-        target=target.astype(np.int64),
-        choice=choice.astype(np.int64),
-        emitted=choice.astype(np.int64),
+        target=group_target[edges],
+        choice=choice,
+        emitted=choice,
         goal=goal,
         cell=np.zeros(n_q, dtype=np.int64),
         dfa=np.arange(n_q, dtype=np.int64),
         initial=spec.dfa.initial,
-        answers=letters.astype(np.int64),
-        delta=delta.astype(np.int64),
+        answers=spec.in_letter[:, None] | spec.out_letter[None, :],
+        delta=spec.dfa.delta,
     )
 
 

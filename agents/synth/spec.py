@@ -11,7 +11,7 @@ import numpy.typing as npt
 from tlswarm.agents.logic.dfa import DFA
 from tlswarm.agents.logic.parser import parse
 from tlswarm.agents.logic.syntax import NAME_PATTERN, RESERVED, Formula
-from tlswarm.agents.logic.translate import to_dfa
+from tlswarm.agents.logic.translate import LocalTables, to_dfa_tables
 from tlswarm.core.errors import TlswarmError
 
 Int64s = npt.NDArray[np.int64]
@@ -53,6 +53,7 @@ class Spec:
     text: str
     formula: Formula
     dfa: DFA
+    tables: LocalTables
     inputs: tuple[str, ...]
     outputs: tuple[str, ...]
     in_letter: Int64s
@@ -69,12 +70,13 @@ class Spec:
                 where="--inputs",
                 expected=f"some of {list(names)}" if names else "no inputs (it has none)",
             )
-        dfa = to_dfa(formula, names)
+        dfa, tables = to_dfa_tables(formula, names)
         outs = tuple(p for p in dfa.propositions if p not in ins)
         index = {p: k for k, p in enumerate(dfa.propositions)}
         object.__setattr__(self, "text", text)
         object.__setattr__(self, "formula", formula)
         object.__setattr__(self, "dfa", dfa)
+        object.__setattr__(self, "tables", tables)
         object.__setattr__(self, "inputs", ins)
         object.__setattr__(self, "outputs", outs)
         for name, arr in (

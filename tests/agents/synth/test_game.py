@@ -5,15 +5,14 @@ from __future__ import annotations
 import random
 
 import numpy as np
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tests.agents.synth.formulas import random_case
-from tlswarm.agents.synth import game
+from tlswarm.agents.synth.counter import extract as counter_extract
 from tlswarm.agents.synth.game import Arena, free_arena, solve
 from tlswarm.agents.synth.mealy import extract
-from tlswarm.agents.synth.spec import Spec
+from tlswarm.agents.synth.spec import Spec, mentioned
 
 
 @st.composite
@@ -104,21 +103,119 @@ def test_strategies_stay_in_their_regions(case) -> None:
             assert all(rank[t] < 0 for t in rows[e][i])
 
 
-def test_merged_answers_give_the_same_game_and_strategy(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The free arena with answers merged per successor solves to the same ranks and the same
-    strategy (least output letter) as the arena with one edge per output letter."""
+def plain_arena(spec: Spec) -> Arena:
+    """The free game straight from the DFA's 2**k columns: one edge per output letter, in
+    output-letter order, no merging and no local tables (the oracle of the letter classes)."""
+    delta = spec.dfa.delta.tolist()
+    n_q, n_in, n_out = spec.dfa.num_states, spec.num_inputs, spec.num_outputs
+    ins, outs = spec.in_letter.tolist(), spec.out_letter.tolist()
+    target = [
+        delta[q][ins[i] | outs[o]] for q in range(n_q) for i in range(n_in) for o in range(n_out)
+    ]
+    choice = np.tile(np.arange(n_out, dtype=np.int64), n_q * n_in)
+    goal = np.zeros(n_q, dtype=bool)
+    goal[list(spec.dfa.accepting)] = True
+    return Arena(
+        n_in=n_in,
+        indptr=np.arange(n_q * n_in + 1, dtype=np.int64) * n_out,
+        target=np.array(target, dtype=np.int64),
+        choice=choice,
+        emitted=choice.copy(),
+        goal=goal,
+        cell=np.zeros(n_q, dtype=np.int64),
+        dfa=np.arange(n_q, dtype=np.int64),
+        initial=spec.dfa.initial,
+    )
+
+
+def check_classes_against_plain(spec: Spec) -> None:
+    """The letter-class arena has, per robot node, exactly the distinct successors of the
+    plain one in increasing order, each with its least output letter; it solves to the same
+    ranks, the same Mealy machine (raw and minimal) and the same counter-strategy."""
+    merged_arena, plain = free_arena(spec), plain_arena(spec)
+    n_out = spec.num_outputs
+    for r in range(plain.n_robot):
+        least: dict[int, int] = {}
+        for o, t in enumerate(plain.target[plain.row(r)].tolist()):
+            least.setdefault(t, o)
+        row = merged_arena.row(r)
+        assert merged_arena.target[row].tolist() == sorted(least)
+        assert merged_arena.choice[row].tolist() == [least[t] for t in sorted(least)]
+    merged, base = solve(merged_arena), solve(plain)
+    assert merged.rank_env.tolist() == base.rank_env.tolist()
+    assert merged.rank_robot.tolist() == base.rank_robot.tolist()
+    if merged.realizable:
+        a = extract(merged, spec.inputs, spec.outputs)
+        b = extract(base, spec.inputs, spec.outputs)
+        assert a.next.tolist() == b.next.tolist() and a.output.tolist() == b.output.tolist()
+        am, bm = a.minimize(), b.minimize()
+        assert am.next.tolist() == bm.next.tolist() and am.output.tolist() == bm.output.tolist()
+    else:
+        c = counter_extract(merged, spec.inputs, spec.outputs)
+        d = counter_extract(base, spec.inputs, spec.outputs)
+        assert c.next.shape == (c.num_states, n_out)
+        for x, y in ((c, d), (c.minimize(), d.minimize())):
+            assert x.letter.tolist() == y.letter.tolist()
+            assert x.next.tolist() == y.next.tolist() and x.read.tolist() == y.read.tolist()
+
+
+def test_letter_classes_give_the_plain_game_on_random_formulas() -> None:
     rng = random.Random(99)
     for _ in range(150):
         text, inputs = random_case(rng)
+        check_classes_against_plain(Spec.of(text, inputs))
+
+
+# Conjunct shapes over three literals each: products of them give DFAs past the small-table
+# path whose states read part of the alphabet (the case the local tables are for).
+SHAPES = (
+    "F ({0} | {1})",
+    "F ({0} & X {1})",
+    "{0} U {1}",
+    "F ({0} & F {1})",
+    "F {0} | ({1} U {2})",
+    "X X {0} | F ({1} & {2})",
+    "({0} -> X F {1})",
+    "F (({0} & {1}) | (!{0} & !{1}))",
+)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.randoms(use_true_random=False), st.integers(1, 4), st.data())
+def test_letter_classes_give_the_plain_game(rnd: random.Random, parts: int, data) -> None:
+    """Hypothesis over conjunctions of ``parts`` shapes on disjoint propositions (up to twelve),
+    literals negated at random, a random partition; plus one random formula on four."""
+    pool = list("abcdefghijkl")
+    rnd.shuffle(pool)
+    conjuncts = []
+    for j in range(parts):
+        lits = [("!" if rnd.random() < 0.25 else "") + p for p in pool[3 * j : 3 * j + 3]]
+        conjuncts.append(f"({rnd.choice(SHAPES).format(*lits)})")
+    if data.draw(st.booleans()):
+        conjuncts.append(f"({random_case(rnd, ('w', 'x', 'y', 'z'))[0]})")
+    text = " & ".join(conjuncts)
+    inputs = [p for p in mentioned(text) if rnd.random() < 0.5]
+    check_classes_against_plain(Spec.of(text, inputs))
+
+
+def test_letter_classes_on_grown_families() -> None:
+    """Conjunctions, responses and sequences past the small-table path (states read only part
+    of the alphabet): the same game as the plain one."""
+    cases = [
+        (" & ".join(f"F (i{j} | o{j})" for j in range(1, 5)), [f"i{j}" for j in range(1, 5)]),
+        (" & ".join(f"(i{j} -> X F o{j})" for j in range(1, 5)), [f"i{j}" for j in range(1, 5)]),
+        (
+            "F (o1 & F (i2 & F (o3 & F (i4 & F (o5 & F (i6 & F (o7 & F (i8 & F o9))))))))",
+            ["i2", "i4", "i6", "i8"],
+        ),
+        (
+            "F (" + " & F (".join(f"((i & o{j}) | (!i & !o{j}))" for j in range(1, 9)) + ")" * 8,
+            ["i"],
+        ),
+        ("(a U (b & X c)) & F (d | X e) & F (i1 & X o2) & F (g & X h)", ["a", "i1", "e", "h"]),
+    ]
+    for text, inputs in cases:
         spec = Spec.of(text, inputs)
-        merged = solve(free_arena(spec))
-        monkeypatch.setattr(game, "DEDUP_CELLS", -1)
-        plain = solve(free_arena(spec))
-        monkeypatch.undo()
-        assert plain.arena.num_edges == plain.arena.n_robot * spec.num_outputs
-        assert merged.rank_env.tolist() == plain.rank_env.tolist()
-        assert merged.rank_robot.tolist() == plain.rank_robot.tolist()
-        if merged.realizable:
-            a = extract(merged, spec.inputs, spec.outputs)
-            b = extract(plain, spec.inputs, spec.outputs)
-            assert a.next.tolist() == b.next.tolist() and a.output.tolist() == b.output.tolist()
+        # past the small-table path: some state reads part of the alphabet only
+        assert sum(r.size for r in spec.tables.rows) < spec.dfa.delta.size
+        check_classes_against_plain(spec)
