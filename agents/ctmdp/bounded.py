@@ -88,7 +88,7 @@ def until_discretised(
     if ch.und.size and t > 0:
         step = t / k
         jump = -np.expm1(-e_state[ch.src] * step)  # P(at least one jump in T), per pair
-        probs = sp.csr_matrix(sp.diags(jump / ch.exit) @ ch.rates)
+        probs = sp.csr_matrix(sp.diags(jump / ch.exit) @ ch.rates.to_scipy())
         stay = 1.0 - jump
         current: Ints | None = None
         for i in range(1, k + 1):

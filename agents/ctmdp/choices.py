@@ -9,6 +9,7 @@ from functools import lru_cache
 import numpy as np
 
 from tlswarm.agents.ctmdp.model import CTMDP, Floats, Ints, Mask, padded_pairs
+from tlswarm.agents.ctmdp.sparse import Csr
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -69,7 +70,9 @@ class Choices:
         local = np.full(model.n_pairs, -1, dtype=np.int64)
         local[self.pairs] = np.arange(self.pairs.size)
         self.table = np.where(table >= 0, local[np.maximum(table, 0)], self.pairs.size)
-        self.rates = model.rates[self.pairs]
+        # the undecided pairs' rows by scipy's row kernel (its fancy indexing costs ~0.1 ms)
+        r = model.rates
+        self.rates = Csr(parts=(r.indptr, r.indices, r.data), shape=r.shape).rows(self.pairs)
         self.exit = model.exit_rates[self.pairs]
         self.src = model.pair_state[self.pairs]
         w = self.table.shape[1]

@@ -324,7 +324,10 @@ def _occupation(
     for k in range(len(best) - 1, -1, -1):
         lam = gen.q * (breaks[k + 1] - breaks[k])
         if jumps:
-            mu = gen.select(best[k]).jump.rmatvec(mu)
+            # P_pi^T mu through the all-pairs rows: mu placed on the policy's pairs
+            on_pairs = np.zeros(gen.row.size)
+            on_pairs[best[k]] = mu
+            mu = gen.jump.rmatvec(on_pairs)
             steps += 1
         else:
             w, _ = poisson_weights(lam, GUIDE_TAIL)
@@ -481,10 +484,15 @@ def _rough(gen: Generator, t: float, sign: float) -> _Sweep:
     x = np.zeros(gen.ch.und.size)
     out = _Sweep(x=x, bound=np.zeros_like(x), breaks=[0.0], best=[], steps=0)
     for i in range(k):
-        best, pol, n = choose(gen, gen.values(x), sign)
+        qw = gen.values(x)
         if JUMP_GUIDE:
-            x, n2 = pol.step(x, True), 1
+            # One jump of the derivative greedy, P_pi x = x + (Q_pi x) / q: the product
+            # that chose the policy also moves x (no rows selected, no tie-breaking: a guide)
+            best = gen.greedy(qw, sign)
+            x = x + qw[best] / gen.q
+            n, n2 = 0, 0
         else:
+            best, pol, n = choose(gen, qw, sign)
             x, _, n2 = evolve(pol, gen.q, x, h, GUIDE_TAIL, value=True)
         out.steps += 1 + n + n2
         out.breaks.append((i + 1) * h)

@@ -11,7 +11,7 @@ import scipy.sparse as sp
 
 from tlswarm.agents.ctmdp.choices import Choices, poisson_weights, row_argmax, row_opt
 from tlswarm.agents.ctmdp.model import Floats, Ints, Mask
-from tlswarm.agents.ctmdp.sparse import Csr
+from tlswarm.agents.ctmdp.sparse import Csr, csr_matvec
 
 # Order of the Taylor bound on the policy's loss within one interval.
 TAYLOR_ORDER = 3
@@ -30,18 +30,12 @@ class Generator:
     def __init__(self, ch: Choices, goal: Mask) -> None:
         self.ch = ch
         self.q = float(ch.exit.max())
-        m, nu = ch.pairs.size, ch.und.size
+        m = ch.pairs.size
         row = np.empty(m, dtype=np.int64)
         valid = ch.table < m
         row[ch.table[valid]] = np.nonzero(valid)[0]
         self.row = row  # undecided-state index of each local pair
-        rates = sp.csr_matrix(ch.rates)
-        own = sp.csr_matrix((np.ones(m), (np.arange(m), row)), shape=(m, nu))
-        into = rates[:, ch.und]
-        gen = sp.csr_matrix(into - own.multiply(ch.exit[:, None]))
-        self.gen = Csr(gen)
-        self.jump = Csr(sp.csr_matrix(own + gen / self.q))
-        self.into_goal: Floats = np.asarray(rates[:, np.flatnonzero(goal)].sum(axis=1)).ravel()
+        self.gen, self.jump, self.into_goal = _generator_rows(ch, row, goal, self.q)
         self.jump_goal = self.into_goal / self.q
         self._last: tuple[Ints, PolicyRows] | None = None
 
@@ -53,6 +47,15 @@ class Generator:
         """Q_a b per pair for a vector that is zero on decided states (derivatives, bounds)."""
         return self.gen @ b
 
+    def greedy(self, qw: Floats, sign: float) -> Ints:
+        """The first best pair per undecided state for ``sign * qw`` (no tie-breaking)."""
+        ch = self.ch
+        if ch.wide:
+            return ch.first_max(sign * qw)[1]
+        arg = row_argmax(ch.grid(sign * qw, -np.inf))[1]
+        best: Ints = ch.table[np.arange(ch.und.size), arg]
+        return best
+
     def select(self, best: Ints) -> PolicyRows:
         """The rows of one pair per undecided state (the last choice is remembered: policies
         repeat over most consecutive intervals)."""
@@ -61,6 +64,37 @@ class Generator:
         pol = PolicyRows(jump=self.jump.rows(best), jump_goal=self.jump_goal[best])
         self._last = (best.copy(), pol)
         return pol
+
+
+def _generator_rows(ch: Choices, row: Ints, goal: Mask, q: float) -> tuple[Csr, Csr, Floats]:
+    """The pairs' generator rows R(s, a, .) - E(s, a) [s = .] and uniformised rows
+    I + Q_a / q on the undecided states, and their rates into the goal, from the CSR arrays
+    directly (scipy's sparse arithmetic took ~0.7 ms of a 1.3 ms query on small models)."""
+    r = ch.rates
+    m, nu = ch.pairs.size, ch.und.size
+    pos = np.full(r.shape[1], -1, dtype=np.int64)
+    pos[ch.und] = np.arange(nu)
+    prow = np.repeat(np.arange(m), np.diff(r.indptr))
+    col = pos[r.indices]
+    keep = col >= 0
+    into_goal: Floats = np.bincount(
+        prow[goal[r.indices]], weights=r.data[goal[r.indices]], minlength=m
+    ).astype(np.float64)
+    rr = np.concatenate([prow[keep], np.arange(m)])
+    cc = np.concatenate([col[keep], row])
+    vv = np.concatenate([r.data[keep].astype(np.float64), -ch.exit])
+    order = np.lexsort((cc, rr))
+    rr, cc, vv = rr[order], cc[order], vv[order]
+    first = np.flatnonzero(np.r_[True, (rr[1:] != rr[:-1]) | (cc[1:] != cc[:-1])])
+    vv = np.add.reduceat(vv, first)  # a self-loop meets the diagonal: one entry
+    rr, cc = rr[first], cc[first]
+    itype = np.int32 if cc.size < 2**31 - 1 and max(m, nu) < 2**31 - 1 else np.int64
+    indptr = np.zeros(m + 1, dtype=itype)
+    np.cumsum(np.bincount(rr, minlength=m), out=indptr[1:])
+    indices = cc.astype(itype)
+    gen = Csr(parts=(indptr, indices, vv), shape=(m, nu))
+    jump = Csr(parts=(indptr, indices, vv / q + (cc == row[rr])), shape=(m, nu))
+    return gen, jump, into_goal
 
 
 @dataclass(frozen=True, eq=False)
@@ -210,7 +244,7 @@ class Spread:
         nu = ch.und.size
         pos = np.full(ch.rates.shape[1], nu, dtype=np.int64)
         pos[ch.und] = np.arange(nu)
-        coo = ch.rates.tocoo()
+        coo = ch.rates.to_scipy().tocoo()
         col = pos[coo.col]
         keep = col < nu
         adj = sp.csr_matrix(
@@ -302,8 +336,43 @@ def evolve(
     """e^{Q_pi h} w by uniformisation; returns (vector without tail, tail mass, products).
     ``value``: w is a value (goal states at 1), else zero on decided states."""
     weights, tail = poisson_weights(q * h, delta)
+    if w.ndim == 1 and csr_matvec is not None:
+        return _poisson_vector(pol, w, weights, value), tail, weights.size - 1
     out = poisson_sum(w, lambda u: pol.step(u, value), weights)
     return out, tail, weights.size - 1
+
+
+# Rows of one block of terms in ``_poisson_vector``.
+BLOCK = 64
+
+
+def _poisson_vector(pol: PolicyRows, w: Floats, weights: Floats, value: bool) -> Floats:
+    """``poisson_sum`` of one vector under the policy's jump, in place: four kernel calls a
+    term (start from the goal rates, add P_pi u, scale, accumulate) and no allocation; the
+    long CTMC sums (q t in the thousands) spend their time here."""
+    jump = pol.jump
+    rows, cols = jump.shape
+    indptr, indices, data = jump.indptr, jump.indices, jump.data
+    base = pol.jump_goal if value else np.zeros(rows)
+    acc: Floats = weights[0] * np.asarray(w, dtype=np.float64)
+    # Terms in blocks: row 0 holds the last term of the previous block, rows 1.. the new
+    # ones; one weighted sum (a BLAS product) per block instead of two calls a term.
+    size = min(BLOCK, weights.size)
+    block = np.empty((size, rows))
+    block[0] = w
+    start, k = 1, 0  # the term index in row 1; the last row filled
+    for _ in range(1, weights.size):
+        if k == size - 1:
+            acc += weights[start : start + k] @ block[1:]
+            block[0] = block[k]
+            start, k = start + k, 0
+        out = block[k + 1]
+        np.copyto(out, base)
+        csr_matvec(rows, cols, indptr, indices, data, block[k], out)  # out += P_pi u
+        k += 1
+    if k > 0:
+        acc += weights[start : start + k] @ block[1 : k + 1]
+    return acc
 
 
 def propagate(
