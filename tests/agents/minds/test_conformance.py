@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import builtins
+import dataclasses
 import hashlib
 import io
 import itertools
@@ -34,7 +35,7 @@ from tlswarm.agents.scenario import load_scenario, parse_scenario
 from tlswarm.coordinator.harness import run
 from tlswarm.core.scenario import Scenario
 from tlswarm.wire.codec import encode
-from tlswarm.wire.messages import Obs, Reading, Share
+from tlswarm.wire.messages import InputObs, Obs, Reading, Share
 
 ROOT = Path(__file__).resolve().parents[3]
 MINDS_DIR = ROOT / "agents" / "minds"
@@ -111,6 +112,8 @@ CASES = [
     # DICE routes cross one region of the fixed layout (at most 13 cells): no long plan; the
     # cap is still checked on its runs and by test_every_status_goes_through_the_cap.
     Case("dice", lambda: load_scenario(ROOT / "examples" / "dice" / "dice.toml"), 20, None),
+    # The synthesised strategy's map is small and known: no long plan either.
+    Case("synth", lambda: load_scenario(ROOT / "examples" / "synth.toml"), 20, None),
 ]
 IDS = [c.kind for c in CASES]
 
@@ -151,7 +154,7 @@ def case(request) -> tuple[Case, Scenario, dict[int, Inputs]]:
 
 
 def test_every_mind_kind_has_a_case_and_a_class() -> None:
-    assert set(MINDS) == set(IDS) == {"single", "team", "noisy", "dice"}
+    assert set(MINDS) == set(IDS) == {"single", "team", "noisy", "dice", "synth"}
     for kind, cls in MINDS.items():
         assert cls.kind == kind  # type: ignore[attr-defined]
 
@@ -350,7 +353,7 @@ def test_every_status_goes_through_the_cap() -> None:
             f = plan.func
             name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
             assert name == "capped", f"{path.name}:{call.lineno}: plan not capped"
-    assert found >= 4  # single, team, noisy, dice
+    assert found >= 5  # single, team, noisy, dice, synth
 
 
 # -- the outcome rules ---------------------------------------------------------------------------
@@ -409,6 +412,21 @@ def _outcome_case(kind: str, verdict: str) -> tuple[Scenario, Obs]:
     formula = "F alpha" if verdict == "good" else "!beta U alpha"
     col = 1 if verdict == "good" else 2
     label = "alpha" if col == 1 else "beta"
+    if kind == "synth":
+        # The input r must be the task's: good at once on alpha whatever r is; bad at once on
+        # beta, which no strategy escapes (unrealizable: the world plays the adversary).
+        formula = "F alpha | F r" if verdict == "good" else "!beta U (alpha & r)"
+        synth = (
+            '[synth]\ninputs = ["r"]\n[synth.source]\nr = { appear = 0.5, disappear = 0.5 }'
+            if verdict == "good"
+            else '[synth]\ninputs = ["r"]\nadversary = true'
+        )
+        text = OUTCOME.format(sensing="", task="", col=col, robot=f'task = "{formula}"\n{synth}')
+        scenario = parse_scenario(text, source="outcome-synth.toml")
+        here = Reading(cell=(1, col), free=True, labels=(label,))
+        return scenario, InputObs(
+            tick=0, robot=0, pose=(0.0, 0.0, 0.0), cell=(1, col), readings=(here,), inputs=()
+        )
     if kind == "team":
         text = OUTCOME.format(
             sensing="",
@@ -432,7 +450,14 @@ def test_a_verdict_decides_the_outcome_and_the_robot_is_done(kind: str, verdict:
     scenario, obs = _outcome_case(kind, verdict)
     mind = mind_for(scenario, 0)
     assert mind.kind == kind
-    state, cmd, _, status = mind.step(mind.initial(), obs, ())
+    state = mind.initial()
+    if kind == "synth":
+        # A synthesised strategy reads a tick's letter (its inputs and the cell entered) from
+        # the next Obs (docs/synth.md), so it is decided one observation later.
+        state, cmd, _, status = mind.step(state, obs, ())
+        assert status.outcome == "running" and not cmd.done
+        obs = dataclasses.replace(obs, tick=obs.tick + 1)
+    state, cmd, _, status = mind.step(state, obs, ())
     assert status.verdict == verdict
     assert status.outcome == ("satisfied" if verdict == "good" else "unsatisfiable")
     assert cmd.done and cmd.action == "stay"
