@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, lru_cache
 
 import numpy as np
 import numpy.typing as npt
@@ -150,6 +150,9 @@ def free_arena(spec: Spec) -> Arena:
     index = {p: b for b, p in enumerate(spec.dfa.propositions)}
     in_bits = [index[p] for p in spec.inputs]
     out_bits = [index[p] for p in spec.outputs]
+    if sum(r.size for r in tables.rows) + n_q * n_in <= SMALL_GAME:
+        target, choice, indptr = _free_edges_small(spec, in_bits, out_bits)
+        return _free(spec, indptr, target, choice)
     supports = np.array(tables.supports, dtype=np.int64)
     sizes = np.fromiter((r.size for r in tables.rows), dtype=np.int64, count=n_q)
     owner = np.repeat(np.arange(n_q, dtype=np.int64), sizes)
@@ -175,13 +178,61 @@ def free_arena(spec: Spec) -> Arena:
     edges, _ = _gather(group_ptr, group_of_row)
     indptr = np.zeros(n_q * n_in + 1, dtype=np.int64)
     np.cumsum(group_ptr[group_of_row + 1] - group_ptr[group_of_row], out=indptr[1:])
-    choice = group_choice[edges]
+    return _free(spec, indptr, group_target[edges], group_choice[edges])
+
+
+@lru_cache(maxsize=4096)
+def _split(
+    support: int, in_bits: tuple[int, ...], out_bits: tuple[int, ...]
+) -> tuple[list[int], list[int], int]:
+    """A local table's cells split into (input letter, output letter), and the input bits the
+    support reads (remembered: the same supports recur across calls and tasks)."""
+    letters = _cells(support)
+    reads = int(_project(np.array([support], dtype=np.int64), list(in_bits))[0])
+    return (
+        _project(letters, list(in_bits)).tolist(),
+        _project(letters, list(out_bits)).tolist(),
+        reads,
+    )
+
+
+def _free_edges_small(
+    spec: Spec, in_bits: list[int], out_bits: list[int]
+) -> tuple[Int64s, Int64s, Int64s]:
+    """The free arena's edges from the local tables in plain Python (the same edges)."""
+    n_in = spec.num_inputs
+    target: list[int] = []
+    choice: list[int] = []
+    indptr = [0]
+    for support, row in zip(spec.tables.supports, spec.tables.rows, strict=True):
+        # per input cell i_c: successor -> least output cell o_c
+        least: dict[int, dict[int, int]] = {}
+        cell_in, cell_out, reads = _split(support, tuple(in_bits), tuple(out_bits))
+        for i_c, o_c, t in zip(cell_in, cell_out, row.tolist(), strict=True):
+            best = least.setdefault(i_c, {})
+            if best.get(t, o_c) >= o_c:
+                best[t] = o_c
+        for i in range(n_in):
+            best = least[i & reads]
+            for t in sorted(best):
+                target.append(t)
+                choice.append(best[t])
+            indptr.append(len(target))
+    return (
+        np.array(target, dtype=np.int64),
+        np.array(choice, dtype=np.int64),
+        np.array(indptr, dtype=np.int64),
+    )
+
+
+def _free(spec: Spec, indptr: Int64s, target: Int64s, choice: Int64s) -> Arena:
+    n_q = spec.dfa.num_states
     goal = np.zeros(n_q, dtype=bool)
     goal[list(spec.dfa.accepting)] = True
     return Arena(
-        n_in=n_in,
+        n_in=spec.num_inputs,
         indptr=indptr,
-        target=group_target[edges],
+        target=target,
         choice=choice,
         emitted=choice,
         goal=goal,
@@ -331,6 +382,8 @@ class Solution:
         stay), which keeps the play in the goal (the accepting sink absorbs)."""
         a = self.arena
         nodes = np.asarray(nodes, dtype=np.int64)
+        if nodes.size <= SMALL_GAME:
+            return self._robot_choice_small(nodes)
         edges, owner = _gather(a.indptr, nodes)
         goal = a.goal[nodes // a.n_in]
         want = self.rank_robot[nodes][owner] - 1
@@ -343,6 +396,25 @@ class Solution:
             raise ValueError("robot_choice asked for a robot node outside the attractor")
         out: Int64s = edges[order[first]]
         return out
+
+    def _robot_choice_small(self, nodes: Int64s) -> Int64s:
+        """:meth:`robot_choice` node by node in Python (few nodes: numpy's per-call cost)."""
+        a = self.arena
+        indptr, target, choice = a.indptr.tolist(), a.target.tolist(), a.choice.tolist()
+        rank_env, rank_robot, goal = self.rank_env.tolist(), self.rank_robot.tolist(), a.goal
+        out = []
+        for r in nodes.tolist():
+            want = rank_robot[r] - 1
+            anything = bool(goal[r // a.n_in])
+            hits = [
+                (choice[k], k)
+                for k in range(indptr[r], indptr[r + 1])
+                if anything or rank_env[target[k]] == want
+            ]
+            if not hits:
+                raise ValueError("robot_choice asked for a robot node outside the attractor")
+            out.append(min(hits)[1])
+        return np.array(out, dtype=np.int64)
 
     def environment_choice(self, nodes: Int64s) -> Int64s:
         """The environment's trap letter for each node outside the attractor: the least letter
@@ -375,6 +447,8 @@ def solve(arena: Arena) -> Solution:
     """
     a = arena
     n_in = a.n_in
+    if a.num_edges <= SMALL_GAME:
+        return _solve_small(a)
     # Reverse CSR: for each environment node, the robot nodes with an edge into it.
     row_of_edge = np.repeat(np.arange(a.n_robot, dtype=np.int64), np.diff(a.indptr))
     order = np.argsort(a.target, kind="stable")
@@ -402,3 +476,45 @@ def solve(arena: Arena) -> Solution:
     _frozen(rank_env)
     _frozen(rank_robot)
     return Solution(arena=a, rank_env=rank_env, rank_robot=rank_robot)
+
+
+# Games with at most this many edges (and choices among at most this many robot nodes) are
+# solved in plain Python: below it numpy's per-call cost is most of the time.
+SMALL_GAME = 256
+
+
+def _solve_small(a: Arena) -> Solution:
+    """:func:`solve` with lists: the same layers, so the same ranks."""
+    n_in = a.n_in
+    indptr, target = a.indptr.tolist(), a.target.tolist()
+    preds_of: list[list[int]] = [[] for _ in range(a.n_env)]
+    for r in range(a.n_robot):
+        for k in range(indptr[r], indptr[r + 1]):
+            preds_of[target[k]].append(r)
+    rank_env = [-1] * a.n_env
+    rank_robot = [-1] * a.n_robot
+    unanswered = [n_in] * a.n_env
+    layer = [e for e, g in enumerate(a.goal.tolist()) if g]
+    for e in layer:
+        rank_env[e] = 0
+    k = 0
+    while layer:
+        nxt = []
+        for t in layer:
+            for r in preds_of[t]:
+                if rank_robot[r] < 0:
+                    rank_robot[r] = k + 1
+                    e = r // n_in
+                    if rank_env[e] < 0:
+                        unanswered[e] -= 1
+                        if unanswered[e] == 0:
+                            nxt.append(e)
+        layer = sorted(nxt)
+        for e in layer:
+            rank_env[e] = k + 1
+        k += 1
+    return Solution(
+        arena=a,
+        rank_env=_frozen(np.array(rank_env, dtype=np.int64)),
+        rank_robot=_frozen(np.array(rank_robot, dtype=np.int64)),
+    )

@@ -20,6 +20,8 @@ def refine(signature: Int64s, succ: Int64s) -> Int64s:
     Moore-style refinement: blocks split until the blocks of the successors agree too. Block
     numbers are returned in order of first appearance by state index.
     """
+    if signature.size + succ.size <= SMALL_TABLE:
+        return _refine_small(signature, succ)
     _, block = np.unique(signature, axis=0, return_inverse=True)
     block = block.reshape(-1).astype(np.int64)
     count = int(block.max()) + 1 if block.size else 0
@@ -32,6 +34,29 @@ def refine(signature: Int64s, succ: Int64s) -> Int64s:
         if new_count == count:
             return block
         count = new_count
+
+
+# Machines with at most this many table cells are refined in plain Python: for them numpy's
+# per-call cost (np.unique on rows) is most of the time.
+SMALL_TABLE = 512
+
+
+def _refine_small(signature: Int64s, succ: Int64s) -> Int64s:
+    """:func:`refine` with dicts of tuples (the same partition; blocks numbered by first
+    appearance)."""
+    sig, nxt = signature.tolist(), succ.tolist()
+    ids: dict[tuple[int, ...], int] = {}
+    block = [ids.setdefault(tuple(row), len(ids)) for row in sig]
+    count = len(ids)
+    while True:
+        ids = {}
+        block = [
+            ids.setdefault((block[q], *[block[t] if t >= 0 else -1 for t in row]), len(ids))
+            for q, row in enumerate(nxt)
+        ]
+        if len(ids) == count:
+            return np.array(block, dtype=np.int64)
+        count = len(ids)
 
 
 def bfs_order(initial: int, succ: Int64s) -> Int64s:

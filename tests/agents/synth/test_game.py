@@ -9,10 +9,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tests.agents.synth.formulas import random_case
+from tlswarm.agents.synth import game
+from tlswarm.agents.synth import mealy as mealy_module
 from tlswarm.agents.synth.counter import extract as counter_extract
 from tlswarm.agents.synth.game import Arena, free_arena, solve
 from tlswarm.agents.synth.mealy import extract
 from tlswarm.agents.synth.spec import Spec, mentioned
+from tlswarm.agents.synth.synthesis import solve_spec
 
 
 @st.composite
@@ -219,3 +222,41 @@ def test_letter_classes_on_grown_families() -> None:
         # past the small-table path: some state reads part of the alphabet only
         assert sum(r.size for r in spec.tables.rows) < spec.dfa.delta.size
         check_classes_against_plain(spec)
+
+
+def _numpy_only(fn):  # type: ignore[no-untyped-def]
+    """Run ``fn`` with the plain-Python small paths switched off (numpy paths throughout)."""
+    saved = game.SMALL_GAME, mealy_module.SMALL_TABLE
+    game.SMALL_GAME, mealy_module.SMALL_TABLE = -1, -1
+    try:
+        return fn()
+    finally:
+        game.SMALL_GAME, mealy_module.SMALL_TABLE = saved
+
+
+@settings(max_examples=300, deadline=None)
+@given(arenas())
+def test_small_python_paths_equal_the_numpy_paths(case) -> None:
+    """The plain-Python attractor and answer choice (small games) give the numpy results."""
+    arena, _ = case
+    small, big = solve(arena), _numpy_only(lambda: solve(arena))
+    assert small.rank_env.tolist() == big.rank_env.tolist()
+    assert small.rank_robot.tolist() == big.rank_robot.tolist()
+    inside = np.flatnonzero(small.rank_robot >= 0)
+    if inside.size:
+        picked = small.robot_choice(inside)
+        assert picked.tolist() == _numpy_only(lambda: big.robot_choice(inside)).tolist()
+
+
+def test_small_python_paths_give_the_same_machines() -> None:
+    rng = random.Random(5)
+    for _ in range(120):
+        text, inputs = random_case(rng)
+        a = solve_spec(Spec.of(text, inputs))
+        b = _numpy_only(lambda: solve_spec(Spec.of(text, inputs)))  # noqa: B023
+        for name in ("indptr", "target", "choice", "emitted"):
+            assert getattr(a.arena, name).tolist() == getattr(b.arena, name).tolist()
+        x, y = (a.mealy, b.mealy) if a.realizable else (a.counter, b.counter)
+        assert x is not None and y is not None
+        assert x.next.tolist() == y.next.tolist()
+        assert x.num_states == y.num_states
