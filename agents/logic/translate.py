@@ -706,10 +706,14 @@ def _weights(supports: list[int], k: int, prime: int) -> Int64s:
             c = c * (v[i] if s >> i & 1 else u[i] + v[i]) % prime
         scale[s] = c
     w = np.repeat(np.array([scale[s] for s in supports], dtype=np.int64), sizes)
-    for i in range(k):
-        ratio = u[i] * pow(v[i], prime - 2, prime) % prime
-        hit = (letters >> i & 1).astype(bool)
-        w[hit] = w[hit] * ratio % prime
+    # prod_{i in L} u_i / v_i byte by byte: a table of the 256 products over each byte's
+    # bits (built by doubling), one gather per byte instead of one masked pass per bit.
+    for low in range(0, k, 8):
+        table = np.ones(1, dtype=np.int64)
+        for i in range(low, min(low + 8, k)):
+            ratio = u[i] * pow(v[i], prime - 2, prime) % prime
+            table = np.concatenate([table, table * ratio % prime])
+        w = w * table[(letters >> low) & (table.size - 1)] % prime
     return w
 
 
