@@ -6,7 +6,6 @@ import dataclasses
 import math
 
 import numpy as np
-import scipy.sparse as sp
 
 from tlswarm.agents.ctmdp.choices import (
     BoundedResult,
@@ -88,6 +87,8 @@ def until_discretised(
     if ch.und.size and t > 0:
         step = t / k
         jump = -np.expm1(-e_state[ch.src] * step)  # P(at least one jump in T), per pair
+        import scipy.sparse as sp  # the seed's method only: time-bounded 'unif' needs none
+
         probs = sp.csr_matrix(sp.diags(jump / ch.exit) @ ch.rates.to_scipy())
         stay = 1.0 - jump
         current: Ints | None = None

@@ -9,7 +9,6 @@ from functools import lru_cache
 import numpy as np
 
 from tlswarm.agents.ctmdp.model import CTMDP, Floats, Ints, Mask, padded_pairs
-from tlswarm.agents.ctmdp.sparse import Csr
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -71,8 +70,7 @@ class Choices:
         local[self.pairs] = np.arange(self.pairs.size)
         self.table = np.where(table >= 0, local[np.maximum(table, 0)], self.pairs.size)
         # the undecided pairs' rows by scipy's row kernel (its fancy indexing costs ~0.1 ms)
-        r = model.rates
-        self.rates = Csr(parts=(r.indptr, r.indices, r.data), shape=r.shape).rows(self.pairs)
+        self.rates = model.csr.rows(self.pairs)
         self.exit = model.exit_rates[self.pairs]
         self.src = model.pair_state[self.pairs]
         w = self.table.shape[1]

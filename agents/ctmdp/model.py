@@ -13,7 +13,6 @@ from typing import Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
-import scipy.sparse as sp
 
 from tlswarm.agents.ctmdp.limits import (
     MAX_STATES,
@@ -22,6 +21,7 @@ from tlswarm.agents.ctmdp.limits import (
     check_size,
     rate_problem,
 )
+from tlswarm.agents.ctmdp.sparse import Csr
 from tlswarm.core.errors import TlswarmError
 
 Floats = npt.NDArray[np.float64]  # rates, probabilities, values
@@ -59,8 +59,10 @@ class CTMDP:
 
     Choices are stored as state-action *pairs*, sorted by state: pair k belongs to state
     ``pair_state[k]`` and action ``actions[pair_action[k]]``; ``rates`` is the sparse
-    (n_pairs x n_states) matrix of R. Exit rates and jump probabilities are derived.
-    Build one with :meth:`from_transitions` or :meth:`from_json`.
+    (n_pairs x n_states) matrix of R (a scipy CSR matrix, built on first use; ``csr`` holds
+    the same arrays without scipy, which time-bounded queries never import). Exit rates and
+    jump probabilities are derived. Build one with :meth:`from_transitions` or
+    :meth:`from_json`; ``rates=`` takes a scipy sparse matrix or a ``sparse.Csr``.
     """
 
     n_states: int
@@ -69,7 +71,8 @@ class CTMDP:
     actions: tuple[str, ...]
     pair_state: Ints
     pair_action: Ints
-    rates: sp.csr_matrix = field(repr=False)
+    rates: Any = field(repr=False)
+    csr: Csr = field(init=False, repr=False)  # the rates' arrays (set in __post_init__)
 
     def __post_init__(self) -> None:
         if self.n_states < 1:
@@ -89,9 +92,7 @@ class CTMDP:
                 f"state {int(blocking[0])} has no outgoing transition (blocking); every state "
                 "needs at least one (give absorbing states a self-loop)"
             )
-        rates = sp.csr_matrix(self.rates, dtype=np.float64)
-        rates.sum_duplicates()
-        rates.eliminate_zeros()
+        rates = _as_csr(self.rates)
         if rates.shape != (ps.size, self.n_states):
             raise CTMDPError(f"rates must have shape ({ps.size}, {self.n_states})")
         if not np.all(np.isfinite(rates.data)) or np.any(rates.data < 0):
@@ -112,7 +113,9 @@ class CTMDP:
         object.__setattr__(self, "actions", tuple(self.actions))
         object.__setattr__(self, "pair_state", _readonly(ps))
         object.__setattr__(self, "pair_action", _readonly(pa))
-        object.__setattr__(self, "rates", rates)
+        object.__setattr__(self, "csr", rates)
+        # ``rates`` (scipy) is made from ``csr`` when first read (the cached property below)
+        del self.__dict__["rates"]
 
     # ---- derived quantities -------------------------------------------------------------
 
@@ -129,11 +132,13 @@ class CTMDP:
     @cached_property
     def exit_rates(self) -> Floats:
         """E(s, a) per pair (Def. 2.2), self-loops included."""
-        return _readonly(np.asarray(self.rates.sum(axis=1)).ravel())
+        return _readonly(self.csr.row_sums())
 
     @cached_property
-    def probabilities(self) -> sp.csr_matrix:
+    def probabilities(self) -> Any:  # a scipy.sparse.csr_matrix
         """P(s, a, s') = R(s, a, s') / E(s, a) per pair."""
+        import scipy.sparse as sp
+
         return sp.csr_matrix(sp.diags(1.0 / self.exit_rates) @ self.rates)
 
     @cached_property
@@ -174,10 +179,11 @@ class CTMDP:
         return self.actions[int(self.pair_action[k])]
 
     def transitions(self) -> list[Transition]:
-        coo = self.rates.tocoo()
+        r = self.csr
+        rows = np.repeat(np.arange(r.shape[0]), np.diff(r.indptr))
         return [
-            Transition(int(self.pair_state[r]), self.pair_name(r), int(c), float(v))
-            for r, c, v in zip(coo.row, coo.col, coo.data, strict=True)
+            Transition(int(self.pair_state[k]), self.pair_name(k), int(c), float(v))
+            for k, c, v in zip(rows, r.indices, r.data, strict=True)
         ]
 
     # ---- construction -------------------------------------------------------------------
@@ -204,9 +210,11 @@ class CTMDP:
         )
         rows, r_idx, c_idx, vals = _rate_entries(transitions, n_states)
         action_names, new_row, pair_state, pair_action = _pair_layout(rows, n_states)
-        rates = sp.csr_matrix(
-            (vals, (new_row[np.asarray(r_idx, dtype=np.int64)], c_idx)),
-            shape=(len(rows), n_states),
+        rates = _csr_of(
+            new_row[np.asarray(r_idx, dtype=np.int64)],
+            np.asarray(c_idx, dtype=np.int64),
+            np.asarray(vals, dtype=np.float64),
+            (len(rows), n_states),
         )
         return cls(
             n_states=n_states,
@@ -322,6 +330,44 @@ class CTMDP:
                 for t in self.transitions()
             ],
         }
+
+
+def _rates_scipy(model: CTMDP) -> Any:
+    """The scipy CSR matrix of the rates (imports scipy.sparse on first use)."""
+    return model.csr.to_scipy()
+
+
+# ``CTMDP.rates`` after construction: a cached property over ``csr`` (the dataclass field of
+# that name is the constructor's argument only; __post_init__ moves it into ``csr``).
+_rates_property = cached_property(_rates_scipy)
+_rates_property.__set_name__(CTMDP, "rates")
+CTMDP.rates = _rates_property  # type: ignore[assignment]
+
+
+def _csr_of(rows: Ints, cols: Ints, vals: Floats, shape: tuple[int, int]) -> Csr:
+    """CSR arrays of distinct (row, col) entries, columns sorted in each row (scipy's
+    canonical form), built with numpy alone."""
+    order = np.lexsort((cols, rows))
+    itype = np.int32 if max(shape) < 2**31 - 1 and vals.size < 2**31 - 1 else np.int64
+    indptr = np.zeros(shape[0] + 1, dtype=itype)
+    np.cumsum(np.bincount(rows, minlength=shape[0]), out=indptr[1:])
+    return Csr(parts=(indptr, cols[order].astype(itype), vals[order]), shape=shape)
+
+
+def _as_csr(rates: Any) -> Csr:
+    """A ``Csr`` of any sparse matrix: ours as it is, scipy's canonicalised (duplicates
+    summed, zeros dropped)."""
+    if isinstance(rates, Csr):
+        return Csr(
+            parts=(rates.indptr, rates.indices, np.asarray(rates.data, dtype=np.float64)),
+            shape=rates.shape,
+        )
+    import scipy.sparse as sp
+
+    m = sp.csr_matrix(rates, dtype=np.float64)
+    m.sum_duplicates()
+    m.eliminate_zeros()
+    return Csr(parts=(m.indptr, m.indices, m.data), shape=m.shape)
 
 
 def padded_pairs(model: CTMDP, states: Ints) -> Ints:

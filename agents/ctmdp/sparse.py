@@ -2,15 +2,62 @@
 
 from __future__ import annotations
 
+import sys
+from types import ModuleType
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import scipy.sparse as sp
 
-try:  # scipy's own kernels: the operator adds ~3-10 us of checks per product
-    from scipy.sparse._sparsetools import csc_matvec, csr_matvec, csr_matvecs, csr_row_index
-except ImportError:  # pragma: no cover - a scipy without them uses the operator
+_TOOLS = "scipy.sparse._sparsetools"
+
+
+def _sparsetools() -> ModuleType | None:
+    """scipy's compiled CSR kernels without importing scipy.sparse (~0.18 s of CPU start-up
+    that a time-bounded query does not need: scipy.sparse pulls in its array-API layer).
+    The extension module does not depend on the package; if it is not where scipy keeps
+    it, the package import is the fallback, then none (the scipy operator is used)."""
+    if _TOOLS in sys.modules:
+        return sys.modules[_TOOLS]
+    try:
+        import importlib.machinery
+        import importlib.util
+
+        spec = importlib.util.find_spec("scipy")  # finds the package, does not run it
+        if spec is None or not spec.submodule_search_locations:
+            raise ImportError("scipy")
+        folder = f"{next(iter(spec.submodule_search_locations))}/sparse"
+        for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+            path = f"{folder}/_sparsetools{suffix}"
+            try:
+                loader = importlib.machinery.ExtensionFileLoader(_TOOLS, path)
+                tools = importlib.util.spec_from_file_location(_TOOLS, path, loader=loader)
+                if tools is None:
+                    continue
+                module = importlib.util.module_from_spec(tools)
+                loader.exec_module(module)
+                # registered, so a later `import scipy.sparse` reuses this module
+                sys.modules[_TOOLS] = module
+                return module
+            except (ImportError, OSError):
+                continue
+        raise ImportError(_TOOLS)
+    except ImportError:  # pragma: no cover - an unusual scipy layout: the package import
+        try:
+            import scipy.sparse._sparsetools as module
+
+            return module
+        except ImportError:
+            return None
+
+
+_tools = _sparsetools()
+if _tools is not None:  # scipy's own kernels: the operator adds ~3-10 us of checks per product
+    csc_matvec = _tools.csc_matvec
+    csr_matvec = _tools.csr_matvec
+    csr_matvecs = _tools.csr_matvecs
+    csr_row_index = _tools.csr_row_index
+else:  # pragma: no cover - a scipy without them uses the operator
     csc_matvec = csr_matvec = csr_matvecs = csr_row_index = None
 
 Floats = npt.NDArray[np.float64]
@@ -37,13 +84,15 @@ class Csr:
 
     def __init__(
         self,
-        mat: sp.csr_matrix | None = None,
+        mat: Any = None,  # a scipy sparse matrix
         *,
         parts: tuple[Index, Index, Floats] | None = None,
         shape: tuple[int, int] | None = None,
     ) -> None:
         """From a scipy matrix, or from CSR ``parts`` (indptr, indices, data) and ``shape``."""
         if mat is not None:
+            import scipy.sparse as sp
+
             mat = sp.csr_matrix(mat)
             parts, shape = (mat.indptr, mat.indices, mat.data.astype(np.float64)), mat.shape
         if parts is None or shape is None:
@@ -51,8 +100,24 @@ class Csr:
         self.indptr, self.indices, self.data = parts
         self.shape = (int(shape[0]), int(shape[1]))
 
-    def to_scipy(self) -> sp.csr_matrix:
+    def to_scipy(self) -> Any:
+        """The scipy.sparse.csr_matrix of the same arrays (imports scipy.sparse)."""
+        import scipy.sparse as sp
+
         return sp.csr_matrix((self.data, self.indices, self.indptr), shape=self.shape)
+
+    @property
+    def nnz(self) -> int:
+        return int(self.indptr[-1])
+
+    def row_sums(self) -> Floats:
+        """The sum of each row (rows without entries: 0)."""
+        sums: Floats = np.bincount(
+            np.repeat(np.arange(self.shape[0]), np.diff(self.indptr)),
+            weights=self.data,
+            minlength=self.shape[0],
+        ).astype(np.float64)
+        return sums
 
     def __matmul__(self, z: Floats) -> Floats:
         rows, cols = self.shape

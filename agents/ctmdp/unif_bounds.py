@@ -7,7 +7,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
 from tlswarm.agents.ctmdp.choices import Choices, poisson_weights, row_argmax, row_opt
 from tlswarm.agents.ctmdp.model import Floats, Ints, Mask
@@ -242,24 +241,25 @@ class Spread:
     def __init__(self, gen: Generator) -> None:
         ch = gen.ch
         nu = ch.und.size
-        pos = np.full(ch.rates.shape[1], nu, dtype=np.int64)
+        r = ch.rates
+        pos = np.full(r.shape[1], nu, dtype=np.int64)
         pos[ch.und] = np.arange(nu)
-        coo = ch.rates.to_scipy().tocoo()
-        col = pos[coo.col]
+        col = pos[r.indices]
         keep = col < nu
-        adj = sp.csr_matrix(
-            (np.ones(int(keep.sum())), (gen.row[coo.row[keep]], col[keep])), shape=(nu, nu)
-        )
-        adj = sp.csr_matrix(adj + sp.identity(nu, format="csr"))
-        adj.sum_duplicates()
+        prow = np.repeat(np.arange(r.shape[0]), np.diff(r.indptr))
+        # the successor pattern plus the diagonal, distinct (row, col) in sorted order
+        src = np.concatenate([gen.row[prow[keep]], np.arange(nu)])
+        dst = np.concatenate([col[keep], np.arange(nu)])
+        key = np.unique(src * nu + dst)
+        rows_of, cols = key // nu, key % nu
         # A padded (undecided x max degree) table of successors; pads point at an extra
         # zero entry (m >= 0), so N is a gather and a few column maxima.
-        count = np.diff(adj.indptr)
+        count = np.bincount(rows_of, minlength=nu)
         width = int(count.max()) if count.size else 1
         table = np.full((nu, width), nu, dtype=np.int64)
-        rows_of = np.repeat(np.arange(nu), count)
-        slot = np.arange(adj.indices.size) - adj.indptr[:-1][rows_of]
-        table[rows_of, slot] = adj.indices
+        start = np.concatenate([[0], np.cumsum(count)[:-1]])
+        slot = np.arange(key.size) - start[rows_of]
+        table[rows_of, slot] = cols
         self.table = table
         self._buf = np.zeros(nu + 1)
 

@@ -102,10 +102,10 @@ def test_a_trillion_states_is_one_message(tmp_path):
 def test_a_tiny_time_bound_is_the_t0_answer_within_e_t(tmp_path):
     path = tmp_path / "m.json"
     path.write_text(json.dumps(model_json()))
-    done = csl(path, "Pmax=? [F<=1e-320 goal]", "--json")
+    done = csl(path, "Pmax=? [F<=1e-300 goal]", "--json")  # the parser refuses subnormals
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
-    assert out["value"] == 0.0 and 0 < out["error_bound"] <= 1e-319
+    assert out["value"] == 0.0 and 0 < out["error_bound"] <= 2e-300
     m = CTMDP.from_json(model_json())
     r = synthesize(m, "Pmax=? [F<=1e-9 goal]", epsilon=1e-6)
     assert r.value == pytest.approx(1 - math.exp(-1e-9), abs=1e-15)  # action b: rate 1 to goal
