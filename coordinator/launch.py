@@ -73,6 +73,8 @@ class RunConfig:
     listen: str | None = None
     remote_robots: frozenset[int] = frozenset()
     join_timeout: float = 120.0
+    # Robot processes this host starts at most (README "Limits"; `run --max-robots`).
+    max_robots: int = 128
 
 
 @dataclass
@@ -333,6 +335,10 @@ def check_options(config: RunConfig) -> None:
         raise TlswarmError(
             f"{config.port} is out of range", where="--port", expected="a TCP port 1..65535"
         )
+    if isinstance(config.max_robots, bool) or config.max_robots < 1:
+        raise TlswarmError(
+            f"{config.max_robots}", where="--max-robots", expected="a positive integer"
+        )
     if not config.join_timeout > 0:
         raise TlswarmError(
             f"{config.join_timeout:g}", where="--join-timeout", expected="a positive number"
@@ -374,6 +380,16 @@ def _prepare(config: RunConfig, *, create: bool = True) -> tuple[Scenario, Path]
             "the scenario has no robots",
             where=f"{config.scenario}: [[robot]]",
             expected="at least one [[robot]] table",
+        )
+    local = sum(1 for r in scenario.robots if r.id not in config.remote_robots)
+    if local > config.max_robots:
+        # Each robot is a process with its own planner and bus session: checked before the
+        # team task (whose analysis grows with the team) and before any process starts.
+        raise TlswarmError(
+            f"{local} robots to start on this host, more than {config.max_robots}",
+            where=f"{config.scenario}: [[robot]]",
+            expected=f"at most {config.max_robots} (raise it with --max-robots, or run some "
+            "with --remote on other hosts)",
         )
     check_team(scenario)  # a team task the robots cannot split is refused before any process
     for robot in sorted(config.remote_robots):

@@ -120,9 +120,21 @@ def point_key(params: dict[str, Any], seed: int) -> str:
     return hashlib.sha1(text.encode()).hexdigest()[:12]
 
 
+#: Points (grid combinations x seeds) a sweep may have (README "Limits"): each is a real run
+#: of seconds to minutes, and every point's scenario is built and checked before any starts.
+MAX_POINTS = 2_000
+#: A sweep file is a few lines and a base scenario (core/scenario.py's MAX_SCENARIO_BYTES).
+MAX_SWEEP_BYTES = 16 << 20
+
+
 def load_sweep(path: str | Path) -> SweepSpec:
     path = Path(path)
     try:
+        if path.stat().st_size > MAX_SWEEP_BYTES:
+            raise SweepError(
+                f"{path}: the file has {path.stat().st_size} bytes; expected a sweep of at most "
+                f"{MAX_SWEEP_BYTES >> 20} MB"
+            )
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise SweepError(f"{path}: no such sweep file") from None
@@ -136,6 +148,10 @@ def parse_sweep(text: str, *, source: str = "<sweep>", directory: Path | None = 
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise SweepError(f"{source}: not valid TOML: {error}") from None
+    except RecursionError:
+        raise SweepError(
+            f"{source}: not valid TOML: arrays or inline tables nested too deeply"
+        ) from None
     fail = _Fail(source, text)
     sweep, grid_table = _tables(data, fail)
     name = sweep.get("name", Path(source).stem if source != "<sweep>" else "sweep")
@@ -155,6 +171,14 @@ def parse_sweep(text: str, *, source: str = "<sweep>", directory: Path | None = 
     if jobs is not None and not _positive_int(jobs):
         fail("sweep", "jobs", f"expected {_SWEEP_KEYS['jobs']}, got {jobs!r}")
     grid = _grid(grid_table, base, fail)
+    count = len(seeds) * math.prod(len(v) for v in grid.values())
+    if count > MAX_POINTS:
+        fail(
+            "grid",
+            None,
+            f"{count} points (grid combinations x {len(seeds)} seeds), more than {MAX_POINTS}; "
+            "expected a smaller grid or fewer seeds (split the sweep)",
+        )
     swept = tuple(k for k, v in grid.items() if len(v) > 1)
     return SweepSpec(
         name=name,
@@ -291,11 +315,16 @@ def _base_text(sweep: dict[str, Any], directory: Path | None, fail: _Fail) -> tu
 
 def _seeds(value: Any, fail: _Fail) -> tuple[int, ...]:
     if _positive_int(value):
+        if value > MAX_POINTS:  # checked before the range is made: seeds = 10**12 is a count
+            fail("sweep", "seeds", f"{value} seeds; expected at most {MAX_POINTS} points")
         return tuple(range(value))
+    if isinstance(value, list) and len(value) > MAX_POINTS:
+        fail("sweep", "seeds", f"{len(value)} seeds; expected at most {MAX_POINTS} points")
     ok = isinstance(value, list) and bool(value)
     ok = ok and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in value)
     if not ok or len(set(value)) != len(value):
-        fail("sweep", "seeds", f"expected {_SWEEP_KEYS['seeds']} (no repeats), got {value!r}")
+        shown = repr(value) if len(repr(value)) <= 80 else repr(value)[:80] + "..."
+        fail("sweep", "seeds", f"expected {_SWEEP_KEYS['seeds']} (no repeats), got {shown}")
     return tuple(value)
 
 

@@ -163,7 +163,17 @@ class Sensing:
 
 @dataclass(frozen=True)
 class Motion:
+    """Actuator variability (docs/sim.md "Motion"), all drawn from each robot's motion stream.
+
+    ``slip``: per-tick probability that a slip begins (the move is lost); ``slip_ticks``: a
+    slip goes on into the next tick with probability 1 - 1/slip_ticks (1: every tick draws
+    afresh, the original semantics); ``speed_noise``: the standard deviation of the per-tick
+    speed factor min(1, max(0, 1 + speed_noise * z)), z standard normal (0: off).
+    """
+
     slip: float = 0.0
+    slip_ticks: float = 1.0
+    speed_noise: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -326,7 +336,7 @@ _SCHEMA: dict[str, dict[str, tuple[tuple[type, ...], bool]]] = {
         "false_negative": (_NUM, False),
         "confusion": ((dict,), False),
     },
-    "motion": {"slip": (_NUM, False)},
+    "motion": {"slip": (_NUM, False), "slip_ticks": (_NUM, False), "speed_noise": (_NUM, False)},
     "task": {
         "formula": ((str,), False),
         "threshold": (_NUM, False),
@@ -392,8 +402,28 @@ def locate(scenario: Scenario, table: str, key: str | None = None) -> str:
     return f"{scenario.source}:{line}: [{table}]" + (f" {key}" if key else "")
 
 
+#: A scenario file larger than this is refused before it is read (README "Limits"): the
+#: largest map the runtime takes (MAX_MAP_CELLS) with its labels fits many times over.
+MAX_SCENARIO_BYTES = 16 << 20
+#: Map cells (rows x columns) a scenario may have; larger maps are refused before parsing.
+MAX_MAP_CELLS = 1 << 20
+#: Seeds are numpy SeedSequence entropy as one signed 64-bit value, as `run --seed` checks.
+MAX_SEED = (1 << 63) - 1
+
+
 def load_scenario(path: str | Path, semantics: Semantics) -> Scenario:
     path = Path(path)
+    try:
+        size = path.stat().st_size
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such scenario file") from None
+    except OSError as error:
+        raise ScenarioError(f"{path}: cannot read the scenario ({error.strerror})") from None
+    if size > MAX_SCENARIO_BYTES:
+        raise ScenarioError(
+            f"{path}: the file has {size} bytes",
+            expected=f"a scenario of at most {MAX_SCENARIO_BYTES >> 20} MB",
+        )
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -408,7 +438,18 @@ def parse_scenario(text: str, semantics: Semantics, source: str = "<scenario>") 
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise ScenarioError(f"{source}: not valid TOML: {error}") from None
-    return _Builder(text, source, semantics).build(data)
+    except RecursionError:
+        # tomllib parses nested arrays and inline tables recursively
+        raise ScenarioError(
+            f"{source}: not valid TOML: arrays or inline tables nested too deeply",
+            expected="a scenario (no value nests more than a few levels)",
+        ) from None
+    try:
+        return _Builder(text, source, semantics).build(data)
+    except RecursionError:  # a nested value reached a check that walks it
+        raise ScenarioError(
+            f"{source}: a value is nested too deeply", expected="a scenario"
+        ) from None
 
 
 class _Builder:
@@ -465,6 +506,16 @@ class _Builder:
             self.fail(table, key, f"expected a number in [{lo}, {hi}], got {value}", index)
         return float(value)
 
+    def motion(self, table: dict[str, Any]) -> Motion:
+        """[motion]: slip in [0, 1], slip_ticks in [1, 1e6] ticks, speed_noise in [0, 10]."""
+        return Motion(
+            slip=self.number("motion", "slip", table.get("slip", 0.0), 0.0, 1.0),
+            slip_ticks=self.number("motion", "slip_ticks", table.get("slip_ticks", 1.0), 1.0, 1e6),
+            speed_noise=self.number(
+                "motion", "speed_noise", table.get("speed_noise", 0.0), 0.0, 10.0
+            ),
+        )
+
     def build(self, data: dict[str, Any]) -> Scenario:
         """The whole file; the checks run in a fixed order, so a file's first error is stable."""
         self.top_tables(data)
@@ -478,8 +529,8 @@ class _Builder:
         task_t = self.table(data, "task")
         name, seed, max_ticks, jam_ticks, control_period, deadline = self.run(run)
         grid, known_mode, known, belief, cell_size = self.world(world, labels)
-        sensing = self.sensing(sensing_t)
-        motion = Motion(slip=self.number("motion", "slip", motion_t.get("slip", 0.0), 0.0, 1.0))
+        sensing = self.sensing(sensing_t, grid)
+        motion = self.motion(motion_t)
         team_task, threshold = self.task(task_t)
         horizon = self.horizon(task_t)
         dice = self.dice(data["dice"]) if "dice" in data else None
@@ -542,8 +593,8 @@ class _Builder:
         if not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
             self.fail("run", "name", "expected letters, digits, '_', '-' or '.' (a file name part)")
         seed = run.get("seed", 0)
-        if seed < 0:
-            self.fail("run", "seed", f"expected a non-negative integer, got {seed}")
+        if not 0 <= seed <= MAX_SEED:
+            self.fail("run", "seed", f"expected an integer in [0, 2^63), got {seed}")
         max_ticks = run.get("max_ticks", 1000)
         if max_ticks < 1:
             self.fail("run", "max_ticks", f"expected a positive integer, got {max_ticks}")
@@ -565,6 +616,15 @@ class _Builder:
     ) -> tuple[Grid, str, npt.NDArray[np.bool_], Grid, float]:
         """``[world]``: the grid, the known mode, its mask, the believed map and the cell size."""
         map_line = self.where.line_of("world", "map")
+        lines = world["map"].strip("\n").split("\n")
+        cells = len(lines) * max(map(len, lines))
+        if cells > MAX_MAP_CELLS:
+            self.fail(
+                "world",
+                "map",
+                f"{len(lines)} rows x {max(map(len, lines))} columns = {cells} cells",
+                expected=f"at most {MAX_MAP_CELLS} cells",
+            )
         try:
             grid = Grid.parse(world["map"], labels or None, first_line=map_line + 1)
         except MapError as error:
@@ -573,9 +633,14 @@ class _Builder:
         cell_size = self.number("world", "cell_size", world.get("cell_size", 1.0), 1e-3, 1e3)
         return grid, known_mode, known, belief, cell_size
 
-    def sensing(self, table: dict[str, Any]) -> Sensing:
+    def sensing(self, table: dict[str, Any], grid: Grid) -> Sensing:
+        sensed = table.get("range", 2)
+        if sensed > grid.rows + grid.cols:
+            # Past rows + cols cells (more than any distance on the map), a wider range sees
+            # nothing more: clamped, so a range of 10^6 costs what the map's size costs.
+            sensed = grid.rows + grid.cols
         sensing = Sensing(
-            range=table.get("range", 2),
+            range=sensed,
             false_positive=self.number(
                 "sensing", "false_positive", table.get("false_positive", 0.0), 0.0, 1.0
             ),
@@ -831,6 +896,14 @@ class _Builder:
             self.fail("robot", None, "expected an array of tables [[robot]]")
         specs = []
         for i, item in enumerate(value):
+            if not isinstance(item, dict):
+                self.fail(
+                    "robot",
+                    None,
+                    f"expected a table, got {type(item).__name__}",
+                    i,
+                    expected="[[robot]] tables (start = [row, col], task = ...)",
+                )
             self.check_keys("robot", item, i)
             start = item["start"]
             if len(start) != 2 or not all(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import re
+import sys
 from dataclasses import dataclass, field
 
 from tlswarm.core.errors import TlswarmError
@@ -19,8 +20,11 @@ class CSLError(TlswarmError):
         if text is None or column is None:
             super().__init__(message)
         else:
-            caret = " " * column + "^"
-            super().__init__(f"{message} at column {column + 1}\n  {text}\n  {caret}")
+            # A window around the column, not the whole (possibly huge) formula.
+            from tlswarm.agents.logic.parser import _window
+
+            shown, caret = _window(text, column + 1)
+            super().__init__(f"{message} at column {column + 1}\n  {shown}\n  {' ' * caret}^")
 
 
 # ---- formula tree -----------------------------------------------------------------------
@@ -380,7 +384,16 @@ class _CslParser:
         if tok.kind != "number":
             raise self.error("expected a time bound (a non-negative number) after '<='")
         self.i += 1
-        return float(tok.text)
+        t = float(tok.text)
+        if not math.isfinite(t) or 0 < t < sys.float_info.min:
+            # past 1.8e308 the number is inf; below 2.2e-308 it is subnormal and rates times
+            # it lose all precision: neither is a time a model can be checked for.
+            raise self.error(
+                f"time bound {tok.text} is not a usable time (expected 0, 'inf' or a number "
+                "from 2.2e-308 to 1.8e308)",
+                tok,
+            )
+        return t
 
     def path(self) -> PathFormula:
         tok = self.tok
@@ -405,11 +418,45 @@ class _CslParser:
         return CslUntil(t, left, right)
 
 
+#: Operators nested inside one another at most (README "Limits"): the checker and the
+#: solvers walk the formula recursively, and no specification of the seed nests past ~5.
+MAX_CSL_DEPTH = 100
+
+
 def parse_csl(text: str) -> Formula:
     """Parse a CSL formula: a state formula, or Pmax=?/Pmin=?/Smax=?/Smin=? [...] at the top."""
+    from tlswarm.agents.logic.parser import MAX_FORMULA_CHARS
+
     if not isinstance(text, str) or not text.strip():
         raise CSLError("empty CSL formula")
-    return _CslParser(text).parse()
+    if len(text) > MAX_FORMULA_CHARS:
+        raise CSLError(
+            f"the formula has {len(text)} characters, more than {MAX_FORMULA_CHARS} "
+            "(expected a formula, not data)"
+        )
+    try:
+        f = _CslParser(text).parse()
+    except RecursionError:
+        raise CSLError(f"formula nested more than {MAX_CSL_DEPTH} levels deep") from None
+    if _depth(f) > MAX_CSL_DEPTH:
+        raise CSLError(
+            f"formula nested more than {MAX_CSL_DEPTH} levels deep (operators inside one "
+            "another, chains of & and | included)"
+        )
+    return f
+
+
+def _depth(f: object) -> int:
+    """The height of the formula tree, without recursion (the tree may be very deep)."""
+    deepest, stack = 0, [(f, 1)]
+    while stack:
+        g, d = stack.pop()
+        deepest = max(deepest, d)
+        for name in ("operand", "left", "right", "path"):
+            child = getattr(g, name, None)
+            if child is not None:
+                stack.append((child, d + 1))
+    return deepest
 
 
 def subformulas(f: object) -> list[object]:

@@ -45,6 +45,9 @@ __all__ = ["MAX_EQUIVALENCE_NESTING", "MAX_NESTING", "FormulaError", "parse"]
 #: ``a U (b U ...)``); ``&`` and ``|`` chains are flat and do not count. Formulas, their
 #: printing and the translation recurse about this deep, well inside Python's limit.
 MAX_NESTING = 300
+#: Characters of formula text read at most (README "Limits"): a task is a line, not data, and
+#: this bounds the parser's time (~1 s) before any translation starts.
+MAX_FORMULA_CHARS = 100_000
 #: Characters of the formula quoted around the column in a message.
 WINDOW = 60
 
@@ -184,6 +187,11 @@ def _tokenize(text: str) -> list[_Token]:
     return tokens
 
 
+def _flat(args: list[_Node], op: str, op_start: int) -> _Node:
+    """The n-ary node of a chain ``a op b op c ...`` (value "flat": it may not grow later)."""
+    return _Node(op, args[0].start, args[-1].end, tuple(args), "flat", op_start)
+
+
 class _Parser:
     """Precedence climbing over the token list; builds ``_Node`` trees.
 
@@ -235,13 +243,17 @@ class _Parser:
 
     def expression(self, min_strength: int) -> _Node:
         left = self.unary()
+        # The operands of an n-ary & or | chain being read: one flat node for the whole
+        # chain, built once at its end (extending a tuple per operand was quadratic).
+        chain: list[_Node] = []
+        chain_op, chain_at = "", 0
         while True:
             tok = self.tok
             if tok.kind in ("R", "W"):
                 raise self.error(_UNSUPPORTED[tok.kind], tok.start)
             spec = _BINARY.get(tok.kind)
             if spec is None or spec[0] < min_strength:
-                return left
+                return _flat(chain, chain_op, chain_at) if chain else left
             strength, right_assoc = spec
             self.advance()
             if right_assoc:
@@ -250,12 +262,15 @@ class _Parser:
                 self.depth -= 1
             else:
                 right = self.expression(strength + 1)
-            if tok.kind in ("&", "|") and left.op == tok.kind and left.value == "flat":
-                # n-ary and flat: a 1,000-operand chain is one node, not 1,000 nested ones.
-                left = _Node(tok.kind, left.start, right.end, (*left.args, right), "flat", 0)
+            if chain and tok.kind == chain_op:
+                chain.append(right)
+                continue
+            if chain:
+                left, chain = _flat(chain, chain_op, chain_at), []
+            if tok.kind in ("&", "|"):
+                chain, chain_op, chain_at = [left, right], tok.kind, tok.start
             else:
-                value = "flat" if tok.kind in ("&", "|") else ""
-                left = _Node(tok.kind, left.start, right.end, (left, right), value, tok.start)
+                left = _Node(tok.kind, left.start, right.end, (left, right), "", tok.start)
 
     def unary(self) -> _Node:
         tok = self.tok
@@ -371,6 +386,13 @@ def parse(text: str) -> Formula:
     """Read an scLTL formula; raise :class:`FormulaError` (column + caret) on bad input."""
     if not isinstance(text, str):
         raise TypeError(f"parse() needs a str, got {type(text).__name__}")
+    if len(text) > MAX_FORMULA_CHARS:
+        raise FormulaError(
+            f"the formula has {len(text)} characters, more than {MAX_FORMULA_CHARS} "
+            "(expected a formula, not data)",
+            column=MAX_FORMULA_CHARS + 1,
+            text=text,
+        )
     try:
         tree = _Parser(text).parse()
         _check_equivalences(tree, text)

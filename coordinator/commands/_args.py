@@ -61,6 +61,62 @@ def read_formula(text: str, what: str = "FORMULA") -> str:
     return formula
 
 
+# The translator's defaults (agents/logic/translate.py MAX_STATES, MAX_PROPOSITIONS,
+# HARD_MAX_PROPOSITIONS), repeated so `--help` imports no translator; dfa_limits checks them.
+DEFAULT_MAX_STATES = 50_000
+DEFAULT_MAX_PROPOSITIONS = 16
+HARD_MAX_PROPOSITIONS = 24
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (argparse turns the ValueError into one line, exit 2)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def add_dfa_limits(p: argparse.ArgumentParser) -> None:
+    """``--max-states`` and ``--max-propositions``: the translation's limits (README "Limits")."""
+    p.add_argument(
+        "--max-states",
+        type=positive_int,
+        default=DEFAULT_MAX_STATES,
+        metavar="N",
+        help=f"refuse a formula whose automaton explores more states (default "
+        f"{DEFAULT_MAX_STATES})",
+    )
+    p.add_argument(
+        "--max-propositions",
+        type=positive_int,
+        default=DEFAULT_MAX_PROPOSITIONS,
+        metavar="N",
+        help=f"refuse a formula with more propositions (default {DEFAULT_MAX_PROPOSITIONS}, at "
+        f"most {HARD_MAX_PROPOSITIONS})",
+    )
+
+
+def dfa_limits(args: argparse.Namespace) -> dict[str, int]:
+    """The keywords of ``to_dfa``/``build_dfa`` from the command line (checked first)."""
+    from tlswarm.agents.logic import translate
+
+    assert (translate.MAX_STATES, translate.MAX_PROPOSITIONS, translate.HARD_MAX_PROPOSITIONS) == (
+        DEFAULT_MAX_STATES,
+        DEFAULT_MAX_PROPOSITIONS,
+        HARD_MAX_PROPOSITIONS,
+    ), "_args.py's translation defaults are out of date"
+    if args.max_propositions > HARD_MAX_PROPOSITIONS:
+        raise ArgumentError(
+            f"{args.max_propositions} is more than {HARD_MAX_PROPOSITIONS}",
+            where="--max-propositions",
+            expected=f"at most {HARD_MAX_PROPOSITIONS} (the letter table has 2^k columns)",
+        )
+    return {"max_states": args.max_states, "max_propositions": args.max_propositions}
+
+
 def print_json(value: dict[str, Any]) -> None:
     """The one `--json` layout: one JSON object on one line of stdout, keys sorted, no NaN."""
     print(json.dumps(value, sort_keys=True, allow_nan=False))

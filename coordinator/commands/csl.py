@@ -117,6 +117,52 @@ def read_specs(path: str) -> list[tuple[int, str]]:
     return specs
 
 
+# A model file is read whole into memory (README "Limits").
+MAX_MODEL_BYTES = 256 << 20
+
+
+def check_model_file(path: str) -> None:
+    """The front door for MODEL (and a .tra's .lab/.sta): readable, bounded, UTF-8 text, and
+    for .json, JSON that does not nest past the parser's depth. The reader checks the rest."""
+    import json
+    from pathlib import Path
+
+    main = Path(path)
+    files = [main]
+    if main.suffix == ".tra":
+        files += [p for p in (main.with_suffix(".lab"), main.with_suffix(".sta")) if p.exists()]
+    for file in files:
+        try:
+            size = file.stat().st_size
+            if size > MAX_MODEL_BYTES:
+                raise ArgumentError(
+                    f"the file has {size} bytes",
+                    where=str(file),
+                    expected=f"a model of at most {MAX_MODEL_BYTES >> 20} MB",
+                )
+            data = file.read_bytes()
+        except OSError as error:
+            raise ArgumentError(f"cannot read model {str(file)!r}: {error.strerror}") from None
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError as error:
+            line = data.count(b"\n", 0, error.start) + 1
+            raise ArgumentError(
+                f"not UTF-8 text (byte {error.start}, line {line})",
+                where=str(file),
+                expected="a UTF-8 text file",
+            ) from None
+        if file.suffix == ".json":
+            try:
+                json.loads(text)
+            except RecursionError:
+                raise ArgumentError(
+                    "arrays or objects nested too deeply", where=str(file), expected="a model"
+                ) from None
+            except ValueError:
+                pass  # the model reader reports bad JSON with its line and column
+
+
 def _holds(result: SynthesisResult) -> bool:
     """False only for a state formula (a threshold) false at the initial state."""
     return result.value is not False
@@ -136,6 +182,7 @@ def run(args: argparse.Namespace) -> int:
         )
     single = args.specs is None
     specs = [(0, read_formula(args.formula))] if single else read_specs(args.specs)
+    check_model_file(args.model)
     model = load_model(args.model)
     results = []
     for line, text in specs:

@@ -6,7 +6,13 @@ import argparse
 import json
 from typing import TYPE_CHECKING
 
-from tlswarm.coordinator.commands._args import add_formula, print_json, read_formula
+from tlswarm.coordinator.commands._args import (
+    add_dfa_limits,
+    add_formula,
+    dfa_limits,
+    print_json,
+    read_formula,
+)
 
 if TYPE_CHECKING:  # the translator is imported when the command runs (fast --help)
     from tlswarm.agents.logic.dfa import DFA
@@ -82,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
     from tlswarm.agents.logic.translate import build_dfa
 
     formula = read_formula(args.formula)
-    dfa = build_dfa(formula)
+    dfa = build_dfa(formula, **dfa_limits(args))
     if args.json:
         print_json(dfa_json(dfa))
     elif args.dot:
@@ -103,4 +109,5 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     out = p.add_mutually_exclusive_group()
     out.add_argument("--json", action="store_true", help="one JSON object on stdout")
     out.add_argument("--dot", action="store_true", help="Graphviz dot on stdout")
+    add_dfa_limits(p)
     p.set_defaults(handler=run)

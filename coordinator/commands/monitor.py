@@ -6,29 +6,49 @@ import argparse
 import json
 import sys
 
-from tlswarm.coordinator.commands._args import add_formula, print_json, read_formula
+from tlswarm.coordinator.commands._args import (
+    add_dfa_limits,
+    add_formula,
+    dfa_limits,
+    positive_int,
+    print_json,
+    read_formula,
+)
 from tlswarm.core.errors import TlswarmError
+
+# A trace is read whole into memory and every step printed: bounded (README "Limits").
+MAX_TRACE_BYTES = 64 << 20
+MAX_TRACE_STEPS = 100_000
 
 
 class TraceError(TlswarmError):
     """A trace file that is missing, not JSON, or not an array of arrays of names."""
 
 
-def read_trace(path: str) -> list[list[str]]:
+def read_trace(path: str, max_steps: int = MAX_TRACE_STEPS) -> list[list[str]]:
     """The steps of a trace file (``-`` = stdin): each step the names true at that step."""
     where = "trace from stdin" if path == "-" else f"trace {path}"
     try:
         if path == "-":
-            text = sys.stdin.read()
+            text = sys.stdin.read(MAX_TRACE_BYTES + 1)
         else:
             with open(path, encoding="utf-8") as handle:
-                text = handle.read()
+                text = handle.read(MAX_TRACE_BYTES + 1)
     except OSError as error:
         raise TraceError(f"{where}: cannot read it ({error.strerror or error})") from None
     except UnicodeDecodeError:
         raise TraceError(f"{where}: not UTF-8 text") from None
+    if len(text) > MAX_TRACE_BYTES:
+        raise TraceError(
+            f"{where}: more than {MAX_TRACE_BYTES >> 20} MB",
+            expected=f"a trace of at most {MAX_TRACE_BYTES >> 20} MB",
+        )
     try:
         data = json.loads(text)
+    except RecursionError:
+        raise TraceError(
+            f"{where}: arrays nested too deeply", expected='an array of steps such as [["a"], []]'
+        ) from None
     except json.JSONDecodeError as error:
         raise TraceError(
             f"{where}: not JSON (line {error.lineno}, column {error.colno}: {error.msg}); "
@@ -38,6 +58,11 @@ def read_trace(path: str) -> list[list[str]]:
         raise TraceError(
             f"{where}: expected a JSON array of steps, got {type(data).__name__} "
             '(e.g. [["a"], [], ["a", "b"]])'
+        )
+    if len(data) > max_steps:
+        raise TraceError(
+            f"{where}: {len(data)} steps",
+            expected=f"at most {max_steps} (raise it with --max-steps)",
         )
     for k, step in enumerate(data):
         if not isinstance(step, list) or not all(isinstance(name, str) for name in step):
@@ -59,8 +84,9 @@ def run(args: argparse.Namespace) -> int:
     formula = read_formula(args.formula)
     if args.formula == "@-" and args.trace == "-":
         raise TraceError("FORMULA @- and --trace -: both from stdin; give one of them as a file")
-    dfa = build_dfa(formula)  # formula errors first: they are about the command line
-    trace = read_trace(args.trace)
+    # formula errors first: they are about the command line
+    dfa = build_dfa(formula, **dfa_limits(args))
+    trace = read_trace(args.trace, args.max_steps)
     steps = Monitor.of(dfa).trace(trace)
     verdict = steps[-1].verdict
     # The verdict after the whole trace decides the exit status, as for `tlswarm check`:
@@ -96,5 +122,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         metavar="FILE",
         help="JSON array of steps, each an array of the names true then (FILE or - for stdin)",
     )
+    p.add_argument(
+        "--max-steps",
+        type=positive_int,
+        default=MAX_TRACE_STEPS,
+        metavar="N",
+        help=f"longest trace read (default {MAX_TRACE_STEPS})",
+    )
+    add_dfa_limits(p)
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(handler=run)

@@ -7,7 +7,14 @@ import re
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from tlswarm.coordinator.commands._args import FORMULA_HELP, print_json, read_formula
+from tlswarm.coordinator.commands._args import (
+    FORMULA_HELP,
+    add_dfa_limits,
+    dfa_limits,
+    positive_int,
+    print_json,
+    read_formula,
+)
 from tlswarm.core.errors import TlswarmError
 
 if TYPE_CHECKING:  # numpy and the planner are imported when the command runs (fast --help)
@@ -53,21 +60,48 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         metavar="ROW,COL",
         help="start cell (0-based); with --scenario, default: the robot's start",
     )
+    add_dfa_limits(p)
+    p.add_argument(
+        "--max-product",
+        type=positive_int,
+        default=MAX_PRODUCT,
+        metavar="N",
+        help=f"refuse a search over more than N (cell, DFA state) pairs (default {MAX_PRODUCT})",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(handler=run)
+
+
+# The product of map cells and DFA states that one search may build (README "Limits"):
+# about 300 bytes a product state, so the default stays near 600 MB.
+MAX_PRODUCT = 2_000_000
 
 
 def load_map(path: str) -> Grid:
     import numpy as np
 
     from tlswarm.core.grid import Grid, MapError
+    from tlswarm.core.scenario import MAX_MAP_CELLS
 
     try:
+        size = Path(path).stat().st_size
+        if size > 2 * MAX_MAP_CELLS:  # a cell is a byte, a row ends with one
+            raise PlanInputError(
+                f"--map {path!r}: the file has {size} bytes",
+                expected=f"a map of at most {MAX_MAP_CELLS} cells",
+            )
         text = Path(path).read_text(encoding="utf-8")
     except OSError as error:
         raise PlanInputError(f"--map {path!r}: cannot read the file ({error.strerror})") from None
     except UnicodeDecodeError:
         raise PlanInputError(f"--map {path!r}: not a UTF-8 text file") from None
+    lines = text.strip("\n").split("\n")
+    cells = len(lines) * max(map(len, lines))
+    if cells > MAX_MAP_CELLS:
+        raise PlanInputError(
+            f"--map {path!r}: {len(lines)} rows x {max(map(len, lines))} columns = {cells} cells",
+            expected=f"at most {MAX_MAP_CELLS} cells",
+        )
     try:
         grid = Grid.parse(text)
     except MapError as error:
@@ -152,7 +186,14 @@ def run(args: argparse.Namespace) -> int:
         grid = load_map(args.map)
         start = parse_start(args.start, grid)
         formula = read_formula(args.formula)
-    dfa = to_dfa(formula)
+    dfa = to_dfa(formula, **dfa_limits(args))
+    product = grid.rows * grid.cols * dfa.num_states
+    if product > args.max_product:
+        raise PlanInputError(
+            f"the product has {grid.rows * grid.cols} cells x {dfa.num_states} DFA states = "
+            f"{product} states, more than {args.max_product}",
+            expected="a smaller map or task (raise the limit with --max-product)",
+        )
     result = plan(TransitionSystem.from_grid(grid), dfa, start)
     path = [[int(r), int(c)] for r, c in result.path]
     if args.json:

@@ -26,6 +26,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument(
         "--join-timeout", type=float, default=120.0, help="seconds to wait for remote robots"
     )
+    p.add_argument(
+        "--max-robots",
+        type=int,
+        default=128,
+        metavar="N",
+        help="refuse a run that would start more robot processes on this host (default 128)",
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no live progress line")
     p.add_argument(
@@ -75,6 +82,7 @@ def handle(args: argparse.Namespace) -> int:
         listen=args.listen,
         remote_robots=parse_ranges(args.remote, "--remote") if args.remote else frozenset(),
         join_timeout=args.join_timeout,
+        max_robots=args.max_robots,
     )
     if args.check:
         report = check_run(config)
