@@ -94,6 +94,9 @@ class RobotState:
     pose: Pose
     failed: bool = False
     served: tuple[str, ...] = ()
+    # The robot's move of the period that led here was lost to a slip (World.slip_ticks > 1
+    # lets the slip go on into the next period).
+    slipping: bool = False
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -185,6 +188,11 @@ class World:
     robots: tuple[RobotSetup, ...]
     sensing: SensingSpec = field(default_factory=SensingSpec)
     slip: float = 0.0
+    # Seeded actuator variability (docs/sim.md "Motion"): a slip goes on into the next period
+    # with probability 1 - 1/slip_ticks; each move's speed is scaled by a factor
+    # min(1, max(0, 1 + speed_noise * z)), z standard normal. The defaults draw nothing extra.
+    slip_ticks: float = 1.0
+    speed_noise: float = 0.0
     physics: Physics = field(default_factory=Physics)
     propositions: Sequence[str] | None = None
     # Request type -> the robots that own it (team scenarios): such an event is served only when
@@ -209,6 +217,10 @@ class World:
                 raise ValueError(f"robot {r.id} starts on {r.start}, which is not a free cell")
         if not 0.0 <= self.slip <= 1.0:
             raise ValueError(f"slip must lie in [0, 1], got {self.slip!r}")
+        if not 1.0 <= self.slip_ticks < math.inf:
+            raise ValueError(f"slip_ticks must be finite and >= 1, got {self.slip_ticks!r}")
+        if not 0.0 <= self.speed_noise < math.inf:
+            raise ValueError(f"speed_noise must be finite and >= 0, got {self.speed_noise!r}")
         if self.cell_size <= 0 or self.control_period <= 0:
             raise ValueError("cell_size and control_period must be positive")
         self.doors = tuple(self.doors)
@@ -254,6 +266,8 @@ class World:
             ),
             sensing=SensingSpec.of(s.sensing),
             slip=float(s.motion.slip),
+            slip_ticks=float(s.motion.slip_ticks),
+            speed_noise=float(s.motion.speed_noise),
             physics=physics or Physics(),
             propositions=s.propositions(),
             owners=s.owners(),
@@ -399,7 +413,8 @@ class World:
         ``fail`` lists robots declared failed now: they hold still from this tick on and need no
         action. Every other live robot needs an action in ACTIONS. Slip draws one uniform per
         live robot per tick from its motion generator, whatever the action, so the streams stay
-        aligned across command sequences.
+        aligned across command sequences; with ``speed_noise`` > 0 one standard normal follows
+        it, whatever the action too.
         """
         if state.tick != self._tick:
             raise RuntimeError(
@@ -409,19 +424,29 @@ class World:
         failed = {r.id for r in state.robots if r.failed} | set(fail)
         targets: dict[int, tuple[float, float]] = {}
         headings: dict[int, float] = {}
+        slipping: set[int] = set()
         for r in state.robots:
             if r.id in failed:
                 continue
             action = actions.get(r.id)
             if action not in ACTIONS:
                 raise ValueError(f"robot {r.id}: action {action!r} is not one of {ACTIONS}")
-            slipped = noise[r.id].motion.random() < self.slip
+            slipped = self._slipped(r, noise[r.id].motion)
+            speed = self._speed(noise[r.id].motion) if self.speed_noise > 0 else 1.0
+            if slipped:
+                slipping.add(r.id)
             target = r.cell
             if action in MOVES and not slipped:
                 dr, dc = MOVES[action]
                 target = (r.cell[0] + dr, r.cell[1] + dc)
                 headings[r.id] = HEADINGS[action]
-            targets[r.id] = self.centre(target)
+            goal = self.centre(target)
+            if speed < 1.0:
+                # A slow move covers only this fraction of the way to the target centre; the
+                # next period drives to the next centre from wherever the body stopped.
+                x, y = self._bodies[r.id].position
+                goal = (x + speed * (goal[0] - x), y + speed * (goal[1] - y))
+            targets[r.id] = goal
         if self.doors:
             self._set_doors(state)
         for i in failed:
@@ -452,6 +477,7 @@ class World:
                     pose=(*self._round((x, y)), headings.get(r.id, r.pose[2])),
                     failed=r.id in failed,
                     served=served,
+                    slipping=r.id in slipping,
                 )
             )
         time = (state.tick + 1) * self.control_period
@@ -469,6 +495,20 @@ class World:
             inputs=inputs,
         )
         return new, self.observe(new, noise)
+
+    def _slipped(self, robot: RobotState, rng: np.random.Generator) -> bool:
+        """Whether this period's move is lost: one uniform, a slip going on first."""
+        u = rng.random()
+        if robot.slipping and self.slip_ticks > 1.0:
+            go_on = 1.0 - 1.0 / self.slip_ticks
+            if u < go_on:
+                return True
+            u = (u - go_on) / (1.0 - go_on)  # the rest of the uniform decides a new slip
+        return bool(u < self.slip)
+
+    def _speed(self, rng: np.random.Generator) -> float:
+        """This period's speed factor in [0, 1] (speed_noise > 0 only: one normal)."""
+        return min(1.0, max(0.0, 1.0 + self.speed_noise * float(rng.standard_normal())))
 
     def _services(
         self,
