@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
+import os
 import struct
 import warnings
 import zlib
@@ -95,7 +96,17 @@ class RunLog:
     def meta(self) -> dict[str, Any] | None:
         """The run's Meta message as JSON data (None if the log has none)."""
         text = self.metadata.get("meta")
-        return json.loads(text) if text else None
+        if not text:
+            return None
+        try:
+            meta = json.loads(text)
+        except (json.JSONDecodeError, RecursionError):
+            raise LogError(
+                "the run's Meta record is not valid JSON (a damaged log)", where=str(self.path)
+            ) from None
+        if not isinstance(meta, dict):
+            raise LogError("the run's Meta record is not a JSON object", where=str(self.path))
+        return meta
 
     @property
     def pids(self) -> dict[str, tuple[int, ...]]:
@@ -174,20 +185,37 @@ def _major(version: str) -> str:
     return version.split(".", 1)[0]
 
 
+#: Bytes of log file read into memory at most (README "Limits"; `--max-log-mb` raises it):
+#: the records are held decoded, several times the compressed file's size.
+MAX_LOG_BYTES = 512 << 20
+
+
 def open_log(
-    path: str | Path, *, warn: bool = True, topics: Callable[[str], bool] | None = None
+    path: str | Path,
+    *,
+    warn: bool = True,
+    topics: Callable[[str], bool] | None = None,
+    max_bytes: int = MAX_LOG_BYTES,
 ) -> RunLog:
     """Read a tlswarm log. A log cut by a crash is read up to the cut, with a CutLogWarning.
 
     With ``topics``, only the messages of the topics it accepts are kept (every channel is
     still listed, with the count of its kept messages): a robot's replay reads only what that
-    robot heard.
+    robot heard. A file over ``max_bytes`` is refused before it is read.
     """
     path = Path(path)
     try:
         stream = open(path, "rb")  # noqa: SIM115 - closed below
     except OSError as error:
         raise LogError(f"cannot open it ({error.strerror})", where=str(path)) from None
+    size = os.fstat(stream.fileno()).st_size
+    if size > max_bytes:
+        stream.close()
+        raise LogError(
+            f"the log has {size >> 20} MB, more than {max_bytes >> 20} MB",
+            where=str(path),
+            expected="a smaller log (raise the limit with --max-log-mb)",
+        )
     with stream:
         head = stream.read(len(MCAP_MAGIC))
         if head != MCAP_MAGIC:
@@ -268,6 +296,10 @@ _RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
 _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x03, 0x04, 0x05
 
 
+# The recorder's chunks are a few MB at most (flushed every 5 ticks); a bigger claim is damage.
+_MAX_CHUNK_BYTES = 256 << 20
+
+
 def _read_chunk(chunk: Chunk, scan: _Scan) -> None:
     """The records of one chunk, parsed straight from the decompressed bytes.
 
@@ -275,6 +307,9 @@ def _read_chunk(chunk: Chunk, scan: _Scan) -> None:
     log's read time; here a message costs one struct unpack, and messages of topics not
     wanted are skipped unread. A damaged chunk raises before anything of it is kept.
     """
+    if chunk.uncompressed_size > _MAX_CHUNK_BYTES:
+        # a damaged header must not make us allocate gigabytes before its CRC is checked
+        raise McapError(f"chunk claims {chunk.uncompressed_size} bytes uncompressed")
     if chunk.compression == "zstd":
         import zstandard
 
@@ -337,7 +372,11 @@ def _read_chunk(chunk: Chunk, scan: _Scan) -> None:
 def _scan(path: Path, stream: Any, topics: Callable[[str], bool] | None = None) -> _Scan:
     """One pass over the records (as mcap's NonSeekingReader does), stopping at a cut."""
     scan = _Scan(wanted=topics)
-    reader = StreamReader(stream, emit_chunks=True, validate_crcs=True, record_size_limit=1 << 30)
+    # No record is longer than the file: a flipped length must not allocate past it.
+    size = max(os.fstat(stream.fileno()).st_size, 1 << 10)
+    reader = StreamReader(
+        stream, emit_chunks=True, validate_crcs=True, record_size_limit=min(size, 1 << 30)
+    )
     try:
         for record in reader.records:
             if isinstance(record, Chunk):
@@ -372,6 +411,10 @@ def _scan(path: Path, stream: Any, topics: Callable[[str], bool] | None = None) 
         # A half-written chunk fails its CRC or decompression; all before it is intact.
         text = str(error).splitlines()[0] if str(error) else type(error).__name__
         scan.cut = f"unreadable record: {text}"
+    except MemoryError:
+        # mcap reads a record's string or byte field by its length prefix before checking
+        # it against the file: a damaged prefix asks for gigabytes. The log is cut there.
+        scan.cut = "unreadable record: a length field larger than the file"
     except Exception as error:  # zstandard.ZstdError and friends: still a cut, not a crash
         scan.cut = f"unreadable record: {type(error).__name__}"
     if scan.header is None and not scan.cut:
@@ -404,7 +447,9 @@ def _collect(
     if pids_text:
         try:
             pids = json.loads(pids_text)
-        except json.JSONDecodeError:
+        except (json.JSONDecodeError, RecursionError):
+            pids = {}
+        if not isinstance(pids, dict):  # damaged metadata: no process ids, not a crash
             pids = {}
     topic_of: dict[int, str] = {}
     schema_of: dict[str, str] = {}

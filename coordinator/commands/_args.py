@@ -117,6 +117,25 @@ def dfa_limits(args: argparse.Namespace) -> dict[str, int]:
     return {"max_states": args.max_states, "max_propositions": args.max_propositions}
 
 
+DEFAULT_MAX_LOG_MB = 512  # logs/reader.py MAX_LOG_BYTES
+
+
+def add_log_limit(p: argparse.ArgumentParser) -> None:
+    """``--max-log-mb``: the largest log read into memory (README "Limits")."""
+    p.add_argument(
+        "--max-log-mb",
+        type=positive_int,
+        default=DEFAULT_MAX_LOG_MB,
+        metavar="MB",
+        help=f"refuse a larger log (it is read into memory; default {DEFAULT_MAX_LOG_MB})",
+    )
+
+
+def log_limit(args: argparse.Namespace) -> int:
+    """``open_log``'s ``max_bytes`` from ``--max-log-mb``."""
+    return int(args.max_log_mb) << 20
+
+
 def print_json(value: dict[str, Any]) -> None:
     """The one `--json` layout: one JSON object on one line of stdout, keys sorted, no NaN."""
     print(json.dumps(value, sort_keys=True, allow_nan=False))

@@ -11,6 +11,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from tlswarm.coordinator.commands._args import add_log_limit
 from tlswarm.core.errors import TlswarmError
 
 if TYPE_CHECKING:  # the module imports mcap only when a command runs (fast start-up)
@@ -121,11 +122,15 @@ def check_records(records: list[ServedRecord], formula: str) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tlswarm.coordinator.commands._args import print_json, read_formula
+    from tlswarm.coordinator.commands._args import (
+        log_limit,
+        print_json,
+        read_formula,
+    )
     from tlswarm.logs.reader import open_log
 
     formula = None if args.formula is None else read_formula(args.formula)
-    log = open_log(args.log, warn=False)
+    log = open_log(args.log, warn=False, max_bytes=log_limit(args))
     if log.warning:
         print(f"tlswarm check: warning: {log.warning}", file=sys.stderr)
     result = check(log, formula)
@@ -170,4 +175,5 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "@- from stdin",
     )
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    add_log_limit(p)
     p.set_defaults(handler=run)

@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import TYPE_CHECKING, Any
 
-from tlswarm.coordinator.commands._args import print_json
+from tlswarm.coordinator.commands._args import add_log_limit, log_limit, print_json
 
 if TYPE_CHECKING:  # mcap is imported when the command runs (fast --help)
     from tlswarm.logs.reader import RunLog
@@ -23,6 +23,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     p.add_argument("log", metavar="RUN.mcap", help="a log written by tlswarm run")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_log_limit(p)
     p.set_defaults(handler=run)
 
 
@@ -112,7 +113,7 @@ def describe(log: RunLog) -> dict[str, Any]:
 def run(args: argparse.Namespace) -> int:
     from tlswarm.logs.reader import open_log
 
-    log = open_log(args.log, warn=False)
+    log = open_log(args.log, warn=False, max_bytes=log_limit(args))
     facts = describe(log)
     if log.warning:
         print(f"tlswarm info: warning: {log.warning}", file=sys.stderr)

@@ -77,7 +77,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 MAX_PRODUCT = 2_000_000
 
 
-def load_map(path: str) -> Grid:
+def load_map(path: str, max_cells: int | None = None) -> Grid:
+    """The map of ``--map``: at most ``max_cells`` cells (default the scenarios' limit),
+    checked on the text before it is parsed."""
     import numpy as np
 
     from tlswarm.core.grid import Grid, MapError
@@ -85,6 +87,7 @@ def load_map(path: str) -> Grid:
 
     try:
         size = Path(path).stat().st_size
+        limit = MAX_MAP_CELLS if max_cells is None else max_cells
         if size > 2 * MAX_MAP_CELLS:  # a cell is a byte, a row ends with one
             raise PlanInputError(
                 f"--map {path!r}: the file has {size} bytes",
@@ -97,10 +100,10 @@ def load_map(path: str) -> Grid:
         raise PlanInputError(f"--map {path!r}: not a UTF-8 text file") from None
     lines = text.strip("\n").split("\n")
     cells = len(lines) * max(map(len, lines))
-    if cells > MAX_MAP_CELLS:
+    if cells > limit:
         raise PlanInputError(
             f"--map {path!r}: {len(lines)} rows x {max(map(len, lines))} columns = {cells} cells",
-            expected=f"at most {MAX_MAP_CELLS} cells",
+            expected=f"at most {limit} cells",
         )
     try:
         grid = Grid.parse(text)

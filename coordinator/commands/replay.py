@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from tlswarm.coordinator.commands._args import print_json
+from tlswarm.coordinator.commands._args import add_log_limit, log_limit, print_json
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -25,6 +25,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--robot", type=int, metavar="ID", help="replay only this robot's planner")
     p.add_argument("--keep", metavar="PATH", help="keep the re-simulated log at PATH")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_log_limit(p)
     p.set_defaults(handler=run)
 
 
@@ -35,9 +36,9 @@ def run(args: argparse.Namespace) -> int:
         # Only what that robot heard is read: its obs, its outputs and the robots' shares.
         from tlswarm.logs.robot_replay import heard_by
 
-        log = open_log(args.log, warn=False, topics=heard_by(args.robot))
+        log = open_log(args.log, warn=False, topics=heard_by(args.robot), max_bytes=log_limit(args))
     else:
-        log = open_log(args.log, warn=False)
+        log = open_log(args.log, warn=False, max_bytes=log_limit(args))
     if log.warning:
         print(f"tlswarm replay: warning: {log.warning}", file=sys.stderr)
     if args.robot is not None:

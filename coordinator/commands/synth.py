@@ -6,6 +6,10 @@ import argparse
 
 from tlswarm.coordinator.commands._args import add_formula, print_json, read_formula
 
+# Map cells a game arena may have (README "Limits"): the game's positions are cells x DFA
+# states x input letters, solved in Python.
+MAX_SYNTH_CELLS = 10_000
+
 
 def _names(text: str | None, flag: str) -> list[str] | None:
     if text is None:
@@ -70,7 +74,13 @@ def run(args: argparse.Namespace) -> int:
             "--map and --start go together", where="--map/--start", expected="both or neither"
         )
     if args.map is not None:
-        grid = load_map(args.map)
+        grid = load_map(args.map, MAX_SYNTH_CELLS)
+        if grid.rows * grid.cols > MAX_SYNTH_CELLS:
+            raise SynthInputError(
+                f"{grid.rows}x{grid.cols} = {grid.rows * grid.cols} cells",
+                where=f"--map {args.map}",
+                expected=f"a map of at most {MAX_SYNTH_CELLS} cells for a game (README Limits)",
+            )
         start = parse_start(args.start, grid)
         ts = TransitionSystem.from_grid(grid)
     formula = read_formula(args.formula)

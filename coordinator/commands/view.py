@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from tlswarm.coordinator.commands._args import add_log_limit, log_limit
+
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
@@ -22,6 +24,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("log", metavar="RUN.mcap", help="a log written by tlswarm run")
     p.add_argument("-o", "--out", metavar="RUN.rrd", help="output file (default: RUN.rrd)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_log_limit(p)
     p.set_defaults(handler=run)
 
 
@@ -29,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     from tlswarm.logs.reader import open_log
     from tlswarm.logs.rerun_export import export_rerun
 
-    log = open_log(args.log, warn=False)
+    log = open_log(args.log, warn=False, max_bytes=log_limit(args))
     if log.warning:
         print(f"tlswarm view: warning: {log.warning}", file=sys.stderr)
     out = Path(args.out) if args.out else Path(args.log).with_suffix(".rrd")
