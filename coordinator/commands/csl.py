@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 from tlswarm.coordinator.commands._args import (
     FORMULA_HELP,
     ArgumentError,
+    positive_int,
     print_json,
     read_formula,
 )
@@ -62,6 +63,22 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--method",
         default="unif",
         help=f"U<=t method: {' or '.join(_METHODS)} (default unif; discretise is the seed's)",
+    )
+    # The CTMDP layer's limits (agents/ctmdp/limits.py, README "Limits"); None = its default.
+    p.add_argument(
+        "--max-states", type=positive_int, metavar="N", help="model states (default 10,000,000)"
+    )
+    p.add_argument(
+        "--max-transitions",
+        type=positive_int,
+        metavar="N",
+        help="rate entries of the model (default 2,000,000)",
+    )
+    p.add_argument(
+        "--max-steps",
+        type=positive_int,
+        metavar="N",
+        help="uniformisation steps E*t of a U<=t (default 1,000,000)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.set_defaults(handler=run)
@@ -183,11 +200,19 @@ def run(args: argparse.Namespace) -> int:
     single = args.specs is None
     specs = [(0, read_formula(args.formula))] if single else read_specs(args.specs)
     check_model_file(args.model)
-    model = load_model(args.model)
+    sizes = {
+        k: v
+        for k, v in (("max_states", args.max_states), ("max_transitions", args.max_transitions))
+        if v is not None
+    }
+    steps = {} if args.max_steps is None else {"max_steps": args.max_steps}
+    model = load_model(args.model, **sizes)
     results = []
     for line, text in specs:
         try:
-            results.append(synthesize(model, text, epsilon=args.epsilon, method=args.method))
+            results.append(
+                synthesize(model, text, epsilon=args.epsilon, method=args.method, **steps)
+            )
         except TlswarmError as error:
             if single or exit_code(error) != BAD_INPUT:
                 raise
