@@ -451,7 +451,9 @@ def solve(arena: Arena) -> Solution:
         return _solve_small(a)
     # Reverse CSR: for each environment node, the robot nodes with an edge into it.
     row_of_edge = np.repeat(np.arange(a.n_robot, dtype=np.int64), np.diff(a.indptr))
-    order = np.argsort(a.target, kind="stable")
+    # Narrow keys sort by radix (linear); the order within a target does not matter.
+    keys = a.target.astype(np.int16) if a.n_env <= 1 << 15 else a.target
+    order = np.argsort(keys, kind="stable")
     rev_src = row_of_edge[order]
     rev_ptr = np.zeros(a.n_env + 1, dtype=np.int64)
     np.cumsum(np.bincount(a.target, minlength=a.n_env), out=rev_ptr[1:])
@@ -463,10 +465,19 @@ def solve(arena: Arena) -> Solution:
     k = 0
     while layer.size:
         edges, _ = _gather(rev_ptr, layer)
-        preds = np.unique(rev_src[edges])
-        preds = preds[rank_robot[preds] < 0]
+        if 8 * edges.size >= a.n_robot:  # a wide layer: mark instead of sorting
+            mark = np.zeros(a.n_robot, dtype=bool)
+            mark[rev_src[edges]] = True
+            preds = np.flatnonzero(mark & (rank_robot < 0))
+        else:
+            preds = np.unique(rev_src[edges])
+            preds = preds[rank_robot[preds] < 0]
         rank_robot[preds] = k + 1
-        parents, counts = np.unique(preds // n_in, return_counts=True)
+        # preds are sorted, so their parents come in runs: count the runs, no sort
+        owners = preds // n_in
+        starts = np.flatnonzero(np.concatenate([[owners.size > 0], owners[1:] != owners[:-1]]))
+        parents = owners[starts]
+        counts = np.diff(np.append(starts, owners.size))
         open_ = rank_env[parents] < 0
         parents, counts = parents[open_], counts[open_]
         unanswered[parents] -= counts
