@@ -37,6 +37,10 @@ from tlswarm.wire.session import (
 HOST_WORKDIR_PREFIX = "tlswarm-host-"
 
 
+# Robot ids are indices of a scenario's [[robot]] tables, which the file size bounds far below.
+_MAX_ROBOT_ID = 1_000_000
+
+
 def parse_ranges(text: str, what: str = "--robots") -> frozenset[int]:
     """``"8-15,20"`` -> {8, ..., 15, 20}; a clear error for anything else."""
     out: set[int] = set()
@@ -48,6 +52,10 @@ def parse_ranges(text: str, what: str = "--robots") -> frozenset[int]:
         a, b = int(lo), int(hi or lo)
         if b < a:
             raise TlswarmError(f"{what} {text!r}: range {part} runs backwards")
+        if b >= _MAX_ROBOT_ID:  # checked before the set is built: 0-10**12 is not a team
+            raise TlswarmError(
+                f"{what} {text!r}: robot id {b}", expected=f"ids below {_MAX_ROBOT_ID}"
+            )
         out.update(range(a, b + 1))
     return frozenset(out)
 
