@@ -278,7 +278,8 @@ def markdown(meta: dict[str, Any], fam: list[dict[str, Any]], grids: list[dict[s
         "# Reactive synthesis benchmark",
         "",
         f"`python -m benchmarks.bench_synth` on {meta['machine']}, Python {meta['python']}, "
-        f"Spot {meta['spot']}, load average {meta['load']:.1f} at start. Best of "
+        f"Spot {meta['spot']}, load average {meta['load']:.1f} at start and "
+        f"{meta.get('load_end', float('nan')):.1f} at the end. Best of "
         f"{meta['repeats']} runs per cell (one when a run takes over a second), both sides in "
         "the same process; the box is shared, so compare within a row.",
         "",
@@ -291,16 +292,20 @@ def markdown(meta: dict[str, Any], fam: list[dict[str, Any]], grids: list[dict[s
         "*game* = ours without the translation to the DFA (the spec built beforehand): the "
         "game, attractor, extraction and minimisation alone.",
         "",
+        "*speed-up* = Spot's time / ours (above 1: we are faster); *faster?* says it in words "
+        "for the whole pipeline.",
+        "",
         "| family | k | props | DFA states | realizable | our machine | Spot Mealy | ours (ms) "
-        "| game (ms) | Spot (ms) | speed-up | game speed-up |",
-        "| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| game (ms) | Spot (ms) | speed-up | faster? | game speed-up |",
+        "| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: |",
     ]
     for r in fam:
         lines.append(
             f"| {r['family']} | {r['k']} | {r['props']} | {r['dfa_states']} | "
             f"{'yes' if r['realizable'] else 'no'} | {r['machine_states']} | "
             f"{r['spot_mealy_states'] or '-'} | {r['ours_ms']:.2f} | {r['game_ms']:.2f} | "
-            f"{r['spot_ms']:.2f} | {r['speedup']:.2f}x | {r['game_speedup']:.1f}x |"
+            f"{r['spot_ms']:.2f} | {r['speedup']:.2f}x | "
+            f"{'**yes**' if r['speedup'] > 1 else 'no'} | {r['game_speedup']:.1f}x |"
         )
     lines += [
         "",
@@ -349,6 +354,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     fam = bench_families(args.quick, args.repeats)
     grids = bench_grids(args.quick, args.repeats)
+    meta["load_end"] = os.getloadavg()[0]
     out = ROOT / "benchmarks" / "out"
     out.mkdir(parents=True, exist_ok=True)
     (out / "bench_synth.json").write_text(

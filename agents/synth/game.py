@@ -112,10 +112,20 @@ class Arena:
 
 
 def _project(letters: Int64s, bits: list[int]) -> Int64s:
-    """Each DFA letter read over a sub-alphabet: bit ``j`` of the result is DFA bit ``bits[j]``."""
+    """Each DFA letter read over a sub-alphabet: bit ``j`` of the result is DFA bit ``bits[j]``.
+
+    One gather per byte of the letter (a 256-entry table of each byte's projection) rather
+    than one pass per bit.
+    """
+    top = max(bits, default=-1) + 1
     out = np.zeros_like(letters)
-    for j, b in enumerate(bits):
-        out |= (letters >> b & 1) << j
+    for low in range(0, top, 8):
+        table = np.zeros(256, dtype=np.int64)
+        byte = np.arange(256, dtype=np.int64)
+        for j, b in enumerate(bits):
+            if low <= b < low + 8:
+                table |= (byte >> (b - low) & 1) << j
+        out |= table[(letters >> low) & 255]
     return out
 
 
