@@ -177,47 +177,62 @@ class DoorCounts:
 
 
 def run_doors(scenario: Scenario, *, minutes: float, seeds: Sequence[int]) -> list[DoorCounts]:
-    """Every door of the scenario's pymunk world watched for ``minutes`` per seed (the robot
-    stays): the changes between consecutive ticks and the time in each state. A door that
-    flips twice within one control period is not seen (rates times the period are small)."""
+    """Every door of the scenario's pymunk world run for ``minutes`` per seed (the robot
+    stays): its openings and closings at their exact times (``World.door_switches``, the
+    world's own chains) and the minutes it spent closed and open.
+
+    The exact times, not the per-tick states the robot sees: a door that closes and opens
+    again within one control period is missed tick by tick, which biases the rates low by
+    about rate x period / 2 (3 % for d5 at 20/3 s), and the CTMDP's rates are continuous-time.
+    """
     check_dice(scenario)
     if not scenario.doors:
         return []
     if not (math.isfinite(minutes) and minutes > 0):
         raise CalibrationError(f"door minutes: expected a positive time, got {minutes!r}")
-    names = [d.name for d in sorted(scenario.doors, key=lambda d: d.name)]
-    n = len(names)
-    opened = np.zeros(n, dtype=np.int64)
-    closed = np.zeros(n, dtype=np.int64)
-    t_closed = np.zeros(n)
-    t_open = np.zeros(n)
+    names = sorted(d.name for d in scenario.doors)
+    opened = dict.fromkeys(names, 0)
+    closed = dict.fromkeys(names, 0)
+    t_closed = dict.fromkeys(names, 0.0)
+    t_open = dict.fromkeys(names, 0.0)
     rid = scenario.robots[0].id
     for seed in seeds:
         world = World.from_scenario(scenario.with_overrides(seed=int(seed)))
-        assert [d.name for d in world.doors] == names
         period = world.control_period / 60.0
         ticks = max(1, round(minutes / period))
         noise = make_noise(int(seed), [rid])
         state, _ = world.reset(noise)
-        prev = np.array(state.doors, dtype=bool)
+        start = dict(zip([d.name for d in world.doors], state.doors, strict=True))
         for _ in range(ticks):
             state, _ = world.step(state, {rid: "stay"}, noise)
-            now = np.array(state.doors, dtype=bool)
-            # the state held over the period is the one at its start (door walls do so too)
-            t_open += period * prev
-            t_closed += period * ~prev
-            opened += ~prev & now
-            closed += prev & ~now
-            prev = now
+        end = ticks * period
+        last = dict.fromkeys(names, 0.0)
+        now_open = dict(start)
+        for at, name, is_open in world.door_switches:
+            if at > end:
+                break
+            spent = at - last[name]
+            if is_open:  # it was closed until now
+                opened[name] += 1
+                t_closed[name] += spent
+            else:
+                closed[name] += 1
+                t_open[name] += spent
+            last[name], now_open[name] = at, is_open
+        for name in names:  # the sojourn the run ends in: exposure without an event
+            if now_open[name]:
+                t_open[name] += end - last[name]
+            else:
+                t_closed[name] += end - last[name]
     return [
         DoorCounts(
-            name=names[k],
-            openings=int(opened[k]),
-            closings=int(closed[k]),
-            closed_minutes=float(t_closed[k]),
-            open_minutes=float(t_open[k]),
+            name=n,
+            openings=opened[n],
+            closings=closed[n],
+            closed_minutes=t_closed[n],
+            open_minutes=t_open[n],
         )
-        for k in range(n)
+        for n in names
     ]
 
 

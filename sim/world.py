@@ -285,6 +285,11 @@ class World:
             inputs=inputs,
         )
 
+    @property
+    def door_switches(self) -> tuple[tuple[float, str, bool], ...]:
+        """Every door switch so far at its exact time: (minute, door, open after it)."""
+        return tuple(self._chain.switches) if self._chain else ()
+
     # ---------------------------------------------------------------- construction
 
     def _build_space(self) -> None:
