@@ -162,12 +162,10 @@ def _no_time(
     """U<=t for q t <= TINY_STEPS * epsilon: the t = 0 answer, within qt."""
     res = until_uniformised(model, safe, goal, 0.0, epsilon=1.0, maximise=maximise, focus=focus)
     und = np.asarray(safe, bool) & ~np.asarray(goal, bool)
-    lower, upper = res.values.copy(), res.values.copy()
-    if maximise:
-        upper[und] = np.minimum(upper[und] + qt, 1.0)
-    else:
-        lower[und] = np.maximum(lower[und] - qt, 0.0)
-    return dataclasses.replace(res, lower=lower, upper=upper, error_bound=qt)
+    # reaching the goal needs a jump, max and min alike: the optimum is in [0, qt] there
+    upper = res.values.copy()
+    upper[und] = np.minimum(upper[und] + qt, 1.0)
+    return dataclasses.replace(res, lower=res.values.copy(), upper=upper, error_bound=qt)
 
 
 def _check_steps(

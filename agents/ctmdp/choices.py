@@ -194,14 +194,24 @@ def _poisson_table(lam: float, delta: float) -> tuple[Floats, float]:
         while r + 2 < len(terms) and tails[r + 1] > delta:
             r += 1
         return np.array(terms[: r + 1]), tails[r + 1]
-    # Larger lam: the log-gamma form in numpy over 0..lam + 40 sqrt(lam) + 200 (the mass
-    # beyond is below e^-800), tails summed from the far end. scipy.special is cheap to
-    # import; scipy.stats (its poisson) cost ~1 s of start-up.
-    from scipy.special import gammaln
-
+    # Larger lam: over lo..top = lam -+ 40 sqrt(lam) (+ 200; the mass outside is below
+    # e^-800), ln w_k relative to the mode m = floor(lam) as sums of the log ratios
+    # ln w_k - ln w_{k-1} = ln lam - ln k outwards from the mode (small numbers: no
+    # cancellation of k ln lam against ln k!), normalised to the mass 1; tails summed from
+    # the far end. No scipy: scipy.special's gammaln cost ~0.25 s of CPU start-up (its
+    # import pulls in scipy's array-API layer), scipy.stats ~1 s.
     top = int(lam + 40.0 * math.sqrt(lam) + 200.0)
-    ks = np.arange(top + 1, dtype=np.float64)
-    w: Floats = np.exp(ks * math.log(lam) - lam - gammaln(ks + 1.0))
+    lo = max(1, int(lam - 40.0 * math.sqrt(lam)))
+    mode = int(lam)
+    step = math.log(lam) - np.log(np.arange(lo, top + 1, dtype=np.float64))  # k = lo..top
+    rel = np.zeros(top + 1)
+    up = step[mode + 1 - lo :]  # k = mode+1..top
+    rel[mode + 1 :] = np.cumsum(up)
+    down = step[: mode + 1 - lo]  # k = lo..mode: rel[k-1] = rel[k] - step[k]
+    rel[lo - 1 : mode] = -np.cumsum(down[::-1])[::-1]
+    rel[: lo - 1] = -np.inf  # below the window
+    w: Floats = np.exp(rel)
+    w /= math.fsum(w.tolist())
     far: Floats = np.cumsum(w[::-1])[::-1]  # far[k] = P(k <= N <= top), small terms first
     ok = np.flatnonzero(far[2:] <= delta)  # far[r + 1] <= delta
     r = int(ok[0]) + 1 if ok.size else top - 1

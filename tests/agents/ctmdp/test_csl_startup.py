@@ -16,7 +16,7 @@ from tlswarm.coordinator.cli import main
 buf = io.StringIO()
 with redirect_stdout(buf):
     code = main(["csl", sys.argv[1], sys.argv[2], "--json"])
-heavy = ["scipy.stats", "scipy.optimize", "scipy.sparse", "scipy.sparse.csgraph", "scipy.integrate"]
+heavy = ["scipy.stats", "scipy.special", "scipy.optimize", "scipy.sparse", "scipy.integrate"]
 print(json.dumps({"code": code, "out": json.loads(buf.getvalue()),
                   "loaded": [m for m in heavy if m in sys.modules]}))
 """

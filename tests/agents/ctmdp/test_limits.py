@@ -160,3 +160,16 @@ def test_the_limits_are_above_the_benchmark_models():
         assert m.n_states * 100 < limits.MAX_STATES
         rates = np.asarray(m.rates.data)
         assert rates.min() >= limits.MIN_RATE and rates.max() <= limits.MAX_RATE
+
+
+@pytest.mark.parametrize("maximise", [True, False])
+def test_tiny_time_bracket_holds_for_max_and_min(maximise):
+    from tlswarm.agents.ctmdp.bounded import until_bounded
+
+    m = CTMDP.from_json(model_json())
+    goal = m.labels["goal"]
+    safe = np.ones(m.n_states, dtype=bool)
+    r = until_bounded(m, safe, goal, 1e-300, epsilon=1e-6, maximise=maximise)
+    # reaching the goal needs a jump: the optimum lies in [0, E t] outside the goal
+    assert r.lower[0] == 0.0 and r.upper[0] == pytest.approx(1.5e-300)
+    assert r.values[2] == 1.0 and r.error_bound == pytest.approx(1.5e-300)

@@ -40,3 +40,17 @@ def test_block_edges():
         weights = np.full(size, 1.0 / size)
         ref = ub.poisson_sum(w, lambda u: pol.step(u, True), weights)
         assert np.allclose(ub._poisson_vector(pol, w, weights, True), ref, rtol=1e-14), size
+
+
+def test_large_lambda_weights_match_exact_decimal_values():
+    # ln w_k = k ln lam - lam - ln k! in 50-digit decimals, at and around the mode
+    from decimal import Decimal, getcontext
+
+    getcontext().prec = 50
+    for lam in (400.0, 2015.0, 20000.0):
+        w, tail = ub.poisson_weights(lam, 1e-12)
+        assert abs(1.0 - float(np.sum(w)) - tail) < 1e-14
+        for k in (int(lam) - 3 * int(lam**0.5), int(lam), int(lam) + 4 * int(lam**0.5)):
+            ln_fact = sum(Decimal(j).ln() for j in range(1, k + 1))
+            exact = (Decimal(k) * Decimal(lam).ln() - Decimal(lam) - ln_fact).exp()
+            assert abs(Decimal(float(w[k])) - exact) / exact < Decimal("1e-12"), (lam, k)
