@@ -972,7 +972,7 @@ class _Builder:
                 self.fail(where, "candidates", "expected a non-empty list of [row, column]")
             cells = []
             for cand in cands:
-                if not (isinstance(cand, list) and len(cand) == 2 and grid.is_free(tuple(cand))):
+                if not (_is_cell(cand) and grid.is_free((cand[0], cand[1]))):
                     self.fail(where, "candidates", f"{cand} is not a free cell of the map")
                 cells.append((int(cand[0]), int(cand[1])))
             prior = table.get("prior", [1.0 / len(cells)] * len(cells))
@@ -1222,6 +1222,15 @@ class _Builder:
             self.fail("dice", "formula", f"bad CSL formula {table['formula']!r}: {error.reason}")
         epsilon = self.number("dice", "epsilon", table.get("epsilon", 1e-4), 1e-12, 0.1)
         return Dice(formula=table["formula"], epsilon=epsilon)
+
+
+def _is_cell(value: Any) -> bool:
+    """``[row, col]`` with two integers (TOML true/false are not numbers here)."""
+    return (
+        isinstance(value, list)
+        and len(value) == 2
+        and all(isinstance(x, int) and not isinstance(x, bool) for x in value)
+    )
 
 
 def _connected(cells: list[Cell]) -> bool:
