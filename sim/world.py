@@ -188,7 +188,7 @@ class World:
     robots: tuple[RobotSetup, ...]
     sensing: SensingSpec = field(default_factory=SensingSpec)
     slip: float = 0.0
-    # Seeded actuator variability (docs/sim.md "Motion"): a slip goes on into the next period
+    # Seeded actuator variability (docs/dice.md "Calibration"): a slip goes on into the next period
     # with probability 1 - 1/slip_ticks; each move's speed is scaled by a factor
     # min(1, max(0, 1 + speed_noise * z)), z standard normal. The defaults draw nothing extra.
     slip_ticks: float = 1.0
