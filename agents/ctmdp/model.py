@@ -522,7 +522,8 @@ def _pair_layout(
         new_row[rows[sa]] = k
     pair_state = np.array([s for s, _ in order], dtype=np.int64)
     pair_action = np.array([a_index[a] for _, a in order], dtype=np.int64)
-    missing = np.setdiff1d(np.arange(n_states), pair_state)
+    # (bincount, not setdiff1d: numpy's unique imports numpy.ma, ~50 ms of start-up)
+    missing = np.flatnonzero(np.bincount(pair_state, minlength=n_states) == 0)
     if missing.size:
         raise CTMDPError(
             f"state {int(missing[0])} has no outgoing transition (blocking); every state "

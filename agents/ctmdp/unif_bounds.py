@@ -250,7 +250,8 @@ class Spread:
         # the successor pattern plus the diagonal, distinct (row, col) in sorted order
         src = np.concatenate([gen.row[prow[keep]], np.arange(nu)])
         dst = np.concatenate([col[keep], np.arange(nu)])
-        key = np.unique(src * nu + dst)
+        key = np.sort(src * nu + dst)  # distinct by hand: np.unique imports numpy.ma
+        key = key[np.r_[True, key[1:] != key[:-1]]]
         rows_of, cols = key // nu, key % nu
         # A padded (undecided x max degree) table of successors; pads point at an extra
         # zero entry (m >= 0), so N is a gather and a few column maxima.
