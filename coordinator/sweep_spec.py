@@ -52,12 +52,17 @@ def _size(v: Any) -> bool:
     return True
 
 
+def _int_to(hi: int) -> Any:
+    """A check: a positive integer at most ``hi`` (a bound of README "Limits")."""
+    return lambda v: _positive_int(v) and v <= hi
+
+
 # Parameter -> (check, what is expected), in the order columns and plots list them.
 PARAMETERS: dict[str, tuple[Any, str]] = {
-    "robots": (_positive_int, "a positive integer (robot count)"),
+    "robots": (_int_to(128), "a positive integer (robot count, at most 128 per host)"),
     "world": (_size, "a generated world size 'ROWSxCOLS' (each 5..1000)"),
-    "rooms": (_positive_int, "a positive integer (rooms of the generated world)"),
-    "requests_per_type": (_positive_int, "a positive integer (cells per request type)"),
+    "rooms": (_int_to(100_000), "a positive integer (rooms of the generated world)"),
+    "requests_per_type": (_int_to(100_000), "a positive integer (cells per request type)"),
     "comm_range": (lambda v: _number(v) and v >= 0, "a non-negative number (cells; inf allowed)"),
     "sensing_range": (_positive_int, "a positive integer (cells)"),
     "false_positive": (_probability, "a probability in [0, 1]"),
@@ -65,8 +70,8 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "slip": (_probability, "a probability in [0, 1]"),
     "known": (lambda v: v in ("all", "start"), "'all' or 'start'"),
     "task_family": (lambda v: v in TASK_FAMILIES, f"one of {list(TASK_FAMILIES)}"),
-    "task_size": (_positive_int, "a positive integer (requests in the task)"),
-    "max_ticks": (_positive_int, "a positive integer"),
+    "task_size": (_int_to(16), "1..16 (requests in the task: propositions per task)"),
+    "max_ticks": (_int_to(10**9), "a positive integer (at most 10^9)"),
 }
 _SWEEP_KEYS = {
     "name": "a name (letters, digits, '_', '-', '.')",
@@ -123,8 +128,8 @@ def point_key(params: dict[str, Any], seed: int) -> str:
 #: Points (grid combinations x seeds) a sweep may have (README "Limits"): each is a real run
 #: of seconds to minutes, and every point's scenario is built and checked before any starts.
 MAX_POINTS = 2_000
-#: A sweep file is a few lines and a base scenario (core/scenario.py's MAX_SCENARIO_BYTES).
-MAX_SWEEP_BYTES = 16 << 20
+#: A sweep file is a few lines and a base scenario (tomllib reads ~1 MB a second here).
+MAX_SWEEP_BYTES = 4 << 20
 
 
 def load_sweep(path: str | Path) -> SweepSpec:

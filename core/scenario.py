@@ -403,8 +403,9 @@ def locate(scenario: Scenario, table: str, key: str | None = None) -> str:
 
 
 #: A scenario file larger than this is refused before it is read (README "Limits"): the
-#: largest map the runtime takes (MAX_MAP_CELLS) with its labels fits many times over.
-MAX_SCENARIO_BYTES = 16 << 20
+#: largest map the runtime takes (MAX_MAP_CELLS) and a known map of the same size fit, and
+#: tomllib reads it in seconds (~1 MB/s of numbers on the loaded 2-core box).
+MAX_SCENARIO_BYTES = 4 << 20
 #: Map cells (rows x columns) a scenario may have; larger maps are refused before parsing.
 MAX_MAP_CELLS = 1 << 20
 #: Seeds are numpy SeedSequence entropy as one signed 64-bit value, as `run --seed` checks.

@@ -80,7 +80,7 @@ def test_any_mutated_scenario_loads_or_is_refused(seed: int) -> None:
         text = data.decode("utf-8")
     except UnicodeDecodeError:
         return  # load_scenario refuses it before parsing (tests/fuzz/test_commands.py)
-    if len(data) > 16 << 20:
+    if len(data) > 4 << 20:
         return  # refused by size before it is read
     try:
         parse_scenario(text, source="fuzz.toml")
