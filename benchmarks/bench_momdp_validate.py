@@ -15,7 +15,9 @@ For each:
   horizon = the run's remaining moves) from the start beliefs, one per tick-0 reading, weighted;
 * ``pymunk`` runs: the real mind in the pymunk world (``coordinator.harness.run_lone``; the
   true placement drawn from the prior and written into the map, seed = run index), each
-  solving again at tick 0 from its own reading and reporting its start lower bound;
+  solving at tick 0 from its own reading and reporting its start lower bound (that solve is a
+  deterministic function of the model, the root and the budget: memoised per world, each run
+  gets its own copy);
 * ``model`` runs: the same policy in the MOMDP's own model (``solve.rollout``), a check that
   separates model error from world error.
 
@@ -32,6 +34,7 @@ import platform
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -198,8 +201,26 @@ def validate(name: str, text: str, runs: int, model_runs: int) -> dict:
         "model_ci99": list(wilson(hits, model_runs)) if model_runs else None,
         "model_s": model_s,
     }
+    from tlswarm.agents.minds import noisy
     from tlswarm.coordinator.harness import run_lone
 
+    # The tick-0 solve is a deterministic function of the model (the same in every run of a
+    # world: the true placement is stripped from the robot's map), its root and the budget;
+    # memoised here so that 500 runs stay affordable. Each run gets a copy bound to its own
+    # (identical) model, so the mind treats it as its own solve.
+    memo: dict[tuple, Any] = {}
+    solve = noisy.solve_start
+
+    def memo_solve(model: Momdp, roots: Any, **kw: Any) -> Any:
+        key = (model.num_states, model.start, tuple(kw.items()))
+        key += tuple((i, w, np.asarray(b).tobytes()) for i, w, b in roots)
+        if key not in memo:
+            memo[key] = solve(model, roots, **kw)
+        got = memo[key].copy()
+        got.model = model
+        return got
+
+    noisy.solve_start = memo_solve  # type: ignore[assignment]
     wh, probs, ticks = 0, [], []
     rng = np.random.default_rng(16)
     t3 = time.perf_counter()
@@ -211,6 +232,7 @@ def validate(name: str, text: str, runs: int, model_runs: int) -> dict:
         ticks.append(out.ticks)
         if (seed + 1) % 50 == 0:
             print(f"{name}: {seed + 1} runs, {wh} satisfied", file=sys.stderr, flush=True)
+    noisy.solve_start = solve  # type: ignore[assignment]
     lo, hi = wilson(wh, runs)
     mean_p = float(np.mean([p for p in probs if p is not None]))
     row.update(
@@ -223,6 +245,7 @@ def validate(name: str, text: str, runs: int, model_runs: int) -> dict:
             "bound_inside": lo - 1e-9 <= b.lower <= hi + 1e-9,
             "mean_ticks": float(np.mean(ticks)),
             "world_s": time.perf_counter() - t3,
+            "tick0_solves": len(memo),
         }
     )
     return row
@@ -274,7 +297,8 @@ def render(folder: Path) -> None:
         "in the pymunk world (`harness.run_lone`), the true placement drawn from the prior;",
         "`reported`: the mean of the start lower bounds the runs reported. 99% Wilson intervals;",
         "inside = the reported bound lies in the pymunk rate's interval. Model: the same policy",
-        "in the MOMDP's own model.",
+        "in the MOMDP's own model. `solve s`: wall clock of the weighted solve, on a box loaded",
+        "by other jobs (load average 10-50 during these runs; issue16's solve is ~2.5 s of CPU).",
         "",
         "| world | size | noise | slip | \\|x_v\\| | \\|x_h\\| | horizon | lower | upper | "
         "solve s | pymunk runs | rate | 99% interval | reported | inside | model rate (runs) |",
