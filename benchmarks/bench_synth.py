@@ -76,16 +76,40 @@ FAMILIES: dict[str, tuple[Callable[[int], tuple[str, list[str]]], list[int], lis
 
 
 def best_of(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
-    """Best of ``repeats`` runs; a run over a second is not repeated (keeps the default run
-    near three minutes on the shared box)."""
+    """Best of at least ``repeats`` runs; fast calls are repeated until 0.25 s have passed (at
+    most 40 runs), because on the shared box one slow run in three is common; a run over a
+    second is not repeated (keeps the default run near three minutes)."""
     times, out = [], None
-    for _ in range(repeats):
+    spent = 0.0
+    while len(times) < repeats or (spent < 0.25 and len(times) < 40):
         t = time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t)
+        spent += times[-1]
         if times[-1] > 1.0:
             break
     return min(times), out
+
+
+def interleaved(fns: list[Callable[[], Any]], repeats: int) -> list[tuple[float, Any]]:
+    """Best time of each of ``fns``, run in rounds (one call of each per round) so that all
+    sides sample the same stretches of a shared, preempted box; at least ``repeats`` rounds,
+    more for fast rows until 1.5 s have passed (at most 60 rounds); one round when a call
+    takes over a second."""
+    best = [float("inf")] * len(fns)
+    outs: list[Any] = [None] * len(fns)
+    spent, rounds = 0.0, 0
+    while rounds < repeats or (spent < 1.5 and rounds < 60):
+        for j, fn in enumerate(fns):
+            t = time.perf_counter()
+            outs[j] = fn()
+            dt = time.perf_counter() - t
+            spent += dt
+            best[j] = min(best[j], dt)
+        rounds += 1
+        if max(best) > 1.0:
+            break
+    return list(zip(best, outs, strict=True))
 
 
 def ours(text: str, inputs: list[str]) -> tuple[bool, int]:
@@ -114,11 +138,13 @@ def bench_families(quick: bool, repeats: int) -> list[dict[str, Any]]:
         for k in quick_sizes if quick else sizes:
             text, inputs = build(k)
             outputs = list(Spec.of(text, inputs).outputs)
-            t_ours, (real, states) = best_of(lambda: ours(text, inputs), repeats)  # noqa: B023
             spec = Spec.of(text, inputs)
-            t_game, _ = best_of(lambda: solve_spec(spec), repeats)  # noqa: B023
-            t_spot, (s_real, s_states) = best_of(
-                lambda: spot_synth(spot, text, outputs),  # noqa: B023
+            (t_ours, (real, states)), (t_game, _), (t_spot, (s_real, s_states)) = interleaved(
+                [
+                    lambda: ours(text, inputs),  # noqa: B023
+                    lambda: solve_spec(spec),  # noqa: B023
+                    lambda: spot_synth(spot, text, outputs),  # noqa: B023
+                ],
                 repeats,
             )
             assert real == s_real, (family, k, real, s_real)
@@ -279,9 +305,13 @@ def markdown(meta: dict[str, Any], fam: list[dict[str, Any]], grids: list[dict[s
         "",
         f"`python -m benchmarks.bench_synth` on {meta['machine']}, Python {meta['python']}, "
         f"Spot {meta['spot']}, load average {meta['load']:.1f} at start and "
-        f"{meta.get('load_end', float('nan')):.1f} at the end. Best of "
-        f"{meta['repeats']} runs per cell (one when a run takes over a second), both sides in "
-        "the same process; the box is shared, so compare within a row.",
+        f"{meta.get('load_end', float('nan')):.1f} at the end. Family rows: ours, "
+        "game and Spot run in interleaved rounds (one call of each per round), at least "
+        f"{meta['repeats']} rounds, fast rows repeated for 1.5 s (at most 60 rounds), one round "
+        "when a call takes over a second; each cell is the best of its runs. The box is "
+        "shared and preempts (a 3 ms call often measures 11 ms), so compare within a row. "
+        "Grid rows: best of at least "
+        f"{meta['repeats']} runs.",
         "",
         "*ours* = `synthesize(formula, inputs)`: parse, DFA of good prefixes, game, attractor, "
         "strategy extraction and minimisation (Mealy when realizable, Moore counter-strategy "

@@ -408,23 +408,24 @@ class Solution:
         return out
 
     def _robot_choice_small(self, nodes: Int64s) -> Int64s:
-        """:meth:`robot_choice` node by node in Python (few nodes: numpy's per-call cost)."""
+        """:meth:`robot_choice` for a few nodes: one gather of their edges, then a Python
+        pass (only the gathered edges are converted, never the whole arena)."""
         a = self.arena
-        indptr, target, choice = a.indptr.tolist(), a.target.tolist(), a.choice.tolist()
-        rank_env, rank_robot, goal = self.rank_env.tolist(), self.rank_robot.tolist(), a.goal
-        out = []
-        for r in nodes.tolist():
-            want = rank_robot[r] - 1
-            anything = bool(goal[r // a.n_in])
-            hits = [
-                (choice[k], k)
-                for k in range(indptr[r], indptr[r + 1])
-                if anything or rank_env[target[k]] == want
-            ]
-            if not hits:
-                raise ValueError("robot_choice asked for a robot node outside the attractor")
-            out.append(min(hits)[1])
-        return np.array(out, dtype=np.int64)
+        edges, owner = _gather(a.indptr, nodes)
+        rank_of_target = self.rank_env[a.target[edges]].tolist()
+        choice = a.choice[edges].tolist()
+        want = (self.rank_robot[nodes] - 1).tolist()
+        goal = a.goal[nodes // a.n_in].tolist()
+        best: list[tuple[int, int] | None] = [None] * nodes.size
+        for j, (k, o) in enumerate(zip(edges.tolist(), owner.tolist(), strict=True)):
+            if goal[o] or rank_of_target[j] == want[o]:
+                cand = (choice[j], k)
+                cur = best[o]
+                if cur is None or cand < cur:
+                    best[o] = cand
+        if any(x is None for x in best):
+            raise ValueError("robot_choice asked for a robot node outside the attractor")
+        return np.array([x[1] for x in best if x is not None], dtype=np.int64)
 
     def environment_choice(self, nodes: Int64s) -> Int64s:
         """The environment's trap letter for each node outside the attractor: the least letter
