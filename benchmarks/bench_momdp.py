@@ -42,7 +42,6 @@ from tlswarm.core.scenario import Uncertain
 
 ROOT = Path(__file__).resolve().parent
 MARKS = (0.5, 1.0, 2.0, 4.0, 8.0)
-STORM_SLACK = 240  # s beyond the limits for Storm's child (build and start-up, a loaded box)
 
 
 def corridor(width: int, candidates: int) -> tuple[str, list[tuple[int, int]]]:
@@ -187,6 +186,7 @@ def anytime(
     max_ticks: int = 500,
     with_storm: bool = True,
     baseline_seconds: float | None = None,
+    storm_slack: float = 50,
 ) -> dict[str, Any]:
     """Ours (solve_start) and the plain HSVI baseline on one generated 20x20 world; with
     ``with_storm`` also both unbounded, beside Storm."""
@@ -237,7 +237,7 @@ def anytime(
         "reach_0.02_cpu_s": reach_cpu,
         "baseline_reach_0.02_s": breach,
         "unbounded_curve": ucurve,
-        "storm_unbounded": storm(model, None, limits, timeout=sum(limits) + STORM_SLACK)
+        "storm_unbounded": storm(model, None, limits, timeout=sum(limits) + storm_slack)
         if with_storm
         else None,
     }
@@ -254,6 +254,12 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="fewer models, shorter limits")
     parser.add_argument("--seconds", type=float, default=8.0, help="anytime budget per world")
     parser.add_argument("--render", action="store_true", help="only redo the markdown")
+    parser.add_argument(
+        "--full",
+        action="store_true",
+        help="the sweep at max_ticks 500, 150 and 80 over seeds 3-12 and 240 s of slack for "
+        "Storm (~15 min; the default sweeps seeds 3-7 at 500 and gives Storm 50 s)",
+    )
     args = parser.parse_args()
     if args.render:
         render(json.loads((ROOT / "out" / "bench_momdp.json").read_text()))
@@ -268,12 +274,12 @@ def main() -> None:
         print(json.dumps(rows[-1])[:300], flush=True)
     worlds = []
     for s in seeds:
-        worlds.append(anytime(s, seconds, limits))
+        worlds.append(anytime(s, seconds, limits, storm_slack=240 if args.full else 50))
         print(json.dumps({k: v for k, v in worlds[-1].items() if "curve" not in k}), flush=True)
     sweep = []
-    ticks = [500] if args.quick else [500, 150, 80]
+    ticks = [500, 150, 80] if args.full else [500]
     for mt in ticks:
-        for s in range(3, 5 if args.quick else 13):
+        for s in range(3, 5 if args.quick else 13 if args.full else 8):
             # A wall budget of 10 s (the box is shared); counted below by CPU seconds.
             sweep.append(
                 anytime(s, 10.0, limits, max_ticks=mt, with_storm=False, baseline_seconds=2.0)
@@ -287,6 +293,7 @@ def main() -> None:
         "worlds": worlds,
         "sweep": sweep,
         "limits": limits,
+        "full": args.full,
     }
     (ROOT / "out").mkdir(exist_ok=True)
     (ROOT / "out" / "bench_momdp.json").write_text(json.dumps(out, indent=2))
@@ -299,7 +306,8 @@ def render(out: dict[str, Any]) -> None:
     md = [
         "# bench_momdp: HSVI bounds, anytime curve, beside PBVI and Storm's belief exploration",
         "",
-        f"`.venv/bin/python -m benchmarks.bench_momdp` on {out['machine']} (the shared 2-core",
+        f"`.venv/bin/python -m benchmarks.bench_momdp{' --full' if out.get('full') else ''}` on "
+        f"{out['machine']} (the shared 2-core",
         "box; wall clock under load from other jobs, so times are noisy; load average at the",
         f"end: {' '.join(out.get('load', [])) or '-'}).",
         "",
@@ -410,7 +418,8 @@ def render(out: dict[str, Any]) -> None:
             )
     md += [
         "",
-        f"Storm's child process gets the sum of the limits plus {STORM_SLACK} s, DRN export,",
+        f"Storm's child process gets the sum of the limits plus {240 if out.get('full') else 50} s,"
+        " DRN export,",
         "build and start-up included; its unfolding time limit is not a bound on its wall time",
         "(in an",
         "earlier run on world 1, 20415 DRN states, the 2 s unfolding returned 0.6014 after 25 s",
