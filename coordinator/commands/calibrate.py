@@ -6,7 +6,7 @@ import argparse
 import json
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from tlswarm.coordinator.commands._args import ArgumentError, positive_int, print_json
 
@@ -78,7 +78,7 @@ def _human(c: Calibration, scenario: str) -> str:
     return "\n".join(lines)
 
 
-def _write(path: str, data: dict, flag: str) -> None:
+def _write(path: str, data: dict[str, Any], flag: str) -> None:
     try:
         Path(path).write_text(json.dumps(data, separators=(",", ":")) + "\n", encoding="utf-8")
     except OSError as error:
@@ -138,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     from tlswarm.core.exits import BAD_INPUT, exit_code
 
     class _Parser(argparse.ArgumentParser):
-        def error(self, message: str):  # type: ignore[override]
+        def error(self, message: str) -> NoReturn:
             self.exit(BAD_INPUT, f"{self.prog}: {message}\n")
 
     parser = _Parser(prog="tlswarm")
