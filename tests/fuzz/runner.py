@@ -82,7 +82,7 @@ class Outcome:
         if self.code in (0, 1):
             return None
         if self.code == 2:
-            lines = [line for line in err.splitlines() if line.strip()]
+            lines = [line for line in err.splitlines() if line]
             errors = [line for line in lines if ": warning: " not in line]
             if len(errors) == 3 and _caret_block(errors[1], errors[2]):
                 errors = errors[:1]  # a formula error: its line, the window quoted, the caret

@@ -15,7 +15,7 @@ import pytest
 from tests.fuzz.generators import GENERATORS, cases
 from tests.fuzz.runner import run_case
 
-DEFAULT_EXAMPLES = 5
+DEFAULT_EXAMPLES = 10
 SEED = 20261218
 
 
