@@ -163,7 +163,7 @@ class Sensing:
 
 @dataclass(frozen=True)
 class Motion:
-    """Actuator variability (docs/sim.md "Motion"), all drawn from each robot's motion stream.
+    """Actuator variability (docs/dice.md "Calibration"), drawn from each robot's motion stream.
 
     ``slip``: per-tick probability that a slip begins (the move is lost); ``slip_ticks``: a
     slip goes on into the next tick with probability 1 - 1/slip_ticks (1: every tick draws
