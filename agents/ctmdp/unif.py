@@ -43,7 +43,11 @@ GUIDE_TAIL = 1e-6
 # (not e^{Q_pi / q} x, ~10 products): it only steers the weighted pass, whose bound is
 # computed exactly and checked. On ftwc-4 (q t = 2015) the solve went from 1.47 to 0.90 s
 # CPU, the other literature models within noise (benchmarks/results/bench_ctmdp_lit.md).
+# Only where q t exceeds JUMP_GUIDE_QT: on the grids and DICE (q t = 25-360) its cruder
+# switch times made the weighted pass miss and run again (2x the products at eps 1e-6),
+# and there the exact guide's ~10 q t products are cheap anyway.
 JUMP_GUIDE = True
+JUMP_GUIDE_QT = 1000.0
 
 # Each interval's Poisson tails (and the loss series' global rests) may take this share of
 # its slice of epsilon.
@@ -483,9 +487,10 @@ def _rough(gen: Generator, t: float, sign: float) -> _Sweep:
     h = t / k
     x = np.zeros(gen.ch.und.size)
     out = _Sweep(x=x, bound=np.zeros_like(x), breaks=[0.0], best=[], steps=0)
+    jumps = JUMP_GUIDE and gen.q * t > JUMP_GUIDE_QT
     for i in range(k):
         qw = gen.values(x)
-        if JUMP_GUIDE:
+        if jumps:
             # One jump of the derivative greedy, P_pi x = x + (Q_pi x) / q: the product
             # that chose the policy also moves x (no rows selected, no tie-breaking: a guide)
             best = gen.greedy(qw, sign)
@@ -498,5 +503,5 @@ def _rough(gen: Generator, t: float, sign: float) -> _Sweep:
         out.breaks.append((i + 1) * h)
         out.best.append(best)
     out.x = x
-    out.jumps = JUMP_GUIDE
+    out.jumps = jumps
     return out
