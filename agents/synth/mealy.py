@@ -22,18 +22,28 @@ def refine(signature: Int64s, succ: Int64s) -> Int64s:
     """
     if signature.size + succ.size <= SMALL_TABLE:
         return _refine_small(signature, succ)
-    _, block = np.unique(signature, axis=0, return_inverse=True)
-    block = block.reshape(-1).astype(np.int64)
-    count = int(block.max()) + 1 if block.size else 0
+    block, count = _row_ids(signature)
     while True:
         nxt = np.where(succ >= 0, block[np.maximum(succ, 0)], -1)
-        _, new = np.unique(np.column_stack([block, nxt]), axis=0, return_inverse=True)
-        new = new.reshape(-1).astype(np.int64)
-        new_count = int(new.max()) + 1 if new.size else 0
-        block = new
+        block, new_count = _row_ids(np.column_stack([block, nxt]))
         if new_count == count:
             return block
         count = new_count
+
+
+def _row_ids(rows: Int64s) -> tuple[Int64s, int]:
+    """An id per row, equal ids for equal rows, and the number of distinct rows: one lexsort
+    over the columns (``np.unique(axis=0)`` sorts rows as byte strings, far slower)."""
+    n = rows.shape[0]
+    if n == 0:
+        return np.zeros(0, dtype=np.int64), 0
+    order = np.lexsort(rows.T[::-1])
+    ordered = rows[order]
+    fresh = np.ones(n, dtype=bool)
+    fresh[1:] = (ordered[1:] != ordered[:-1]).any(axis=1)
+    ids = np.empty(n, dtype=np.int64)
+    ids[order] = np.cumsum(fresh) - 1
+    return ids, int(ids.max()) + 1
 
 
 # Machines with at most this many table cells are refined in plain Python: for them numpy's
