@@ -10,7 +10,7 @@ from tlswarm.agents.logic.syntax import propositions
 from tlswarm.agents.logic.translate import MAX_PROPOSITIONS, parse_memo
 from tlswarm.core import scenario as _structure
 from tlswarm.core.grid import Cell, Grid
-from tlswarm.core.scenario import DoorDef, Scenario, SemanticError, Synth
+from tlswarm.core.scenario import DoorDef, Scenario, ScenarioError, SemanticError, Synth, locate
 
 
 class LogicSemantics:
@@ -73,9 +73,35 @@ LOGIC = LogicSemantics()
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and check a scenario file (``ScenarioError`` names file, line, key, expectation)."""
-    return _structure.load_scenario(path, LOGIC)
+    return _check_models(_structure.load_scenario(path, LOGIC))
 
 
 def parse_scenario(text: str, source: str = "<scenario>") -> Scenario:
     """Parse and check a scenario's TOML text."""
-    return _structure.parse_scenario(text, LOGIC, source=source)
+    return _check_models(_structure.parse_scenario(text, LOGIC, source=source))
+
+
+def _check_models(scenario: Scenario) -> Scenario:
+    """Refuse what a robot's model would get silently wrong, before any process starts.
+
+    The chapter-5 (MOMDP) robot's motion model is one independent slip per tick: lasting slips
+    (``slip_ticks`` > 1) and slow moves (``speed_noise`` > 0) are the DICE calibration's
+    (docs/dice.md), and under noise its guarantee would describe another world.
+    """
+    if scenario.dice is not None or scenario.synth is not None:
+        return scenario
+    from tlswarm.agents.minds.select import noise_source
+
+    noise = noise_source(scenario)
+    if noise is None:
+        return scenario
+    motion = scenario.motion
+    for key, off in (("slip_ticks", 1.0), ("speed_noise", 0.0)):
+        if getattr(motion, key) != off:
+            raise ScenarioError(
+                f"{key} = {getattr(motion, key):g} with the noise at {noise}: the noisy "
+                "robot's model knows only independent slips, one a tick (docs/momdp.md)",
+                where=locate(scenario, "motion", key),
+                expected=f"{key} = {off:g} in a noisy world, or a [dice] world",
+            )
+    return scenario
