@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from tlswarm.agents.logic.parser import MAX_NESTING, FormulaError, parse
+from tlswarm.agents.logic.parser import MAX_FORMULA_CHARS, MAX_NESTING, FormulaError, parse
 from tlswarm.agents.logic.translate import (
     HARD_MAX_PROPOSITIONS,
     MAX_PROPOSITIONS,
@@ -125,8 +125,9 @@ def test_long_flat_chains_work() -> None:
 
 
 def test_messages_quote_a_window_of_a_long_formula() -> None:
-    text = " & ".join(f"F p{i}" for i in range(20000)) + " & #"
-    assert len(text) > 200_000
+    # Long, but within the parser's MAX_FORMULA_CHARS (100,000; longer text is refused first).
+    text = " & ".join(f"F p{i}" for i in range(9000)) + " & #"
+    assert 80_000 < len(text) <= MAX_FORMULA_CHARS
     with pytest.raises(FormulaError) as caught:
         parse(text)
     error = caught.value
