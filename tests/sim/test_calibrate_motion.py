@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from tlswarm.agents.scenario import parse_scenario
+from tlswarm.agents.scenario import LOGIC, parse_scenario
 from tlswarm.core.grid import Grid
 from tlswarm.core.scenario import ScenarioError
+from tlswarm.core.scenario import parse_scenario as core_parse
 from tlswarm.sim.world import RobotSetup, World, make_noise
 
 OPEN = "\n".join(["#########"] + ["#.......#"] * 3 + ["#########"])
@@ -115,7 +116,10 @@ def test_bad_motion_keys_are_located(line, key):
 
 
 def test_motion_keys_load():
-    s = parse_scenario(SCENARIO.format(motion="slip = 0.1\nslip_ticks = 4\nspeed_noise = 0.3"))
+    # The world's side only: agents.scenario would refuse lasting slips beside the slip (the
+    # noisy robot's model knows only iid slips), which is no concern of the world's.
+    text = SCENARIO.format(motion="slip = 0.1\nslip_ticks = 4\nspeed_noise = 0.3")
+    s = core_parse(text, LOGIC)
     assert (s.motion.slip, s.motion.slip_ticks, s.motion.speed_noise) == (0.1, 4.0, 0.3)
     world = World.from_scenario(s)
     assert (world.slip, world.slip_ticks, world.speed_noise) == (0.1, 4.0, 0.3)
