@@ -96,7 +96,8 @@ class Arena:
         # The DFA's table is already read-only and may be large (states x 2**k): shared, not
         # copied.
         if delta is not None and delta.flags.writeable:
-            delta = _frozen(delta.copy())
+            delta = delta.copy()
+            delta.setflags(write=False)
         object.__setattr__(self, "delta", delta)
 
     @property
@@ -535,8 +536,8 @@ def _solve_small(a: Arena) -> Solution:
         for e in layer:
             rank_env[e] = k + 1
         k += 1
-    return Solution(
-        arena=a,
-        rank_env=_frozen(np.array(rank_env, dtype=np.int64)),
-        rank_robot=_frozen(np.array(rank_robot, dtype=np.int64)),
-    )
+    env = np.array(rank_env, dtype=np.int64)
+    robot = np.array(rank_robot, dtype=np.int64)
+    env.setflags(write=False)
+    robot.setflags(write=False)
+    return Solution(arena=a, rank_env=env, rank_robot=robot)
