@@ -31,6 +31,7 @@ COMMANDS: dict[str, str] = {
     "csl": "synthesise a policy for a CSL formula on a CTMDP (MODEL.json, .drn, .tra)",
     "synth": "reactive synthesis: a Mealy strategy for the robot, or the environment's "
     "counter-strategy",
+    "calibrate": "estimate a DICE scenario's CTMDP rates from pymunk runs (MODEL.json, intervals)",
     "world": "generate a map: rooms, doors, corridors and labelled request cells",
     "sweep": "run a grid of scenarios (robots, world size, noise, task size) x seeds; tabulate",
 }
