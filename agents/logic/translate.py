@@ -290,6 +290,20 @@ class _Translator:
         if len(unique) == 1:
             return self.intern(frozenset(unique))
         covers = self.covers
+        atoms: set[int] = set().union(*unique)
+        if len(atoms) <= len(unique):
+            # Many terms over few atoms (a conjunction of disjunctions): first find the atoms
+            # any other atom implies (few pairs); a term then covers another only by subset
+            # unless everything it lacks is such an atom, so most pairs skip the walk.
+            implies = self.implies
+            implied = frozenset(b for b in atoms if any(a != b and implies(a, b) for a in atoms))
+
+            def covers(t: Term, k: Term) -> bool:
+                if k <= t:
+                    return True
+                # an atom of k outside t that nothing implies: t cannot imply k
+                return (k - t) <= implied and self.covers(t, k)
+
         kept: list[Term] = []
         for t in unique:
             if not any(covers(t, k) for k in kept):
