@@ -189,7 +189,10 @@ def run(args: argparse.Namespace) -> int:
         grid = load_map(args.map)
         start = parse_start(args.start, grid)
         formula = read_formula(args.formula)
-    dfa = to_dfa(formula, **dfa_limits(args))
+    limits = dfa_limits(args)
+    dfa = to_dfa(
+        formula, max_states=limits["max_states"], max_propositions=limits["max_propositions"]
+    )
     product = grid.rows * grid.cols * dfa.num_states
     if product > args.max_product:
         raise PlanInputError(
