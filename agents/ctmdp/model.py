@@ -9,7 +9,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -21,7 +21,7 @@ from tlswarm.agents.ctmdp.limits import (
     check_size,
     rate_problem,
 )
-from tlswarm.agents.ctmdp.sparse import Csr
+from tlswarm.agents.ctmdp.sparse import Csr, Index
 from tlswarm.core.errors import TlswarmError
 
 Floats = npt.NDArray[np.float64]  # rates, probabilities, values
@@ -182,7 +182,7 @@ class CTMDP:
         r = self.csr
         rows = np.repeat(np.arange(r.shape[0]), np.diff(r.indptr))
         return [
-            Transition(int(self.pair_state[k]), self.pair_name(k), int(c), float(v))
+            Transition(int(self.pair_state[k]), self.pair_name(int(k)), int(c), float(v))
             for k, c, v in zip(rows, r.indices, r.data, strict=True)
         ]
 
@@ -341,7 +341,7 @@ def _rates_scipy(model: CTMDP) -> Any:
 # that name is the constructor's argument only; __post_init__ moves it into ``csr``).
 _rates_property = cached_property(_rates_scipy)
 _rates_property.__set_name__(CTMDP, "rates")
-CTMDP.rates = _rates_property  # type: ignore[assignment]
+CTMDP.rates = _rates_property
 
 
 def _csr_of(rows: Ints, cols: Ints, vals: Floats, shape: tuple[int, int]) -> Csr:
@@ -351,7 +351,8 @@ def _csr_of(rows: Ints, cols: Ints, vals: Floats, shape: tuple[int, int]) -> Csr
     itype = np.int32 if max(shape) < 2**31 - 1 and vals.size < 2**31 - 1 else np.int64
     indptr = np.zeros(shape[0] + 1, dtype=itype)
     np.cumsum(np.bincount(rows, minlength=shape[0]), out=indptr[1:])
-    return Csr(parts=(indptr, cols[order].astype(itype), vals[order]), shape=shape)
+    indices: Index = cols[order].astype(itype)
+    return Csr(parts=(cast(Index, indptr), indices, vals[order]), shape=shape)
 
 
 def _as_csr(rates: Any) -> Csr:

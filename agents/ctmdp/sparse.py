@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import types
 from types import ModuleType
 from typing import Any
 
@@ -44,9 +45,10 @@ def _sparsetools() -> ModuleType | None:
         raise ImportError(_TOOLS)
     except ImportError:  # pragma: no cover - an unusual scipy layout: the package import
         try:
-            import scipy.sparse._sparsetools as module
+            import scipy.sparse._sparsetools as fallback
 
-            return module
+            found: types.ModuleType = fallback
+            return found
         except ImportError:
             return None
 

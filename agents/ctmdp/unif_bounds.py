@@ -5,12 +5,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
 from tlswarm.agents.ctmdp.choices import Choices, poisson_weights, row_argmax, row_opt
 from tlswarm.agents.ctmdp.model import Floats, Ints, Mask
-from tlswarm.agents.ctmdp.sparse import Csr, csr_matvec
+from tlswarm.agents.ctmdp.sparse import Csr, Index, csr_matvec
 
 # Order of the Taylor bound on the policy's loss within one interval.
 TAYLOR_ORDER = 3
@@ -90,9 +91,10 @@ def _generator_rows(ch: Choices, row: Ints, goal: Mask, q: float) -> tuple[Csr, 
     itype = np.int32 if cc.size < 2**31 - 1 and max(m, nu) < 2**31 - 1 else np.int64
     indptr = np.zeros(m + 1, dtype=itype)
     np.cumsum(np.bincount(rr, minlength=m), out=indptr[1:])
-    indices = cc.astype(itype)
-    gen = Csr(parts=(indptr, indices, vv), shape=(m, nu))
-    jump = Csr(parts=(indptr, indices, vv / q + (cc == row[rr])), shape=(m, nu))
+    indices = cast(Index, cc.astype(itype))
+    starts = cast(Index, indptr)
+    gen = Csr(parts=(starts, indices, cast(Floats, vv)), shape=(m, nu))
+    jump = Csr(parts=(starts, indices, cast(Floats, vv / q + (cc == row[rr]))), shape=(m, nu))
     return gen, jump, into_goal
 
 

@@ -139,7 +139,7 @@ def build_plan(model: Momdp, roots: Sequence[tuple[int, float, Floats]], horizon
             t = int(np.argmax(np.where(inside, prior, -1.0) + 2.0 * reach))
         else:
             # The nearest one (ties: likelier): the one the run's end cuts short least.
-            t = min(np.flatnonzero(reach), key=lambda h: (dist_any[i, h], -prior[h], h))
+            t = int(min(np.flatnonzero(reach), key=lambda h: (dist_any[i, h], -prior[h], h)))
         if np.isfinite(dist_safe[i, t]):
             moves = [a for a in range(len(ACTIONS)) if safe[i, a]]
             return min(moves, key=lambda a: (_cost(i, a, t, dist_safe), a))
