@@ -103,9 +103,12 @@ def test_port_in_use(tmp_root: Path, tmp_path: Path) -> None:
 def test_out_folder_that_cannot_exist(tmp_root: Path, tmp_path: Path) -> None:
     blocker = tmp_path / "a-file"
     blocker.write_text("not a folder")
-    with pytest.raises(TlswarmError, match=r"--out: cannot create the log's folder"):
+    # Refused at the front door, before any process (issue 19 part 1).
+    with pytest.raises(
+        TlswarmError, match=r"--out: .*a-file/runs is under .*a-file, which is a file"
+    ):
         run(_config(tmp_path, out_dir=str(blocker / "runs")))
-    with pytest.raises(TlswarmError, match=r"--log: cannot create the log's folder"):
+    with pytest.raises(TlswarmError, match=r"--log: .*a-file/x is under .*a-file, which is a file"):
         run(_config(tmp_path, log_path=str(blocker / "x" / "run.mcap")))
 
 
@@ -115,13 +118,12 @@ def test_remote_robot_out_of_range(tmp_root: Path, tmp_path: Path) -> None:
 
 
 def test_recorder_that_cannot_start(tmp_root: Path, tmp_path: Path) -> None:
-    # The log path is a folder: the recorder (a real child) exits with code 2 at start-up,
-    # after the router is open and the children's folder is made.
-    folder = tmp_path / "a-folder.mcap"
-    folder.mkdir()
+    # A log path the launch's checks pass (its folder exists) but no process can create, even
+    # as root: the recorder (a real child) exits with code 2 at start-up, after the router is
+    # open and the children's folder is made. (A folder as --log is refused at the front door.)
     port = free_port()
     with pytest.raises(RuntimeFailure, match="the recorder process exited with code 2"):
-        run(_config(tmp_path, log_path=str(folder), port=port))
+        run(_config(tmp_path, log_path="/proc/tlswarm-lifetimes-test.mcap", port=port))
     assert _port_is_free(port), "the router still listens"
 
 
