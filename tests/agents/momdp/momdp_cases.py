@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 
 from tlswarm.agents.logic.translate import to_dfa
-from tlswarm.agents.momdp.model import Hidden, Momdp, SensorModel, visible
+from tlswarm.agents.momdp.hsvi import Hsvi
+from tlswarm.agents.momdp.model import ACTIONS, Hidden, Momdp, SensorModel, visible
 from tlswarm.core.grid import Grid
 from tlswarm.core.scenario import Uncertain
 
@@ -109,3 +113,26 @@ AVOID = Case(
 )
 
 CASES = (CORRIDOR, TWO, AVOID)
+
+
+def walk_policy(
+    sol: Hsvi, model: Momdp, roots: Any, horizon: int, rng: np.random.Generator, *, tolerance: float
+) -> None:
+    """Sampled runs of the policy: the chosen action's lookahead never below the lower bound."""
+    i, _, b = roots[int(rng.integers(len(roots)))]
+    h = int(rng.choice(model.hidden.size, p=b))
+    for k in range(horizon, 0, -1):
+        if model.terminal(i):
+            return
+        a = ACTIONS.index(sol.action(i, b, k))
+        # Readings of mass <= 1e-15 are left out of the lookahead (Hsvi.children): with
+        # thousands of possible readings in view that is up to ~1e-11 per step.
+        assert sol.lookahead(i, b, k)[a] >= sol.lower(i, b, k) - tolerance
+        succ = model.succ[i][a]
+        p = np.array([w[h] for _, w in succ])
+        j, w = succ[int(rng.choice(len(succ), p=p / p.sum()))]
+        z = model.views[j].z
+        o = int(rng.choice(z.shape[0], p=z[:, h] / z[:, h].sum()))
+        b = b * w * z[o]
+        b = b / b.sum()
+        i = j

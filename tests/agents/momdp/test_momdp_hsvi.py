@@ -10,9 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tests.agents.momdp.belief_tree import belief_tree_value
-from tests.agents.momdp.momdp_cases import AVOID, CORRIDOR, TWO
+from tests.agents.momdp.momdp_cases import AVOID, CORRIDOR, TWO, walk_policy
 from tlswarm.agents.momdp.hsvi import Hsvi, solve_hsvi
-from tlswarm.agents.momdp.model import ACTIONS, MomdpError
+from tlswarm.agents.momdp.model import MomdpError
 from tlswarm.agents.momdp.solve import mdp_value, rollout
 
 EXACT = [(CORRIDOR, (3, 4, 5)), (TWO, (2, 3, 4, 5)), (AVOID, (1, 2))]
@@ -78,21 +78,7 @@ def test_the_policy_keeps_its_guarantee_at_every_step() -> None:
     sol, roots = solve_hsvi(model, horizon=6, epsilon=1e-3, max_trials=30)
     rng = np.random.default_rng(7)
     for _ in range(20):
-        i, _, b = roots[int(rng.integers(len(roots)))]
-        h = int(rng.choice(model.hidden.size, p=b))
-        for k in range(6, 0, -1):
-            if model.terminal(i):
-                break
-            a = ACTIONS.index(sol.action(i, b, k))
-            assert sol.lookahead(i, b, k)[a] >= sol.lower(i, b, k) - 1e-12
-            succ = model.succ[i][a]
-            p = np.array([w[h] for _, w in succ])
-            j, w = succ[int(rng.choice(len(succ), p=p / p.sum()))]
-            z = model.views[j].z
-            o = int(rng.choice(z.shape[0], p=z[:, h] / z[:, h].sum()))
-            b = b * w * z[o]
-            b = b / b.sum()
-            i = j
+        walk_policy(sol, model, roots, 6, rng, tolerance=1e-12)
 
 
 @pytest.mark.parametrize(("case", "horizon"), [(CORRIDOR, 7), (TWO, 6)], ids=["corridor", "two"])

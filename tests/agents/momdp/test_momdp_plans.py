@@ -12,10 +12,9 @@ from hypothesis import strategies as st
 from benchmarks.bench_momdp_validate import model_of
 from benchmarks.momdp_worlds import world
 from tests.agents.momdp.belief_tree import belief_tree_value
-from tests.agents.momdp.momdp_cases import AVOID, CORRIDOR, TWO
+from tests.agents.momdp.momdp_cases import AVOID, CORRIDOR, TWO, walk_policy
 from tlswarm.agents.momdp import plans
-from tlswarm.agents.momdp.hsvi import Hsvi, seeded
-from tlswarm.agents.momdp.model import ACTIONS
+from tlswarm.agents.momdp.hsvi import seeded
 from tlswarm.agents.momdp.solve import rollout
 from tlswarm.agents.scenario import parse_scenario
 
@@ -96,27 +95,6 @@ def test_every_budget_of_a_seeded_solver_brackets_the_value(case, horizon, backu
     assert b.lower - 1e-9 <= exact(case.name, horizon) <= b.upper + 1e-9
 
 
-def _walk(sol: Hsvi, model, roots, horizon: int, rng: np.random.Generator) -> None:
-    """Sampled runs of the policy: the chosen action's lookahead never below the lower bound."""
-    i, _, b = roots[int(rng.integers(len(roots)))]
-    h = int(rng.choice(model.hidden.size, p=b))
-    for k in range(horizon, 0, -1):
-        if model.terminal(i):
-            return
-        a = ACTIONS.index(sol.action(i, b, k))
-        # Readings of mass <= 1e-15 are left out of the lookahead (Hsvi.children): with
-        # thousands of possible readings in view that is up to ~1e-11 per step.
-        assert sol.lookahead(i, b, k)[a] >= sol.lower(i, b, k) - 1e-9
-        succ = model.succ[i][a]
-        p = np.array([w[h] for _, w in succ])
-        j, w = succ[int(rng.choice(len(succ), p=p / p.sum()))]
-        z = model.views[j].z
-        o = int(rng.choice(z.shape[0], p=z[:, h] / z[:, h].sum()))
-        b = b * w * z[o]
-        b = b / b.sum()
-        i = j
-
-
 @pytest.mark.parametrize("cap", [None, 40])
 def test_the_policy_keeps_a_seeded_guarantee_at_every_step(cap, monkeypatch) -> None:
     # A 14x14 generated world with two regions (the plan matters: HSVI alone starts at 0);
@@ -131,7 +109,7 @@ def test_the_policy_keeps_a_seeded_guarantee_at_every_step(cap, monkeypatch) -> 
     sol.improve(roots, epsilon=0.01, max_backups=300)
     rng = np.random.default_rng(11)
     for _ in range(12):
-        _walk(sol, model, roots, 119, rng)
+        walk_policy(sol, model, roots, 119, rng, tolerance=1e-9)
 
 
 def test_seeded_rollouts_achieve_the_reported_bound() -> None:
@@ -186,4 +164,4 @@ def test_the_robots_first_solve_joins_plain_trials_and_stays_honest() -> None:
     assert sol.bounds(roots).lower > 0.98
     rng = np.random.default_rng(3)
     for _ in range(2):
-        _walk(sol, model, roots, mind.horizon, rng)
+        walk_policy(sol, model, roots, mind.horizon, rng, tolerance=1e-9)
