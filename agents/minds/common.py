@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import cast
@@ -17,6 +18,13 @@ from tlswarm.wire.messages import Action, Obs, Outcome, Reading, Share, Verdict
 
 ACTION_OF: dict[Cell, Action] = {offset: cast(Action, move) for move, offset in MOVES.items()}
 """The motion primitive of each unit offset (row, col), the inverse of ``core.grid.MOVES``."""
+
+
+def exact_robot_id(robot: int) -> int:
+    """``robot`` as an exact int: minds build their messages unchecked from it (no bool)."""
+    if isinstance(robot, bool):
+        raise TypeError(f"robot id must be an integer, not {robot!r}")
+    return int(operator.index(robot))
 
 
 def action_towards(cell: Cell, nxt: Cell) -> Action:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import operator
 from dataclasses import dataclass
 from typing import ClassVar, cast
 
@@ -15,6 +14,7 @@ from tlswarm.agents.minds.common import (
     action_towards,
     capped,
     cell_of,
+    exact_robot_id,
     merge,
     outcome_of,
     start_knowledge,
@@ -65,9 +65,7 @@ class SingleMind:
 
     def __post_init__(self) -> None:
         # The robot's messages are built unchecked from this id (see ``step``): an exact int.
-        if isinstance(self.robot, bool):
-            raise TypeError(f"robot id must be an integer, not {self.robot!r}")
-        object.__setattr__(self, "robot", int(operator.index(self.robot)))
+        object.__setattr__(self, "robot", exact_robot_id(self.robot))
 
     @staticmethod
     def for_task(robot: int, task: str, start: Knowledge) -> SingleMind:

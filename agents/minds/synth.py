@@ -3,12 +3,18 @@ map, answering the environment's inputs it reads from its Obs each tick."""
 
 from __future__ import annotations
 
-import operator
 from dataclasses import dataclass
 from typing import ClassVar, cast
 
 from tlswarm.agents.minds.base import MindKind, StepResult
-from tlswarm.agents.minds.common import REASON_OF, capped, cell_of, outcome_of, verdict_in
+from tlswarm.agents.minds.common import (
+    REASON_OF,
+    capped,
+    cell_of,
+    exact_robot_id,
+    outcome_of,
+    verdict_in,
+)
 from tlswarm.agents.synth.game import MOVE_NAMES
 from tlswarm.agents.synth.runtime import Play, moved, play_for
 from tlswarm.core.grid import Cell
@@ -56,9 +62,7 @@ class SynthMind:
     play: Play
 
     def __post_init__(self) -> None:
-        if isinstance(self.robot, bool):
-            raise TypeError(f"robot id must be an integer, not {self.robot!r}")
-        object.__setattr__(self, "robot", int(operator.index(self.robot)))
+        object.__setattr__(self, "robot", exact_robot_id(self.robot))
 
     @classmethod
     def build(cls, scenario: Scenario, robot: int) -> SynthMind:
