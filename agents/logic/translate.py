@@ -28,7 +28,7 @@ from collections.abc import Generator, Iterable, Sequence
 from collections.abc import Set as AbstractSet
 from dataclasses import dataclass
 from functools import cache
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 import numpy.typing as npt
@@ -897,6 +897,27 @@ def to_dfa_tables(
     props = tuple(sorted(set(formula_propositions(f)) | set(extra)))
     _check_limits(f, props, max_states, max_propositions)
     k = len(props)
+
+    def too_many() -> NoReturn:
+        raise TranslationError(
+            f"the automaton has more than {max_states} states",
+            where=f"formula {_short(str(f))!r}",
+            expected=f"at most {max_states} states (raise max_states to allow more)",
+        )
+
+    if k <= _LEAN_PROPOSITIONS:
+        from tlswarm.agents.logic.lean import lean_rows  # imports this module
+
+        lean = lean_rows(
+            f,
+            props,
+            max_states=max_states,
+            budget=_SMALL_CELLS,
+            implies=_implies,
+            too_many=too_many,
+        )
+        if lean is not None:
+            return _small_dfa(props, *lean)
     tr = _Translator(props)
     initial = tr.formula(f)
     state_of = np.full(max(64, len(tr.dnfs)), -1, dtype=np.int64)  # residual id -> state
@@ -919,11 +940,7 @@ def to_dfa_tables(
             fresh = vals[new]
             m = len(order)
             if m + fresh.size > max_states:
-                raise TranslationError(
-                    f"the automaton has more than {max_states} states",
-                    where=f"formula {_short(str(f))!r}",
-                    expected=f"at most {max_states} states (raise max_states to allow more)",
-                )
+                too_many()
             ids[new] = np.arange(m, m + fresh.size)
             state_of[fresh] = ids[new]
             order.extend(fresh.tolist())
@@ -940,7 +957,9 @@ def to_dfa_tables(
             )
     true_state = int(state_of[TRUE_ID])
     if len(rows) << k <= _SMALL_CELLS:
-        return _small_dfa(props, rows, supports, distinct, true_state)
+        everything = (1 << k) - 1
+        full = [_expand(row, s, everything).tolist() for row, s in zip(rows, supports, strict=True)]
+        return _small_dfa(props, full, true_state)
     good = _good_states(distinct, None if true_state < 0 else true_state)
     block = _coarsest_blocks(rows, supports, good, k)
     if block is None:  # pragma: no cover - a fingerprint collision (probability ~1e-18)
@@ -1011,22 +1030,23 @@ def _quotient(
 _SMALL_CELLS = 2048
 
 
+#: Tasks over at most this many propositions are explored with explicit letters first
+#: (:mod:`agents.logic.lean`), as long as they stay within :data:`_SMALL_CELLS`.
+_LEAN_PROPOSITIONS = 5
+
+
 def _small_dfa(
-    props: tuple[str, ...],
-    rows: list[Int32s],
-    supports: list[int],
-    distinct: list[Int32s],
-    true_state: int,
+    props: tuple[str, ...], full: list[list[int]], true_state: int
 ) -> tuple[DFA, LocalTables]:
     """Good states, exact Moore refinement and BFS numbering on explicit rows, in Python.
 
-    The same result as the table path (:func:`_coarsest_blocks`, :func:`_quotient`).
+    ``full[q][L]`` is the successor of residual state ``q`` (the initial one is 0) on letter
+    ``L``. The same result as the table path (:func:`_coarsest_blocks`, :func:`_quotient`).
     """
     k = len(props)
     everything = (1 << k) - 1
-    full = [_expand(row, s, everything).tolist() for row, s in zip(rows, supports, strict=True)]
     n = len(full)
-    succ = [d.tolist() for d in distinct]
+    succ = [set(row) for row in full]
     preds: list[list[int]] = [[] for _ in range(n)]
     for q, targets in enumerate(succ):
         for r in targets:
