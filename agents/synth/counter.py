@@ -56,6 +56,31 @@ class Moore:
         object.__setattr__(self, "outputs", tuple(outputs))
         object.__setattr__(self, "on_map", bool(on_map))
 
+    @classmethod
+    def trusted(
+        cls,
+        *,
+        inputs: tuple[str, ...],
+        outputs: tuple[str, ...],
+        on_map: bool,
+        letter: Int64s,
+        next: Int64s,
+        read: Int64s,
+    ) -> Moore:
+        """A machine from read-only int64 tables built consistent here (checks and copies
+        skipped)."""
+        self = object.__new__(cls)
+        for name, value in (
+            ("inputs", tuple(inputs)),
+            ("outputs", tuple(outputs)),
+            ("on_map", bool(on_map)),
+            ("letter", letter),
+            ("next", next),
+            ("read", read),
+        ):
+            object.__setattr__(self, name, value)
+        return self
+
     @property
     def num_states(self) -> int:
         return int(self.letter.size)

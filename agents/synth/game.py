@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cache, lru_cache
+from operator import add
 
 import numpy as np
 import numpy.typing as npt
@@ -100,6 +101,45 @@ class Arena:
             delta.setflags(write=False)
         object.__setattr__(self, "delta", delta)
 
+    @classmethod
+    def trusted(
+        cls,
+        *,
+        n_in: int,
+        indptr: Int64s,
+        target: Int64s,
+        choice: Int64s,
+        goal: Bools,
+        initial: int,
+        answers: Int64s,
+        delta: npt.NDArray[np.integer],
+    ) -> Arena:
+        """A free arena from arrays built here (read-only, consistent): the constructor's checks
+        and copies cost more than a small game's solving."""
+        self = object.__new__(cls)
+        n_env = int(goal.size)
+        dfa = np.arange(n_env, dtype=np.int64)
+        cell = np.zeros(n_env, dtype=np.int64)
+        for arr in (goal, dfa, cell, answers):
+            arr.setflags(write=False)
+        for name, value in (
+            ("n_env", n_env),
+            ("n_in", int(n_in)),
+            ("indptr", indptr),
+            ("target", target),
+            ("choice", choice),
+            ("emitted", choice),
+            ("goal", goal),
+            ("cell", cell),
+            ("dfa", dfa),
+            ("initial", int(initial)),
+            ("ts", None),
+            ("answers", answers),
+            ("delta", delta),
+        ):
+            object.__setattr__(self, name, value)
+        return self
+
     @property
     def n_robot(self) -> int:
         return self.n_env * self.n_in
@@ -162,7 +202,7 @@ def free_arena(spec: Spec) -> Arena:
     in_bits = [index[p] for p in spec.inputs]
     out_bits = [index[p] for p in spec.outputs]
     if sum(r.size for r in tables.rows) + n_q * n_in <= SMALL_GAME:
-        target, choice, indptr = _free_edges_small(spec, in_bits, out_bits)
+        target, choice, indptr = _free_edges_small(spec)
         return _free(spec, indptr, target, choice)
     supports = np.array(tables.supports, dtype=np.int64)
     sizes = np.fromiter((r.size for r in tables.rows), dtype=np.int64, count=n_q)
@@ -207,28 +247,63 @@ def _split(
     )
 
 
-def _free_edges_small(
-    spec: Spec, in_bits: list[int], out_bits: list[int]
-) -> tuple[Int64s, Int64s, Int64s]:
-    """The free arena's edges from the local tables in plain Python (the same edges)."""
+@lru_cache(maxsize=4096)
+def _cell_keys(
+    support: int, in_bits: tuple[int, ...], out_bits: tuple[int, ...]
+) -> tuple[int, tuple[int, ...], tuple[int, ...]]:
+    """A local table's cells in decreasing cell order: each cell's input letter shifted past
+    any successor (``i_c << 32``) and its output letter ``o_c``; and the input bits the
+    support reads. Plain Python (a cold call costs microseconds, not numpy's tens)."""
+    bits = [b for b in range(support.bit_length()) if support >> b & 1]
+    in_pos = {b: j for j, b in enumerate(in_bits)}
+    out_pos = {b: j for j, b in enumerate(out_bits)}
+    weight = [(1 << in_pos[b], 0) if b in in_pos else (0, 1 << out_pos[b]) for b in bits]
+    keys, outs = [], []
+    for c in range((1 << len(bits)) - 1, -1, -1):
+        i_c = o_c = 0
+        for j, (wi, wo) in enumerate(weight):
+            if c >> j & 1:
+                i_c |= wi
+                o_c |= wo
+        keys.append(i_c << 32)
+        outs.append(o_c)
+    return sum(wi for wi, _ in weight), tuple(keys), tuple(outs)
+
+
+def free_edges_lists(spec: Spec) -> tuple[list[int], list[int], list[int]]:
+    """The free arena's ``(target, choice, indptr)`` from the local tables in plain Python
+    (the same edges as :func:`free_arena`'s numpy build)."""
+    index = {p: b for b, p in enumerate(spec.dfa.propositions)}
+    in_bits = tuple(index[p] for p in spec.inputs)
+    out_bits = tuple(index[p] for p in spec.outputs)
     n_in = spec.num_inputs
     target: list[int] = []
     choice: list[int] = []
     indptr = [0]
-    for support, row in zip(spec.tables.supports, spec.tables.rows, strict=True):
-        # per input cell i_c: successor -> least output cell o_c
-        least: dict[int, dict[int, int]] = {}
-        cell_in, cell_out, reads = _split(support, tuple(in_bits), tuple(out_bits))
-        for i_c, o_c, t in zip(cell_in, cell_out, row.tolist(), strict=True):
-            best = least.setdefault(i_c, {})
-            if best.get(t, o_c) >= o_c:
-                best[t] = o_c
+    for support, cells in zip(spec.tables.supports, spec.tables.rows, strict=True):
+        reads, keys, outs = _cell_keys(support, in_bits, out_bits)
+        # (input cell, successor) -> least output letter: the cells are written in
+        # decreasing order, so each pair's least cell (least o_c: within one input cell the
+        # output letter grows with the cell index) is written last; one sort then orders
+        # every input cell's successors
+        pairs = zip(map(add, keys, cells.tolist()[::-1]), outs, strict=True)
+        least = sorted(dict(pairs).items())
+        edges: dict[int, tuple[list[int], list[int]]] = {}
+        for key, o in least:
+            t_list, o_list = edges.setdefault(key >> 32, ([], []))
+            t_list.append(key & 0xFFFFFFFF)
+            o_list.append(o)
         for i in range(n_in):
-            best = least[i & reads]
-            for t in sorted(best):
-                target.append(t)
-                choice.append(best[t])
+            t_list, o_list = edges[i & reads]
+            target += t_list
+            choice += o_list
             indptr.append(len(target))
+    return target, choice, indptr
+
+
+def _free_edges_small(spec: Spec) -> tuple[Int64s, Int64s, Int64s]:
+    """:func:`free_edges_lists` as arrays."""
+    target, choice, indptr = free_edges_lists(spec)
     return (
         np.array(target, dtype=np.int64),
         np.array(choice, dtype=np.int64),

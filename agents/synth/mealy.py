@@ -145,6 +145,31 @@ class Mealy:
         object.__setattr__(self, "outputs", tuple(outputs))
         object.__setattr__(self, "steps", int(steps))
 
+    @classmethod
+    def trusted(
+        cls,
+        *,
+        inputs: tuple[str, ...],
+        outputs: tuple[str, ...],
+        next: Int64s,
+        output: Int64s,
+        move: Int64s | None,
+        steps: int,
+    ) -> Mealy:
+        """A transducer from read-only int64 tables built consistent here (the constructor's
+        checks and copies skipped: on a tiny machine they cost more than building it)."""
+        self = object.__new__(cls)
+        for name, value in (
+            ("inputs", tuple(inputs)),
+            ("outputs", tuple(outputs)),
+            ("next", next),
+            ("output", output),
+            ("move", move),
+            ("steps", int(steps)),
+        ):
+            object.__setattr__(self, name, value)
+        return self
+
     @property
     def num_states(self) -> int:
         return int(self.next.shape[0])

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from tlswarm.agents.planning.transition_system import TransitionSystem
-from tlswarm.agents.synth import counter, mealy
+from tlswarm.agents.synth import counter, game, mealy, small
 from tlswarm.agents.synth.counter import Moore, Tc
 from tlswarm.agents.synth.game import Arena, Solution, free_arena, map_arena, solve
 from tlswarm.agents.synth.mealy import Mealy
@@ -29,6 +29,13 @@ class Result:
     @property
     def realizable(self) -> bool:
         return self.solution.realizable
+
+
+def small_game(spec: Spec) -> bool:
+    """Whether the free game of ``spec`` is solved end to end in plain Python (its local
+    cells and robot nodes few enough that numpy's per-call cost would dominate)."""
+    cells = sum(r.size for r in spec.tables.rows)
+    return cells + spec.dfa.num_states * spec.num_inputs <= game.SMALL_GAME
 
 
 def game_of(
@@ -58,6 +65,9 @@ def solve_spec(
     spec: Spec, *, ts: TransitionSystem | None = None, start: Any = None, minimal: bool = True
 ) -> Result:
     """``synthesize`` for a spec already built (its DFA translated)."""
+    if ts is None and small_game(spec):
+        arena, solution, m, c, tc = small.solve_free(spec, minimal)
+        return Result(spec=spec, arena=arena, solution=solution, mealy=m, counter=c, tc=tc)
     arena, solution = game_of(spec, ts, start)
     if solution.realizable:
         m = mealy.extract(solution, spec.inputs, spec.outputs)

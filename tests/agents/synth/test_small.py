@@ -1,0 +1,84 @@
+"""The plain-Python small-game pipeline against the numpy path: identical results, field by
+field."""
+
+from __future__ import annotations
+
+import random
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from tests.agents.synth.formulas import random_case
+from tlswarm.agents.synth import game
+from tlswarm.agents.synth import mealy as mealy_module
+from tlswarm.agents.synth.spec import Spec
+from tlswarm.agents.synth.synthesis import Result, small_game, solve_spec
+
+
+def numpy_only(spec: Spec, minimal: bool) -> Result:
+    """``solve_spec`` with every plain-Python path switched off."""
+    saved = game.SMALL_GAME, mealy_module.SMALL_TABLE
+    game.SMALL_GAME, mealy_module.SMALL_TABLE = -1, -1
+    try:
+        return solve_spec(spec, minimal=minimal)
+    finally:
+        game.SMALL_GAME, mealy_module.SMALL_TABLE = saved
+
+
+ARENA = ("n_env", "n_in", "indptr", "target", "choice", "emitted", "goal", "cell", "dfa")
+
+
+def same(x: object, y: object, fields: tuple[str, ...]) -> None:
+    for name in fields:
+        a, b = getattr(x, name), getattr(y, name)
+        if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+            assert isinstance(a, np.ndarray) and isinstance(b, np.ndarray), name
+            assert a.shape == b.shape and a.tolist() == b.tolist(), name
+            assert not a.flags.writeable, name
+        else:
+            assert a == b, name
+
+
+def assert_identical(a: Result, b: Result) -> None:
+    same(a.arena, b.arena, (*ARENA, "initial", "ts", "answers"))
+    assert a.arena.delta is not None and b.arena.delta is not None
+    assert a.arena.delta.tolist() == b.arena.delta.tolist()
+    same(a.solution, b.solution, ("rank_env", "rank_robot"))
+    assert a.realizable == b.realizable
+    if a.realizable:
+        assert a.counter is None and b.counter is None and a.tc is None and b.tc is None
+        same(a.mealy, b.mealy, ("inputs", "outputs", "next", "output", "move", "steps"))
+    else:
+        assert a.mealy is None and b.mealy is None
+        same(a.counter, b.counter, ("inputs", "outputs", "on_map", "letter", "next", "read"))
+        same(a.tc, b.tc, ("inputs", "outputs", "on_map", "label", "indptr", "to", "answer", "read"))
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.randoms(use_true_random=False), st.booleans(), st.integers(1, 5))
+def test_small_pipeline_equals_the_numpy_path(
+    rnd: random.Random, minimal: bool, depth: int
+) -> None:
+    props = ("a", "b", "c", "d", "e")[: rnd.randint(1, 5)]
+    text, inputs = random_case(rnd, props, depth)
+    spec = Spec.of(text, inputs)
+    if not small_game(spec):
+        return
+    assert_identical(solve_spec(spec, minimal=minimal), numpy_only(spec, minimal))
+
+
+def test_small_pipeline_on_the_benchmark_shapes() -> None:
+    """Small members of the benchmark families (both outcomes, several answers per letter)."""
+    cases = [
+        ("F (i1 | o1) & F (i2 | o2)", ["i1", "i2"]),
+        ("(i1 -> X F o1) & (i2 -> X F o2)", ["i1", "i2"]),
+        ("F (o1 & F (i2 & F (o3 & F i4)))", ["i2", "i4"]),
+        ("F (((i & o1) | (!i & !o1)) & F ((i & o2) | (!i & !o2)))", ["i"]),
+        ("F (a & X b) | (c U d)", ["b", "c"]),
+    ]
+    for text, inputs in cases:
+        spec = Spec.of(text, inputs)
+        assert small_game(spec), text
+        for minimal in (True, False):
+            assert_identical(solve_spec(spec, minimal=minimal), numpy_only(spec, minimal))
