@@ -54,17 +54,83 @@ def _bits(mask: int) -> list[int]:
     return out
 
 
+# Node kinds of a compiled formula.
+_TRUE, _FALSE, _PROP, _NOT, _NEXT, _EV, _UNTIL, _AND, _OR = range(9)
+_KINDS: dict[type, int] = {Prop: _PROP, NotProp: _NOT, Next: _NEXT, Eventually: _EV}
+
+
+class _Nodes:
+    """A formula compiled to hash-consed integer nodes: equal sub-formulas get one id, so
+    equality is ``==`` on ints and no formula is hashed again (their ``__hash__`` is Python
+    code, and the implication rules ask thousands of pairs)."""
+
+    def __init__(self, f: Formula, bit: dict[str, int]) -> None:
+        self.kind: list[int] = []
+        self.left: list[int] = []  # the argument of X and F; the left side of U
+        self.right: list[int] = []  # the right side of U
+        self.args: list[tuple[int, ...]] = []  # the operands of & and |
+        self.bit: list[int] = []  # the proposition's bit of a literal
+        self.formulas: list[Formula] = []  # one formula per node (for the fallback)
+        keys: dict[tuple[object, ...], int] = {}
+        done: dict[int, int] = {}  # id(formula) -> node; the formulas outlive the translation
+        stack = [f]
+        while stack:  # post-order without recursion: a task may nest hundreds deep
+            g = stack[-1]
+            if id(g) in done:
+                stack.pop()
+                continue
+            if isinstance(g, And | Or):
+                children: tuple[Formula, ...] = g.args
+            elif isinstance(g, Next | Eventually):
+                children = (g.arg,)
+            elif isinstance(g, Until):
+                children = (g.left, g.right)
+            else:
+                children = ()
+            pending = [c for c in children if id(c) not in done]
+            if pending:
+                stack.extend(pending)
+                continue
+            stack.pop()
+            ids = tuple(done[id(c)] for c in children)
+            if isinstance(g, Const):
+                key: tuple[object, ...] = (_TRUE if g.value else _FALSE,)
+            elif isinstance(g, Prop | NotProp):
+                key = (_KINDS[type(g)], g.name)
+            elif isinstance(g, And | Or):
+                key = (_AND if isinstance(g, And) else _OR, *ids)
+            elif isinstance(g, Until):
+                key = (_UNTIL, *ids)
+            elif isinstance(g, Next | Eventually):
+                key = (_KINDS[type(g)], *ids)
+            else:  # pragma: no cover - every scLTL node is one of the above
+                raise TypeError(f"not an scLTL formula: {g!r}")
+            node = keys.get(key)
+            if node is None:
+                node = keys[key] = len(self.kind)
+                kind = int(key[0])  # type: ignore[call-overload]
+                self.kind.append(kind)
+                self.left.append(ids[0] if kind in (_NEXT, _EV, _UNTIL) else -1)
+                self.right.append(ids[1] if kind == _UNTIL else -1)
+                self.args.append(ids if kind in (_AND, _OR) else ())
+                self.bit.append(bit[str(key[1])] if kind in (_PROP, _NOT) else 0)
+                self.formulas.append(g)
+            done[id(g)] = node
+        self.root = done[id(f)]
+
+
 class _Lean:
     """One small translation: atoms, residuals and their operations, all per call."""
 
-    def __init__(self, props: tuple[str, ...], implies: Implies) -> None:
-        self.bit = {p: 1 << i for i, p in enumerate(props)}
-        self.letters = 1 << len(props)
+    def __init__(self, nodes: _Nodes, letters: int, implies: Implies) -> None:
+        self.nodes = nodes
+        self.letters = letters
         self.implies_formulas = implies  # translate._implies (sound, syntactic)
         self.implies_memo: dict[tuple[Formula, Formula], bool] = {}
-        self.implies_ids: dict[tuple[int, int], bool] = {}  # by id() of the two formulas
-        self.atom_id: dict[Formula, int] = {}
-        self.atoms: list[Formula] = []
+        self.implies_nodes: dict[int, bool] = {}  # keyed by x << _SHIFT | y
+        size = len(nodes.kind)
+        self.atom_of: list[int] = [-1] * size  # node -> atom id
+        self.atoms: list[int] = []  # atom id -> node
         self.atom_pos: list[int] = []  # literal bit when the atom is a proposition
         self.atom_neg: list[int] = []  # literal bit when the atom is a negated proposition
         self.literals = 0  # bitmask of the atoms that are literals
@@ -80,8 +146,8 @@ class _Lean:
         self.or_cache: dict[int, int] = {}
         self.consistent_cache: dict[int, bool] = {}
         self.reduced: dict[int, int] = {}
-        self.formula_cache: dict[Formula, int] = {}
-        self.expansions: dict[Formula, frozenset[Cube]] = {}
+        self.formula_cache: list[int] = [-1] * size  # node -> residual
+        self.expansions: list[frozenset[Cube] | None] = [None] * size
         self.term_rows: dict[int, list[int]] = {}
 
     # -- residuals ---------------------------------------------------------------------
@@ -93,14 +159,14 @@ class _Lean:
             self.dnfs.append(d)
         return i
 
-    def atom(self, f: Formula) -> int:
-        i = self.atom_id.get(f)
-        if i is None:
-            i = len(self.atoms)
-            self.atom_id[f] = i
-            self.atoms.append(f)
-            pos = self.bit[f.name] if isinstance(f, Prop) else 0
-            neg = self.bit[f.name] if isinstance(f, NotProp) else 0
+    def atom(self, node: int) -> int:
+        i = self.atom_of[node]
+        if i < 0:
+            i = self.atom_of[node] = len(self.atoms)
+            self.atoms.append(node)
+            kind = self.nodes.kind[node]
+            pos = self.nodes.bit[node] if kind == _PROP else 0
+            neg = self.nodes.bit[node] if kind == _NOT else 0
             self.atom_pos.append(pos)
             self.atom_neg.append(neg)
             if pos or neg:
@@ -126,57 +192,60 @@ class _Lean:
             self.checked[b] |= among
         return self.implied_by[b] & among
 
-    def implies_top(self, x: Formula, y: Formula) -> bool:
-        """``translate._implies(x, y)``, by recursion over formulas known by identity (the
-        atoms' sub-formulas live as long as the translation); a formula nested too deep for
+    def implies_top(self, x: int, y: int) -> bool:
+        """``translate._implies`` on two nodes, by recursion; a formula nested too deep for
         recursion is asked of the translator's explicit-stack version instead."""
         try:
             return self.implies_rec(x, y)
         except RecursionError:
-            return self.implies_formulas(x, y, self.implies_memo)
+            f = self.nodes.formulas
+            return self.implies_formulas(f[x], f[y], self.implies_memo)
 
-    def implies_rec(self, x: Formula, y: Formula) -> bool:
-        key = (id(x), id(y))
-        r = self.implies_ids.get(key)
+    def implies_rec(self, x: int, y: int) -> bool:
+        key = x << _SHIFT | y
+        r = self.implies_nodes.get(key)
         if r is None:
-            r = self.implies_ids[key] = self.rules(x, y)
+            r = self.implies_nodes[key] = self.rules(x, y)
         return r
 
-    def rules(self, x: Formula, y: Formula) -> bool:
-        """The rules of ``translate._implies_rules``, in the same order."""
+    def rules(self, x: int, y: int) -> bool:
+        """The rules of ``translate._implies_rules``, in the same order, on nodes."""
         imp = self.implies_rec
-        if isinstance(x, Const) and not x.value:
+        nodes = self.nodes
+        kx, ky = nodes.kind[x], nodes.kind[y]
+        if kx == _FALSE:
             return True
-        if isinstance(y, Const):
-            return y.value
-        if isinstance(x, Const):
+        if ky in (_TRUE, _FALSE):
+            return ky == _TRUE
+        if kx == _TRUE:
             return False
-        if x is y or (hash(x) == hash(y) and x == y):
+        if x == y:  # hash-consed: equal formulas are one node
             return True
-        if isinstance(x, Or):
-            return all(imp(a, y) for a in x.args)
-        if isinstance(y, And):
-            return all(imp(x, b) for b in y.args)
-        if isinstance(x, And) and any(imp(a, y) for a in x.args):
+        if kx == _OR:
+            return all(imp(a, y) for a in nodes.args[x])
+        if ky == _AND:
+            return all(imp(x, b) for b in nodes.args[y])
+        if kx == _AND and any(imp(a, y) for a in nodes.args[x]):
             return True
-        if isinstance(y, Or):
-            return any(imp(x, b) for b in y.args)
-        if isinstance(y, Eventually):
-            if imp(x, y.arg):
+        if ky == _OR:
+            return any(imp(x, b) for b in nodes.args[y])
+        left, right = nodes.left, nodes.right
+        if ky == _EV:  # x ⊨ g gives x ⊨ F g; F and U both imply F of their goal
+            if imp(x, left[y]):
                 return True
-            if isinstance(x, Eventually):
-                return imp(x.arg, y.arg) or imp(x.arg, y)
-            if isinstance(x, Until):
-                return imp(x.right, y.arg) or imp(x.right, y)
+            if kx == _EV:  # F f ⊨ F g when f ⊨ g or f ⊨ F g
+                return imp(left[x], left[y]) or imp(left[x], y)
+            if kx == _UNTIL:
+                return imp(right[x], left[y]) or imp(right[x], y)
             return False
-        if isinstance(y, Until):
-            if imp(x, y.right):
+        if ky == _UNTIL:  # U is monotone in both arguments
+            if imp(x, right[y]):
                 return True
-            if isinstance(x, Until):
-                return imp(x.left, y.left) and imp(x.right, y.right)
+            if kx == _UNTIL:
+                return imp(left[x], left[y]) and imp(right[x], right[y])
             return False
-        if isinstance(y, Next):
-            return isinstance(x, Next) and imp(x.arg, y.arg)
+        if ky == _NEXT:
+            return kx == _NEXT and imp(left[x], left[y])
         return False
 
     def consistent(self, term: int) -> bool:
@@ -195,10 +264,15 @@ class _Lean:
     def covers(self, t: int, k: int) -> bool:
         """Whether term ``t`` implies term ``k``: every atom of ``k`` follows from one of ``t``."""
         rest = k & ~t
+        checked, implied_by = self.checked, self.implied_by
         while rest:
             low = rest & -rest
             rest ^= low
-            if not self.implying(low.bit_length() - 1, t):
+            b = low.bit_length() - 1
+            if t & ~checked[b]:  # some pairs not asked yet
+                if not self.implying(b, t):
+                    return False
+            elif not implied_by[b] & t:
                 return False
         return True
 
@@ -295,52 +369,55 @@ class _Lean:
             return None
         return self.intern(frozenset((da | db) - by.keys()))
 
-    def formula(self, f: Formula) -> int:
-        """The interned residual (canonical DNF) of a formula."""
-        r = self.formula_cache.get(f)
-        if r is None:
-            if isinstance(f, Const):
-                r = TRUE_ID if f.value else FALSE_ID
-            elif isinstance(f, Or | And):
-                op = self.disj if isinstance(f, Or) else self.conj
-                r = self.formula(f.args[0])
-                for a in f.args[1:]:
+    def formula(self, node: int) -> int:
+        """The interned residual (canonical DNF) of a formula's node."""
+        r = self.formula_cache[node]
+        if r < 0:
+            kind = self.nodes.kind[node]
+            if kind in (_TRUE, _FALSE):
+                r = TRUE_ID if kind == _TRUE else FALSE_ID
+            elif kind in (_AND, _OR):
+                op = self.disj if kind == _OR else self.conj
+                first, *rest = self.nodes.args[node]
+                r = self.formula(first)
+                for a in rest:
                     r = op(r, self.formula(a))
             else:
-                r = self.intern(frozenset({1 << self.atom(f)}))
-            self.formula_cache[f] = r
+                r = self.intern(frozenset({1 << self.atom(node)}))
+            self.formula_cache[node] = r
         return r
 
     # -- expansions and letter rows ------------------------------------------------------
-    def expand(self, f: Formula) -> frozenset[Cube]:
-        """``f`` as a set of (positive literal bits, negative literal bits, next residual)."""
-        r = self.expansions.get(f)
+    def expand(self, node: int) -> frozenset[Cube]:
+        """A node as a set of (positive literal bits, negative literal bits, next residual)."""
+        r = self.expansions[node]
         if r is None:
-            r = self.expansions[f] = frozenset(self._expand(f))
+            r = self.expansions[node] = frozenset(self._expand(node))
         return r
 
-    def _expand(self, f: Formula) -> set[Cube] | frozenset[Cube]:
-        if isinstance(f, Const):
-            return {(0, 0, TRUE_ID)} if f.value else set()
-        if isinstance(f, Prop):
-            return {(self.bit[f.name], 0, TRUE_ID)}
-        if isinstance(f, NotProp):
-            return {(0, self.bit[f.name], TRUE_ID)}
-        if isinstance(f, Or):
-            return set[Cube]().union(*(self.expand(a) for a in f.args))
-        if isinstance(f, And):
+    def _expand(self, node: int) -> set[Cube] | frozenset[Cube]:
+        nodes = self.nodes
+        kind = nodes.kind[node]
+        if kind in (_TRUE, _FALSE):
+            return {(0, 0, TRUE_ID)} if kind == _TRUE else set()
+        if kind == _PROP:
+            return {(nodes.bit[node], 0, TRUE_ID)}
+        if kind == _NOT:
+            return {(0, nodes.bit[node], TRUE_ID)}
+        if kind == _OR:
+            return set[Cube]().union(*(self.expand(a) for a in nodes.args[node]))
+        if kind == _AND:
             result: set[Cube] | frozenset[Cube] = {(0, 0, TRUE_ID)}
-            for a in f.args:
+            for a in nodes.args[node]:
                 result = self.cross(result, self.expand(a))
             return result
-        if isinstance(f, Next):
-            return {(0, 0, self.formula(f.arg))}
-        if isinstance(f, Eventually):  # F f = f | X F f
-            return self.expand(f.arg) | {(0, 0, self.formula(f))}
-        if isinstance(f, Until):  # f U g = g | (f & X(f U g))
-            stay = self.cross(self.expand(f.left), {(0, 0, self.formula(f))})
-            return self.expand(f.right) | stay
-        raise TypeError(f"not an scLTL formula: {f!r}")  # pragma: no cover
+        if kind == _NEXT:
+            return {(0, 0, self.formula(nodes.left[node]))}
+        if kind == _EV:  # F f = f | X F f
+            return self.expand(nodes.left[node]) | {(0, 0, self.formula(node))}
+        # f U g = g | (f & X(f U g))
+        stay = self.cross(self.expand(nodes.left[node]), {(0, 0, self.formula(node))})
+        return self.expand(nodes.right[node]) | stay
 
     def cross(self, a: Iterable[Cube], b: Iterable[Cube]) -> set[Cube]:
         """Conjunction of two expansions, dropping cubes that need both ``p`` and ``!p``."""
@@ -413,9 +490,10 @@ def lean_rows(
     (states x 2**k) would be needed. ``too_many()`` raises the translator's error when more
     than ``max_states`` residual states are found.
     """
-    tr = _Lean(props, implies)
-    letters = tr.letters
-    initial = tr.formula(f)
+    letters = 1 << len(props)
+    nodes = _Nodes(f, {p: 1 << i for i, p in enumerate(props)})
+    tr = _Lean(nodes, letters, implies)
+    initial = tr.formula(nodes.root)
     state_of = {initial: 0}
     order = [initial]
     full: list[list[int]] = []
