@@ -175,6 +175,58 @@ def decide(
     rows, cols = knowledge.shape
     if not (0 <= here[0] < rows and 0 <= here[1] < cols and knowledge.free[here]):
         raise ExploreError(f"robot cell {list(here)} is not a known free cell of the map")
+    if rows * cols <= BITSET_CELLS:
+        return _decide_bits(knowledge, dfa, monitor, here, q)
+    return _decide_product(knowledge, dfa, monitor, here, q)
+
+
+#: Maps of up to this many cells are searched on bitsets (``_decide_bits``), larger ones on the
+#: product's CSR arrays (``_decide_product``): a bitset step costs O(cells / 64) machine words,
+#: so a long winding corridor on a huge map would cost O(cells^2 / 64) in all.
+BITSET_CELLS = 1 << 14
+
+
+def _unsatisfiable(here: Cell) -> Decision:
+    return Decision(
+        mode="unsatisfiable",
+        path=[here],
+        frontier=None,
+        reason=(
+            "unsatisfiable in this world: no satisfying path in the known map and no "
+            "frontier reachable without a bad prefix"
+        ),
+    )
+
+
+def _plan_found(path: list[Cell]) -> Decision:
+    return Decision(
+        mode="plan",
+        path=path,
+        frontier=None,
+        reason=f"satisfying path of {len(path) - 1} moves in the known map",
+        cost=len(path) - 1,
+    )
+
+
+def _frontier_found(path: list[Cell], target: Cell, q: int, qt: int, aspect: float) -> Decision:
+    change = "unchanged" if qt == q else f"{q} -> {qt}"
+    return Decision(
+        mode="frontier",
+        path=path,
+        frontier=target,
+        reason=(
+            f"no satisfying path in the known map; frontier {list(target)} at {len(path) - 1} "
+            f"moves, DFA state {change}, future aspect {aspect:g}"
+        ),
+        cost=len(path) - 1,
+    )
+
+
+def _decide_product(
+    knowledge: Knowledge, dfa: DFA, monitor: Monitor, here: Cell, q: int
+) -> Decision:
+    """``decide`` on the product's CSR arrays (``ProductPlanner``): one FIFO search."""
+    cols = knowledge.shape[1]
     ts = knowledge.transition_system()
     planner = ProductPlanner(ts, dfa)
     # One search serves both questions: the cheapest goal, and when there is none the whole
@@ -182,14 +234,7 @@ def decide(
     reach = planner.reach(here, q)
     if reach.goal is not None:
         s, qg = reach.goal
-        path = [ts.key(i) for i in reach.path_to(s, qg)]
-        return Decision(
-            mode="plan",
-            path=path,
-            frontier=None,
-            reason=f"satisfying path of {len(path) - 1} moves in the known map",
-            cost=len(path) - 1,
-        )
+        return _plan_found([ts.key(i) for i in reach.path_to(s, qg)])
     frontier = np.argwhere(knowledge.frontier_mask())
     if frontier.size:
         # States are numbered in row-major order of their cells, so a binary search maps cells
@@ -202,15 +247,7 @@ def decide(
     else:
         fi = qa = np.zeros(0, dtype=np.int64)
     if fi.size == 0:
-        return Decision(
-            mode="unsatisfiable",
-            path=[here],
-            frontier=None,
-            reason=(
-                "unsatisfiable in this world: no satisfying path in the known map and no "
-                "frontier reachable without a bad prefix"
-            ),
-        )
+        return _unsatisfiable(here)
     aspects = np.array([_aspect(monitor, k) for k in range(dfa.num_states)])
     # lexsort: the last key is the primary one.
     order = np.lexsort((qa, frontier[fi, 1], frontier[fi, 0], dist[fi, qa], -aspects[qa], qa != q))
@@ -218,14 +255,203 @@ def decide(
     target = (int(frontier[fi[best], 0]), int(frontier[fi[best], 1]))
     qt = int(qa[best])
     path = [ts.key(i) for i in reach.path_to(int(ids[fi[best]]), qt)]
-    change = "unchanged" if qt == q else f"{q} -> {qt}"
-    return Decision(
-        mode="frontier",
-        path=path,
-        frontier=target,
-        reason=(
-            f"no satisfying path in the known map; frontier {list(target)} at {len(path) - 1} "
-            f"moves, DFA state {change}, future aspect {aspects[qt]:g}"
-        ),
-        cost=len(path) - 1,
-    )
+    return _frontier_found(path, target, q, qt, float(aspects[qt]))
+
+
+# --- the same search on bitsets -----------------------------------------------------------------
+# A cell (r, c) is bit r * (cols + 1) + c of a Python int; the spare column is never free, so a
+# shift by one never wraps a row into the next. One breadth-first level of the product is then a
+# few shifts, ands and ors per DFA state instead of a Python step per product state.
+#
+# Which path the FIFO search of ``_decide_product`` returns: it dequeues level by level, and
+# within a level in the order of discovery; by induction on the level, that order is the
+# lexicographic order of the move sequences (moves in CSR order: N, S, W, E) of the
+# lexicographically least shortest path to each product state, and a state's parent pointers
+# follow that path. So "the first goal dequeued" is the goal of the least move sequence among
+# the nearest goals, and the path to a state is the least of its shortest paths: both are found
+# by a walk from the start that takes, at each step, the first move that stays on a shortest
+# path to the target set (the states that can still reach it in the remaining moves).
+
+
+def _bits(mask: npt.NDArray[np.bool_], cols: int) -> int:
+    """A boolean (rows, cols) array as an int, cell (r, c) at bit r * (cols + 1) + c."""
+    padded = np.zeros((mask.shape[0], cols + 1), dtype=bool)
+    padded[:, :cols] = mask
+    return int.from_bytes(np.packbits(padded, bitorder="little").tobytes(), "little")
+
+
+def _spread(bits: int, width: int) -> int:
+    """The 4-neighbours of a set of cells (unmasked: callers and it with a set of real cells)."""
+    return (bits >> width) | (bits << width) | (bits >> 1) | (bits << 1)
+
+
+@dataclass(frozen=True)
+class _Layers:
+    """A breadth-first search of the product on bitsets, from one (cell, DFA state)."""
+
+    width: int
+    free: int
+    # moves[q]: (q2, cells) pairs: entering one of ``cells`` from DFA state q leads to q2 (a
+    # non-rejecting state); empty for good and bad states (never expanded), made for the
+    # states the search met.
+    moves: dict[int, list[tuple[int, int]]]
+    letter_at: dict[int, int]  # bit -> letter, for cells whose letter is not 0
+    step: list[list[int]]
+    levels: list[dict[int, int]]  # levels[d][q]: the cells first reached at depth d with q
+    seen: dict[int, int]  # seen[q]: the cells reached with q at any depth
+
+    @staticmethod
+    def search(knowledge: Knowledge, dfa: DFA, start: int, q0: int) -> _Layers:
+        cols = knowledge.shape[1]
+        width = cols + 1
+        free = _bits(knowledge.free, cols)
+        step: list[list[int]] = dfa.delta.tolist()
+        # The few labelled cells, grouped by letter; every other free cell reads letter 0.
+        letter_of: dict[frozenset[str], int] = {}
+        letter_at: dict[int, int] = {}
+        by_letter: dict[int, int] = {}
+        where = np.flatnonzero(knowledge.free)
+        for at, names in zip(where.tolist(), knowledge.labels.ravel()[where].tolist(), strict=True):
+            if names:
+                r, c = divmod(at, cols)
+                letter = letter_of.get(names)
+                if letter is None:
+                    letter = letter_of[names] = dfa.letter(names)
+                if letter:
+                    bit = r * width + c
+                    letter_at[bit] = letter
+                    by_letter[letter] = by_letter.get(letter, 0) | (1 << bit)
+        plain = free
+        for cells in by_letter.values():
+            plain &= ~cells
+        groups = [(0, plain), *sorted(by_letter.items())]
+        accepting, rejecting = dfa.accepting, dfa.rejecting
+        moves: dict[int, list[tuple[int, int]]] = {}
+
+        def moves_of(q: int) -> list[tuple[int, int]]:
+            """Made for the DFA states the search meets (a task's DFA can have thousands)."""
+            out = moves.get(q)
+            if out is None:
+                into: dict[int, int] = {}
+                if q not in accepting and q not in rejecting:
+                    for letter, cells in groups:
+                        q2 = step[q][letter]
+                        if q2 not in rejecting and cells:
+                            into[q2] = into.get(q2, 0) | cells
+                out = moves[q] = sorted(into.items())
+            return out
+
+        seen: dict[int, int] = {q0: 1 << start}
+        level = {q0: 1 << start}
+        levels = [level]
+        while True:
+            reached: dict[int, int] = {}
+            for q, cells in level.items():
+                out = moves_of(q)
+                if not out:
+                    continue
+                near = _spread(cells, width)
+                for q2, into_cells in out:
+                    hit = near & into_cells
+                    if hit:
+                        reached[q2] = reached.get(q2, 0) | hit
+            level = {}
+            for q2, hit in reached.items():
+                old = seen.get(q2, 0)
+                hit &= ~old
+                if hit:
+                    seen[q2] = old | hit
+                    level[q2] = hit
+            if not level:
+                break
+            levels.append(level)
+        return _Layers(
+            width=width,
+            free=free,
+            moves=moves,
+            letter_at=letter_at,
+            step=step,
+            levels=levels,
+            seen=seen,
+        )
+
+    def least_path(self, depth: int, targets: dict[int, int], start: int, q0: int) -> list[int]:
+        """The bits of the lexicographically least shortest path to ``targets`` (DFA state ->
+        cells, all at ``depth``), the start's included."""
+        width, moves = self.width, self.moves
+        on = [dict[int, int]() for _ in range(depth + 1)]
+        on[depth] = targets
+        for d in range(depth - 1, -1, -1):
+            after = on[d + 1]
+            here: dict[int, int] = {}
+            for q, cells in self.levels[d].items():
+                ahead = 0
+                for q2, into_cells in moves.get(q, ()):
+                    ahead |= after.get(q2, 0) & into_cells
+                if ahead:
+                    back = cells & _spread(ahead, width)
+                    if back:
+                        here[q] = back
+            on[d] = here
+        path = [start]
+        s, q = start, q0
+        free, letter_at, step = self.free, self.letter_at, self.step
+        for d in range(1, depth + 1):
+            after = on[d]
+            for delta in (-width, width, -1, 1):  # N, S, W, E: MOVES order
+                t = s + delta
+                if t < 0 or not free >> t & 1:
+                    continue
+                q2 = step[q][letter_at.get(t, 0)]
+                if after.get(q2, 0) >> t & 1:
+                    s, q = t, q2
+                    break
+            else:  # pragma: no cover - a state on a shortest path has a successor on it
+                raise AssertionError("no move stays on a shortest path")
+            path.append(s)
+        return path
+
+
+def _cell(bit: int, width: int) -> Cell:
+    r, c = divmod(bit, width)
+    return (r, c)
+
+
+def _decide_bits(knowledge: Knowledge, dfa: DFA, monitor: Monitor, here: Cell, q: int) -> Decision:
+    """``decide`` on bitsets: the decisions of ``_decide_product``, in a fraction of its time."""
+    cols = knowledge.shape[1]
+    width = cols + 1
+    start = here[0] * width + here[1]
+    layers = _Layers.search(knowledge, dfa, start, q)
+    accepting = dfa.accepting
+    for depth, level in enumerate(layers.levels):
+        goals = {q2: cells for q2, cells in level.items() if q2 in accepting}
+        if goals:
+            path = layers.least_path(depth, goals, start, q)
+            return _plan_found([_cell(b, width) for b in path])
+    unknown = _bits(~knowledge.known, cols)
+    frontier = layers.free & _spread(unknown, width)
+    if not frontier:
+        return _unsatisfiable(here)
+    # _decide_product's ranking: DFA state unchanged first, then larger future aspect (both
+    # per DFA state), then fewer moves, then (row, col), which is bit order, then DFA state.
+    reached = [q2 for q2, cells in layers.seen.items() if cells & frontier]
+    if not reached:
+        return _unsatisfiable(here)
+    aspects = {q2: _aspect(monitor, q2) for q2 in reached}
+    first = min((q2 != q, -aspects[q2]) for q2 in reached)
+    group = [q2 for q2 in reached if (q2 != q, -aspects[q2]) == first]
+    for depth, level in enumerate(layers.levels):
+        best: tuple[int, int] | None = None
+        for q2 in group:
+            hit = level.get(q2, 0) & frontier
+            if hit:
+                found = ((hit & -hit).bit_length() - 1, q2)
+                if best is None or found < best:
+                    best = found
+        if best is not None:
+            bit, qt = best
+            target = _cell(bit, width)
+            path = layers.least_path(depth, {qt: 1 << bit}, start, q)
+            return _frontier_found([_cell(b, width) for b in path], target, q, qt, aspects[qt])
+    raise AssertionError("a reached frontier cell is at some depth")  # pragma: no cover
