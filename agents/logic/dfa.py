@@ -70,6 +70,29 @@ class DFA:
         rej = dead_states(table, acc) if rejecting is None else frozenset(int(q) for q in rejecting)
         object.__setattr__(self, "rejecting", rej)
 
+    @classmethod
+    def trusted(
+        cls,
+        *,
+        propositions: tuple[str, ...],
+        delta: npt.NDArray[np.int32],
+        accepting: frozenset[int],
+        rejecting: frozenset[int],
+    ) -> DFA:
+        """A DFA with initial state 0 from parts its builder guarantees valid (the
+        translator's own tables), without the copy and checks: for a 2-state automaton
+        those cost about as much as the translation. ``delta`` is taken over (made read-only)."""
+        if delta.dtype != np.int32 or delta.ndim != 2 or delta.shape[1] != 1 << len(propositions):
+            raise AutomatonError(f"delta of shape {delta.shape} for {len(propositions)} props")
+        delta.setflags(write=False)
+        self = object.__new__(cls)
+        object.__setattr__(self, "propositions", propositions)
+        object.__setattr__(self, "delta", delta)
+        object.__setattr__(self, "initial", 0)
+        object.__setattr__(self, "accepting", accepting)
+        object.__setattr__(self, "rejecting", rejecting)
+        return self
+
     # -- basic queries ---------------------------------------------------------------------
     @property
     def num_states(self) -> int:

@@ -56,7 +56,16 @@ def _bits(mask: int) -> list[int]:
 
 # Node kinds of a compiled formula.
 _TRUE, _FALSE, _PROP, _NOT, _NEXT, _EV, _UNTIL, _AND, _OR = range(9)
-_KINDS: dict[type, int] = {Prop: _PROP, NotProp: _NOT, Next: _NEXT, Eventually: _EV}
+_KINDS: dict[type, int] = {
+    Const: _TRUE,  # or _FALSE, by its value
+    Prop: _PROP,
+    NotProp: _NOT,
+    Next: _NEXT,
+    Eventually: _EV,
+    Until: _UNTIL,
+    And: _AND,
+    Or: _OR,
+}
 
 
 class _Nodes:
@@ -71,20 +80,28 @@ class _Nodes:
         self.args: list[tuple[int, ...]] = []  # the operands of & and |
         self.bit: list[int] = []  # the proposition's bit of a literal
         self.formulas: list[Formula] = []  # one formula per node (for the fallback)
-        keys: dict[tuple[object, ...], int] = {}
+        keys: dict[tuple[int, str, tuple[int, ...]], int] = {}
         done: dict[int, int] = {}  # id(formula) -> node; the formulas outlive the translation
+        kinds = _KINDS
         stack = [f]
         while stack:  # post-order without recursion: a task may nest hundreds deep
             g = stack[-1]
             if id(g) in done:
                 stack.pop()
                 continue
-            if isinstance(g, And | Or):
-                children: tuple[Formula, ...] = g.args
-            elif isinstance(g, Next | Eventually):
-                children = (g.arg,)
-            elif isinstance(g, Until):
-                children = (g.left, g.right)
+            kind = kinds.get(type(g), -1)
+            children: tuple[Formula, ...]
+            if kind >= _AND:
+                children = g.args  # type: ignore[attr-defined]
+            elif kind == _UNTIL:
+                children = (g.left, g.right)  # type: ignore[attr-defined]
+            elif kind >= _NEXT:
+                children = (g.arg,)  # type: ignore[attr-defined]
+            elif kind == _TRUE:
+                kind = _TRUE if g.value else _FALSE  # type: ignore[attr-defined]
+                children = ()
+            elif kind < 0:  # pragma: no cover - every scLTL node is one of the kinds
+                raise TypeError(f"not an scLTL formula: {g!r}")
             else:
                 children = ()
             pending = [c for c in children if id(c) not in done]
@@ -92,28 +109,17 @@ class _Nodes:
                 stack.extend(pending)
                 continue
             stack.pop()
-            ids = tuple(done[id(c)] for c in children)
-            if isinstance(g, Const):
-                key: tuple[object, ...] = (_TRUE if g.value else _FALSE,)
-            elif isinstance(g, Prop | NotProp):
-                key = (_KINDS[type(g)], g.name)
-            elif isinstance(g, And | Or):
-                key = (_AND if isinstance(g, And) else _OR, *ids)
-            elif isinstance(g, Until):
-                key = (_UNTIL, *ids)
-            elif isinstance(g, Next | Eventually):
-                key = (_KINDS[type(g)], *ids)
-            else:  # pragma: no cover - every scLTL node is one of the above
-                raise TypeError(f"not an scLTL formula: {g!r}")
+            ids = tuple([done[id(c)] for c in children])
+            name = g.name if kind in (_PROP, _NOT) else ""  # type: ignore[attr-defined]
+            key = (kind, name, ids)
             node = keys.get(key)
             if node is None:
                 node = keys[key] = len(self.kind)
-                kind = int(key[0])  # type: ignore[call-overload]
                 self.kind.append(kind)
                 self.left.append(ids[0] if kind in (_NEXT, _EV, _UNTIL) else -1)
                 self.right.append(ids[1] if kind == _UNTIL else -1)
-                self.args.append(ids if kind in (_AND, _OR) else ())
-                self.bit.append(bit[str(key[1])] if kind in (_PROP, _NOT) else 0)
+                self.args.append(ids if kind >= _AND else ())
+                self.bit.append(bit[name] if name else 0)
                 self.formulas.append(g)
             done[id(g)] = node
         self.root = done[id(f)]

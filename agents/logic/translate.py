@@ -1046,31 +1046,39 @@ def _small_dfa(
     k = len(props)
     everything = (1 << k) - 1
     n = len(full)
-    succ = [set(row) for row in full]
     preds: list[list[int]] = [[] for _ in range(n)]
-    for q, targets in enumerate(succ):
+    pending = [0] * n  # distinct successors of each state
+    for q, row in enumerate(full):
+        targets = set(row)
+        pending[q] = len(targets)
         for r in targets:
             preds[r].append(q)
-    good = [False] * n
+    good = [0] * n
     if true_state >= 0:  # least fixpoint by counting, as in _good_states
-        pending = [len(t) for t in succ]
-        good[true_state] = True
+        good[true_state] = 1
         queue = [true_state]
-        while queue:
-            r = queue.pop()
+        for r in queue:
             for q in preds[r]:
                 if not good[q]:
                     pending[q] -= 1
-                    if pending[q] == 0:
-                        good[q] = True
+                    if not pending[q]:
+                        good[q] = 1
                         queue.append(q)
-    block = [int(g) for g in good]
+    # States that cannot reach a good one (the bad states) have one language, the empty one:
+    # start the refinement from three blocks, which saves rounds and is the same partition.
+    alive = good.copy()
+    stack = [q for q in range(n) if good[q]]
+    for r in stack:
+        for q in preds[r]:
+            if not alive[q]:
+                alive[q] = 1
+                stack.append(q)
+    block = [g + a for g, a in zip(good, alive, strict=True)]  # 2 good, 1 alive, 0 bad
     count = len(set(block))
     while True:
         ids: dict[tuple[int, ...], int] = {}
-        block = [
-            ids.setdefault((block[q], *[block[r] for r in full[q]]), len(ids)) for q in range(n)
-        ]
+        get = block.__getitem__
+        block = [ids.setdefault((get(q), *map(get, full[q])), len(ids)) for q in range(n)]
         if len(ids) == count:
             break
         count = len(ids)
@@ -1086,27 +1094,13 @@ def _small_dfa(
                 position[c] = len(order)
                 order.append(c)
     table = [[position[block[r]] for r in full[rep[b]]] for b in order]
-    accepting = sorted({position[block[q]] for q in range(n) if good[q]})
-    alive = [False] * count
-    stack = list(accepting)
-    back: list[set[int]] = [set() for _ in range(count)]
-    for j, row in enumerate(table):
-        for r in row:
-            back[r].add(j)
-    for a in stack:
-        alive[a] = True
-    while stack:
-        r = stack.pop()
-        for q in back[r]:
-            if not alive[q]:
-                alive[q] = True
-                stack.append(q)
-    dfa = DFA(
+    accepting = {position[block[q]] for q in range(n) if good[q]}
+    rejecting = {position[block[q]] for q in range(n) if not alive[q]}
+    dfa = DFA.trusted(
         propositions=props,
-        delta=table,
-        initial=0,
-        accepting=accepting,
-        rejecting=[q for q in range(count) if not alive[q]],
+        delta=np.array(table, dtype=np.int32),
+        accepting=frozenset(accepting),
+        rejecting=frozenset(rejecting),
     )
     # Small automata: every state "reads" every proposition (its full row is its local table).
     return dfa, LocalTables(supports=(everything,) * count, rows=tuple(dfa.delta))
