@@ -8,9 +8,9 @@ import numpy as np
 
 from tlswarm.agents.ctmdp.choices import BoundedResult
 from tlswarm.agents.ctmdp.model import CTMDP, UNIFORM_RTOL, Floats, Ints, Mask
+from tlswarm.agents.ctmdp.policy import SCHEDULER
 
-# The semantics every time-bounded operator uses (printed by `tlswarm csl`, docs/ctmdp.md).
-SCHEDULER = "late: the action may switch at any time (Miller 1968), the same for X<=t and U<=t"
+__all__ = ["SCHEDULER", "next_switching"]
 
 
 def next_switching(model: CTMDP, target: Mask, t: float, *, maximise: bool) -> BoundedResult:

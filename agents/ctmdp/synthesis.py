@@ -12,7 +12,8 @@ import numpy.typing as npt
 from tlswarm.agents.ctmdp.bounded import until_bounded
 from tlswarm.agents.ctmdp.limits import MAX_UNIF_STEPS, check_epsilon
 from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError, Floats, Ints, Mask
-from tlswarm.agents.ctmdp.next_late import SCHEDULER, next_switching
+from tlswarm.agents.ctmdp.next_late import next_switching
+from tlswarm.agents.ctmdp.policy import SCHEDULER, Policy
 from tlswarm.agents.logic.csl import (
     CslAnd,
     CSLError,
@@ -35,39 +36,7 @@ from tlswarm.agents.logic.csl import (
 
 METHODS = ("unif", "discretise")
 
-
-@dataclass(frozen=True, kw_only=True, eq=False)
-class Policy:
-    """A controller for one probabilistic or long-run operator of the formula.
-
-    ``stationary``: ``actions[0][s]`` is the action to use in state s. ``piecewise`` (U<=t):
-    while the remaining time r lies in ``(breakpoints[k], breakpoints[k+1]]`` use
-    ``actions[k][s]``. None where no choice matters. ``reset``: the operator is nested, so
-    its clock starts when the formula around it is entered (the seed's reset events).
-    """
-
-    formula: str
-    kind: str
-    breakpoints: tuple[float, ...]
-    actions: tuple[tuple[str | None, ...], ...]
-    reset: bool = False
-
-    def action(self, state: int, remaining: float = math.inf) -> str | None:
-        if self.kind == "stationary":
-            return self.actions[0][state]
-        k = int(np.searchsorted(np.asarray(self.breakpoints[1:-1]), remaining, side="left"))
-        return self.actions[min(k, len(self.actions) - 1)][state]
-
-    def to_json(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"formula": self.formula, "kind": self.kind, "reset": self.reset}
-        if self.kind == "stationary":
-            out["actions"] = list(self.actions[0])
-        else:
-            out["remaining_time"] = [
-                [self.breakpoints[k], self.breakpoints[k + 1]] for k in range(len(self.actions))
-            ]
-            out["actions"] = [list(a) for a in self.actions]
-        return out
+__all__ = ["METHODS", "Policy", "SynthesisResult", "operator_values", "state_set", "synthesize"]
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

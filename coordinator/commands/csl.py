@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 from tlswarm.coordinator.commands._args import (
@@ -16,8 +18,8 @@ from tlswarm.coordinator.commands._args import (
 from tlswarm.core.errors import TlswarmError
 from tlswarm.core.exits import BAD_INPUT, exit_code
 
-if TYPE_CHECKING:  # the solvers (scipy) are imported when the command runs (fast --help)
-    from tlswarm.agents.ctmdp.model import CTMDP
+if TYPE_CHECKING:  # the solvers (numpy) are imported when the command runs (fast --help)
+    from tlswarm.agents.ctmdp.lite import LiteResult
     from tlswarm.agents.ctmdp.synthesis import SynthesisResult
 
 # The methods of agents/ctmdp/synthesis.py's METHODS, listed here so `csl --help` imports no
@@ -84,7 +86,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.set_defaults(handler=run)
 
 
-def _human(result: SynthesisResult, model: CTMDP) -> str:
+def _human(result: SynthesisResult | LiteResult) -> str:
     v = result.value
     lines = [f"{result.formula}"]
     if isinstance(v, bool):
@@ -138,9 +140,10 @@ def read_specs(path: str) -> list[tuple[int, str]]:
 MAX_MODEL_BYTES = 256 << 20
 
 
-def check_model_file(path: str) -> None:
+def check_model_file(path: str) -> object | None:
     """The front door for MODEL (and a .tra's .lab/.sta): readable, bounded, UTF-8 text, and
-    for .json, JSON that does not nest past the parser's depth. The reader checks the rest."""
+    for .json, JSON that does not nest past the parser's depth. The reader checks the rest.
+    Returns the parsed JSON of a .json MODEL (None if it is not JSON, or not .json)."""
     import json
     from pathlib import Path
 
@@ -148,6 +151,7 @@ def check_model_file(path: str) -> None:
     files = [main]
     if main.suffix == ".tra":
         files += [p for p in (main.with_suffix(".lab"), main.with_suffix(".sta")) if p.exists()]
+    parsed: object | None = None
     for file in files:
         try:
             size = file.stat().st_size
@@ -171,27 +175,25 @@ def check_model_file(path: str) -> None:
             ) from None
         if file.suffix == ".json":
             try:
-                json.loads(text)
+                parsed = json.loads(text)
             except RecursionError:
                 raise ArgumentError(
                     "arrays or objects nested too deeply", where=str(file), expected="a model"
                 ) from None
             except ValueError:
                 pass  # the model reader reports bad JSON with its line and column
+    return parsed if main.suffix == ".json" else None
 
 
-def _holds(result: SynthesisResult) -> bool:
+def _holds(result: SynthesisResult | LiteResult) -> bool:
     """False only for a state formula (a threshold) false at the initial state."""
     return result.value is not False
 
 
 def run(args: argparse.Namespace) -> int:
-    from tlswarm.agents.ctmdp.load import load_model
-    from tlswarm.agents.ctmdp.model import CTMDPError
-    from tlswarm.agents.ctmdp.synthesis import METHODS, synthesize
-
-    assert tuple(METHODS) == _METHODS, "csl.py's _METHODS is out of date"
     if not (math.isfinite(args.epsilon) and 0 < args.epsilon < 1):
+        from tlswarm.agents.ctmdp.model import CTMDPError
+
         raise CTMDPError(f"--epsilon must be in (0, 1), got {args.epsilon:g}")
     if (args.formula is None) == (args.specs is None):
         raise ArgumentError(
@@ -199,25 +201,23 @@ def run(args: argparse.Namespace) -> int:
         )
     single = args.specs is None
     specs = [(0, read_formula(args.formula))] if single else read_specs(args.specs)
-    check_model_file(args.model)
+    data = check_model_file(args.model)
     sizes = {
         k: v
         for k, v in (("max_states", args.max_states), ("max_transitions", args.max_transitions))
         if v is not None
     }
     steps = {} if args.max_steps is None else {"max_steps": args.max_steps}
-    model = load_model(args.model, **sizes)
-    results = []
-    for line, text in specs:
-        try:
-            results.append(
-                synthesize(model, text, epsilon=args.epsilon, method=args.method, **steps)
-            )
-        except TlswarmError as error:
-            if single or exit_code(error) != BAD_INPUT:
-                raise
-            # A specification's error is located at its line of the file.
-            raise ArgumentError(str(error), where=f"{args.specs}:{line}") from None
+    results: Sequence[SynthesisResult | LiteResult] | None = None
+    if args.method == "unif" and data is not None and args.model.lower().endswith(".json"):
+        # Small CTMCs without numpy (its import is most of a small query's time); the lite
+        # path declines everything else, bad input included, and the solvers below answer.
+        from tlswarm.agents.ctmdp.lite import lite_results
+
+        texts = [text for _, text in specs]
+        results = lite_results(args.model, data, texts, epsilon=args.epsilon, **sizes, **steps)
+    if results is None:
+        results = _solve(args, specs, sizes, steps)
     code = 0 if all(_holds(r) for r in results) else 1
     if args.json:
         if args.specs is None:
@@ -234,5 +234,36 @@ def run(args: argparse.Namespace) -> int:
                 }
             )
     else:
-        print("\n\n".join(_human(r, model) for r in results))
+        print("\n\n".join(_human(r) for r in results))
     return code
+
+
+def _solve(
+    args: argparse.Namespace,
+    specs: list[tuple[int, str]],
+    sizes: dict[str, int],
+    steps: dict[str, int],
+) -> list[SynthesisResult]:
+    """Every specification by the solvers (numpy): the model read and checked, then each
+    formula, its errors located at its line of a --specs file."""
+    # OpenBLAS's worker threads start (and spin) at numpy's import: ~0.1 s of CPU in a
+    # process this short, and the products here are too small to gain from threads.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    from tlswarm.agents.ctmdp.load import load_model
+    from tlswarm.agents.ctmdp.synthesis import METHODS, synthesize
+
+    assert tuple(METHODS) == _METHODS, "csl.py's _METHODS is out of date"
+    single = args.specs is None
+    model = load_model(args.model, **sizes)
+    results = []
+    for line, text in specs:
+        try:
+            results.append(
+                synthesize(model, text, epsilon=args.epsilon, method=args.method, **steps)
+            )
+        except TlswarmError as error:
+            if single or exit_code(error) != BAD_INPUT:
+                raise
+            # A specification's error is located at its line of the file.
+            raise ArgumentError(str(error), where=f"{args.specs}:{line}") from None
+    return results
