@@ -145,7 +145,9 @@ def extract(solution: Solution, inputs: tuple[str, ...], outputs: tuple[str, ...
     if solution.realizable:
         raise ValueError("a counter-strategy needs an unrealizable game")
     a = solution.arena
-    n_choices = int(a.choice.max()) + 1 if a.choice.size else 1
+    # a free arena's answers are its output letters (replayed below); a map's its move codes
+    replay = a.answers is not None and a.delta is not None
+    n_choices = 1 if replay or not a.choice.size else int(a.choice.max()) + 1
     seen = np.zeros(a.n_env, dtype=bool)
     seen[a.initial] = True
     layer = np.array([a.initial], dtype=np.int64)
@@ -158,7 +160,7 @@ def extract(solution: Solution, inputs: tuple[str, ...], outputs: tuple[str, ...
         nodes.append(layer)
         letters.append(i)
         rows.append((edges, owner))
-        targets = np.unique(a.target[edges])
+        targets = np.unique(a.edge_target(edges))
         layer = targets[~seen[targets]]
         seen[layer] = True
     order = np.concatenate(nodes)
@@ -167,7 +169,8 @@ def extract(solution: Solution, inputs: tuple[str, ...], outputs: tuple[str, ...
     nxt = np.full((order.size, n_choices), -1, dtype=np.int64)
     read = np.zeros((order.size, n_choices), dtype=np.int64)
     lam = np.concatenate(letters)
-    if a.answers is not None and a.delta is not None:
+    if replay:
+        assert a.answers is not None and a.delta is not None
         # A free arena merged answers with one successor: replay every output letter.
         n_choices = a.answers.shape[1]
         nxt = remap[a.delta[a.dfa[order][:, None], a.answers[lam]]]

@@ -27,6 +27,20 @@ def _frozen(arr: npt.NDArray[np.generic]) -> npt.NDArray[np.generic]:
 
 
 @dataclass(frozen=True, eq=False)
+class Groups:
+    """A free arena's robot nodes by letter class: robot node ``r`` has exactly the edges of
+    group ``of_row[r]`` (a group id ``q * n_in + i_c``), whose CSR slice
+    ``ptr[g]..ptr[g+1]`` lists them (``target``, ``choice``). Many letters share one group
+    (a state reads few inputs), so the game is solved on the groups; the per-node edge arrays
+    are built only when read."""
+
+    of_row: Int64s
+    ptr: Int64s
+    target: Int64s
+    choice: Int64s
+
+
+@dataclass(frozen=True, eq=False)
 class Arena:
     """A turn-based game graph: environment nodes, each with one robot node per input letter.
 
@@ -53,6 +67,7 @@ class Arena:
     ts: TransitionSystem | None
     answers: Int64s | None
     delta: npt.NDArray[np.integer] | None
+    groups: Groups | None
 
     def __init__(
         self,
@@ -100,6 +115,23 @@ class Arena:
             delta = delta.copy()
             delta.setflags(write=False)
         object.__setattr__(self, "delta", delta)
+        object.__setattr__(self, "groups", None)
+
+    def __getattr__(self, name: str) -> Int64s:
+        """``target``, ``choice`` and ``emitted`` of a grouped arena, expanded on first read
+        (each robot node's row is its group's; nothing in solving or extraction needs them)."""
+        groups = self.__dict__.get("groups")
+        if groups is None or name not in ("target", "choice", "emitted"):
+            raise AttributeError(name)
+        edges, _ = _gather(groups.ptr, groups.of_row)
+        target: Int64s = groups.target[edges]
+        choice: Int64s = groups.choice[edges]
+        target.setflags(write=False)
+        choice.setflags(write=False)
+        object.__setattr__(self, "target", target)
+        object.__setattr__(self, "choice", choice)
+        object.__setattr__(self, "emitted", choice)
+        return target if name == "target" else choice
 
     @classmethod
     def trusted(
@@ -136,9 +168,67 @@ class Arena:
             ("ts", None),
             ("answers", answers),
             ("delta", delta),
+            ("groups", None),
         ):
             object.__setattr__(self, name, value)
         return self
+
+    @classmethod
+    def grouped(
+        cls,
+        *,
+        n_in: int,
+        indptr: Int64s,
+        groups: Groups,
+        goal: Bools,
+        initial: int,
+        answers: Int64s,
+        delta: npt.NDArray[np.integer],
+    ) -> Arena:
+        """A free arena kept by letter class (``groups``); ``indptr`` is the per-node CSR
+        pointer of the expanded edges."""
+        for arr in (indptr, groups.of_row, groups.ptr, groups.target, groups.choice):
+            arr.setflags(write=False)
+        self = object.__new__(cls)
+        n_env = int(goal.size)
+        for name, value in (
+            ("n_env", n_env),
+            ("n_in", int(n_in)),
+            ("indptr", indptr),
+            ("goal", _frozen(goal)),
+            ("cell", _frozen(np.zeros(n_env, dtype=np.int64))),
+            ("dfa", _frozen(np.arange(n_env, dtype=np.int64))),
+            ("initial", int(initial)),
+            ("ts", None),
+            ("answers", _frozen(answers)),
+            ("delta", delta),
+            ("groups", groups),
+        ):
+            object.__setattr__(self, name, value)
+        return self
+
+    def edge_target(self, edges: Int64s) -> Int64s:
+        """``target[edges]``, without expanding a grouped arena."""
+        return self._edge_field(edges, "target")
+
+    def edge_choice(self, edges: Int64s) -> Int64s:
+        """``choice[edges]``, without expanding a grouped arena."""
+        return self._edge_field(edges, "choice")
+
+    def edge_emitted(self, edges: Int64s) -> Int64s:
+        """``emitted[edges]``, without expanding a grouped arena."""
+        return self._edge_field(edges, "emitted")
+
+    def _edge_field(self, edges: Int64s, name: str) -> Int64s:
+        groups = self.groups
+        if groups is None or name in self.__dict__:
+            out: Int64s = getattr(self, name)[edges]
+            return out
+        # every robot row has an edge, so an edge's row is the last row starting at or before it
+        rows = np.searchsorted(self.indptr, edges, side="right") - 1
+        at = groups.ptr[groups.of_row[rows]] + (edges - self.indptr[rows])
+        out = (groups.target if name == "target" else groups.choice)[at]
+        return out
 
     @property
     def n_robot(self) -> int:
@@ -146,7 +236,7 @@ class Arena:
 
     @property
     def num_edges(self) -> int:
-        return int(self.target.size)
+        return int(self.indptr[-1])
 
     def row(self, r: int) -> slice:
         return slice(int(self.indptr[r]), int(self.indptr[r + 1]))
@@ -226,10 +316,19 @@ def free_arena(spec: Spec) -> Arena:
         np.arange(n_q, dtype=np.int64)[:, None] * n_in
         + (np.arange(n_in, dtype=np.int64)[None, :] & reads[:, None])
     ).reshape(-1)
-    edges, _ = _gather(group_ptr, group_of_row)
     indptr = np.zeros(n_q * n_in + 1, dtype=np.int64)
     np.cumsum(group_ptr[group_of_row + 1] - group_ptr[group_of_row], out=indptr[1:])
-    return _free(spec, indptr, group_target[edges], group_choice[edges])
+    goal = np.zeros(n_q, dtype=bool)
+    goal[list(spec.dfa.accepting)] = True
+    return Arena.grouped(
+        n_in=n_in,
+        indptr=indptr,
+        groups=Groups(of_row=group_of_row, ptr=group_ptr, target=group_target, choice=group_choice),
+        goal=goal,
+        initial=spec.dfa.initial,
+        answers=spec.in_letter[:, None] | spec.out_letter[None, :],
+        delta=spec.dfa.delta,
+    )
 
 
 @lru_cache(maxsize=4096)
@@ -465,34 +564,67 @@ class Solution:
         """The robot's answer edge for each robot node (in the attractor): among the edges to a
         successor of the least rank, the one with the least choice code (output letter, or
         stay < N < S < W < E). Goal nodes answer with their least choice (the empty output /
-        stay), which keeps the play in the goal (the accepting sink absorbs)."""
+        stay), which keeps the play in the goal (the accepting sink absorbs). On a grouped
+        arena the choice is made once per group and placed in each node's row."""
         a = self.arena
         nodes = np.asarray(nodes, dtype=np.int64)
-        if nodes.size <= SMALL_GAME:
-            return self._robot_choice_small(nodes)
-        edges, owner = _gather(a.indptr, nodes)
+        g = a.groups
+        if g is None:
+            return self._choose(a.indptr, a.target, a.choice, nodes, nodes)
+        group = g.of_row[nodes]
+        ids, first, inverse = np.unique(group, return_index=True, return_inverse=True)
+        picked = self._choose(g.ptr, g.target, g.choice, ids, nodes[first])
+        out: Int64s = a.indptr[nodes] + (picked[inverse.reshape(-1)] - g.ptr[group])
+        return out
+
+    def answers(self, nodes: Int64s) -> tuple[Int64s, Int64s, Int64s]:
+        """``(target, emitted, choice)`` of :meth:`robot_choice`'s edge for each node, read
+        from the groups on a grouped arena (its per-node edges never built)."""
+        a = self.arena
+        nodes = np.asarray(nodes, dtype=np.int64)
+        g = a.groups
+        if g is None:
+            edges = self.robot_choice(nodes)
+            return a.target[edges], a.emitted[edges], a.choice[edges]
+        group = g.of_row[nodes]
+        ids, first, inverse = np.unique(group, return_index=True, return_inverse=True)
+        picked = self._choose(g.ptr, g.target, g.choice, ids, nodes[first])[inverse.reshape(-1)]
+        choice = g.choice[picked]
+        return g.target[picked], choice, choice
+
+    def _choose(
+        self, ptr: Int64s, target: Int64s, choice: Int64s, rows: Int64s, nodes: Int64s
+    ) -> Int64s:
+        """:meth:`robot_choice` on the rows of a CSR (robot node rows, or groups), ``nodes[j]``
+        a robot node with row ``rows[j]``'s edges: the entry picked for each row."""
+        if rows.size <= SMALL_GAME:
+            return self._choose_small(ptr, target, choice, rows, nodes)
+        a = self.arena
+        edges, owner = _gather(ptr, rows)
         goal = a.goal[nodes // a.n_in]
         want = self.rank_robot[nodes][owner] - 1
-        hit = goal[owner] | (self.rank_env[a.target[edges]] == want)
+        hit = goal[owner] | (self.rank_env[target[edges]] == want)
         idx = np.flatnonzero(hit)
         # least choice per node: sort the hits by (node, choice) and keep each node's first
-        order = idx[np.lexsort((a.choice[edges[idx]], owner[idx]))]
+        order = idx[np.lexsort((choice[edges[idx]], owner[idx]))]
         rows_hit, first = np.unique(owner[order], return_index=True)
-        if rows_hit.size != nodes.size:
+        if rows_hit.size != rows.size:
             raise ValueError("robot_choice asked for a robot node outside the attractor")
         out: Int64s = edges[order[first]]
         return out
 
-    def _robot_choice_small(self, nodes: Int64s) -> Int64s:
-        """:meth:`robot_choice` for a few nodes: one gather of their edges, then a Python
-        pass (only the gathered edges are converted, never the whole arena)."""
+    def _choose_small(
+        self, ptr: Int64s, target: Int64s, choice_of: Int64s, rows: Int64s, nodes: Int64s
+    ) -> Int64s:
+        """:meth:`_choose` for a few rows: one gather of their edges, then a Python pass (only
+        the gathered edges are converted, never the whole arena)."""
         a = self.arena
-        edges, owner = _gather(a.indptr, nodes)
-        rank_of_target = self.rank_env[a.target[edges]].tolist()
-        choice = a.choice[edges].tolist()
+        edges, owner = _gather(ptr, rows)
+        rank_of_target = self.rank_env[target[edges]].tolist()
+        choice = choice_of[edges].tolist()
         want = (self.rank_robot[nodes] - 1).tolist()
         goal = a.goal[nodes // a.n_in].tolist()
-        best: list[tuple[int, int] | None] = [None] * nodes.size
+        best: list[tuple[int, int] | None] = [None] * rows.size
         for j, (k, o) in enumerate(zip(edges.tolist(), owner.tolist(), strict=True)):
             if goal[o] or rank_of_target[j] == want[o]:
                 cand = (choice[j], k)
@@ -530,36 +662,57 @@ def solve(arena: Arena) -> Solution:
     Layer k holds the environment nodes of rank k. Every robot node with an edge into layer k
     and no rank yet gets rank k + 1 (its least successor rank is k); each such node lowers its
     parent's count of letters still unanswered, and parents whose count reaches zero form layer
-    k + 1. Each layer is a handful of numpy operations over its predecessor edges.
+    k + 1. Each layer is a handful of numpy operations over its predecessor edges. A grouped
+    arena is solved on its groups (a group's robot nodes have its edges, so its rank; a
+    parent waits for its groups, not its letters) and the ranks are copied to the nodes.
     """
     a = arena
-    n_in = a.n_in
-    if a.num_edges <= SMALL_GAME:
-        return _solve_small(a)
-    # Reverse CSR: for each environment node, the robot nodes with an edge into it.
-    row_of_edge = np.repeat(np.arange(a.n_robot, dtype=np.int64), np.diff(a.indptr))
+    g = a.groups
+    if g is None:
+        rank_env, rank_robot = _layers(
+            a, a.indptr, a.target, np.full(a.n_env, a.n_in, dtype=np.int64)
+        )
+    else:
+        nonempty = np.flatnonzero(g.ptr[1:] > g.ptr[:-1])
+        unanswered = np.bincount(nonempty // a.n_in, minlength=a.n_env).astype(np.int64)
+        rank_env, rank_group = _layers(a, g.ptr, g.target, unanswered)
+        rank_robot = rank_group[g.of_row]
+    _frozen(rank_env)
+    _frozen(rank_robot)
+    return Solution(arena=a, rank_env=rank_env, rank_robot=rank_robot)
+
+
+def _layers(a: Arena, ptr: Int64s, target: Int64s, unanswered: Int64s) -> tuple[Int64s, Int64s]:
+    """The layers of :func:`solve` over the rows of the CSR ``ptr``/``target`` (row ``r``
+    belongs to environment node ``r // n_in``; node ``e`` is won once ``unanswered[e]`` of
+    its rows are): the ranks of the nodes and of the rows."""
+    n_in, n_rows = a.n_in, ptr.size - 1
+    if target.size <= SMALL_GAME:
+        return _layers_small(a, ptr, target, unanswered)
+    # Reverse CSR: for each environment node, the rows with an edge into it.
+    row_of_edge = np.repeat(np.arange(n_rows, dtype=np.int64), np.diff(ptr))
     # Narrow keys sort by radix (linear); the order within a target does not matter.
-    keys = a.target.astype(np.int16) if a.n_env <= 1 << 15 else a.target
+    keys = target.astype(np.int16) if a.n_env <= 1 << 15 else target
     order = np.argsort(keys, kind="stable")
     rev_src = row_of_edge[order]
     rev_ptr = np.zeros(a.n_env + 1, dtype=np.int64)
-    np.cumsum(np.bincount(a.target, minlength=a.n_env), out=rev_ptr[1:])
+    np.cumsum(np.bincount(target, minlength=a.n_env), out=rev_ptr[1:])
     rank_env = np.full(a.n_env, -1, dtype=np.int64)
-    rank_robot = np.full(a.n_robot, -1, dtype=np.int64)
-    unanswered = np.full(a.n_env, n_in, dtype=np.int64)
+    rank_row = np.full(n_rows, -1, dtype=np.int64)
+    unanswered = unanswered.copy()
     layer = np.flatnonzero(a.goal).astype(np.int64)
     rank_env[layer] = 0
     k = 0
     while layer.size:
         edges, _ = _gather(rev_ptr, layer)
-        if 8 * edges.size >= a.n_robot:  # a wide layer: mark instead of sorting
-            mark = np.zeros(a.n_robot, dtype=bool)
+        if 8 * edges.size >= n_rows:  # a wide layer: mark instead of sorting
+            mark = np.zeros(n_rows, dtype=bool)
             mark[rev_src[edges]] = True
-            preds = np.flatnonzero(mark & (rank_robot < 0))
+            preds = np.flatnonzero(mark & (rank_row < 0))
         else:
             preds = np.unique(rev_src[edges])
-            preds = preds[rank_robot[preds] < 0]
-        rank_robot[preds] = k + 1
+            preds = preds[rank_row[preds] < 0]
+        rank_row[preds] = k + 1
         # preds are sorted, so their parents come in runs: count the runs, no sort
         owners = preds // n_in
         starts = np.flatnonzero(np.concatenate([[owners.size > 0], owners[1:] != owners[:-1]]))
@@ -571,9 +724,7 @@ def solve(arena: Arena) -> Solution:
         layer = parents[unanswered[parents] == 0]
         rank_env[layer] = k + 1
         k += 1
-    _frozen(rank_env)
-    _frozen(rank_robot)
-    return Solution(arena=a, rank_env=rank_env, rank_robot=rank_robot)
+    return rank_env, rank_row
 
 
 # Games with at most this many edges (and choices among at most this many robot nodes) are
@@ -581,17 +732,19 @@ def solve(arena: Arena) -> Solution:
 SMALL_GAME = 256
 
 
-def _solve_small(a: Arena) -> Solution:
-    """:func:`solve` with lists: the same layers, so the same ranks."""
-    n_in = a.n_in
-    indptr, target = a.indptr.tolist(), a.target.tolist()
+def _layers_small(
+    a: Arena, ptr_arr: Int64s, target_arr: Int64s, unanswered_arr: Int64s
+) -> tuple[Int64s, Int64s]:
+    """:func:`_layers` with lists: the same layers, so the same ranks."""
+    n_in, n_rows = a.n_in, ptr_arr.size - 1
+    indptr, target = ptr_arr.tolist(), target_arr.tolist()
+    unanswered = unanswered_arr.tolist()
     preds_of: list[list[int]] = [[] for _ in range(a.n_env)]
-    for r in range(a.n_robot):
+    for r in range(n_rows):
         for k in range(indptr[r], indptr[r + 1]):
             preds_of[target[k]].append(r)
     rank_env = [-1] * a.n_env
-    rank_robot = [-1] * a.n_robot
-    unanswered = [n_in] * a.n_env
+    rank_robot = [-1] * n_rows
     layer = [e for e, g in enumerate(a.goal.tolist()) if g]
     for e in layer:
         rank_env[e] = 0
@@ -611,8 +764,4 @@ def _solve_small(a: Arena) -> Solution:
         for e in layer:
             rank_env[e] = k + 1
         k += 1
-    env = np.array(rank_env, dtype=np.int64)
-    robot = np.array(rank_robot, dtype=np.int64)
-    env.setflags(write=False)
-    robot.setflags(write=False)
-    return Solution(arena=a, rank_env=env, rank_robot=robot)
+    return np.array(rank_env, dtype=np.int64), np.array(rank_robot, dtype=np.int64)

@@ -71,13 +71,14 @@ def _refine_small(signature: Int64s, succ: Int64s) -> Int64s:
 
 def bfs_order(initial: int, succ: Int64s) -> Int64s:
     """States reachable from ``initial`` in breadth-first order (successors in column order)."""
-    seen = np.zeros(succ.shape[0], dtype=bool)
-    seen[initial] = True
+    rows = succ.tolist()
+    seen = {initial}
     order = [initial]
     for s in order:  # grows while walked
-        for t in succ[s].tolist():
-            if t >= 0 and not seen[t]:
-                seen[t] = True
+        # each distinct successor once, in column order (dict keys keep first appearance)
+        for t in dict.fromkeys(rows[s]):
+            if t >= 0 and t not in seen:
+                seen.add(t)
                 order.append(t)
     return np.array(order, dtype=np.int64)
 
@@ -217,23 +218,27 @@ def extract(solution: Solution, inputs: tuple[str, ...], outputs: tuple[str, ...
     seen[a.initial] = True
     layer = np.array([a.initial], dtype=np.int64)
     nodes: list[Int64s] = []
-    edges_of: list[Int64s] = []
+    answers: list[tuple[Int64s, Int64s, Int64s]] = []
     while layer.size:
-        edges = solution.robot_choice((layer[:, None] * n_in + letters[None, :]).reshape(-1))
+        target, emitted, choice = solution.answers(
+            (layer[:, None] * n_in + letters[None, :]).reshape(-1)
+        )
         nodes.append(layer)
-        edges_of.append(edges.reshape(layer.size, n_in))
-        targets = np.unique(a.target[edges])
+        answers.append((target, emitted, choice))
+        targets = np.unique(target)
         layer = targets[~seen[targets]]
         seen[layer] = True
     order = np.concatenate(nodes)
-    edges_all = np.concatenate(edges_of)  # (n, n_in)
+    target, emitted, choice = (
+        np.concatenate([x[j] for x in answers]).reshape(order.size, n_in) for j in range(3)
+    )
     remap = np.full(a.n_env, -1, dtype=np.int64)
     remap[order] = np.arange(order.size, dtype=np.int64)
     return Mealy(
         inputs=inputs,
         outputs=outputs,
-        next=remap[a.target[edges_all]],
-        output=a.emitted[edges_all],
-        move=None if a.ts is None else a.choice[edges_all],
+        next=remap[target],
+        output=emitted,
+        move=None if a.ts is None else choice,
         steps=int(solution.rank_env[a.initial]),
     )

@@ -21,6 +21,11 @@ from tlswarm.agents.synth.spec import Spec
 
 Rows = list[list[int]]
 
+# Free games with at most this many local-table cells plus robot nodes go through here: the
+# measured crossover with the numpy path (benchmarks/bench_synth.py's families) is between
+# about 1000 (numpy 1.5x slower) and 9000 (numpy 1.6x faster).
+SMALL_PIPELINE = 2048
+
 
 def _ints(values: Sequence[int] | Rows) -> np.ndarray:
     arr = np.array(values, dtype=np.int64)

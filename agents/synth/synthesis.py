@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from tlswarm.agents.planning.transition_system import TransitionSystem
-from tlswarm.agents.synth import counter, game, mealy, small
+from tlswarm.agents.synth import counter, mealy, small
 from tlswarm.agents.synth.counter import Moore, Tc
 from tlswarm.agents.synth.game import Arena, Solution, free_arena, map_arena, solve
 from tlswarm.agents.synth.mealy import Mealy
@@ -35,7 +35,7 @@ def small_game(spec: Spec) -> bool:
     """Whether the free game of ``spec`` is solved end to end in plain Python (its local
     cells and robot nodes few enough that numpy's per-call cost would dominate)."""
     cells = sum(r.size for r in spec.tables.rows)
-    return cells + spec.dfa.num_states * spec.num_inputs <= game.SMALL_GAME
+    return cells + spec.dfa.num_states * spec.num_inputs <= small.SMALL_PIPELINE
 
 
 def game_of(

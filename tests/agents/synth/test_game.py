@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from tests.agents.synth.formulas import random_case
 from tlswarm.agents.synth import game
 from tlswarm.agents.synth import mealy as mealy_module
+from tlswarm.agents.synth import small as small_module
 from tlswarm.agents.synth.counter import extract as counter_extract
 from tlswarm.agents.synth.game import Arena, free_arena, solve
 from tlswarm.agents.synth.mealy import extract
@@ -226,12 +227,12 @@ def test_letter_classes_on_grown_families() -> None:
 
 def _numpy_only(fn):  # type: ignore[no-untyped-def]
     """Run ``fn`` with the plain-Python small paths switched off (numpy paths throughout)."""
-    saved = game.SMALL_GAME, mealy_module.SMALL_TABLE
-    game.SMALL_GAME, mealy_module.SMALL_TABLE = -1, -1
+    saved = game.SMALL_GAME, mealy_module.SMALL_TABLE, small_module.SMALL_PIPELINE
+    game.SMALL_GAME, mealy_module.SMALL_TABLE, small_module.SMALL_PIPELINE = -1, -1, -1
     try:
         return fn()
     finally:
-        game.SMALL_GAME, mealy_module.SMALL_TABLE = saved
+        game.SMALL_GAME, mealy_module.SMALL_TABLE, small_module.SMALL_PIPELINE = saved
 
 
 @settings(max_examples=300, deadline=None)

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tests.agents.synth.formulas import random_case
-from tlswarm.agents.synth import game
+from tlswarm.agents.synth import game, small
 from tlswarm.agents.synth import mealy as mealy_module
 from tlswarm.agents.synth.spec import Spec
 from tlswarm.agents.synth.synthesis import Result, small_game, solve_spec
@@ -18,12 +18,12 @@ from tlswarm.agents.synth.synthesis import Result, small_game, solve_spec
 
 def numpy_only(spec: Spec, minimal: bool) -> Result:
     """``solve_spec`` with every plain-Python path switched off."""
-    saved = game.SMALL_GAME, mealy_module.SMALL_TABLE
-    game.SMALL_GAME, mealy_module.SMALL_TABLE = -1, -1
+    saved = game.SMALL_GAME, mealy_module.SMALL_TABLE, small.SMALL_PIPELINE
+    game.SMALL_GAME, mealy_module.SMALL_TABLE, small.SMALL_PIPELINE = -1, -1, -1
     try:
         return solve_spec(spec, minimal=minimal)
     finally:
-        game.SMALL_GAME, mealy_module.SMALL_TABLE = saved
+        game.SMALL_GAME, mealy_module.SMALL_TABLE, small.SMALL_PIPELINE = saved
 
 
 ARENA = ("n_env", "n_in", "indptr", "target", "choice", "emitted", "goal", "cell", "dfa")
@@ -82,3 +82,42 @@ def test_small_pipeline_on_the_benchmark_shapes() -> None:
         assert small_game(spec), text
         for minimal in (True, False):
             assert_identical(solve_spec(spec, minimal=minimal), numpy_only(spec, minimal))
+
+
+def test_grouped_arena_equals_its_expansion() -> None:
+    """A grouped free arena (solved on letter classes) against the same arena with its edges
+    expanded per robot node: the same ranks, answer edges and edge fields."""
+    cases = [
+        (" & ".join(f"(i{j} -> X F o{j})" for j in range(1, 6)), [f"i{j}" for j in range(1, 6)]),
+        (" & ".join(f"F (i{j} | o{j})" for j in range(1, 6)), [f"i{j}" for j in range(1, 6)]),
+        ("F (o1 & F (i2 & F (o3 & F (i4 & F (o5 & F (i6 & F o7))))))", ["i2", "i4", "i6"]),
+    ]
+    for text, inputs in cases:
+        grouped = game.free_arena(Spec.of(text, inputs))
+        assert grouped.groups is not None
+        a = game.solve(grouped)
+        nodes = np.flatnonzero(a.rank_robot >= 0)
+        edges = a.robot_choice(nodes)
+        answers = a.answers(nodes)
+        fields = grouped.edge_target(edges), grouped.edge_choice(edges)
+        assert "target" not in grouped.__dict__  # none of it expanded the edges
+        plain = game.Arena(
+            n_in=grouped.n_in,
+            indptr=grouped.indptr,
+            target=grouped.target,
+            choice=grouped.choice,
+            emitted=grouped.emitted,
+            goal=grouped.goal,
+            cell=grouped.cell,
+            dfa=grouped.dfa,
+            initial=grouped.initial,
+            answers=grouped.answers,
+            delta=grouped.delta,
+        )
+        b = game.solve(plain)
+        same(a, b, ("rank_env", "rank_robot"))
+        assert edges.tolist() == b.robot_choice(nodes).tolist()
+        for x, y in zip(answers, b.answers(nodes), strict=True):
+            assert x.tolist() == y.tolist()
+        assert fields[0].tolist() == plain.target[edges].tolist()
+        assert fields[1].tolist() == plain.choice[edges].tolist()
