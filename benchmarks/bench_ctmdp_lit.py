@@ -82,25 +82,89 @@ def ode(model: CTMDP, goal, safe, t: float, maximise: bool, rtol: float, atol: f
     }
 
 
-def cli_run(model_path: Path, formula: str, repeats: int) -> dict:
-    """Whole-process `tlswarm csl`: wall and CPU (user + system) seconds, best of repeats."""
-    exe = Path(sys.executable).with_name("tlswarm")
+# The children run as on a user's machine: with bytecode caches (pip writes them at install;
+# this box's sessions set PYTHONDONTWRITEBYTECODE, which left the editable tree without any
+# and cost every `tlswarm csl` ~60 ms of compiling its own modules), one warm-up run first.
+CHILD_ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
+def timed(cmd: list[str], repeats: int) -> tuple[float, float, str]:
+    """A command's best wall and CPU (user + system) seconds over the repeats, after one
+    warm-up run, and its last stdout."""
     walls, cpus = [], []
     out = ""
-    for _ in range(repeats):
+    for k in range(repeats + 1):
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         start = time.perf_counter()
-        done = subprocess.run(
-            [str(exe), "csl", str(model_path), formula, "--json", "--epsilon", repr(EPS)],
-            capture_output=True,
-            text=True,
-            check=True,
-        )
+        done = subprocess.run(cmd, capture_output=True, text=True, check=True, env=CHILD_ENV)
+        if k == 0:
+            continue
         walls.append(time.perf_counter() - start)
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
         out = done.stdout
-    return {"wall_s": min(walls), "cpu_s": min(cpus), "value": json.loads(out)["value"]}
+    return min(walls), min(cpus), out
+
+
+def python_floor(repeats: int) -> dict:
+    """`python -c pass` and `python -c 'import numpy'`: what any Python CLI pays to start."""
+    bare = timed([sys.executable, "-c", "pass"], max(repeats, 5))
+    numpy_ = timed([sys.executable, "-c", "import numpy"], max(repeats, 5))
+    return {
+        "pass_wall_s": bare[0],
+        "pass_cpu_s": bare[1],
+        "numpy_wall_s": numpy_[0],
+        "numpy_cpu_s": numpy_[1],
+    }
+
+
+def lite_path(model_path: Path, formula: str) -> bool:
+    """Whether `tlswarm csl` answers this query by its numpy-free path (agents/ctmdp/lite.py)."""
+    from tlswarm.agents.ctmdp.lite import lite_results
+
+    data = json.loads(model_path.read_text())
+    return lite_results(str(model_path), data, [formula], epsilon=EPS) is not None
+
+
+# scipy's tolerances tried for the matched comparison (atol = rtol / 100), loosest first.
+LADDER = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11)
+
+
+def matched_ode(
+    model: CTMDP, goal, safe, t: float, maximise: bool, ref: float, err_ours: float, repeats: int
+) -> dict:
+    """scipy at the same or tighter error than ours: the loosest tolerance of LADDER whose
+    error against the reference is at most |ours - ref| (the tightest if none is), timed
+    best of the repeats."""
+    pick = None
+    for rtol in LADDER:
+        run = ode(model, goal, safe, t, maximise, rtol, rtol * 1e-2)
+        if abs(run["value"] - ref) <= err_ours:
+            pick = rtol
+            break
+    found = pick is not None
+    rtol = pick if pick is not None else LADDER[-1]
+    runs = [ode(model, goal, safe, t, maximise, rtol, rtol * 1e-2) for _ in range(repeats)]
+    best = min(runs, key=lambda r: r["cpu_s"])
+    return best | {
+        "rtol": rtol,
+        "err": abs(best["value"] - ref),
+        "as_tight": found,
+        "s": min(r["s"] for r in runs),
+    }
+
+
+def cli_run(model_path: Path, formula: str, repeats: int) -> dict:
+    """Whole-process `tlswarm csl`: wall and CPU (user + system) seconds, best of repeats."""
+    exe = Path(sys.executable).with_name("tlswarm")
+    cmd = [str(exe), "csl", str(model_path), formula, "--json", "--epsilon", repr(EPS)]
+    wall, cpu, out = timed(cmd, repeats)
+    return {
+        "wall_s": wall,
+        "cpu_s": cpu,
+        "value": json.loads(out)["value"],
+        "lite": lite_path(model_path, formula),
+    }
 
 
 def storm_run(drn: Path, formula: str, repeats: int, timeout: float) -> dict:
@@ -112,6 +176,7 @@ def storm_run(drn: Path, formula: str, repeats: int, timeout: float) -> dict:
             capture_output=True,
             text=True,
             timeout=timeout,
+            env=CHILD_ENV,
         )
     except subprocess.TimeoutExpired:
         return {"error": f"timeout (>{timeout:g} s)"}
@@ -150,6 +215,8 @@ def bench(entry: dict, repeats: int, storm_timeout: float) -> dict:
     ref = ode(model, goal, safe, t, maximise, 1e-12, 1e-14)
     # scipy at a tolerance comparable to ours: its error is measured against the reference
     fast = ode(model, goal, safe, t, maximise, 1e-7, 1e-9)
+    err_ours = abs(float(res.value) - ref["value"])
+    matched = matched_ode(model, goal, safe, t, maximise, ref["value"], err_ours, repeats)
     row = {
         **entry,
         "load_s": load_s,
@@ -161,8 +228,9 @@ def bench(entry: dict, repeats: int, storm_timeout: float) -> dict:
         "storm": storm_run(MODELS / f"{name}.drn", entry["storm_formula"], repeats, storm_timeout),
         "ode_ref": ref,
         "ode": fast,
+        "ode_matched": matched,
     }
-    row["err_ours"] = abs(row["value"] - ref["value"])
+    row["err_ours"] = err_ours
     row["err_ode"] = abs(fast["value"] - ref["value"])
     return row
 
@@ -182,16 +250,14 @@ def fmt(x: float | None, digits: int = 3) -> str:
     return "-" if x is None else f"{x:.{digits}g}"
 
 
-def write(rows: list[dict], argv: list[str]) -> None:
+def _gm(values: list[float]) -> float:
+    return math.exp(sum(math.log(v) for v in values) / len(values)) if values else math.nan
+
+
+def write(rows: list[dict], argv: list[str], floor: dict) -> None:
     OUT_JSON.parent.mkdir(parents=True, exist_ok=True)
-    OUT_JSON.write_text(json.dumps({"argv": argv, "rows": rows, "load": LOAD}, indent=1))
-    head = (
-        "| model | type | states | pairs | query | value (ours) | proven bound | |ours - ODE ref| "
-        "| Storm value | ours synth s | ours load s | tlswarm csl wall s | cpu s | Storm check s "
-        "| Storm process s | scipy DOP853 s (err) | Storm check / ours whole "
-        "| Storm process / ours whole | scipy / ours synth | ours synth cpu s "
-        "| Storm check cpu s | Storm check / ours synth (cpu) | ours csl cpu s "
-        "| Storm process cpu s | Storm process / ours csl (cpu) | scipy / ours synth (cpu) |"
+    OUT_JSON.write_text(
+        json.dumps({"argv": argv, "rows": rows, "load": LOAD, "floor": floor}, indent=1)
     )
     lines = [
         "# Literature CTMDPs (QVBS): tlswarm csl, Storm, scipy's ODE solve of Miller's equation",
@@ -200,65 +266,89 @@ def write(rows: list[dict], argv: list[str]) -> None:
         " (stormpy builds the JANI model, exports DRN; tlswarm's DRN reader eliminates the"
         " immediate states into late joint choices, giving a locally uniform CTMDP, written"
         " as MODEL.json). Query `P=? [F<=t goal]` at eps = 1e-6. Storm: stormpy 2.0 on the"
-        " same DRN (the original MA/CTMC, its default precision), model checking only"
-        " (best of the repeats), and its whole child process (import, parse, checks)."
-        " ODE ref: scipy DOP853 at rtol 1e-12, atol 1e-14 on Miller's equation written from"
-        " the model's arrays (independent of tlswarm's solvers); scipy timed at rtol 1e-7,"
-        " atol 1e-9 with its error against the reference. `tlswarm csl` wall/cpu: the whole"
-        " process (start-up, JSON load, synthesis, output), best of the repeats.",
+        " same DRN (the original MA/CTMC, its default precision). ODE ref: scipy DOP853 at"
+        " rtol 1e-12, atol 1e-14 on Miller's equation written from the model's arrays"
+        " (independent of tlswarm's solvers); every error below is against it.",
         "",
         f"Command: `.venv/bin/python -m benchmarks.bench_ctmdp_lit {' '.join(argv)}`. Machine:"
         f" {platform.node()} (the shared 2-core box, loaded by other sessions), Python"
-        f" {platform.python_version()}.",
+        f" {platform.python_version()}. Load average (1, 5, 15 min) at the start {LOAD[0]},"
+        f" at the end {LOAD[1]}.",
         "",
-        head,
-        "|" + "---|" * (head.count("|") - 1),
+        "## Whole process: `tlswarm csl` against Storm's",
+        "",
+        "One answer each, best of the repeats after a warm-up run, with bytecode caches (as"
+        " installed). `tlswarm csl`: start-up, JSON load, synthesis, output; path `lite` is"
+        " the numpy-free path (agents/ctmdp/lite.py: small CTMCs), `numpy` the solvers. Storm:"
+        " its child's import of stormpy, DRN parse and the first check (the repeated checks"
+        " taken out). CPU = user + system (less moved by the box's load than wall). Ceiling:"
+        " Storm's process CPU over `python -c pass`'s, the most any Python CLI could reach.",
+        "",
+        "| model | states | pairs | path | csl wall s | csl cpu s | Storm wall s | Storm cpu s"
+        " | Storm / ours (wall) | Storm / ours (cpu) | ceiling (cpu) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
+    ok = [r for r in rows if "process_s" in r["storm"]]
     for r in rows:
-        st = r["storm"]
-        storm_val = fmt(st.get("value"), 10) if "value" in st else st.get("error", "-")
-        ratio = f"{st['check_s'] / r['cli']['wall_s']:.3g}x" if "check_s" in st else "-"
-        sc = f"{r['ode']['s'] / r['synth_s']:.3g}x"
-        proc = f"{st['process_s'] / r['cli']['wall_s']:.3g}x" if "process_s" in st else "-"
-        warn = f" ({st['warnings']} unreliable)" if st.get("warnings") else ""
+        st, cli = r["storm"], r["cli"]
         lines.append(
-            f"| {r['name']} | {r['type']} | {r['states']} | {r['pairs']} | `{r['formula']}` "
-            f"| {r['value']:.10g} | {fmt(r['error_bound'], 2)} | {fmt(r['err_ours'], 2)} "
-            f"| {storm_val}{warn} | {fmt(r['synth_s'])} | {fmt(r['load_s'])} "
-            f"| {fmt(r['cli']['wall_s'])} | {fmt(r['cli']['cpu_s'])} | {fmt(st.get('check_s'))} "
-            f"| {fmt(st.get('process_s'))} | {fmt(r['ode']['s'])} ({fmt(r['err_ode'], 2)}) "
-            f"| {ratio} | {proc} | {sc} | {fmt(r['synth_cpu_s'])} | {fmt(st.get('check_cpu_s'))} "
-            f"| {_ratio(st.get('check_cpu_s'), r['synth_cpu_s'])} | {fmt(r['cli']['cpu_s'])} "
-            f"| {fmt(st.get('process_cpu_s'))} "
-            f"| {_ratio(st.get('process_cpu_s'), r['cli']['cpu_s'])} "
-            f"| {_ratio(r['ode']['cpu_s'], r['synth_cpu_s'])} |"
+            f"| {r['name']} | {r['states']} | {r['pairs']} | {'lite' if cli['lite'] else 'numpy'}"
+            f" | {fmt(cli['wall_s'])} | {fmt(cli['cpu_s'])} | {fmt(st.get('process_s'))}"
+            f" | {fmt(st.get('process_cpu_s'))} | {_ratio(st.get('process_s'), cli['wall_s'])}"
+            f" | {_ratio(st.get('process_cpu_s'), cli['cpu_s'])}"
+            f" | {_ratio(st.get('process_cpu_s'), floor['pass_cpu_s'])} |"
         )
-    ok = [r for r in rows if "check_s" in r["storm"]]
     if ok:
-        geo = math.exp(
-            sum(math.log(r["storm"]["check_s"] / r["cli"]["wall_s"]) for r in ok) / len(ok)
-        )
-        geo_s = math.exp(sum(math.log(r["storm"]["check_s"] / r["synth_s"]) for r in ok) / len(ok))
-        geo_p = math.exp(
-            sum(math.log(r["storm"]["process_s"] / r["cli"]["wall_s"]) for r in ok) / len(ok)
-        )
-
-        def gm(num: str, den) -> float:
-            return math.exp(sum(math.log(r["storm"][num] / den(r)) for r in ok) / len(ok))
-
-        geo_sc = gm("check_cpu_s", lambda r: r["synth_cpu_s"])
-        geo_pc = gm("process_cpu_s", lambda r: r["cli"]["cpu_s"])
+        gw = _gm([r["storm"]["process_s"] / r["cli"]["wall_s"] for r in ok])
+        gc = _gm([r["storm"]["process_cpu_s"] / r["cli"]["cpu_s"] for r in ok])
+        gceil = _gm([r["storm"]["process_cpu_s"] / floor["pass_cpu_s"] for r in ok])
+        slower = [r["name"] for r in ok if r["storm"]["process_cpu_s"] < r["cli"]["cpu_s"]]
         lines += [
             "",
-            f"Geometric means ({len(ok)} models; above 1: tlswarm faster): Storm's check time"
-            f" over tlswarm's whole process {geo:.3g}x; Storm's whole process over tlswarm's"
-            f" {geo_p:.3g}x; Storm's check over tlswarm's synthesis alone {geo_s:.3g}x. CPU"
-            f" time (user + system, less moved by the box's load): Storm's check over our"
-            f" synthesis {geo_sc:.3g}x; Storm's whole process over `tlswarm csl`'s {geo_pc:.3g}x."
-            f" Storm's process is one answer: its import, DRN parse and the first check (the"
-            f" repeated checks are taken out).",
+            f"Geometric means over {len(ok)} models (above 1: tlswarm faster): Storm's process"
+            f" over `tlswarm csl` {gw:.3g}x wall, {gc:.3g}x CPU. Slower than Storm (CPU) on:"
+            f" {', '.join(slower) or 'none'}. Python's own start-up here: `python -c pass`"
+            f" {floor['pass_wall_s']:.3f} s wall, {floor['pass_cpu_s']:.3f} s CPU;"
+            f" `import numpy` {floor['numpy_wall_s']:.3f} s wall, {floor['numpy_cpu_s']:.3f} s"
+            f" CPU. A Python process that did no work at all would reach {gceil:.3g}x CPU on"
+            " the geometric mean (the ceiling column).",
+        ]
+    lines += [
+        "",
+        "## Synthesis against a plain scipy solve, at the same or tighter error",
+        "",
+        "In process, model loaded, best of the repeats (CPU s). Ours at eps = 1e-6 (the proven"
+        " bound is what eps guarantees; the actual error is against the ODE ref). scipy"
+        " DOP853 at rtol 1e-7 / atol 1e-9, and matched: the loosest of rtol 1e-3 ... 1e-11"
+        " (atol = rtol / 100) whose error is at most ours (marked * where none is). Storm's"
+        " check alone for reference.",
+        "",
+        "| model | query | value (ours) | proven bound | err ours | ours synth cpu s"
+        " | scipy 1e-7 cpu s (err) | scipy matched rtol | scipy matched cpu s (err)"
+        " | scipy matched / ours (cpu) | Storm value | Storm check cpu s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        st, mt = r["storm"], r["ode_matched"]
+        storm_val = fmt(st.get("value"), 10) if "value" in st else st.get("error", "-")
+        warn = f" ({st['warnings']} unreliable)" if st.get("warnings") else ""
+        star = "" if mt["as_tight"] else "*"
+        lines.append(
+            f"| {r['name']} | `{r['formula']}` | {r['value']:.10g} | {fmt(r['error_bound'], 2)}"
+            f" | {fmt(r['err_ours'], 2)} | {fmt(r['synth_cpu_s'])}"
+            f" | {fmt(r['ode']['cpu_s'])} ({fmt(r['err_ode'], 2)}) | {mt['rtol']:g}{star}"
+            f" | {fmt(mt['cpu_s'])} ({fmt(mt['err'], 2)}) | {_ratio(mt['cpu_s'], r['synth_cpu_s'])}"
+            f" | {storm_val}{warn} | {fmt(st.get('check_cpu_s'))} |"
+        )
+    if rows:
+        gm_m = _gm([r["ode_matched"]["cpu_s"] / r["synth_cpu_s"] for r in rows])
+        gm_7 = _gm([r["ode"]["cpu_s"] / r["synth_cpu_s"] for r in rows])
+        slow = [r["name"] for r in rows if r["ode_matched"]["cpu_s"] < r["synth_cpu_s"]]
+        lines += [
             "",
-            f"Load average (1, 5, 15 min) at the start {LOAD[0]}, at the end {LOAD[1]}.",
+            f"Geometric means (above 1: tlswarm faster): scipy matched over ours {gm_m:.3g}x,"
+            f" scipy at 1e-7 over ours {gm_7:.3g}x. Slower than matched scipy on:"
+            f" {', '.join(slow) or 'none'}.",
         ]
     OUT_MD.write_text("\n".join(lines) + "\n")
 
@@ -276,10 +366,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.table_only:
         last = json.loads(OUT_JSON.read_text())
         LOAD.extend(last.get("load", ["?", "?"]))
-        write(last["rows"], last["argv"])
+        write(last["rows"], last["argv"], last["floor"])
         return 0
     index = json.loads((MODELS / "index.json").read_text())
     LOAD.append(_load())
+    floor = python_floor(args.repeats)
     rows = []
     for entry in index:
         if args.only and entry["name"] not in args.only:
@@ -297,7 +388,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         rows.append(row)
     LOAD.append(_load())
-    write(rows, argv)
+    write(rows, argv, floor)
     return 0
 
 
