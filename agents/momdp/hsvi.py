@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -42,6 +43,9 @@ Ints = npt.NDArray[np.int64]
 Root = tuple[int, float, Floats]  # (x_v, weight, belief)
 # A child group of one action: x_v, masses per observation, beliefs, their lower and upper bounds
 Kid = tuple[int, Floats, Floats, Floats, Floats]
+# One successor x_v of an action, expanded: x_v, P(x_v | h), joint per observation, kept
+# masses, their beliefs (Hsvi._expand)
+Succ = tuple[int, Floats, Floats, Floats, Floats]
 _TIE = 1e-9
 _IMPROVE = 1e-12
 _CORNER_FLOATS = 6_000_000  # corners kept for every stage below this many floats, else a grid
@@ -78,7 +82,9 @@ class Hsvi:
         self._stages, self._corners = _corners(model, self.horizon)
         # stage k -> index of the first stored corner stage >= k
         last = int(self._stages[-1])
-        self._corner_of = np.searchsorted(self._stages, np.arange(last + 1), side="left")
+        self._corner_of: list[int] = np.searchsorted(
+            self._stages, np.arange(last + 1), side="left"
+        ).tolist()
 
     def copy(self) -> Hsvi:
         other = object.__new__(Hsvi)
@@ -106,7 +112,8 @@ class Hsvi:
 
     def corner(self, k: int) -> Floats:
         """Fully observable values (n, nh) bounding V_k from above (the next stored stage)."""
-        return self._corners[int(self._corner_of[min(max(k, 0), len(self._corner_of) - 1)])]
+        of = self._corner_of
+        return self._corners[of[k] if 0 <= k < len(of) else of[0 if k < 0 else -1]]
 
     # -- bounds at many beliefs of one x_v ----------------------------------------------------
     def lower_many(self, j: int, beliefs: Floats, k: int) -> Floats:
@@ -123,10 +130,12 @@ class Hsvi:
     def upper_many(self, j: int, beliefs: Floats, k: int) -> Floats:
         if self.terminal[j]:
             return np.full(beliefs.shape[0], self.accept[j])
-        c = self.corner(k)[j]
-        base: Floats = beliefs @ c
         if self.horizon is not None and k <= 0:
             return np.zeros(beliefs.shape[0])
+        c = self.corner(k)[j]
+        base: Floats = beliefs @ c
+        if not self.points[j].shape[0]:
+            return np.minimum(base, 1.0)
         sel = self.point_stage[j] >= k
         if not sel.any():
             return np.minimum(base, 1.0)
@@ -156,36 +165,64 @@ class Hsvi:
     # -- one step of the belief MDP -----------------------------------------------------------
     def children(self, i: int, b: Floats, a: int) -> list[tuple[int, Floats, Floats]]:
         """Per successor x_v ``j`` of action ``a``: (j, masses per observation, beliefs)."""
+        return [(j, m, beliefs) for j, _, _, m, beliefs in self._expand(i, b)[a] if m.size]
+
+    def _expand(self, i: int, b: Floats) -> list[list[Succ]]:
+        """Per action, per successor x_v ``j``: (j, P(j | h), the joint z_j(o, h) b(h) w(h)
+        of every observation (a terminal ``j``: one row), the kept masses (> 1e-15; terminal:
+        > 0) and their beliefs). A trial expands a node once, for its choice on the way down
+        and its backup on the way back (only the bounds below change in between)."""
         model = self.model
-        out = []
-        for j, w in model.succ[i][a]:
-            bw = b * w
-            total = float(bw.sum())
-            if total <= 0:
-                continue
-            if self.terminal[j]:
-                out.append((j, np.array([total]), bw[None, :] / total))
-                continue
-            joint = model.views[j].z * bw[None, :]
-            mass = joint.sum(axis=1)
-            keep = mass > 1e-15
-            if keep.any():
-                out.append((j, mass[keep], joint[keep] / mass[keep, None]))
+        out: list[list[Succ]] = []
+        # A constant P(j | h) (a slip, a blocked move) gives the same arrays for every action
+        # that has it: computed once, shared (bounds below are computed once per array).
+        shared: dict[tuple[int, float], Succ] = {}
+        for a in range(len(ACTIONS)):
+            row: list[Succ] = []
+            for j, w in model.succ[i][a]:
+                c = float(w[0])
+                key = (j, c) if (w == c).all() else None
+                got = None if key is None else shared.get(key)
+                if got is None:
+                    bw = b * w
+                    if self.terminal[j]:
+                        joint = bw[None, :]
+                        mass = joint.sum(axis=1)
+                        keep = mass > 0
+                    else:
+                        joint = model.views[j].z * bw[None, :]
+                        mass = joint.sum(axis=1)
+                        keep = mass > 1e-15
+                    m = mass[keep]
+                    got = (j, w, joint, m, joint[keep] / m[:, None])
+                    if key is not None:
+                        shared[key] = got
+                row.append(got)
+            out.append(row)
         return out
 
     def _q(self, i: int, b: Floats, k: int) -> tuple[Floats, Floats, list[list[Kid]]]:
         """Lower and upper Q-values of every action and the children with their bounds."""
+        return self._q_of(self._expand(i, b), k)
+
+    def _q_of(self, ex: list[list[Succ]], k: int) -> tuple[Floats, Floats, list[list[Kid]]]:
         kb = self._below(k)
         qlo, qup = np.zeros(len(ACTIONS)), np.zeros(len(ACTIONS))
         kids: list[list[Kid]] = []
-        for a in range(len(ACTIONS)):
+        done: dict[int, Kid] = {}  # id(beliefs) -> its kid: shared successors once
+        for a, succ in enumerate(ex):
             row: list[Kid] = []
-            for j, mass, beliefs in self.children(i, b, a):
-                lo = self.lower_many(j, beliefs, kb)
-                up = np.maximum(self.upper_many(j, beliefs, kb), lo)
-                qlo[a] += float(mass @ lo)
-                qup[a] += float(mass @ up)
-                row.append((j, mass, beliefs, lo, up))
+            for j, _, _, mass, beliefs in succ:
+                if not mass.size:
+                    continue
+                kid = done.get(id(beliefs))
+                if kid is None:
+                    lo = self.lower_many(j, beliefs, kb)
+                    up = np.maximum(self.upper_many(j, beliefs, kb), lo)
+                    kid = done[id(beliefs)] = (j, mass, beliefs, lo, up)
+                qlo[a] += float(mass @ kid[3])
+                qup[a] += float(mass @ kid[4])
+                row.append(kid)
             kids.append(row)
         return qlo, qup, kids
 
@@ -227,10 +264,10 @@ class Hsvi:
         return ACTIONS[ties[int(np.argmin(cost))]]
 
     # -- backups ------------------------------------------------------------------------------
-    def backup(self, i: int, b: Floats, k: int) -> None:
+    def backup(self, i: int, b: Floats, k: int, ex: list[list[Succ]] | None = None) -> None:
         """Point-based backup of both bounds at (x_v ``i``, belief ``b``, ``k`` to go): a new
         alpha-vector where it beats the lower bound at ``b``, a new upper point where the
-        backed-up upper value is below the sawtooth's."""
+        backed-up upper value is below the sawtooth's. ``ex``: ``_expand(i, b)`` if known."""
         if self.terminal[i] or (self.horizon is not None and k <= 0):
             return
         self.backups += 1
@@ -238,32 +275,36 @@ class Hsvi:
         kb = self._below(k)
         dead = self.horizon is not None and kb <= 0  # non-terminal successors are worth 0
         best_val, best_alpha, best_stage, best_up = -1.0, np.zeros(0), 0, 0.0
-        for a in range(len(ACTIONS)):
+        vectors: dict[int, tuple[Floats, Ints]] = {}  # x_v -> its vectors of stage <= kb
+        parts: dict[int, tuple[Floats, int, float]] = {}  # id(joint) -> its share, once
+        for succ in self._expand(i, b) if ex is None else ex:
             alpha = np.zeros(model.hidden.size)
             stage, up = 0, 0.0
-            for j, w in model.succ[i][a]:
-                bw = b * w
+            for j, w, joint, mass, beliefs in succ:
                 if self.terminal[j]:
                     alpha += w * self.accept[j]
-                    up += float(bw.sum()) * self.accept[j]
+                    up += float(joint.sum()) * self.accept[j]
                     continue
                 if dead:
                     continue
-                sel = self.alpha_stage[j] <= kb
-                g, gs = self.alphas[j][sel], self.alpha_stage[j][sel]
-                if self.plan is not None and self.plan.nodes_of[j].size:
-                    pv, ps = self.plan.at(j, self._plan_stage(kb))
-                    g, gs = np.vstack([g, pv]), np.append(gs, np.full(len(pv), ps))
-                z = model.views[j].z
-                x = z * bw[None, :]
-                idx = (x @ g.T).argmax(axis=1)
-                alpha += w * (z * g[idx]).sum(axis=0)
-                stage = max(stage, int(gs[idx].max()))
-                mass = x.sum(axis=1)
-                keep = mass > 1e-15
-                if keep.any():
-                    m = mass[keep]
-                    up += float(m @ self.upper_many(j, x[keep] / m[:, None], kb))
+                part = parts.get(id(joint))
+                if part is None:
+                    got = vectors.get(j)
+                    if got is None:
+                        sel = self.alpha_stage[j] <= kb
+                        g, gs = self.alphas[j][sel], self.alpha_stage[j][sel]
+                        if self.plan is not None and self.plan.nodes_of[j].size:
+                            pv, ps = self.plan.at(j, self._plan_stage(kb))
+                            g, gs = np.vstack([g, pv]), np.append(gs, np.full(len(pv), ps))
+                        got = vectors[j] = (g, gs)
+                    g, gs = got
+                    idx = (joint @ g.T).argmax(axis=1)
+                    u = float(mass @ self.upper_many(j, beliefs, kb)) if mass.size else 0.0
+                    part = (model.views[j].z * g[idx]).sum(axis=0), int(gs[idx].max()), u
+                    parts[id(joint)] = part
+                alpha += w * part[0]
+                stage = max(stage, part[1])
+                up += part[2]
             val = float(alpha @ b)
             if val > best_val + 1e-15:
                 best_val, best_alpha, best_stage = val, alpha, stage
@@ -347,12 +388,13 @@ class Hsvi:
         weighed by their probability under ``h`` (times the excess gap), and the heading is
         ``h``'s shortest way (the most likely reading would otherwise keep contradicting the
         nearest candidate, and the trial circle between candidates). Returns its depth."""
-        path: list[tuple[int, Floats, int]] = []
+        path: list[tuple[int, Floats, int, list[list[Succ]]]] = []
         while len(path) < max_depth:
             if self.terminal[i] or (self.horizon is not None and k <= 0):
                 break
-            path.append((i, b, k))
-            qlo, qup, kids = self._q(i, b, k)
+            ex = self._expand(i, b)
+            path.append((i, b, k, ex))
+            qlo, qup, kids = self._q_of(ex, k)
             if qup.max() - self.lower_many(i, b[None, :], k)[0] <= epsilon:
                 break
             a = self._trial_action(i, b, qlo, qup, explore=explore)
@@ -385,11 +427,13 @@ class Hsvi:
         max_backups: int | None = None,
         seconds: float | None = None,
         on_trial: Callable[[Hsvi], None] | None = None,
+        stop: Callable[[], bool] | None = None,
     ) -> Hsvi:
         """Run trials from the weighted ``roots`` (the one of largest weighted gap first) until
         their gap is at most ``epsilon``, ``max_trials`` trials, ``max_backups`` backups (both
-        deterministic budgets; the trial under way is finished), or ``seconds`` (wall clock:
-        only for benchmarks, it makes the result machine-dependent)."""
+        deterministic budgets; the trial under way is finished), ``stop()`` says so after a
+        trial, or ``seconds`` (wall clock: only for benchmarks, it makes the result
+        machine-dependent)."""
         t0 = time.perf_counter()
         backups0 = self.backups
         s = self.stage(k)
@@ -433,7 +477,11 @@ class Hsvi:
             if on_trial is not None:
                 on_trial(self)
             spent = max_backups is not None and self.backups - backups0 >= max_backups
-            if spent or (seconds is not None and time.perf_counter() - t0 > seconds):
+            if (
+                spent
+                or (stop is not None and stop())
+                or (seconds is not None and time.perf_counter() - t0 > seconds)
+            ):
                 break
         self.seconds += time.perf_counter() - t0
         return self
@@ -500,6 +548,27 @@ def _action_matrices(model: Momdp) -> sp.csr_matrix:
     return stacked
 
 
+class Bounded(Protocol):
+    """Anything with bounds at weighted roots (an ``Hsvi``, a ``Joined``)."""
+
+    def bounds(self, roots: Sequence[Root], k: int | None = None) -> Bounds: ...
+
+
+class Joined:
+    """The bounds of two solvers of one model taken together: per root the larger lower and
+    the smaller upper bound (both hold, so their union does)."""
+
+    def __init__(self, one: Hsvi, other: Hsvi) -> None:
+        self.one, self.other = one, other
+
+    def bounds(self, roots: Sequence[Root], k: int | None = None) -> Bounds:
+        lo = hi = 0.0
+        for i, w, b in roots:
+            lo += w * max(self.one.lower(i, b, k), self.other.lower(i, b, k))
+            hi += w * min(self.one.upper(i, b, k), self.other.upper(i, b, k))
+        return Bounds(lower=float(lo), upper=float(max(lo, min(1.0, hi))))
+
+
 def seeded(model: Momdp, roots: Sequence[Root], *, horizon: int | None) -> Hsvi:
     """A solver whose lower bound starts from the complete plans of agents/momdp/plans.py
     (built from ``roots``) instead of 0."""
@@ -515,7 +584,7 @@ def solve_start(
     epsilon: float,
     max_backups: int,
     seconds: float | None = None,
-    on_trial: Callable[[Hsvi], None] | None = None,
+    on_trial: Callable[[Bounded], None] | None = None,
 ) -> Hsvi:
     """The robot's first solve: the seeded plans; if their gap is above ``epsilon``, half the
     budget on plain HSVI trials (guided by their own vectors: a seeded lower bound steers
@@ -533,7 +602,17 @@ def solve_start(
     plain = sol.copy()
     plain.plan = None
     half = None if seconds is None else seconds / 2
-    plain.improve(roots, epsilon=epsilon, max_backups=max_backups // 2, seconds=half)
+    # The union's bounds are known before the join (the lower bound is a max over vectors,
+    # and the seeded solver has no upper points yet): stop as soon as they meet epsilon.
+    both = Joined(plain, sol)
+    plain.improve(
+        roots,
+        epsilon=epsilon,
+        max_backups=max_backups // 2,
+        seconds=half,
+        on_trial=None if on_trial is None else lambda _: on_trial(both),
+        stop=lambda: both.bounds(roots, k).gap <= epsilon,
+    )
     for j in range(model.num_states):
         if plain.alphas[j].shape[0] > 1:
             sol.alphas[j] = np.vstack([sol.alphas[j], plain.alphas[j][1:]])
