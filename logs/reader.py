@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-import io
+import functools
 import json
 import os
 import struct
@@ -12,11 +12,6 @@ import zlib
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
-
-from mcap.data_stream import ReadDataStream
-from mcap.exceptions import EndOfFile, McapError
-from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
 
 from tlswarm.core.errors import TlswarmError
 from tlswarm.logs.format import FORMAT_VERSION, MESSAGE_ENCODING, METADATA_NAME, SCHEMA_ENCODING
@@ -64,6 +59,10 @@ class LoggedMessage:
     message: Any  # a wire dataclass, or a dict with decode="dict"
 
 
+#: One logged message as the reader holds it: (tick, topic, sequence, publish time, data).
+Row = tuple[int, str, int, int, bytes]
+
+
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class RunLog:
     """A tlswarm log: its metadata, channels, and messages in (tick, topic, sequence) order."""
@@ -71,9 +70,22 @@ class RunLog:
     path: Path
     metadata: dict[str, str]
     channels: dict[str, ChannelInfo]
-    records: tuple[Record, ...]
+    rows: tuple[Row, ...]  # the messages as plain tuples, in order (``records`` as objects)
     complete: bool
     warning: str | None
+
+    @functools.cached_property
+    def records(self) -> tuple[Record, ...]:
+        """The messages as ``Record`` values, made on first use: a tuple costs a tenth of a
+        record, and `info` or a robot's replay read the rows alone."""
+        return tuple(
+            Record(tick=tick, topic=topic, sequence=sequence, publish_time=publish, data=data)
+            for tick, topic, sequence, publish, data in self.rows
+        )
+
+    @property
+    def message_count(self) -> int:
+        return len(self.rows)
 
     @property
     def format_version(self) -> str:
@@ -120,11 +132,11 @@ class RunLog:
         The sim ends a run at tick K with its final Clock and Obs and the end event, so K is
         the last tick the log holds; a log cut short holds tick K partially (0 when empty).
         """
-        return self.records[-1].tick if self.records else 0
+        return self.rows[-1][0] if self.rows else 0
 
     @property
     def last_tick(self) -> int | None:
-        return max((r.tick for r in self.records), default=None)
+        return max((row[0] for row in self.rows), default=None)
 
     @property
     def robots(self) -> tuple[int, ...]:
@@ -157,27 +169,23 @@ class RunLog:
         wanted = None if topics is None else {topics} if isinstance(topics, str) else set(topics)
         types = {t: type_for_schema(info.schema) for t, info in self.channels.items()}
         memo: dict[Any, Any] = {}  # decode_fast's memo: payloads repeat but for their tick
-        for record in self.records:
-            if wanted is not None and record.topic not in wanted:
+        for tick, topic, sequence, publish_time, data in self.rows:
+            if wanted is not None and topic not in wanted:
                 continue
             if decode == "dataclass":
                 # decode_fast: the values and errors of the strict decode, at a fraction of
-                # its cost on the codec's own output (`tlswarm info` decodes every status).
+                # its cost on the codec's own output.
                 try:
-                    value = decode_fast(types[record.topic], record.data, memo)
+                    value = decode_fast(types[topic], data, memo)
                 except WireError as error:
                     raise LogError(
-                        f"{self.path}: message #{record.sequence} on {record.topic} "
-                        f"(tick {record.tick}) does not fit its type: {error}"
+                        f"{self.path}: message #{sequence} on {topic} "
+                        f"(tick {tick}) does not fit its type: {error}"
                     ) from None
             else:
-                value = decode_json(record.data, f"{record.topic} #{record.sequence}")
+                value = decode_json(data, f"{topic} #{sequence}")
             yield LoggedMessage(
-                tick=record.tick,
-                topic=record.topic,
-                sequence=record.sequence,
-                publish_time=record.publish_time,
-                message=value,
+                tick=tick, topic=topic, sequence=sequence, publish_time=publish_time, message=value
             )
 
 
@@ -246,16 +254,16 @@ def open_log(
     period = metadata.get("period_ns", "")
     period_ns = int(period) if period.isdigit() and int(period) > 0 else None
 
-    channels, records = _collect(path, scan, period_ns)
+    channels, rows = _collect(path, scan, period_ns)
     warning = None
     if not scan.complete:
-        last = records[-1].tick if records else None
+        last = rows[-1][0] if rows else None
         if scan.skipped_last_time >= 0 and period_ns is not None:
             last = max(-1 if last is None else last, scan.skipped_last_time // period_ns)
         survived = "no tick survived" if last is None else f"ticks 0-{last} survived"
         warning = (
             f"{path}: log cut short (the recorder did not finish it: {scan.cut}); "
-            f"read {len(records) + scan.skipped} messages, {survived}"
+            f"read {len(rows) + scan.skipped} messages, {survived}"
         )
         if warn:
             warnings.warn(warning, CutLogWarning, stacklevel=2)
@@ -263,17 +271,127 @@ def open_log(
         path=path,
         metadata=metadata,
         channels=channels,
-        records=records,
+        rows=rows,
         complete=scan.complete,
         warning=warning,
     )
 
 
+# --- the MCAP records, parsed from the file's bytes ------------------------------------------
+# The format (mcap.dev/spec): magic, then records of (opcode u8, length u64, fields), all
+# little-endian; strings and byte arrays carry a u32 length (a chunk's records a u64). A log is
+# read in one pass, as mcap's StreamReader would, but only the records a tlswarm log needs are
+# parsed: header, schemas, channels, messages (in chunks, zstd or plain), metadata, data end and
+# footer. The indexes and statistics of the summary are skipped by their length: parsing them
+# with mcap's reader was most of `tlswarm info`'s read time, for nothing it prints.
+
+
+class _Damaged(Exception):
+    """A record that cannot be read: the log is cut there (what is before it is intact)."""
+
+
+class _Short(Exception):
+    """The file ends inside a record."""
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class _Header:
+    profile: str
+    library: str
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class _Schema:
+    id: int
+    name: str
+    encoding: str
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class _Channel:
+    id: int
+    schema_id: int
+    topic: str
+    message_encoding: str
+
+
+_U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
+_CHUNK_HEAD = struct.Struct("<QQQI")  # start time, end time, uncompressed size, CRC
+_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 1, 2, 3, 4, 5, 6
+_OP_METADATA, _OP_DATA_END = 0x0C, 0x0F
+
+
+class _Fields:
+    """A cursor over one record's bytes; reading past the record is damage."""
+
+    __slots__ = ("at", "data", "end")
+
+    def __init__(self, data: bytes | memoryview, at: int, end: int) -> None:
+        self.data, self.at, self.end = data, at, end
+
+    def _take(self, size: int) -> int:
+        at = self.at
+        if at + size > self.end:
+            raise _Damaged("a field runs past the end of its record")
+        self.at = at + size
+        return at
+
+    def u16(self) -> int:
+        value: int = _U16.unpack_from(self.data, self._take(2))[0]
+        return value
+
+    def u32(self) -> int:
+        value: int = _U32.unpack_from(self.data, self._take(4))[0]
+        return value
+
+    def u64(self) -> int:
+        value: int = _U64.unpack_from(self.data, self._take(8))[0]
+        return value
+
+    def raw(self, size: int) -> bytes | memoryview:
+        at = self._take(size)
+        return self.data[at : at + size]
+
+    def text(self) -> str:
+        return bytes(self.raw(self.u32())).decode("utf-8")  # UnicodeDecodeError: damage
+
+    def blob(self) -> None:
+        self.raw(self.u32())
+
+    def mapping(self) -> dict[str, str]:
+        size = self.u32()
+        inner = _Fields(self.data, self._take(size), self.at)
+        out = {}
+        while inner.at < inner.end:
+            key = inner.text()
+            out[key] = inner.text()
+        return out
+
+
+def _schema(fields: _Fields) -> _Schema:
+    schema_id = fields.u16()
+    name = fields.text()
+    encoding = fields.text()
+    fields.blob()  # the JSON schema itself: the wire types are ours, named by ``name``
+    return _Schema(id=schema_id, name=name, encoding=encoding)
+
+
+def _channel(fields: _Fields) -> _Channel:
+    channel_id = fields.u16()
+    schema_id = fields.u16()
+    topic = fields.text()
+    encoding = fields.text()
+    fields.mapping()
+    return _Channel(id=channel_id, schema_id=schema_id, topic=topic, message_encoding=encoding)
+
+
 @dataclasses.dataclass
 class _Scan:
-    header: Header | None = None
-    schemas: dict[int, Schema] = dataclasses.field(default_factory=dict)
-    channels: dict[int, Channel] = dataclasses.field(default_factory=dict)
+    header: _Header | None = None
+    schemas: dict[int, _Schema] = dataclasses.field(default_factory=dict)
+    channels: dict[int, _Channel] = dataclasses.field(default_factory=dict)
     # (channel id, sequence, log time, publish time, data) of every kept message
     messages: list[tuple[int, int, int, int, bytes]] = dataclasses.field(default_factory=list)
     meta_records: list[dict[str, str]] = dataclasses.field(default_factory=list)
@@ -286,62 +404,61 @@ class _Scan:
     skipped: int = 0
     skipped_last_time: int = -1
 
-    def add_channel(self, channel: Channel) -> None:
+    def add_channel(self, channel: _Channel) -> None:
         self.channels[channel.id] = channel
         self.keep[channel.id] = self.wanted is None or self.wanted(channel.topic)
-
-
-_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
-_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
-_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x03, 0x04, 0x05
 
 
 # The recorder's chunks are a few MB at most (flushed every 5 ticks); a bigger claim is damage.
 _MAX_CHUNK_BYTES = 256 << 20
 
 
-def _read_chunk(chunk: Chunk, scan: _Scan) -> None:
+def _read_chunk(fields: _Fields, scan: _Scan) -> None:
     """The records of one chunk, parsed straight from the decompressed bytes.
 
-    mcap's own chunk reader builds a Message object through a stream per record, most of a
-    log's read time; here a message costs one struct unpack, and messages of topics not
-    wanted are skipped unread. A damaged chunk raises before anything of it is kept.
+    A message costs one struct unpack, and messages of topics not wanted are skipped unread.
+    A damaged chunk raises before anything of it is kept.
     """
-    if chunk.uncompressed_size > _MAX_CHUNK_BYTES:
+    _start, _end, uncompressed_size, uncompressed_crc = _CHUNK_HEAD.unpack_from(
+        fields.data, fields._take(_CHUNK_HEAD.size)
+    )
+    compression = fields.text()
+    packed = fields.raw(fields.u64())
+    if uncompressed_size > _MAX_CHUNK_BYTES:
         # a damaged header must not make us allocate gigabytes before its CRC is checked
-        raise McapError(f"chunk claims {chunk.uncompressed_size} bytes uncompressed")
-    if chunk.compression == "zstd":
+        raise _Damaged(f"chunk claims {uncompressed_size} bytes uncompressed")
+    if compression == "zstd":
         import zstandard
 
-        data = zstandard.ZstdDecompressor().decompress(
-            chunk.data, max_output_size=chunk.uncompressed_size
-        )
-    elif chunk.compression == "":
-        data = bytes(chunk.data)
+        data = zstandard.ZstdDecompressor().decompress(packed, max_output_size=uncompressed_size)
+    elif compression == "":
+        data = bytes(packed)
     else:
-        raise McapError(f"unsupported chunk compression {chunk.compression!r}")
-    if len(data) != chunk.uncompressed_size:
-        raise McapError("chunk size does not match its header")
-    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
-        raise McapError("chunk CRC mismatch")
+        raise _Damaged(f"unsupported chunk compression {compression!r}")
+    if len(data) != uncompressed_size:
+        raise _Damaged("chunk size does not match its header")
+    if uncompressed_crc != 0 and zlib.crc32(data) != uncompressed_crc:
+        raise _Damaged("chunk CRC mismatch")
     view = memoryview(data)
     end = len(data)
     at = 0
     messages: list[tuple[int, int, int, int, bytes]] = []
-    schemas: list[Schema] = []
-    channels: list[Channel] = []
+    schemas: list[_Schema] = []
+    channels: list[_Channel] = []
     keep = scan.keep
     skipped, last = 0, -1
     head, unpack_message = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
     while at < end:
+        if at + 9 > end:
+            raise _Damaged("a record head runs past the end of its chunk")
         opcode, length = head(data, at)
         start = at + 9
         at = start + length
         if at > end:
-            raise McapError("a record runs past the end of its chunk")
+            raise _Damaged("a record runs past the end of its chunk")
         if opcode == _OP_MESSAGE:
             if length < _MESSAGE_HEAD.size:
-                raise McapError("a message record shorter than its header")
+                raise _Damaged("a message record shorter than its header")
             channel_id, sequence, log_time, publish_time = unpack_message(data, start)
             if keep.get(channel_id, True):
                 messages.append(
@@ -351,9 +468,9 @@ def _read_chunk(chunk: Chunk, scan: _Scan) -> None:
                 skipped += 1
                 last = max(last, log_time)
         elif opcode == _OP_CHANNEL:
-            channels.append(Channel.read(ReadDataStream(io.BytesIO(view[start:at]))))
+            channels.append(_channel(_Fields(view, start, at)))
         elif opcode == _OP_SCHEMA:
-            schemas.append(Schema.read(ReadDataStream(io.BytesIO(view[start:at]))))
+            schemas.append(_schema(_Fields(view, start, at)))
     for schema in schemas:
         scan.schemas[schema.id] = schema
     for channel in channels:
@@ -370,75 +487,91 @@ def _read_chunk(chunk: Chunk, scan: _Scan) -> None:
 
 
 def _scan(path: Path, stream: Any, topics: Callable[[str], bool] | None = None) -> _Scan:
-    """One pass over the records (as mcap's NonSeekingReader does), stopping at a cut."""
+    """One pass over the records (as mcap's StreamReader does), stopping at a cut."""
     scan = _Scan(wanted=topics)
-    # No record is longer than the file: a flipped length must not allocate past it.
-    size = max(os.fstat(stream.fileno()).st_size, 1 << 10)
-    reader = StreamReader(
-        stream, emit_chunks=True, validate_crcs=True, record_size_limit=min(size, 1 << 30)
-    )
+    data = stream.read()  # the size was checked against the limit before
     try:
-        for record in reader.records:
-            if isinstance(record, Chunk):
-                _read_chunk(record, scan)
-            elif isinstance(record, Header):
-                scan.header = record
-            elif isinstance(record, Schema):
-                scan.schemas[record.id] = record
-            elif isinstance(record, Channel):
-                scan.add_channel(record)
-            elif isinstance(record, Message):
-                if not scan.keep.get(record.channel_id, True):
-                    scan.skipped += 1
-                    scan.skipped_last_time = max(scan.skipped_last_time, record.log_time)
-                else:
-                    scan.messages.append(
-                        (
-                            record.channel_id,
-                            record.sequence,
-                            record.log_time,
-                            record.publish_time,
-                            bytes(record.data),
-                        )
-                    )
-            elif isinstance(record, Metadata) and record.name == METADATA_NAME:
-                scan.meta_records.append(dict(record.metadata))
-            elif isinstance(record, Footer):
-                scan.complete = True
-    except EndOfFile:
+        _records(data, scan)
+    except _Short:
         scan.cut = "file ends mid-record"
-    except (McapError, struct.error, ValueError, UnicodeDecodeError, OSError) as error:
+    except (_Damaged, struct.error, ValueError, UnicodeDecodeError) as error:
         # A half-written chunk fails its CRC or decompression; all before it is intact.
         text = str(error).splitlines()[0] if str(error) else type(error).__name__
         scan.cut = f"unreadable record: {text}"
     except MemoryError:
-        # mcap reads a record's string or byte field by its length prefix before checking
-        # it against the file: a damaged prefix asks for gigabytes. The log is cut there.
         scan.cut = "unreadable record: a length field larger than the file"
     except Exception as error:  # zstandard.ZstdError and friends: still a cut, not a crash
         scan.cut = f"unreadable record: {type(error).__name__}"
     if scan.header is None and not scan.cut:
         scan.cut = "no header"
-    if scan.complete and not _ends_with_magic(stream):
-        # The footer was read but the closing magic bytes are cut (the reader does not ask
-        # for them): every record is intact, yet the file is not the one the writer finished.
-        scan.complete = False
-        scan.cut = scan.cut or "file ends inside the closing magic bytes"
     return scan
 
 
-def _ends_with_magic(stream: Any) -> bool:
-    stream.seek(0, 2)
-    size = stream.tell()
-    if size < len(MCAP_MAGIC):
-        return False
-    stream.seek(size - len(MCAP_MAGIC))
-    return stream.read(len(MCAP_MAGIC)) == MCAP_MAGIC
+def _records(data: bytes, scan: _Scan) -> None:
+    """Every top-level record of the file into ``scan``, up to the footer and closing magic."""
+    if data[: len(MCAP_MAGIC)] != MCAP_MAGIC:
+        raise _Damaged("not the MCAP magic bytes")
+    view = memoryview(data)
+    size = len(data)
+    at = len(MCAP_MAGIC)
+    head = _RECORD_HEAD.unpack_from
+    while True:
+        if at + 9 > size:
+            raise _Short
+        opcode, length = head(data, at)
+        start = at + 9
+        end = start + length
+        if length > size:  # no record is longer than the file: a flipped length
+            raise _Damaged(f"a record (opcode {opcode}) claims {length} bytes")
+        if end > size:
+            raise _Short
+        fields = _Fields(view, start, end)
+        if opcode == _OP_CHUNK:
+            _read_chunk(fields, scan)
+        elif opcode == _OP_MESSAGE:
+            if length < _MESSAGE_HEAD.size:
+                raise _Damaged("a message record shorter than its header")
+            channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(data, start)
+            if not scan.keep.get(channel_id, True):
+                scan.skipped += 1
+                scan.skipped_last_time = max(scan.skipped_last_time, log_time)
+            else:
+                message = bytes(view[start + _MESSAGE_HEAD.size : end])
+                scan.messages.append((channel_id, sequence, log_time, publish_time, message))
+        elif opcode == _OP_CHANNEL:
+            scan.add_channel(_channel(fields))
+        elif opcode == _OP_SCHEMA:
+            schema = _schema(fields)
+            scan.schemas[schema.id] = schema
+        elif opcode == _OP_HEADER:
+            profile = fields.text()
+            scan.header = _Header(profile=profile, library=fields.text())
+        elif opcode == _OP_METADATA:
+            name = fields.text()
+            metadata = fields.mapping()
+            if name == METADATA_NAME:
+                scan.meta_records.append(metadata)
+        elif opcode == _OP_DATA_END:
+            crc = fields.u32()
+            # The CRC of every byte before this record, the magic included (0: not computed).
+            if crc != 0 and zlib.crc32(view[:at]) != crc:
+                raise _Damaged("data section CRC mismatch")
+        elif opcode == _OP_FOOTER:
+            # Every record is intact; the file is the one the writer finished only if the
+            # closing magic bytes follow.
+            if view[end : end + len(MCAP_MAGIC)] == MCAP_MAGIC:
+                scan.complete = True
+            elif MCAP_MAGIC.startswith(bytes(view[end:])):
+                scan.cut = "file ends inside the closing magic bytes"
+            else:
+                raise _Damaged("the footer is not followed by the MCAP magic bytes")
+            return
+        at = end
 
 
 def _collect(
     path: Path, scan: _Scan, period_ns: int | None
-) -> tuple[dict[str, ChannelInfo], tuple[Record, ...]]:
+) -> tuple[dict[str, ChannelInfo], tuple[Row, ...]]:
     pids_text = None
     pids: dict[str, list[int]] = {}
     for meta_record in scan.meta_records:
@@ -469,8 +602,10 @@ def _collect(
         topic_of[channel.id] = channel.topic
         schema_of[channel.topic] = schema.name
 
-    records = []
-    for channel_id, sequence, log_time, publish_time, data in scan.messages:
+    # Sorted as (tick, topic, sequence, position in the file): the position keeps the sort
+    # stable where a damaged log repeats a sequence number, as sorting by key alone would.
+    keyed = []
+    for at, (channel_id, sequence, log_time, publish_time, data) in enumerate(scan.messages):
         topic = topic_of.get(channel_id)
         if topic is None:
             raise LogError(f"{path}: a message on unknown channel id {channel_id}")
@@ -479,13 +614,12 @@ def _collect(
         else:
             # Without the period (cut before Meta) the tick is in the payload itself.
             tick = int(decode_json(data, topic).get("tick", 0))
-        records.append(
-            Record(tick=tick, topic=topic, sequence=sequence, publish_time=publish_time, data=data)
-        )
-    records.sort(key=lambda r: (r.tick, r.topic, r.sequence))
+        keyed.append((tick, topic, sequence, at, publish_time, data))
+    keyed.sort()
+    rows: tuple[Row, ...] = tuple((k[0], k[1], k[2], k[4], k[5]) for k in keyed)
     counts: dict[str, int] = {}
-    for record in records:
-        counts[record.topic] = counts.get(record.topic, 0) + 1
+    for row in rows:
+        counts[row[1]] = counts.get(row[1], 0) + 1
     channels = {}
     for topic in sorted(schema_of):
         try:
@@ -499,4 +633,4 @@ def _collect(
             pids=tuple(pids.get(topic, ())),
             robot=robot,
         )
-    return channels, tuple(records)
+    return channels, rows

@@ -506,14 +506,14 @@ class _Logged:
             assert sender is not None  # a share topic is robot/<i>/share: it names its robot
             robot_of_share[t] = sender
         topic_kind = {t: name for name, ts in out_topics.items() for t in ts}
-        for record in log.records:
-            topic = record.topic
+        own_obs = obs_topic[0] if obs_topic else None
+        for tick, topic, _sequence, _publish, data in log.rows:
             if topic in topic_kind:
-                outputs[topic_kind[topic]].setdefault(record.tick, record.data)
+                outputs[topic_kind[topic]].setdefault(tick, data)
             if topic in share_topics:
-                shares.setdefault((record.tick, robot_of_share[topic]), record.data)
-            elif obs_topic and topic == obs_topic[0]:
-                obs_data.setdefault(record.tick, record.data)
+                shares.setdefault((tick, robot_of_share[topic]), data)
+            elif topic == own_obs:
+                obs_data.setdefault(tick, data)
         channels = {
             name: channel_of(log, ts[0]) if ts else f"robot/{robot}/{name}"
             for name, ts in out_topics.items()

@@ -97,7 +97,7 @@ def describe(log: RunLog) -> dict[str, Any]:
         "complete": log.complete,
         "warning": log.warning,
         "ticks": log.ticks,
-        "messages": len(log.records),
+        "messages": log.message_count,
         "channels": [
             {"topic": c.topic, "schema": c.schema, "count": c.count, "pids": list(c.pids)}
             for c in log.channels.values()
