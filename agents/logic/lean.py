@@ -364,7 +364,9 @@ class _Lean:
         by: dict[int, int] = {}  # dropped term -> a term that covers it
         for t in da - db:
             for u in db - da:
-                tu, ut = covers(t, u), covers(u, t)
+                # a term covers every term it contains (the test without a call)
+                tu = not u & ~t or covers(t, u)
+                ut = not t & ~u or covers(u, t)
                 if tu and ut:
                     return None
                 if tu:
@@ -461,13 +463,41 @@ class _Lean:
         if row is None:
             low = term & -term
             first = self.atom_row(low.bit_length() - 1)
-            if term == low:
-                row = first
-            else:
-                conj = self.conj
-                row = [conj(x, y) for x, y in zip(first, self.term_row(term ^ low), strict=True)]
+            row = first if term == low else self.conj_rows(first, self.term_row(term ^ low))
             self.term_rows[term] = row
         return row
+
+    # The two row operations decide constants, equal ids and cached pairs inline: per
+    # letter a call of conj/disj cost more than the lookup itself.
+    def conj_rows(self, ra: list[int], rb: list[int]) -> list[int]:
+        cache, conj = self.and_cache, self.conj
+        out = []
+        for x, y in zip(ra, rb, strict=True):
+            if x > y:
+                x, y = y, x
+            if x in (y, TRUE_ID):
+                out.append(y)
+            elif x == FALSE_ID:
+                out.append(FALSE_ID)
+            else:
+                r = cache.get(x << _SHIFT | y)
+                out.append(conj(x, y) if r is None else r)
+        return out
+
+    def disj_rows(self, ra: list[int], rb: list[int]) -> list[int]:
+        cache, disj = self.or_cache, self.disj
+        out = []
+        for x, y in zip(ra, rb, strict=True):
+            if x > y:
+                x, y = y, x
+            if x in (y, FALSE_ID):
+                out.append(y)
+            elif x == TRUE_ID:
+                out.append(TRUE_ID)
+            else:
+                r = cache.get(x << _SHIFT | y)
+                out.append(disj(x, y) if r is None else r)
+        return out
 
     def successors(self, state: int) -> list[int]:
         """The residual after each letter: the disjunction of the terms' rows."""
@@ -475,9 +505,8 @@ class _Lean:
             return [state] * self.letters
         terms = sorted(self.dnfs[state])
         row = self.term_row(terms[0])
-        disj = self.disj
         for t in terms[1:]:
-            row = [disj(x, y) for x, y in zip(row, self.term_row(t), strict=True)]
+            row = self.disj_rows(row, self.term_row(t))
         return row
 
 
