@@ -88,13 +88,20 @@ class Choices:
         self.row = np.repeat(np.arange(self.und.size), np.diff(model.pair_ptr)[self.und])
         self.starts = np.flatnonzero(np.r_[True, self.row[1:] != self.row[:-1]])
         self.local = np.arange(self.pairs.size)
+        self._pad = np.empty(self.pairs.size + 1)
 
     def grid(self, q: Floats, fill: float | None = None) -> Floats:
         """q per (undecided state, action); missing actions padded with ``fill`` (default:
         the objective's worst value)."""
         if self.dense:
             return q.reshape(self.und.size, -1)
-        return np.append(q, self.fill if fill is None else fill)[self.table]
+        # the padded copy in a kept buffer (np.append allocated one per call); the gather
+        # below copies, so the buffer is free again at once
+        buf = self._pad
+        buf[:-1] = q
+        buf[-1] = self.fill if fill is None else fill
+        out: Floats = buf[self.table]
+        return out
 
     def opt(self, q: Floats) -> Floats:
         op = np.maximum if self.maximise else np.minimum

@@ -235,11 +235,11 @@ class _Stepper:
             self.skip -= 1
         inc = float(iv.mu @ local)
         if proph is not None:
-            # the policy's evolution of x and of the bound together (one matrix product)
-            both, tail, n = evolve(
-                iv.pol, gen.q, np.column_stack((out.x, edge)), iv.h, iv.delta, value=True
-            )
-            nxt, mine = both[:, 0].copy(), both[:, 1]
+            # the policy's evolution of x and of the bound (two in-place kernel sums: the
+            # two-column product through poisson_sum cost more than both)
+            nxt, tail, n = evolve(iv.pol, gen.q, out.x, iv.h, iv.delta, value=True)
+            mine, _, n2 = evolve(iv.pol, gen.q, edge, iv.h, iv.delta, value=True)
+            out.steps += n2
             inc_p = float(iv.mu @ (sign * (proph - mine)))
             self.idle = self.idle + 1 if inc_p >= PROPHET_USEFUL * inc else 0
             if self.idle >= 4:

@@ -265,11 +265,24 @@ class Spread:
         table[rows_of, slot] = cols
         self.table = table
         self._buf = np.zeros(nu + 1)
+        # Wide tables (one state with many successors: stream-10's, the eliminated Markov
+        # automata's) take one gather and one reduceat over the distinct successors instead
+        # of a pass per column; every row has its diagonal, so no segment is empty.
+        self.wide = width > SPREAD_COLUMNS
+        self.cols = cols
+        self.starts = start
 
     def __call__(self, m: Floats) -> Floats:
+        if self.wide:
+            out: Floats = np.maximum.reduceat(m[self.cols], self.starts)
+            return out
         buf = self._buf
         buf[:-1] = m
         return row_opt(buf[self.table], np.maximum)
+
+
+# Successor tables wider than this use reduceat in ``Spread`` (the max is exact either way).
+SPREAD_COLUMNS = 4
 
 
 def local_loss(gen: Generator, gamma: Floats, h: float, tol: float) -> tuple[Floats, int]:
