@@ -7,9 +7,10 @@ Families, each for n = 1..12 (issue 19 part 3): ``F p1 & ... & F pn`` (genltl ``
 (``--u-right``), and from Spot's ``genltl`` (``spot.gen``) the syntactically co-safe
 families ``--u-left``, ``--ccj-alpha`` (2n propositions, so n <= 8, and by default n <= 6:
 Spot takes 40 s at n = 8), ``--ccj-beta``, ``--ccj-beta-prime`` and ``--eil-gsi``. Each time
-is the best of ``repeats`` fresh runs in this process (one run when the first takes over a
-second); Spot runs ``translate(f, 'deterministic', 'complete', 'sbacc')``. A last table times
-whole ``tlswarm dfa --json`` processes beside a Python process running Spot and printing HOA.
+is the best of ``repeats`` fresh runs in this process, ours and Spot's interleaved round by
+round (one run when the first takes over a second); Spot runs
+``translate(f, 'deterministic', 'complete', 'sbacc')``. A last table times whole
+``tlswarm dfa --json`` processes beside a Python process running Spot and printing HOA.
 """
 
 from __future__ import annotations
@@ -92,17 +93,6 @@ FAMILIES: dict[str, tuple[Callable[[int], str], int]] = {
 GENLTL = {"u-left", "ccj-alpha", "ccj-beta", "ccj-beta-prime", "eil-gsi"}
 
 
-def best_time(fn: Callable[[], object], repeats: int) -> tuple[float, object]:
-    best, value = float("inf"), None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        value = fn()
-        best = min(best, time.perf_counter() - start)
-        if best > 1.0:  # long runs vary little; repeating them would blow the time budget
-            break
-    return best, value
-
-
 def spot_text(text: str) -> str:
     # Our syntax is Spot's for these formulas; quote names so that no name reads as an operator.
     import re
@@ -114,9 +104,31 @@ def spot_text(text: str) -> str:
     )
 
 
+def best_times(fns: list[Callable[[], object]], repeats: int) -> tuple[list[float], list[object]]:
+    """The best time (and last value) of each function over ``repeats`` rounds, interleaved:
+    each round runs every function once, in order, so a load spike on the shared machine
+    hits every side alike. A side whose best run is over a second is not run again (long
+    runs vary little; repeating them would blow the time budget)."""
+    best = [float("inf")] * len(fns)
+    values: list[object] = [None] * len(fns)
+    for _ in range(repeats):
+        for j, fn in enumerate(fns):
+            if best[j] > 1.0 and values[j] is not None:
+                continue
+            start = time.perf_counter()
+            values[j] = fn()
+            best[j] = min(best[j], time.perf_counter() - start)
+    return best, values
+
+
 def measure(family: str, k: int, repeats: int) -> dict[str, object]:
     text = FAMILIES[family][0](k)
-    ours_s, dfa = best_time(lambda: to_dfa(text), repeats)
+    fns: list[Callable[[], object]] = [lambda: to_dfa(text)]
+    if spot is not None:
+        formula = spot_text(text)
+        fns.append(lambda: spot.translate(formula, "deterministic", "complete", "sbacc"))
+    times, values = best_times(fns, repeats)
+    ours_s, dfa = times[0], values[0]
     row: dict[str, object] = {
         "family": family,
         "k": k,
@@ -128,10 +140,7 @@ def measure(family: str, k: int, repeats: int) -> dict[str, object]:
         "ratio": None,
     }
     if spot is not None:
-        formula = spot_text(text)
-        spot_s, aut = best_time(
-            lambda: spot.translate(formula, "deterministic", "complete", "sbacc"), repeats
-        )
+        spot_s, aut = times[1], values[1]
         row.update(spot_s=spot_s, spot_states=aut.num_states(), ratio=ours_s / spot_s)
     return row
 
@@ -163,7 +172,8 @@ def markdown(result: dict) -> str:
         "",
         f"Command: `{result['command']}`  ",
         f"Machine: {result['machine']}  ",
-        f"Each time is the best of {result['repeats']} fresh runs in one process. "
+        f"Each time is the best of {result['repeats']} fresh runs in one process, ours and "
+        "Spot's interleaved (one of each per round; a side over 1 s is run once). "
         "`states` is our minimal DFA of good prefixes (accepting sink and rejecting sink "
         "included); `Spot states` is the size of Spot's deterministic complete automaton. "
         "`ours/Spot` < 1 means we are faster.",
@@ -208,7 +218,7 @@ def markdown(result: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.bench_translate")
     parser.add_argument("--quick", action="store_true", help="k up to 5, one repeat")
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--max-k", type=int, default=12, help="largest n (default 12)")
     args = parser.parse_args(argv)
     repeats = 1 if args.quick else max(1, args.repeats)
