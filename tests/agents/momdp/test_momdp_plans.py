@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import itertools
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from benchmarks.momdp_worlds import world
 from tests.agents.momdp.belief_tree import belief_tree_value
 from tests.agents.momdp.momdp_cases import AVOID, CORRIDOR, TWO, walk_policy
 from tlswarm.agents.momdp import plans
-from tlswarm.agents.momdp.hsvi import seeded
+from tlswarm.agents.momdp.hsvi import Hsvi, seeded
 from tlswarm.agents.momdp.solve import rollout
 from tlswarm.agents.scenario import parse_scenario
 
@@ -165,3 +166,42 @@ def test_the_robots_first_solve_joins_plain_trials_and_stays_honest() -> None:
     rng = np.random.default_rng(3)
     for _ in range(2):
         walk_policy(sol, model, roots, mind.horizon, rng, tolerance=1e-9)
+
+
+@pytest.mark.parametrize(("case", "horizon"), [(TWO, 5)])
+def test_the_first_solves_anytime_bounds_bracket_the_value_and_only_tighten(case, horizon) -> None:
+    # solve_start reports the union of the plain and the seeded solver while the plain trials
+    # run (Joined), then the joined solver's: every report holds, and none loosens.
+    from tlswarm.agents.momdp.hsvi import Joined, solve_start
+
+    model = case.model()
+    roots = model.start_beliefs()
+    seen: list[tuple[float, float]] = []
+
+    def mark(s) -> None:
+        b = s.bounds(roots)
+        seen.append((b.lower, b.upper))
+
+    sol = solve_start(model, roots, horizon=horizon, epsilon=1e-9, max_backups=200, on_trial=mark)
+    want = exact(case.name, horizon)
+    assert len(seen) > 2
+    for (lo, up), (lo2, up2) in itertools.pairwise(seen):
+        assert lo2 >= lo - 1e-12 and up2 <= up + 1e-12
+    assert all(lo - 1e-9 <= want <= up + 1e-9 for lo, up in seen)
+    b = sol.bounds(roots)
+    assert (b.lower, b.upper) == pytest.approx(seen[-1], abs=1e-12)
+    # Joined takes the better bound of each solver per root.
+    plain = Hsvi(model, horizon=horizon).improve(roots, epsilon=1e-9, max_backups=20)
+    fresh = seeded(model, roots, horizon=horizon)
+    both = Joined(plain, fresh).bounds(roots)
+    assert both.lower == pytest.approx(
+        sum(w * max(plain.lower(i, p), fresh.lower(i, p)) for i, w, p in roots)
+    )
+    assert both.upper <= min(plain.bounds(roots).upper, fresh.bounds(roots).upper) + 1e-12
+
+
+def test_improve_stops_when_told() -> None:
+    model = TWO.model()
+    roots = model.start_beliefs()
+    sol = Hsvi(model, horizon=5).improve(roots, epsilon=1e-9, stop=lambda: True)
+    assert sol.trials == 1
