@@ -13,7 +13,7 @@ from scipy.special import gammaincinv
 
 from tlswarm.agents.ctmdp import dice
 from tlswarm.agents.ctmdp.dice_layout import LAYOUT
-from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError
+from tlswarm.agents.ctmdp.model import CTMDP
 from tlswarm.agents.ctmdp.phases import chain_value, plan_phases
 from tlswarm.agents.minds import dice as dice_robot
 from tlswarm.agents.minds.common import action_along
@@ -73,9 +73,7 @@ def estimate_rate(events: int, exposure: float, *, level: float = LEVEL) -> Rate
 
 def kind_of(region: str) -> str:
     """A region's motion class: intersection, corridor (two ends) or room (a dead end)."""
-    if region in dice.INTERSECTIONS:
-        return "intersection"
-    return "room" if len(dice.CORRIDORS[region]) == 1 else "corridor"
+    return dice.region_kind(region)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -325,61 +323,20 @@ def calibrate(
 
 
 def calibrated_dice(cal: Calibration, doors: tuple[str, ...]) -> CTMDP:
-    """The DICE CTMDP (``dice.build_dice``'s states, labels and actions) with the calibrated
-    rates: success by region class, slip per other open neighbour, each door's two rates."""
-    unknown = [d for d in doors if d not in dice.DOORS]
-    if unknown or len(set(doors)) != len(doors):
-        raise CTMDPError(f"doors {doors!r}: expected distinct names among {', '.join(dice.DOORS)}")
-    missing = [d for d in doors if d not in cal.doors]
+    """The DICE CTMDP (``dice.build_dice``) with the calibrated rates: success by region
+    class, slip per other open neighbour, each door's two rates."""
+    missing = [d for d in doors if d in dice.DOORS and d not in cal.doors]
     if missing:
         raise CalibrationError(f"doors {missing} were not calibrated (not in the scenario)")
-    n_doors = len(doors)
-    n_conf = 1 << n_doors
-    door_at = {dice.DOORS[d][0]: i for i, d in enumerate(doors)}
-
-    def is_open(region: str, bits: int) -> bool:
-        i = door_at.get(region)
-        return i is None or bool(bits >> i & 1)
-
-    transitions: list[tuple[int, str, int, float]] = []
-    for region in dice.REGIONS:
-        mu = cal.success[kind_of(region)].rate
-        drift = cal.slip[kind_of(region)].rate
-        for bits in range(n_conf):
-            s = dice.state_index(region, bits, n_doors)
-            flips = []
-            for i, d in enumerate(doors):
-                to_open, to_close = cal.doors[d]
-                rate = (to_close if bits >> i & 1 else to_open).rate
-                if rate > 0:
-                    flips.append((s ^ (1 << i), rate))
-            reachable = [x for x in dice.neighbours(region) if is_open(x, bits)]
-            moves: list[tuple[str, str | None]] = [(f"go_{x}", x) for x in reachable]
-            if not moves:
-                moves = [("wait", None)]
-            for action, target in moves:
-                for dst, rate in flips:
-                    transitions.append((s, action, dst, rate))
-                if target is None:
-                    continue
-                transitions.append((s, action, dice.state_index(target, bits, n_doors), mu))
-                if drift > 0:
-                    for other in reachable:
-                        if other != target:
-                            dst = dice.state_index(other, bits, n_doors)
-                            transitions.append((s, action, dst, drift))
-                if not flips and mu <= 0:
-                    raise CalibrationError(f"region {region}: no way out was ever observed")
-    labels: dict[str, list[int]] = {name: [] for name in dice.LABELS}
-    for region in dice.REGIONS:
-        for name in dice.REGION_LABELS[region]:
-            labels[name].extend(dice.state_index(region, b, n_doors) for b in range(n_conf))
-    return CTMDP.from_transitions(
-        n_states=len(dice.REGIONS) * n_conf,
-        initial=dice.state_index(dice.START_REGION, n_conf - 1, n_doors),
-        labels=labels,
-        transitions=transitions,
-    )
+    try:
+        rates = dice.DiceRates(
+            success={k: cal.success[k].rate for k in dice.KINDS},
+            slip={k: cal.slip[k].rate for k in dice.KINDS},
+            doors={d: (cal.doors[d][0].rate, cal.doors[d][1].rate) for d in cal.doors},
+        )
+        return dice.build_dice(doors, rates=rates)
+    except dice.NoWayOut as error:
+        raise CalibrationError(f"{error}: none was ever observed") from None
 
 
 def plan_for(model: CTMDP, formula: str, epsilon: float = 1e-4) -> dice_robot.Plan:

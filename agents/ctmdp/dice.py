@@ -129,15 +129,75 @@ def decode(state: int, doors: tuple[str, ...] = DOOR_NAMES) -> DiceState:
     )
 
 
-def build_dice(doors: tuple[str, ...] = DOOR_NAMES) -> CTMDP:
+class NoWayOut(CTMDPError):
+    """A region of the DICE map that nothing ever leaves (its rates are all zero)."""
+
+
+def region_kind(region: str) -> str:
+    """A region's motion class: intersection, corridor (two ends) or room (a dead end)."""
+    if region in INTERSECTIONS:
+        return "intersection"
+    return "room" if len(CORRIDORS[region]) == 1 else "corridor"
+
+
+KINDS: tuple[str, ...] = ("intersection", "corridor", "room")
+
+
+@dataclass(frozen=True, kw_only=True)
+class DiceRates:
+    """The DICE CTMDP's rates (per minute): by region class (``region_kind``) a move's success
+    rate and its slip rate to each other open neighbour, and per door its (opening, closing)
+    rates. A zero rate leaves its transitions out. ``hand_set()``: the map's own rates
+    (SUCCESS_RATE, FAILURE_FRACTION, DOORS); ``sim/calibrate.py`` gives measured ones."""
+
+    success: Mapping[str, float]
+    slip: Mapping[str, float]
+    doors: Mapping[str, tuple[float, float]]
+
+    def __post_init__(self) -> None:
+        for what, table in (("success", self.success), ("slip", self.slip)):
+            for kind in KINDS:
+                _check_rate(table.get(kind), f"{what} rate of a {kind}")
+        for door, pair in self.doors.items():
+            if not (isinstance(pair, tuple) and len(pair) == 2):
+                raise CTMDPError(f"door {door!r}: expected (opening, closing) rates, got {pair!r}")
+            for name, rate in zip(("opening", "closing"), pair, strict=True):
+                _check_rate(rate, f"{name} rate of door {door!r}")
+
+    @classmethod
+    def hand_set(cls) -> DiceRates:
+        """The rates the map was written with (rooms are corridors, slips a fraction)."""
+        success = {
+            k: SUCCESS_RATE["intersection" if k == "intersection" else "corridor"] for k in KINDS
+        }
+        return cls(
+            success=success,
+            slip={k: FAILURE_FRACTION * mu for k, mu in success.items()},
+            doors={d: (to_open, to_close) for d, (_, to_open, to_close) in DOORS.items()},
+        )
+
+
+def _check_rate(rate: object, what: str) -> None:
+    if isinstance(rate, bool) or not isinstance(rate, int | float):
+        raise CTMDPError(f"the {what} must be a number, got {rate!r}")
+    if not (math.isfinite(rate) and rate >= 0):
+        raise CTMDPError(f"the {what} must be finite and non-negative, got {rate!r}")
+
+
+def build_dice(doors: tuple[str, ...] = DOOR_NAMES, *, rates: DiceRates | None = None) -> CTMDP:
     """The DICE CTMDP: 27 regions x 2^len(doors) door configurations, start I6, doors open.
 
     ``doors`` picks the doors that switch; the others stay open (a documented reduction for
-    runs that need a smaller model; the default models all 8).
+    runs that need a smaller model; the default models all 8). ``rates``: the success, slip
+    and door rates (default ``DiceRates.hand_set()``; each modelled door needs its rates).
     """
     unknown = [d for d in doors if d not in DOORS]
     if unknown or len(set(doors)) != len(doors):
         raise CTMDPError(f"doors {doors!r}: expected distinct names among {', '.join(DOORS)}")
+    rates = DiceRates.hand_set() if rates is None else rates
+    missing = [d for d in doors if d not in rates.doors]
+    if missing:
+        raise CTMDPError(f"doors {missing}: no opening and closing rates given")
     n_doors = len(doors)
     n_conf = 1 << n_doors
     door_at = {DOORS[d][0]: i for i, d in enumerate(doors)}
@@ -148,15 +208,17 @@ def build_dice(doors: tuple[str, ...] = DOOR_NAMES) -> CTMDP:
 
     transitions: list[tuple[int, str, int, float]] = []
     for region in REGIONS:
-        kind = "corridor" if region in CORRIDORS else "intersection"
-        mu = SUCCESS_RATE[kind]
+        kind = region_kind(region)
+        mu, drift = rates.success[kind], rates.slip[kind]
         for bits in range(n_conf):
             s = state_index(region, bits, n_doors)
             # door switching happens whatever the robot does; it keeps the robot in place
             flips = []
             for i, d in enumerate(doors):
-                _, to_open, to_close = DOORS[d]
-                flips.append((s ^ (1 << i), to_close if bits >> i & 1 else to_open))
+                to_open, to_close = rates.doors[d]
+                rate = to_close if bits >> i & 1 else to_open
+                if rate > 0:
+                    flips.append((s ^ (1 << i), rate))
             reachable = [x for x in neighbours(region) if is_open(x, bits)]
             moves: list[tuple[str, str | None]] = [(f"go_{x}", x) for x in reachable]
             if not moves:  # every way out is shut: the robot waits for a door
@@ -166,11 +228,17 @@ def build_dice(doors: tuple[str, ...] = DOOR_NAMES) -> CTMDP:
                     transitions.append((s, action, dst, rate))
                 if target is None:
                     continue
-                transitions.append((s, action, state_index(target, bits, n_doors), mu))
-                for other in reachable:
-                    if other != target:
-                        dst = state_index(other, bits, n_doors)
-                        transitions.append((s, action, dst, FAILURE_FRACTION * mu))
+                if mu > 0:
+                    transitions.append((s, action, state_index(target, bits, n_doors), mu))
+                if drift > 0:
+                    for other in reachable:
+                        if other != target:
+                            dst = state_index(other, bits, n_doors)
+                            transitions.append((s, action, dst, drift))
+                if not flips and mu <= 0:
+                    raise NoWayOut(
+                        f"region {region}: no way out (success rate 0 and no door switching)"
+                    )
     labels: dict[str, list[int]] = {name: [] for name in LABELS}
     for region in REGIONS:
         for name in REGION_LABELS[region]:

@@ -77,6 +77,65 @@ def test_bad_doors_rejected() -> None:
         dice.build_dice(("d1", "d9"))
 
 
+def _rate_of(model: CTMDP, s: int, action: str, dst: int) -> float:
+    """R(s, action, dst) of a model (0 where absent)."""
+    for k in range(int(model.pair_ptr[s]), int(model.pair_ptr[s + 1])):
+        if model.pair_name(k) == action:
+            lo, hi = model.csr.indptr[k], model.csr.indptr[k + 1]
+            cols, vals = model.csr.indices[lo:hi].tolist(), model.csr.data[lo:hi].tolist()
+            row = dict(zip(cols, vals, strict=True))
+            return float(row.get(dst, 0.0))
+    raise KeyError(action)
+
+
+def test_given_rates_replace_the_hand_set_ones() -> None:
+    doors = dice.REDUCED_DOORS
+    hand = dice.build_dice(doors)
+    same = dice.build_dice(doors, rates=dice.DiceRates.hand_set())
+    assert np.array_equal(hand.csr.data, same.csr.data)
+    assert np.array_equal(hand.csr.indices, same.csr.indices)
+    rates = dice.DiceRates(
+        success={"intersection": 2.0, "corridor": 1.0, "room": 0.5},
+        slip={"intersection": 0.0, "corridor": 0.25, "room": 0.0},
+        doors={d: (0.1 * (i + 1), 0.2) for i, d in enumerate(doors)},
+    )
+    mine = dice.build_dice(doors, rates=rates)
+    assert mine.n_states == hand.n_states and mine.initial == hand.initial
+    all_open = (1 << len(doors)) - 1
+    i6 = dice.state_index("I6", all_open, len(doors))
+    assert _rate_of(mine, i6, "go_C5", dice.state_index("C5", all_open, len(doors))) == 2.0
+    # intersections slip at rate 0 here: no transition to another neighbour at all
+    assert _rate_of(mine, i6, "go_C5", dice.state_index("C9", all_open, len(doors))) == 0.0
+    assert _rate_of(hand, i6, "go_C5", dice.state_index("C9", all_open, len(doors))) > 0.0
+    # a corridor slips to its other end; each closed door opens at its own rate
+    c5 = dice.state_index("C5", 0, len(doors))
+    assert _rate_of(mine, c5, "go_I6", dice.state_index("I7", 0, len(doors))) == 0.25
+    assert _rate_of(mine, c5, "go_I6", c5 ^ 0b1) == 0.1
+    assert _rate_of(mine, c5, "go_I6", c5 ^ 0b10) == 0.2
+    # the room C14 (a dead end) moves at the room rate
+    c14 = dice.state_index("C14", all_open, len(doors))
+    assert _rate_of(mine, c14, "go_I3", dice.state_index("I3", all_open, len(doors))) == 0.5
+
+
+def test_bad_rates_are_refused() -> None:
+    hand = dice.DiceRates.hand_set()
+    with pytest.raises(CTMDPError, match="success rate of a room"):
+        dice.DiceRates(success={"corridor": 1.0, "intersection": 1.0}, slip=hand.slip, doors={})
+    with pytest.raises(CTMDPError, match="non-negative"):
+        dice.DiceRates(success=hand.success, slip=hand.slip | {"room": -1.0}, doors={})
+    with pytest.raises(CTMDPError, match="closing rate of door 'd1'"):
+        dice.DiceRates(success=hand.success, slip=hand.slip, doors={"d1": (1.0, math.inf)})
+    with pytest.raises(CTMDPError, match="no opening and closing rates"):
+        dice.build_dice(
+            ("d1",), rates=dice.DiceRates(success=hand.success, slip=hand.slip, doors={})
+        )
+    stuck = dice.DiceRates(
+        success=hand.success | {"room": 0.0}, slip=hand.slip, doors={"d1": (0.0, 0.0)}
+    )
+    with pytest.raises(dice.NoWayOut, match="region C14"):
+        dice.build_dice(("d1",), rates=stuck)
+
+
 def test_specs_parse() -> None:
     assert len(SPECS) == 4
     for text in SPECS:
