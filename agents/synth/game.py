@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cache, lru_cache
 from operator import add
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -15,6 +16,7 @@ from tlswarm.core.grid import MOVES
 
 Int64s = npt.NDArray[np.int64]
 Bools = npt.NDArray[np.bool_]
+Ints = npt.NDArray[np.signedinteger[Any]]
 
 # Robot moves on a map, by code; "stay" first so that a tie between equally fast answers keeps
 # the robot where it is (and a won play idles in place).
@@ -260,6 +262,27 @@ def _project(letters: Int64s, bits: list[int]) -> Int64s:
     return out
 
 
+def _weigh(letters: Int64s, weights: dict[int, int], dtype: type[np.signedinteger[Any]]) -> Ints:
+    """Each DFA letter's sum of ``weights[b]`` over its set bits ``b`` (as ``dtype``): one
+    gather per byte of the letter (a 256-entry table of each byte's sum), into buffers
+    reused across the bytes (fresh large temporaries cost page faults)."""
+    top = max(weights, default=-1) + 1
+    out: Ints = np.zeros(letters.shape, dtype=dtype)
+    part = np.empty(letters.shape, dtype=np.int64)
+    got: Ints = np.empty(letters.shape, dtype=dtype)
+    byte = np.arange(256, dtype=np.int64)
+    for low in range(0, top, 8):
+        table = np.zeros(256, dtype=np.int64)
+        for b, w in weights.items():
+            if low <= b < low + 8:
+                table += (byte >> (b - low) & 1) * w
+        np.right_shift(letters, low, out=part)
+        np.bitwise_and(part, 255, out=part)
+        np.take(table.astype(dtype), part, out=got, mode="clip")  # unbuffered
+        out += got
+    return out
+
+
 @cache
 def _cells(support: int) -> Int64s:
     """The DFA letters over the bits of ``support``, in increasing order (a local table's cells)."""
@@ -296,21 +319,30 @@ def free_arena(spec: Spec) -> Arena:
         return _free(spec, indptr, target, choice)
     supports = np.array(tables.supports, dtype=np.int64)
     sizes = np.fromiter((r.size for r in tables.rows), dtype=np.int64, count=n_q)
-    owner = np.repeat(np.arange(n_q, dtype=np.int64), sizes)
     letters = np.concatenate([_cells(s) for s in tables.supports])
-    succ = np.concatenate(tables.rows).astype(np.int64)
-    # key = (group, successor, output) with group = q * n_in + i_c: one sort puts each group's
-    # successors in order, each with its least output letter first.
-    key = ((owner * n_in + _project(letters, in_bits)) * n_q + succ) * n_out
-    key += _project(letters, out_bits)
+    # key = (group, successor, output) with group = q * n_in + i_c, as bit fields: one sort
+    # puts each group's successors in order, each with its least output letter first. A
+    # letter's input and output fields add up bit by bit, so both come from one weighted
+    # projection; the narrowest integer that holds the fields halves the sort's traffic, and
+    # the fields come back out by shifts and masks (no division).
+    ob, ib, qb = len(out_bits), len(in_bits), (n_q - 1).bit_length()
+    dtype: type[np.signedinteger[Any]] = np.int32 if qb + ib + qb + ob <= 31 else np.int64
+    weights = {b: 1 << (j + qb + ob) for j, b in enumerate(in_bits)}
+    weights.update({b: 1 << j for j, b in enumerate(out_bits)})
+    key = _weigh(letters, weights, dtype)
+    key += np.repeat(np.arange(n_q, dtype=np.int64) << (ib + qb + ob), sizes).astype(dtype)
+    succ: Ints = np.concatenate(tables.rows).astype(dtype, copy=False)
+    succ <<= ob
+    key += succ
     key.sort()
-    head = key // n_out
+    head = key >> ob
     first = np.ones(head.size, dtype=bool)
     first[1:] = head[1:] != head[:-1]
-    group_target = head[first] % n_q
-    group_choice = key[first] % n_out
+    head_first = head[first].astype(np.int64)
+    group_target = head_first & ((1 << qb) - 1)
+    group_choice = (key[first] & (n_out - 1)).astype(np.int64)
     group_ptr = np.zeros(n_q * n_in + 1, dtype=np.int64)
-    np.cumsum(np.bincount(head[first] // n_q, minlength=n_q * n_in), out=group_ptr[1:])
+    np.cumsum(np.bincount(head_first >> qb, minlength=n_q * n_in), out=group_ptr[1:])
     reads = _project(supports, in_bits)  # a_q: the input bits state q reads
     group_of_row = (
         np.arange(n_q, dtype=np.int64)[:, None] * n_in
