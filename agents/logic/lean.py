@@ -31,7 +31,9 @@ from tlswarm.agents.logic.syntax import (
     Or,
     Prop,
     Until,
+    conj,
 )
+from tlswarm.agents.logic.syntax import propositions as formula_propositions
 
 __all__ = ["lean_rows"]
 
@@ -510,6 +512,141 @@ class _Lean:
         return row
 
 
+class _TooBig(Exception):
+    """A conjunct's own automaton is larger than the product may be: translate directly."""
+
+
+def _explore(
+    nodes: _Nodes,
+    letters: int,
+    *,
+    max_states: int,
+    max_cells: int,
+    implies: Implies,
+    too_many: Callable[[], NoReturn],
+) -> tuple[list[list[int]], int, int] | None:
+    """Breadth-first exploration of the residuals: (each state's successor per letter, the
+    state of ``true``, the state of ``false``; -1 when unreachable), ``None`` past
+    ``max_cells`` cells, and ``too_many()`` past ``max_states`` states."""
+    tr = _Lean(nodes, letters, implies)
+    initial = tr.formula(nodes.root)
+    state_of = {initial: 0}
+    order = [initial]
+    full: list[list[int]] = []
+    for residual in order:  # grows while walked
+        out = []
+        for r in tr.successors(residual):
+            s = state_of.get(r)
+            if s is None:
+                s = state_of[r] = len(order)
+                order.append(r)
+                if s >= max_states:
+                    too_many()
+                if (s + 1) * letters > max_cells:
+                    return None
+            out.append(s)
+        full.append(out)
+    return full, state_of.get(TRUE_ID, -1), state_of.get(FALSE_ID, -1)
+
+
+def _independent_parts(f: Formula) -> list[tuple[tuple[str, ...], Formula]] | None:
+    """A conjunction's arguments grouped by shared propositions, when there are at least
+    two groups: ``[(the group's propositions, the conjunction of its arguments), ...]``."""
+    if not isinstance(f, And):
+        return None
+    groups: list[tuple[set[str], list[Formula]]] = []
+    for arg in f.args:
+        names = set(formula_propositions(arg))
+        if not names:
+            return None
+        touching = [g for g in groups if g[0] & names]
+        for g in touching:
+            groups.remove(g)
+            names |= g[0]
+        groups.append((names, [a for g in touching for a in g[1]] + [arg]))
+    if len(groups) < 2:
+        return None
+    return [(tuple(sorted(names)), conj(*args)) for names, args in groups]
+
+
+def _product_rows(
+    parts: list[tuple[tuple[str, ...], Formula]],
+    props: tuple[str, ...],
+    *,
+    max_states: int,
+    budget: int,
+    implies: Implies,
+    too_many: Callable[[], NoReturn],
+) -> tuple[list[list[int]], int] | None:
+    """The residual states of a conjunction of parts over disjoint propositions, as tuples
+    of the parts' residual states (:func:`lean_rows`).
+
+    Parts over disjoint propositions and without constants share no atom and no
+    implication (every rule of the implication test needs a common literal or a
+    constant), so the translator's residual of the conjunction is the product of the
+    parts' residuals, and ``false`` as soon as one part is false: the same states, counted
+    the same way against ``max_states`` and ``budget``, found without re-canonicalising
+    products. Raises :class:`_TooBig` when a part alone has more states than the budget
+    allows the whole.
+    """
+    letters = 1 << len(props)
+    cap = budget // letters + 2
+    position = {p: i for i, p in enumerate(props)}
+    grown: list[list[list[int]]] = []  # per part: per state, its successor per full letter
+    trues: list[int] = []
+    starts_false = False
+
+    def part_too_big() -> NoReturn:
+        raise _TooBig
+
+    for names, part in parts:
+        nodes = _Nodes(part, {p: 1 << i for i, p in enumerate(names)})
+        if _TRUE in nodes.kind or _FALSE in nodes.kind:
+            raise _TooBig  # a constant inside: implications may cross parts
+        found = _explore(
+            nodes,
+            1 << len(names),
+            max_states=cap,
+            max_cells=1 << 62,
+            implies=implies,
+            too_many=part_too_big,
+        )
+        assert found is not None  # no cell bound
+        rows, true_state, false_state = found
+        starts_false = starts_false or false_state == 0
+        bits = [position[p] for p in names]
+        local = [
+            sum(1 << j for j, b in enumerate(bits) if letter >> b & 1) for letter in range(letters)
+        ]
+        grown.append(
+            [[-1 if x == false_state else x for x in map(row.__getitem__, local)] for row in rows]
+        )
+        trues.append(true_state)
+    dead = (-1,)
+    initial = dead if starts_false else tuple(0 for _ in parts)
+    state_of = {initial: 0}
+    order = [initial]
+    full: list[list[int]] = []
+    for state in order:  # grows while walked
+        out = []
+        if state == dead:
+            out = [state_of[dead]] * letters
+        else:
+            for succ in zip(*[g[q] for g, q in zip(grown, state, strict=True)], strict=True):
+                key = dead if -1 in succ else succ
+                s = state_of.get(key)
+                if s is None:
+                    s = state_of[key] = len(order)
+                    order.append(key)
+                    if s >= max_states:
+                        too_many()
+                    if (s + 1) * letters > budget:
+                        return None
+                out.append(s)
+        full.append(out)
+    return full, state_of.get(tuple(trues), -1)
+
+
 def lean_rows(
     f: Formula,
     props: tuple[str, ...],
@@ -525,24 +662,26 @@ def lean_rows(
     (states x 2**k) would be needed. ``too_many()`` raises the translator's error when more
     than ``max_states`` residual states are found.
     """
+    parts = _independent_parts(f)
+    if parts is not None:
+        try:
+            return _product_rows(
+                parts,
+                props,
+                max_states=max_states,
+                budget=budget,
+                implies=implies,
+                too_many=too_many,
+            )
+        except _TooBig:
+            pass  # translate the conjunction as one formula
     letters = 1 << len(props)
-    nodes = _Nodes(f, {p: 1 << i for i, p in enumerate(props)})
-    tr = _Lean(nodes, letters, implies)
-    initial = tr.formula(nodes.root)
-    state_of = {initial: 0}
-    order = [initial]
-    full: list[list[int]] = []
-    for residual in order:  # grows while walked: breadth-first exploration
-        out = []
-        for r in tr.successors(residual):
-            s = state_of.get(r)
-            if s is None:
-                s = state_of[r] = len(order)
-                order.append(r)
-                if s >= max_states:
-                    too_many()
-                if (s + 1) * letters > budget:
-                    return None
-            out.append(s)
-        full.append(out)
-    return full, state_of.get(TRUE_ID, -1)
+    found = _explore(
+        _Nodes(f, {p: 1 << i for i, p in enumerate(props)}),
+        letters,
+        max_states=max_states,
+        max_cells=budget,
+        implies=implies,
+        too_many=too_many,
+    )
+    return None if found is None else (found[0], found[1])

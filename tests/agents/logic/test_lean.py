@@ -74,6 +74,18 @@ def test_random_formulas_same_state_limit(f: Formula, max_states: int) -> None:
         _same(*_both(f, m, max_states=max_states))
 
 
+@settings(max_examples=200, deadline=None)
+@given(formulas(("a", "b"), max_leaves=6), formulas(("c", "d"), max_leaves=6), st.data())
+def test_conjunctions_of_independent_parts(f: Formula, g: Formula, data: st.DataObject) -> None:
+    # Parts over disjoint propositions are explored as a product of their residuals: the
+    # same automaton and the same state count against max_states as one translation.
+    h = conj(f, g, Eventually(arg=Prop(name="e")))
+    max_states = data.draw(st.integers(1, 40))
+    with pytest.MonkeyPatch.context() as m:
+        _same(*_both(h, m))
+        _same(*_both(h, m, max_states=max_states))
+
+
 @pytest.mark.parametrize(
     "text",
     [
