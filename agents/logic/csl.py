@@ -423,10 +423,14 @@ class _CslParser:
 MAX_CSL_DEPTH = 100
 
 
+#: The longest formula text read (the LTL parser's MAX_FORMULA_CHARS, README "Limits"),
+#: repeated so that a CSL query imports no LTL parser (~10-25 ms of `tlswarm csl`'s start-up);
+#: tests/agents/ctmdp/test_lite.py checks that the two agree.
+MAX_FORMULA_CHARS = 100_000
+
+
 def parse_csl(text: str) -> Formula:
     """Parse a CSL formula: a state formula, or Pmax=?/Pmin=?/Smax=?/Smin=? [...] at the top."""
-    from tlswarm.agents.logic.parser import MAX_FORMULA_CHARS
-
     if not isinstance(text, str) or not text.strip():
         raise CSLError("empty CSL formula")
     if len(text) > MAX_FORMULA_CHARS:

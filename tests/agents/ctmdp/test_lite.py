@@ -33,6 +33,9 @@ LIT = ROOT / "benchmarks" / "ctmdp_models"
 
 
 def test_constants_are_the_numpy_paths():
+    from tlswarm.agents.logic import csl, parser
+
+    assert csl.MAX_FORMULA_CHARS == parser.MAX_FORMULA_CHARS  # one limit, two readers
     assert NO_CHOICE_TAIL == unif.NO_CHOICE_TAIL
     assert TINY_STEPS == bounded.TINY_STEPS
     # the direct recurrence's range: just below it both use it, at it both switch
@@ -197,14 +200,15 @@ def test_choices_long_sums_and_bad_models_are_declined(tmp_path):
     )
 
 
-CHILD = """
+CHILD = """  # heavy: numpy or the LTL parser was imported
 import io, json, sys
 from contextlib import redirect_stdout
 from tlswarm.coordinator.cli import main
 buf = io.StringIO()
 with redirect_stdout(buf):
     code = main(["csl", *sys.argv[1:]])
-print(json.dumps(["numpy" in sys.modules, code, buf.getvalue()]))
+heavy = ("numpy" in sys.modules) or ("tlswarm.agents.logic.parser" in sys.modules)
+print(json.dumps([heavy, code, buf.getvalue()]))
 """
 
 
@@ -217,8 +221,8 @@ def _cli(*args: str) -> tuple[bool, int, str]:
         timeout=120,
         check=True,
     )
-    numpy_loaded, code, out = json.loads(done.stdout.strip().splitlines()[-1])
-    return bool(numpy_loaded), int(code), str(out)
+    heavy, code, out = json.loads(done.stdout.strip().splitlines()[-1])
+    return bool(heavy), int(code), str(out)
 
 
 def test_the_cli_answers_small_ctmcs_without_numpy_and_the_same(tmp_path):
@@ -226,17 +230,15 @@ def test_the_cli_answers_small_ctmcs_without_numpy_and_the_same(tmp_path):
     data = _chain([1.0, 2.5, 0.7])
     model.write_text(json.dumps(data))
     ref = synthesize(CTMDP.from_json(data), "P>=0.3 [!fail U<=2 goal]")
-    numpy_loaded, code, out = _cli(str(model), "P>=0.3 [!fail U<=2 goal]")
-    assert not numpy_loaded
+    heavy, code, out = _cli(str(model), "P>=0.3 [!fail U<=2 goal]")
+    assert not heavy
     assert code == (0 if ref.value else 1)
     assert out.strip() == _human(ref)
-    numpy_loaded, code, out = _cli(str(model), "Pmax=? [F<=2 goal]", "--json")
-    assert not numpy_loaded and code == 0
+    heavy, code, out = _cli(str(model), "Pmax=? [F<=2 goal]", "--json")
+    assert not heavy and code == 0
     ref_json = synthesize(CTMDP.from_json(data), "Pmax=? [F<=2 goal]").to_json()
     got = json.loads(out)
     assert got["policy"] == ref_json["policy"] and abs(got["value"] - ref_json["value"]) < 1e-12
     # a model with a choice takes the numpy path
-    numpy_loaded, code, _ = _cli(
-        str(ROOT / "examples" / "ctmdp" / "example_3_2.json"), "Pmax=? [F<=1 b]"
-    )
-    assert numpy_loaded and code == 0
+    heavy, code, _ = _cli(str(ROOT / "examples" / "ctmdp" / "example_3_2.json"), "Pmax=? [F<=1 b]")
+    assert heavy and code == 0
