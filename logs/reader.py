@@ -87,6 +87,17 @@ class RunLog:
     def message_count(self) -> int:
         return len(self.rows)
 
+    @functools.cached_property
+    def _by_topic(self) -> dict[str, tuple[Row, ...]]:
+        grouped: dict[str, list[Row]] = {}
+        for row in self.rows:
+            grouped.setdefault(row[1], []).append(row)
+        return {topic: tuple(rows) for topic, rows in grouped.items()}
+
+    def rows_of(self, topic: str) -> tuple[Row, ...]:
+        """The rows of one topic, in order (grouped once, on first use)."""
+        return self._by_topic.get(topic, ())
+
     @property
     def format_version(self) -> str:
         return self.metadata.get("format_version", "")
@@ -158,6 +169,17 @@ class RunLog:
             out.append(topic)
         return sorted(out)
 
+    def decode(self, row: Row) -> Any:
+        """One row's message as its wire dataclass (a LogError if it does not fit its type)."""
+        tick, topic, sequence, _publish, data = row
+        try:
+            return decode_fast(type_for_schema(self.channels[topic].schema), data, {})
+        except WireError as error:
+            raise LogError(
+                f"{self.path}: message #{sequence} on {topic} "
+                f"(tick {tick}) does not fit its type: {error}"
+            ) from None
+
     def messages(
         self,
         topics: str | list[str] | None = None,
@@ -169,7 +191,10 @@ class RunLog:
         wanted = None if topics is None else {topics} if isinstance(topics, str) else set(topics)
         types = {t: type_for_schema(info.schema) for t, info in self.channels.items()}
         memo: dict[Any, Any] = {}  # decode_fast's memo: payloads repeat but for their tick
-        for tick, topic, sequence, publish_time, data in self.rows:
+        rows = self.rows
+        if wanted is not None and len(wanted) == 1:
+            rows = self.rows_of(next(iter(wanted)))
+        for tick, topic, sequence, publish_time, data in rows:
             if wanted is not None and topic not in wanted:
                 continue
             if decode == "dataclass":

@@ -111,7 +111,20 @@ class Knowledge:
             known[r, c] = True
             free[r, c] = bool(is_free)
             labels[r, c] = frozenset(names) if is_free else _EMPTY
-        return Knowledge(known=known, free=free, labels=labels)
+        # The arrays are fresh copies of a valid value with each reading applied as the
+        # constructor would normalise it (free only where known, labels only where free), so
+        # they are taken as they are: re-checking them cell by cell was most of an update.
+        return Knowledge._trusted(known, free, labels)
+
+    @staticmethod
+    def _trusted(
+        known: npt.NDArray[np.bool_], free: npt.NDArray[np.bool_], labels: npt.NDArray[np.object_]
+    ) -> Knowledge:
+        value = object.__new__(Knowledge)
+        for name, arr in (("known", known), ("free", free), ("labels", labels)):
+            arr.setflags(write=False)
+            object.__setattr__(value, name, arr)
+        return value
 
     def frontier_mask(self) -> npt.NDArray[np.bool_]:
         """Known free cells with at least one unknown 4-neighbour inside the map."""
@@ -299,6 +312,8 @@ class _Layers:
     step: list[list[int]]
     levels: list[dict[int, int]]  # levels[d][q]: the cells first reached at depth d with q
     seen: dict[int, int]  # seen[q]: the cells reached with q at any depth
+    # The good product states of the last level (the nearest goals), or None: no goal reached.
+    goals: dict[int, int] | None = None
 
     @staticmethod
     def search(knowledge: Knowledge, dfa: DFA, start: int, q0: int) -> _Layers:
@@ -347,10 +362,12 @@ class _Layers:
         while True:
             reached: dict[int, int] = {}
             for q, cells in level.items():
-                out = moves_of(q)
+                out = moves.get(q)
+                if out is None:
+                    out = moves_of(q)
                 if not out:
                     continue
-                near = _spread(cells, width)
+                near = (cells >> width) | (cells << width) | (cells >> 1) | (cells << 1)
                 for q2, into_cells in out:
                     hit = near & into_cells
                     if hit:
@@ -365,6 +382,19 @@ class _Layers:
             if not level:
                 break
             levels.append(level)
+            goals = {q2: cells for q2, cells in level.items() if q2 in accepting}
+            if goals:
+                # The nearest goals are all a decision needs: the search stops at them.
+                return _Layers(
+                    width=width,
+                    free=free,
+                    moves=moves,
+                    letter_at=letter_at,
+                    step=step,
+                    levels=levels,
+                    seen=seen,
+                    goals=goals,
+                )
         return _Layers(
             width=width,
             free=free,
@@ -423,12 +453,9 @@ def _decide_bits(knowledge: Knowledge, dfa: DFA, monitor: Monitor, here: Cell, q
     width = cols + 1
     start = here[0] * width + here[1]
     layers = _Layers.search(knowledge, dfa, start, q)
-    accepting = dfa.accepting
-    for depth, level in enumerate(layers.levels):
-        goals = {q2: cells for q2, cells in level.items() if q2 in accepting}
-        if goals:
-            path = layers.least_path(depth, goals, start, q)
-            return _plan_found([_cell(b, width) for b in path])
+    if layers.goals is not None:
+        path = layers.least_path(len(layers.levels) - 1, layers.goals, start, q)
+        return _plan_found([_cell(b, width) for b in path])
     unknown = _bits(~knowledge.known, cols)
     frontier = layers.free & _spread(unknown, width)
     if not frontier:

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import re
 import sys
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from tlswarm.coordinator.commands._args import add_log_limit, log_limit, print_json
@@ -42,6 +44,8 @@ def describe(log: RunLog) -> dict[str, Any]:
     jam: dict[str, Any] | None = None
     failures: list[dict[str, Any]] = []
     for topic in log.topics("status"):
+        if _statuses_at_once(log, topic, entry):
+            continue
         # Decoded to dataclasses: a payload that does not fit its type is a LogError, not a crash.
         for item in log.messages(topic):
             status = item.message
@@ -108,6 +112,55 @@ def describe(log: RunLog) -> dict[str, Any]:
         "jam": jam,
         "outcome": overall,
     }
+
+
+# A Status payload is the codec's canonical JSON (sorted keys, no spaces): a key is `"name":`,
+# and no string value can hold that sequence (its quotes are escaped), so these find the
+# top-level fields and only them.
+_OUTCOME = re.compile(rb'"outcome":"([a-z]+)"')
+_ROBOT = re.compile(rb'"robot":([0-9]+)[,}]')
+_OUTCOMES = ("running", "satisfied", "unsatisfiable", "failed")  # wire.messages.Outcome
+
+
+def _statuses_at_once(log: RunLog, topic: str, entry: Callable[[int], dict[str, Any]]) -> bool:
+    """The loop of ``describe`` over one robot's statuses, reading each one's outcome from its
+    bytes and decoding only the last (whose DFA state and verdict are printed): what `info`
+    spends on a long log's statuses. False, with nothing changed, when a payload is not of the
+    codec's shape; the caller then decodes every status."""
+    from tlswarm.wire.messages import Status, WireError, type_for_schema
+
+    info = log.channels.get(topic)
+    rows = log.rows_of(topic)
+    if info is None or info.robot is None or not rows:
+        return False
+    try:
+        if type_for_schema(info.schema) is not Status:
+            return False
+    except WireError:
+        return False
+    own = str(info.robot).encode()
+    outcomes = []
+    for row in rows:
+        data = row[4]
+        outcome, robot = _OUTCOME.search(data), _ROBOT.search(data)
+        if outcome is None or robot is None or robot.group(1) != own:
+            return False
+        text = outcome.group(1).decode()
+        if text not in _OUTCOMES:
+            return False
+        outcomes.append(text)
+    last = log.decode(rows[-1])  # the strict decode (a LogError if it does not fit)
+    if last.robot != info.robot or last.outcome != outcomes[-1]:
+        return False
+    robot_entry = entry(info.robot)
+    for row, outcome_text in zip(rows, outcomes, strict=True):
+        # The same rule as the loop in ``describe``.
+        if robot_entry["outcome"] in ("undecided", "running"):
+            robot_entry["ticks"] = row[0] + 1 if outcome_text == "running" else row[0]
+        robot_entry["outcome"] = outcome_text
+    robot_entry["dfa_state"] = last.dfa_state
+    robot_entry["verdict"] = last.verdict
+    return True
 
 
 def run(args: argparse.Namespace) -> int:

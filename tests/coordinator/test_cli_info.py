@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -115,3 +117,48 @@ def test_bad_files_exit_2_without_traceback(kind, run_log, tmp_path):
     assert done.stderr.startswith("tlswarm info: ") and expected in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
     assert done.stdout == ""
+
+
+def _both_ways(log, monkeypatch):
+    """``describe`` with its read of statuses from their bytes, and with every one decoded."""
+    from tlswarm.coordinator.commands import info
+
+    fast = info.describe(log)
+    with monkeypatch.context() as m:
+        m.setattr(info, "_statuses_at_once", lambda *_: False)
+        slow = info.describe(log)
+    return fast, slow
+
+
+def test_statuses_read_from_their_bytes_say_what_decoding_says(run_log, tmp_path, monkeypatch):
+    from tlswarm.coordinator.commands import info
+    from tlswarm.logs.reader import open_log
+
+    golden = Path(__file__).resolve().parents[1] / "data" / "golden.mcap"
+    for path in (run_log, golden):
+        fast, slow = _both_ways(open_log(path), monkeypatch)
+        assert fast == slow
+    # A robot that runs again after deciding (no robot does, but a log may say so), and one
+    # whose last status is written with spaces (not the codec's bytes): the same facts.
+    items = [(keys.meta_key(RUN), meta(RUN), 10)]
+    outcomes = ["running", "satisfied", "running", "running", "failed"]
+    for k, outcome in enumerate(outcomes):
+        for i in (0, 1):
+            status = Status(
+                tick=k, robot=i, dfa_state=k, verdict="inconclusive", outcome=outcome, mode="idle"
+            )
+            items.append((keys.status_key(RUN, i), status, 20))
+    path = write_log(tmp_path / "odd.mcap", RUN, items, flush_ticks=1)
+    log = open_log(path)
+    fast, slow = _both_ways(log, monkeypatch)
+    assert fast == slow
+    assert fast["robots"][0]["ticks"] == 4 and fast["robots"][0]["outcome"] == "failed"
+    spaced = [row for row in log.rows if row[1] == keys.status_key(RUN, 1)][-1]
+    text = json.dumps(json.loads(spaced[4]), indent=1).encode()
+    assert not info._OUTCOME.search(text)
+    edited = dataclasses.replace(
+        log,
+        rows=tuple((*row[:4], text) if row is spaced else row for row in log.rows),
+    )
+    fast, slow = _both_ways(edited, monkeypatch)
+    assert fast == slow and fast["robots"][1]["dfa_state"] == 4

@@ -107,3 +107,33 @@ def test_large_maps_take_the_product_search(monkeypatch: pytest.MonkeyPatch) -> 
     large = decide(knowledge, dfa, monitor, here, q)
     assert calls == ["bits", "product"]
     assert small == large
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), rows=st.integers(1, 6), cols=st.integers(1, 6))
+def test_update_gives_the_value_the_constructor_would(seed: int, rows: int, cols: int) -> None:
+    # update takes its arrays without the constructor's checks: they must be what the
+    # constructor makes of them, and read-only copies.
+    rng = np.random.default_rng(seed)
+    knowledge = random_knowledge(rng, rows, cols)
+    for _ in range(3):
+        readings = [
+            (
+                (int(rng.integers(rows)), int(rng.integers(cols))),
+                bool(rng.random() < 0.7),
+                sorted(_SETS[int(rng.integers(len(_SETS)))]),
+            )
+            for _ in range(int(rng.integers(0, 6)))
+        ]
+        updated = knowledge.update(readings)
+        rebuilt = Knowledge(known=updated.known, free=updated.free, labels=updated.labels)
+        for name in ("known", "free", "labels"):
+            got, want = getattr(updated, name), getattr(rebuilt, name)
+            assert got.shape == want.shape and (got == want).all(), name
+            assert not got.flags.writeable
+            assert not np.shares_memory(got, getattr(knowledge, name))
+        last = {cell: (is_free, names) for cell, is_free, names in readings}  # the latest wins
+        for cell, (is_free, names) in last.items():
+            assert updated.known[cell] and updated.free[cell] == is_free
+            assert updated.labels[cell] == (frozenset(names) if is_free else frozenset())
+        knowledge = updated
