@@ -106,17 +106,18 @@ def spot_text(text: str) -> str:
 
 def best_times(fns: list[Callable[[], object]], repeats: int) -> tuple[list[float], list[object]]:
     """The best time (and last value) of each function over ``repeats`` rounds, interleaved:
-    each round runs every function once, in order, so a load spike on the shared machine
+    each round runs every function once, so a load spike on the shared machine
     hits every side alike. A side whose best run is over a second is not run again (long
     runs vary little; repeating them would blow the time budget)."""
     best = [float("inf")] * len(fns)
     values: list[object] = [None] * len(fns)
-    for _ in range(repeats):
-        for j, fn in enumerate(fns):
+    for i in range(repeats):
+        # The order alternates too: what runs right after the other side pays for its cache.
+        for j in range(len(fns)) if i % 2 == 0 else reversed(range(len(fns))):
             if best[j] > 1.0 and values[j] is not None:
                 continue
             start = time.perf_counter()
-            values[j] = fn()
+            values[j] = fns[j]()
             best[j] = min(best[j], time.perf_counter() - start)
     return best, values
 
@@ -173,7 +174,8 @@ def markdown(result: dict) -> str:
         f"Command: `{result['command']}`  ",
         f"Machine: {result['machine']}  ",
         f"Each time is the best of {result['repeats']} fresh runs in one process, ours and "
-        "Spot's interleaved (one of each per round; a side over 1 s is run once). "
+        "Spot's interleaved (one of each per round, which goes first alternating; a side over "
+        "1 s is run once). "
         "`states` is our minimal DFA of good prefixes (accepting sink and rejecting sink "
         "included); `Spot states` is the size of Spot's deterministic complete automaton. "
         "`ours/Spot` < 1 means we are faster.",

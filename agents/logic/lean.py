@@ -549,9 +549,21 @@ def _explore(
     return full, state_of.get(TRUE_ID, -1), state_of.get(FALSE_ID, -1)
 
 
+def _flat(args: list[Formula]) -> bool:
+    """Whether a part is one literal or ``F`` of one: its residuals are single atoms, and
+    translating the whole conjunction directly costs less than a part's own exploration."""
+    if len(args) != 1:
+        return False
+    f = args[0]
+    if isinstance(f, Eventually):
+        f = f.arg
+    return isinstance(f, Prop | NotProp)
+
+
 def _independent_parts(f: Formula) -> list[tuple[tuple[str, ...], Formula]] | None:
     """A conjunction's arguments grouped by shared propositions, when there are at least
-    two groups: ``[(the group's propositions, the conjunction of its arguments), ...]``."""
+    two groups and not all are flat: ``[(the group's propositions, the conjunction of its
+    arguments), ...]``."""
     if not isinstance(f, And):
         return None
     groups: list[tuple[set[str], list[Formula]]] = []
@@ -564,9 +576,11 @@ def _independent_parts(f: Formula) -> list[tuple[tuple[str, ...], Formula]] | No
             groups.remove(g)
             names |= g[0]
         groups.append((names, [a for g in touching for a in g[1]] + [arg]))
-    if len(groups) < 2:
+    if len(groups) < 2 or all(_flat(args) for _, args in groups):
         return None
-    return [(tuple(sorted(names)), conj(*args)) for names, args in groups]
+    return [
+        (tuple(sorted(names)), args[0] if len(args) == 1 else conj(*args)) for names, args in groups
+    ]
 
 
 def _product_rows(

@@ -1073,9 +1073,10 @@ def _small_dfa(
             if not alive[q]:
                 alive[q] = 1
                 stack.append(q)
-    block = [g + a for g, a in zip(good, alive, strict=True)]  # 2 good, 1 alive, 0 bad
-    count = len(set(block))
-    while True:
+    labels: dict[int, int] = {}  # good + alive: 2 good, 1 alive, 0 bad; numbered 0, 1, ...
+    block = [labels.setdefault(g + a, len(labels)) for g, a in zip(good, alive, strict=True)]
+    count = len(labels)
+    while count < n:  # a partition into singletons is stable: no round needed
         ids: dict[tuple[int, ...], int] = {}
         get = block.__getitem__
         block = [ids.setdefault((get(q), *map(get, full[q])), len(ids)) for q in range(n)]
