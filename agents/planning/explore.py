@@ -61,17 +61,28 @@ class Knowledge:
         f &= k
         lab = np.empty(k.shape, dtype=object)
         lab.fill(_EMPTY)
+        labelled: dict[int, frozenset[str]] = {}
         if labels is not None:
             given = np.asarray(labels, dtype=object)
             if given.shape != k.shape:
                 raise ExploreError(f"labels have shape {given.shape}; expected {k.shape}")
+            cols = k.shape[1]
             for r, c in np.argwhere(f).tolist():
-                lab[r, c] = frozenset(given[r, c])
+                names = lab[r, c] = frozenset(given[r, c])
+                if names:
+                    labelled[r * cols + c] = names
         for arr in (k, f, lab):
             arr.setflags(write=False)
         object.__setattr__(self, "known", k)
         object.__setattr__(self, "free", f)
         object.__setattr__(self, "labels", lab)
+        object.__setattr__(self, "_labelled", labelled)
+
+    @property
+    def labelled(self) -> dict[int, frozenset[str]]:
+        """The free cells with a non-empty label set, by flat index r * cols + c (a copy):
+        the few cells where a robot's DFA may step, kept up to date by ``update``."""
+        return dict(self.__dict__["_labelled"])
 
     @staticmethod
     def blank(shape: tuple[int, int]) -> Knowledge:
@@ -97,6 +108,7 @@ class Knowledge:
         known = self.known.copy()
         free = self.free.copy()
         labels = self.labels.copy()
+        labelled: dict[int, frozenset[str]] = dict(self.__dict__["_labelled"])
         rows, cols = self.shape
         for reading in readings:
             if isinstance(reading, tuple):
@@ -110,20 +122,28 @@ class Knowledge:
                 raise ExploreError(f"reading of cell {[r, c]} is off the {rows}x{cols} map")
             known[r, c] = True
             free[r, c] = bool(is_free)
-            labels[r, c] = frozenset(names) if is_free else _EMPTY
+            cell_labels = labels[r, c] = frozenset(names) if is_free else _EMPTY
+            if cell_labels:
+                labelled[r * cols + c] = cell_labels
+            else:
+                labelled.pop(r * cols + c, None)
         # The arrays are fresh copies of a valid value with each reading applied as the
         # constructor would normalise it (free only where known, labels only where free), so
         # they are taken as they are: re-checking them cell by cell was most of an update.
-        return Knowledge._trusted(known, free, labels)
+        return Knowledge._trusted(known, free, labels, labelled)
 
     @staticmethod
     def _trusted(
-        known: npt.NDArray[np.bool_], free: npt.NDArray[np.bool_], labels: npt.NDArray[np.object_]
+        known: npt.NDArray[np.bool_],
+        free: npt.NDArray[np.bool_],
+        labels: npt.NDArray[np.object_],
+        labelled: dict[int, frozenset[str]],
     ) -> Knowledge:
         value = object.__new__(Knowledge)
         for name, arr in (("known", known), ("free", free), ("labels", labels)):
             arr.setflags(write=False)
             object.__setattr__(value, name, arr)
+        object.__setattr__(value, "_labelled", labelled)
         return value
 
     def frontier_mask(self) -> npt.NDArray[np.bool_]:
@@ -325,17 +345,15 @@ class _Layers:
         letter_of: dict[frozenset[str], int] = {}
         letter_at: dict[int, int] = {}
         by_letter: dict[int, int] = {}
-        where = np.flatnonzero(knowledge.free)
-        for at, names in zip(where.tolist(), knowledge.labels.ravel()[where].tolist(), strict=True):
-            if names:
+        for at, names in knowledge.__dict__["_labelled"].items():
+            letter = letter_of.get(names)
+            if letter is None:
+                letter = letter_of[names] = dfa.letter(names)
+            if letter:
                 r, c = divmod(at, cols)
-                letter = letter_of.get(names)
-                if letter is None:
-                    letter = letter_of[names] = dfa.letter(names)
-                if letter:
-                    bit = r * width + c
-                    letter_at[bit] = letter
-                    by_letter[letter] = by_letter.get(letter, 0) | (1 << bit)
+                bit = r * width + c
+                letter_at[bit] = letter
+                by_letter[letter] = by_letter.get(letter, 0) | (1 << bit)
         plain = free
         for cells in by_letter.values():
             plain &= ~cells
@@ -356,11 +374,12 @@ class _Layers:
                 out = moves[q] = sorted(into.items())
             return out
 
-        seen: dict[int, int] = {q0: 1 << start}
+        # avail[q]: the cells not reached yet with DFA state q (all free cells at first).
+        avail: dict[int, int] = {q0: free & ~(1 << start)}
         level = {q0: 1 << start}
         levels = [level]
         while True:
-            reached: dict[int, int] = {}
+            found: dict[int, int] = {}
             for q, cells in level.items():
                 out = moves.get(q)
                 if out is None:
@@ -369,22 +388,18 @@ class _Layers:
                     continue
                 near = (cells >> width) | (cells << width) | (cells >> 1) | (cells << 1)
                 for q2, into_cells in out:
-                    hit = near & into_cells
+                    left = avail.get(q2, free)
+                    hit = near & into_cells & left
                     if hit:
-                        reached[q2] = reached.get(q2, 0) | hit
-            level = {}
-            for q2, hit in reached.items():
-                old = seen.get(q2, 0)
-                hit &= ~old
-                if hit:
-                    seen[q2] = old | hit
-                    level[q2] = hit
-            if not level:
+                        avail[q2] = left ^ hit
+                        found[q2] = found.get(q2, 0) | hit
+            if not found:
                 break
+            level = found
             levels.append(level)
-            goals = {q2: cells for q2, cells in level.items() if q2 in accepting}
-            if goals:
+            if not accepting.isdisjoint(level):
                 # The nearest goals are all a decision needs: the search stops at them.
+                goals = {q2: cells for q2, cells in level.items() if q2 in accepting}
                 return _Layers(
                     width=width,
                     free=free,
@@ -392,7 +407,7 @@ class _Layers:
                     letter_at=letter_at,
                     step=step,
                     levels=levels,
-                    seen=seen,
+                    seen=_seen(free, avail),
                     goals=goals,
                 )
         return _Layers(
@@ -402,7 +417,7 @@ class _Layers:
             letter_at=letter_at,
             step=step,
             levels=levels,
-            seen=seen,
+            seen=_seen(free, avail),
         )
 
     def least_path(self, depth: int, targets: dict[int, int], start: int, q0: int) -> list[int]:
@@ -440,6 +455,10 @@ class _Layers:
                 raise AssertionError("no move stays on a shortest path")
             path.append(s)
         return path
+
+
+def _seen(free: int, avail: dict[int, int]) -> dict[int, int]:
+    return {q: free & ~left for q, left in avail.items() if free & ~left}
 
 
 def _cell(bit: int, width: int) -> Cell:

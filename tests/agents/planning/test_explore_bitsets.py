@@ -127,6 +127,7 @@ def test_update_gives_the_value_the_constructor_would(seed: int, rows: int, cols
         ]
         updated = knowledge.update(readings)
         rebuilt = Knowledge(known=updated.known, free=updated.free, labels=updated.labels)
+        assert updated.labelled == rebuilt.labelled  # kept up to date, not recomputed
         for name in ("known", "free", "labels"):
             got, want = getattr(updated, name), getattr(rebuilt, name)
             assert got.shape == want.shape and (got == want).all(), name
