@@ -401,16 +401,17 @@ def _cell_keys(
     return sum(wi for wi, _ in weight), tuple(keys), tuple(outs)
 
 
-def free_edges_lists(spec: Spec) -> tuple[list[int], list[int], list[int]]:
-    """The free arena's ``(target, choice, indptr)`` from the local tables in plain Python
-    (the same edges as :func:`free_arena`'s numpy build)."""
+FreeGroups = list[tuple[int, dict[int, tuple[list[int], list[int]]]]]
+
+
+def free_groups_lists(spec: Spec) -> FreeGroups:
+    """Per DFA state: the input bits it reads, and for each of its input cells ``i_c`` (in
+    increasing order) the group's edges ``(successors, least output letters)`` in successor
+    order, from the local tables in plain Python."""
     index = {p: b for b, p in enumerate(spec.dfa.propositions)}
     in_bits = tuple(index[p] for p in spec.inputs)
     out_bits = tuple(index[p] for p in spec.outputs)
-    n_in = spec.num_inputs
-    target: list[int] = []
-    choice: list[int] = []
-    indptr = [0]
+    out: FreeGroups = []
     for support, cells in zip(spec.tables.supports, spec.tables.rows, strict=True):
         reads, keys, outs = _cell_keys(support, in_bits, out_bits)
         # (input cell, successor) -> least output letter: the cells are written in
@@ -418,12 +419,23 @@ def free_edges_lists(spec: Spec) -> tuple[list[int], list[int], list[int]]:
         # output letter grows with the cell index) is written last; one sort then orders
         # every input cell's successors
         pairs = zip(map(add, keys, cells.tolist()[::-1]), outs, strict=True)
-        least = sorted(dict(pairs).items())
         edges: dict[int, tuple[list[int], list[int]]] = {}
-        for key, o in least:
+        for key, o in sorted(dict(pairs).items()):
             t_list, o_list = edges.setdefault(key >> 32, ([], []))
             t_list.append(key & 0xFFFFFFFF)
             o_list.append(o)
+        out.append((reads, edges))
+    return out
+
+
+def free_edges_lists(spec: Spec) -> tuple[list[int], list[int], list[int]]:
+    """The free arena's ``(target, choice, indptr)`` from the local tables in plain Python
+    (the same edges as :func:`free_arena`'s numpy build)."""
+    n_in = spec.num_inputs
+    target: list[int] = []
+    choice: list[int] = []
+    indptr = [0]
+    for reads, edges in free_groups_lists(spec):
         for i in range(n_in):
             t_list, o_list = edges[i & reads]
             target += t_list

@@ -10,12 +10,14 @@ numbering); ``tests/agents/synth`` checks the two paths give identical results.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
+from itertools import accumulate
 from typing import Any
 
 import numpy as np
 
 from tlswarm.agents.synth.counter import Moore, Tc
-from tlswarm.agents.synth.game import Arena, Solution, free_edges_lists
+from tlswarm.agents.synth.game import Arena, Groups, Solution, free_groups_lists
 from tlswarm.agents.synth.mealy import Mealy
 from tlswarm.agents.synth.spec import Spec
 
@@ -34,16 +36,15 @@ def _ints(values: Sequence[int] | Rows) -> np.ndarray:
 
 
 def ranks(
-    n_env: int, n_in: int, indptr: list[int], target: list[int], goal: list[bool]
+    n_env: int, n_in: int, n_rows: int, preds_of: Rows, goal: list[bool], need: list[int]
 ) -> tuple[list[int], list[int]]:
-    """The attractor's ranks (``game.solve``'s layers: each layer's new nodes sorted)."""
-    preds_of: list[list[int]] = [[] for _ in range(n_env)]
-    for r in range(n_env * n_in):
-        for k in range(indptr[r], indptr[r + 1]):
-            preds_of[target[k]].append(r)
+    """The attractor's ranks (``game.solve``'s layers: each layer's new nodes sorted) over
+    ``n_rows`` rows (row ``r`` belongs to node ``r // n_in``; node ``e`` is won once
+    ``need[e]`` of its rows are; ``preds_of[t]``: the rows with an edge to node ``t``): the
+    ranks of the nodes and of the rows."""
     rank_env = [-1] * n_env
-    rank_robot = [-1] * (n_env * n_in)
-    unanswered = [n_in] * n_env
+    rank_row = [-1] * n_rows
+    unanswered = list(need)
     layer = [e for e in range(n_env) if goal[e]]
     for e in layer:
         rank_env[e] = 0
@@ -52,8 +53,8 @@ def ranks(
         nxt = []
         for t in layer:
             for r in preds_of[t]:
-                if rank_robot[r] < 0:
-                    rank_robot[r] = k + 1
+                if rank_row[r] < 0:
+                    rank_row[r] = k + 1
                     e = r // n_in
                     if rank_env[e] < 0:
                         unanswered[e] -= 1
@@ -63,7 +64,7 @@ def ranks(
         for e in layer:
             rank_env[e] = k + 1
         k += 1
-    return rank_env, rank_robot
+    return rank_env, rank_row
 
 
 def refine_lists(signature: Sequence[Sequence[int]], succ: Rows) -> list[int]:
@@ -105,48 +106,51 @@ def quotient_lists(
 
 
 def _mealy(
-    spec: Spec,
-    n_in: int,
-    indptr: list[int],
-    target: list[int],
-    choice: list[int],
-    goal: list[bool],
-    rank_env: list[int],
-    rank_robot: list[int],
-    initial: int,
-    minimal: bool,
+    spec: Spec, game: _Game, rank_env: list[int], rank_group: list[int], minimal: bool
 ) -> Mealy:
-    """``mealy.extract`` (then ``Mealy.minimize``) on a free arena's lists."""
+    """``mealy.extract`` (then ``Mealy.minimize``) on a free game's group lists: each
+    group's answer chosen once (the least output letter among its edges to a successor of
+    the least rank; any edge on a goal), shared by the letters of the group."""
+    n_in, ptr, target, choice, reads = game.n_in, game.ptr, game.target, game.choice, game.reads
+
+    def pick(g: int, on_goal: bool) -> tuple[int, int]:
+        want = rank_group[g] - 1
+        best = -1
+        for k in range(ptr[g], ptr[g + 1]):
+            # edges are in successor order with distinct successors: the first hit with a
+            # smaller output letter wins (robot_choice's tie-break)
+            if (on_goal or rank_env[target[k]] == want) and (best < 0 or choice[k] < choice[best]):
+                best = k
+        if best < 0:
+            raise ValueError("robot_choice asked for a robot node outside the attractor")
+        return target[best], choice[best]
+
+    cells_of: dict[int, list[int]] = {}  # reads -> each letter's input cell
+    initial = game.initial
     seen = {initial}
     layer = [initial]
     order: list[int] = []
-    picks: Rows = []
+    nxt: Rows = []
+    out: Rows = []
     while layer:
         new: set[int] = set()
         for e in layer:
-            g = goal[e]
-            row = []
-            for r in range(e * n_in, e * n_in + n_in):
-                want = rank_robot[r] - 1
-                best, best_choice = -1, 0
-                for k in range(indptr[r], indptr[r + 1]):
-                    # the least choice among edges to a least-rank successor, then the
-                    # least edge (robot_choice's tie-break)
-                    if (g or rank_env[target[k]] == want) and (best < 0 or choice[k] < best_choice):
-                        best, best_choice = k, choice[k]
-                if best < 0:
-                    raise ValueError("robot_choice asked for a robot node outside the attractor")
-                row.append(best)
-                t = target[best]
+            on_goal, base, a_e = game.goal[e], e * n_in, reads[e]
+            cells = cells_of.get(a_e)
+            if cells is None:
+                cells = cells_of[a_e] = [i & a_e for i in range(n_in)]
+            # one answer per group, shared by its letters
+            answer = {c: pick(base + c, on_goal) for c in dict.fromkeys(cells)}
+            for t, _ in answer.values():
                 if t not in seen:
                     new.add(t)
-            picks.append(row)
+            nxt.append([answer[c][0] for c in cells])
+            out.append([answer[c][1] for c in cells])
         order.extend(layer)
         layer = sorted(new)
         seen.update(new)
     remap = {e: m for m, e in enumerate(order)}
-    nxt = [[remap[target[k]] for k in row] for row in picks]
-    out = [[choice[k] for k in row] for row in picks]
+    nxt = [[remap[t] for t in row] for row in nxt]
     if minimal:
         nxt, (out,) = quotient_lists(refine_lists(out, nxt), 0, nxt, out)
     return Mealy.trusted(
@@ -159,17 +163,12 @@ def _mealy(
     )
 
 
-def _counter(
-    spec: Spec,
-    n_in: int,
-    indptr: list[int],
-    target: list[int],
-    rank_robot: list[int],
-    initial: int,
-    minimal: bool,
-) -> tuple[Moore, Tc]:
-    """``counter.extract`` (then ``Moore.minimize`` and ``Moore.tc``) on a free arena's lists:
-    the environment's least trap letter per node, every output letter's successor replayed."""
+def _counter(spec: Spec, game: _Game, rank_group: list[int], minimal: bool) -> tuple[Moore, Tc]:
+    """``counter.extract`` (then ``Moore.minimize`` and ``Moore.tc``) on a free game's group
+    lists: the environment's least trap letter per node, every output letter's successor
+    replayed from the DFA's local tables."""
+    n_in, ptr, target, reads = game.n_in, game.ptr, game.target, game.reads
+    initial = game.initial
     seen = {initial}
     layer = [initial]
     order: list[int] = []
@@ -177,12 +176,13 @@ def _counter(
     while layer:
         new: set[int] = set()
         for e in layer:
-            base = e * n_in
-            i = next((i for i in range(n_in) if rank_robot[base + i] < 0), -1)
+            base, a_e = e * n_in, reads[e]
+            i = next((i for i in range(n_in) if rank_group[base + (i & a_e)] < 0), -1)
             if i < 0:
                 raise ValueError("environment_choice asked for a node inside the attractor")
             lam.append(i)
-            for k in range(indptr[base + i], indptr[base + i + 1]):
+            g = base + (i & a_e)
+            for k in range(ptr[g], ptr[g + 1]):
                 if target[k] not in seen:
                     new.add(target[k])
         order.extend(layer)
@@ -256,29 +256,74 @@ def _output_cells(support: int, out_bits: tuple[int, ...], n_out: int) -> list[i
     return got
 
 
+@dataclass(frozen=True)
+class _Game:
+    """A free game's letter-class CSR as lists: group ``g = q * n_in + i_c`` has the edges
+    ``ptr[g]..ptr[g+1]`` (``target``, ``choice``); state ``q`` reads the input bits
+    ``reads[q]``."""
+
+    n_in: int
+    ptr: list[int]
+    target: list[int]
+    choice: list[int]
+    reads: list[int]
+    goal: list[bool]
+    initial: int
+
+
 def solve_free(
     spec: Spec, minimal: bool
 ) -> tuple[Arena, Solution, Mealy | None, Moore | None, Tc | None]:
-    """The free game of ``spec`` solved and its winner's machine, all in lists."""
+    """The free game of ``spec`` solved and its winner's machine, all in lists, on the
+    letter classes (as the numpy path: a robot node's edges are its group's)."""
     n_q, n_in = spec.dfa.num_states, spec.num_inputs
-    target, choice, indptr = free_edges_lists(spec)
+    target: list[int] = []
+    choice: list[int] = []
+    reads: list[int] = []
+    need: list[int] = []  # groups per state: a state is won once all are
+    group_lens: list[int] = []  # edges per group id q * n_in + i_c (0: no such group)
+    row_lens: list[int] = []  # edges per robot node
+    of_row: list[int] = []
+    preds_of: Rows = [[] for _ in range(n_q)]
+    letters = range(n_in)
+    for q, (a_q, edges) in enumerate(free_groups_lists(spec)):
+        base = q * n_in
+        lens = [0] * n_in
+        for i_c, (t_list, o_list) in edges.items():  # in increasing i_c: group id order
+            lens[i_c] = len(t_list)
+            target += t_list
+            choice += o_list
+            for t in t_list:
+                preds_of[t].append(base + i_c)
+        group_lens += lens
+        reads.append(a_q)
+        need.append(len(edges))
+        cells = [i & a_q for i in letters]
+        of_row += [base + c for c in cells]
+        row_lens += [lens[c] for c in cells]
+    ptr = [0, *accumulate(group_lens)]
     accepting = spec.dfa.accepting
     goal = [q in accepting for q in range(n_q)]
-    rank_env, rank_robot = ranks(n_q, n_in, indptr, target, goal)
+    rank_env, rank_group = ranks(n_q, n_in, n_q * n_in, preds_of, goal, need)
     initial = spec.dfa.initial
-    arena = Arena.trusted(
+    arena = Arena.grouped(
         n_in=n_in,
-        indptr=_ints(indptr),
-        target=_ints(target),
-        choice=_ints(choice),
+        indptr=_ints([0, *accumulate(row_lens)]),
+        groups=Groups(
+            of_row=_ints(of_row), ptr=_ints(ptr), target=_ints(target), choice=_ints(choice)
+        ),
         goal=np.array(goal, dtype=bool),
         initial=initial,
         answers=spec.in_letter[:, None] | spec.out_letter[None, :],
         delta=spec.dfa.delta,
     )
-    solution = Solution(arena=arena, rank_env=_ints(rank_env), rank_robot=_ints(rank_robot))
+    solution = Solution(
+        arena=arena, rank_env=_ints(rank_env), rank_robot=_ints([rank_group[g] for g in of_row])
+    )
+    game = _Game(
+        n_in=n_in, ptr=ptr, target=target, choice=choice, reads=reads, goal=goal, initial=initial
+    )
     if rank_env[initial] >= 0:
-        m = _mealy(spec, n_in, indptr, target, choice, goal, rank_env, rank_robot, initial, minimal)
-        return arena, solution, m, None, None
-    c, tc = _counter(spec, n_in, indptr, target, rank_robot, initial, minimal)
+        return arena, solution, _mealy(spec, game, rank_env, rank_group, minimal), None, None
+    c, tc = _counter(spec, game, rank_group, minimal)
     return arena, solution, None, c, tc
