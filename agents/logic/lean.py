@@ -35,7 +35,7 @@ from tlswarm.agents.logic.syntax import (
 )
 from tlswarm.agents.logic.syntax import propositions as formula_propositions
 
-__all__ = ["lean_rows"]
+__all__ = ["NodeImplication", "compile_formula", "lean_rows"]
 
 
 TRUE_ID = 0  # interned ids of the two constant residuals, as in the symbolic translator
@@ -125,6 +125,85 @@ class _Nodes:
                 self.formulas.append(g)
             done[id(g)] = node
         self.root = done[id(f)]
+        self.node_of = done
+
+
+class NodeImplication:
+    """``translate._implies`` on the nodes of one compiled formula, memoised per pair.
+
+    Recursion over int nodes (equal sub-formulas are one node, so equality is ``==`` and
+    nothing is hashed); a pair nested too deep for recursion is asked of the translator's
+    explicit-stack version. Also answers for formula objects of the compiled tree
+    (:meth:`formulas`), which is how the symbolic translator uses it.
+    """
+
+    def __init__(self, nodes: _Nodes, fallback: Implies) -> None:
+        self.nodes = nodes
+        self.fallback = fallback
+        self.fallback_memo: dict[tuple[Formula, Formula], bool] = {}
+        self.memo: dict[int, bool] = {}  # keyed by x << _SHIFT | y
+
+    def formulas(self, x: Formula, y: Formula) -> bool:
+        # By identity: every object of the compiled tree is alive, so its id is its own.
+        node_of = self.nodes.node_of
+        i, j = node_of.get(id(x)), node_of.get(id(y))
+        if i is None or j is None:  # pragma: no cover - the translator's atoms are in the tree
+            return self.fallback(x, y, self.fallback_memo)
+        return self(i, j)
+
+    def __call__(self, x: int, y: int) -> bool:
+        try:
+            return self.rec(x, y)
+        except RecursionError:
+            f = self.nodes.formulas
+            return self.fallback(f[x], f[y], self.fallback_memo)
+
+    def rec(self, x: int, y: int) -> bool:
+        key = x << _SHIFT | y
+        r = self.memo.get(key)
+        if r is None:
+            r = self.memo[key] = self.rules(x, y)
+        return r
+
+    def rules(self, x: int, y: int) -> bool:
+        """The rules of ``translate._implies_rules``, in the same order, on nodes."""
+        imp = self.rec
+        nodes = self.nodes
+        kx, ky = nodes.kind[x], nodes.kind[y]
+        if kx == _FALSE:
+            return True
+        if ky in (_TRUE, _FALSE):
+            return ky == _TRUE
+        if kx == _TRUE:
+            return False
+        if x == y:  # hash-consed: equal formulas are one node
+            return True
+        if kx == _OR:
+            return all(imp(a, y) for a in nodes.args[x])
+        if ky == _AND:
+            return all(imp(x, b) for b in nodes.args[y])
+        if kx == _AND and any(imp(a, y) for a in nodes.args[x]):
+            return True
+        if ky == _OR:
+            return any(imp(x, b) for b in nodes.args[y])
+        left, right = nodes.left, nodes.right
+        if ky == _EV:  # x ⊨ g gives x ⊨ F g; F and U both imply F of their goal
+            if imp(x, left[y]):
+                return True
+            if kx == _EV:  # F f ⊨ F g when f ⊨ g or f ⊨ F g
+                return imp(left[x], left[y]) or imp(left[x], y)
+            if kx == _UNTIL:
+                return imp(right[x], left[y]) or imp(right[x], y)
+            return False
+        if ky == _UNTIL:  # U is monotone in both arguments
+            if imp(x, right[y]):
+                return True
+            if kx == _UNTIL:
+                return imp(left[x], left[y]) and imp(right[x], right[y])
+            return False
+        if ky == _NEXT:
+            return kx == _NEXT and imp(left[x], left[y])
+        return False
 
 
 class _Lean:
@@ -133,9 +212,7 @@ class _Lean:
     def __init__(self, nodes: _Nodes, letters: int, implies: Implies) -> None:
         self.nodes = nodes
         self.letters = letters
-        self.implies_formulas = implies  # translate._implies (sound, syntactic)
-        self.implies_memo: dict[tuple[Formula, Formula], bool] = {}
-        self.implies_nodes: dict[int, bool] = {}  # keyed by x << _SHIFT | y
+        self.implies = NodeImplication(nodes, implies)
         size = len(nodes.kind)
         self.atom_of: list[int] = [-1] * size  # node -> atom id
         self.atoms: list[int] = []  # atom id -> node
@@ -194,67 +271,11 @@ class _Lean:
             while need:
                 low = need & -need
                 need ^= low
-                if self.implies_top(atoms[low.bit_length() - 1], target):
+                if self.implies(atoms[low.bit_length() - 1], target):
                     found |= low
             self.implied_by[b] = found
             self.checked[b] |= among
         return self.implied_by[b] & among
-
-    def implies_top(self, x: int, y: int) -> bool:
-        """``translate._implies`` on two nodes, by recursion; a formula nested too deep for
-        recursion is asked of the translator's explicit-stack version instead."""
-        try:
-            return self.implies_rec(x, y)
-        except RecursionError:
-            f = self.nodes.formulas
-            return self.implies_formulas(f[x], f[y], self.implies_memo)
-
-    def implies_rec(self, x: int, y: int) -> bool:
-        key = x << _SHIFT | y
-        r = self.implies_nodes.get(key)
-        if r is None:
-            r = self.implies_nodes[key] = self.rules(x, y)
-        return r
-
-    def rules(self, x: int, y: int) -> bool:
-        """The rules of ``translate._implies_rules``, in the same order, on nodes."""
-        imp = self.implies_rec
-        nodes = self.nodes
-        kx, ky = nodes.kind[x], nodes.kind[y]
-        if kx == _FALSE:
-            return True
-        if ky in (_TRUE, _FALSE):
-            return ky == _TRUE
-        if kx == _TRUE:
-            return False
-        if x == y:  # hash-consed: equal formulas are one node
-            return True
-        if kx == _OR:
-            return all(imp(a, y) for a in nodes.args[x])
-        if ky == _AND:
-            return all(imp(x, b) for b in nodes.args[y])
-        if kx == _AND and any(imp(a, y) for a in nodes.args[x]):
-            return True
-        if ky == _OR:
-            return any(imp(x, b) for b in nodes.args[y])
-        left, right = nodes.left, nodes.right
-        if ky == _EV:  # x ⊨ g gives x ⊨ F g; F and U both imply F of their goal
-            if imp(x, left[y]):
-                return True
-            if kx == _EV:  # F f ⊨ F g when f ⊨ g or f ⊨ F g
-                return imp(left[x], left[y]) or imp(left[x], y)
-            if kx == _UNTIL:
-                return imp(right[x], left[y]) or imp(right[x], y)
-            return False
-        if ky == _UNTIL:  # U is monotone in both arguments
-            if imp(x, right[y]):
-                return True
-            if kx == _UNTIL:
-                return imp(left[x], left[y]) and imp(right[x], right[y])
-            return False
-        if ky == _NEXT:
-            return kx == _NEXT and imp(left[x], left[y])
-        return False
 
     def consistent(self, term: int) -> bool:
         lits = term & self.literals
@@ -514,6 +535,11 @@ class _Lean:
 
 class _TooBig(Exception):
     """A conjunct's own automaton is larger than the product may be: translate directly."""
+
+
+def compile_formula(f: Formula, props: tuple[str, ...]) -> _Nodes:
+    """``f`` as hash-consed integer nodes, literals as bits over ``props``."""
+    return _Nodes(f, {p: 1 << i for i, p in enumerate(props)})
 
 
 def _explore(

@@ -24,7 +24,7 @@ Method (docs/logic.md, after Bacchus & Kabanza 1998):
 
 from __future__ import annotations
 
-from collections.abc import Generator, Iterable, Sequence
+from collections.abc import Callable, Generator, Iterable, Sequence
 from collections.abc import Set as AbstractSet
 from dataclasses import dataclass
 from functools import cache
@@ -186,8 +186,15 @@ def _spread(mask: int) -> Int64s:
 class _Translator:
     """One translation: interned atoms and residuals, cached successor tables and operations."""
 
-    def __init__(self, props: tuple[str, ...]) -> None:
+    def __init__(
+        self,
+        props: tuple[str, ...],
+        implication: Callable[[Formula, Formula], bool] | None = None,
+    ) -> None:
         self.bit = {p: 1 << i for i, p in enumerate(props)}
+        # The implication test between atoms: lean.NodeImplication.formulas (the same rules
+        # on the compiled formula's int nodes), or _implies on the formulas themselves.
+        self.implication = implication
         # Atoms: non-Boolean formulas (literals, X, F, U) by id.
         self.atom_id: dict[Formula, int] = {}
         self.atoms: list[Formula] = []
@@ -247,7 +254,10 @@ class _Translator:
         key = (a, b)
         r = self.atom_implies.get(key)
         if r is None:
-            r = _implies(self.atoms[a], self.atoms[b], self.formula_implies)
+            if self.implication is None:
+                r = _implies(self.atoms[a], self.atoms[b], self.formula_implies)
+            else:
+                r = self.implication(self.atoms[a], self.atoms[b])
             self.atom_implies[key] = r
         return r
 
@@ -492,17 +502,41 @@ class _Translator:
             merged: dict[tuple[int, int], int] = {}
             for p, n, x in sorted(cubes):
                 merged[(p, n)] = self.disj(merged.get((p, n), FALSE_ID), x)
-            letters = _spread(support)
-            cells = np.full(letters.size, FALSE_ID, dtype=np.int64)
-            for (p, n), x in sorted(merged.items()):
-                hit = ((letters & p) == p) & ((letters & n) == 0)
-                # Where cubes overlap, a letter leaves the disjunction of their residuals.
-                for old in np.unique(cells[hit]).tolist():
-                    cells[hit & (cells == old)] = self.disj(old, x)
-            vals, idx = np.unique(cells, return_inverse=True)
-            entry = (support, vals, idx.ravel())
+            if support.bit_count() <= _SMALL_SUPPORT:
+                entry = self.small_atom_table(support, merged)
+            else:
+                letters = _spread(support)
+                cells = np.full(letters.size, FALSE_ID, dtype=np.int64)
+                for (p, n), x in sorted(merged.items()):
+                    hit = ((letters & p) == p) & ((letters & n) == 0)
+                    # Where cubes overlap, a letter leaves the disjunction of their residuals.
+                    for old in np.unique(cells[hit]).tolist():
+                        cells[hit & (cells == old)] = self.disj(old, x)
+                vals, idx = np.unique(cells, return_inverse=True)
+                entry = (support, vals, idx.ravel())
             self.atom_table[a] = entry
         return entry
+
+    def small_atom_table(self, support: int, merged: dict[tuple[int, int], int]) -> Table:
+        """:meth:`atom_successors`' table for a small support, in plain Python: the same
+        operations in the same order (residual ids are numbered in the order they are
+        made, and the state numbering follows them)."""
+        letters = _spread_list(support)
+        cells = [FALSE_ID] * len(letters)
+        for (p, n), x in sorted(merged.items()):
+            hit = [j for j, letter in enumerate(letters) if letter & p == p and not letter & n]
+            for old in sorted({cells[j] for j in hit}):
+                new = self.disj(old, x)
+                for j in hit:  # as the masked assignment: cells already moved count too
+                    if cells[j] == old:
+                        cells[j] = new
+        vals = sorted(set(cells))
+        where = {v: i for i, v in enumerate(vals)}
+        return (
+            support,
+            np.array(vals, dtype=np.int64),
+            np.array([where[c] for c in cells], dtype=np.int64),
+        )
 
     def fold(self, conjunction: bool, a: Table, b: Table) -> Table:
         """Element-wise ``conj`` (or ``disj``) of two tables over the union of their supports.
@@ -689,6 +723,16 @@ def _residues(count: int, prime: int, salt: int) -> Int64s:
 
 # Two primes below 2**31: products of two residues fit in int64.
 _PRIMES = (2_147_483_647, 2_147_483_629)
+
+
+#: Atoms reading at most this many propositions get their tables in plain Python.
+_SMALL_SUPPORT = 6
+
+
+@cache
+def _spread_list(mask: int) -> tuple[int, ...]:
+    """:func:`_spread` as a tuple of ints."""
+    return tuple(_spread(mask).tolist())
 
 
 @cache
@@ -905,9 +949,9 @@ def to_dfa_tables(
             expected=f"at most {max_states} states (raise max_states to allow more)",
         )
 
-    if k <= _LEAN_PROPOSITIONS:
-        from tlswarm.agents.logic.lean import lean_rows  # imports this module
+    from tlswarm.agents.logic.lean import NodeImplication, compile_formula, lean_rows
 
+    if k <= _LEAN_PROPOSITIONS:
         lean = lean_rows(
             f,
             props,
@@ -918,7 +962,7 @@ def to_dfa_tables(
         )
         if lean is not None:
             return _small_dfa(props, *lean)
-    tr = _Translator(props)
+    tr = _Translator(props, NodeImplication(compile_formula(f, props), _implies).formulas)
     initial = tr.formula(f)
     state_of = np.full(max(64, len(tr.dnfs)), -1, dtype=np.int64)  # residual id -> state
     state_of[initial] = 0
