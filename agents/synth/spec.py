@@ -33,6 +33,11 @@ def mentioned(text: str) -> tuple[str, ...]:
 
 def spread(bits: Sequence[int]) -> Int64s:
     """``out[v]``: the DFA letter with exactly the bits ``bits[j]`` for which ``v >> j & 1``."""
+    if len(bits) <= 8:  # by doubling in plain Python: numpy's per-call cost dominates here
+        small = [0]
+        for b in bits:
+            small += [x | 1 << b for x in small]
+        return np.array(small, dtype=np.int64)
     values = np.arange(1 << len(bits), dtype=np.int64)
     out = np.zeros_like(values)
     for j, b in enumerate(bits):

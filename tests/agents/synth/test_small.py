@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from tests.agents.synth.formulas import random_case
 from tlswarm.agents.synth import game, small
 from tlswarm.agents.synth import mealy as mealy_module
-from tlswarm.agents.synth.spec import Spec
+from tlswarm.agents.synth.spec import Spec, spread
 from tlswarm.agents.synth.synthesis import Result, small_game, solve_spec
 
 
@@ -121,3 +121,14 @@ def test_grouped_arena_equals_its_expansion() -> None:
             assert x.tolist() == y.tolist()
         assert fields[0].tolist() == plain.target[edges].tolist()
         assert fields[1].tolist() == plain.choice[edges].tolist()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.integers(0, 20), unique=True, max_size=10))
+def test_spread_by_doubling_equals_the_bitwise_formula(bits: list[int]) -> None:
+    values = np.arange(1 << len(bits), dtype=np.int64)
+    expected = np.zeros_like(values)
+    for j, b in enumerate(bits):
+        expected |= ((values >> j) & 1) << b
+    got = spread(bits)
+    assert got.dtype == np.int64 and got.tolist() == expected.tolist()
