@@ -6,6 +6,7 @@ import argparse
 import math
 import os
 from collections.abc import Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from tlswarm.coordinator.commands._args import (
@@ -145,7 +146,6 @@ def check_model_file(path: str) -> object | None:
     for .json, JSON that does not nest past the parser's depth. The reader checks the rest.
     Returns the parsed JSON of a .json MODEL (None if it is not JSON, or not .json)."""
     import json
-    from pathlib import Path
 
     main = Path(path)
     files = [main]
@@ -217,7 +217,7 @@ def run(args: argparse.Namespace) -> int:
         texts = [text for _, text in specs]
         results = lite_results(args.model, data, texts, epsilon=args.epsilon, **sizes, **steps)
     if results is None:
-        results = _solve(args, specs, sizes, steps)
+        results = _solve(args, specs, sizes, steps, data)
     code = 0 if all(_holds(r) for r in results) else 1
     if args.json:
         if args.specs is None:
@@ -243,18 +243,28 @@ def _solve(
     specs: list[tuple[int, str]],
     sizes: dict[str, int],
     steps: dict[str, int],
+    data: object | None,
 ) -> list[SynthesisResult]:
-    """Every specification by the solvers (numpy): the model read and checked, then each
+    """Every specification by the solvers (numpy): the model read and checked (a MODEL.json
+    from ``data``, the JSON the front door parsed, rather than read twice), then each
     formula, its errors located at its line of a --specs file."""
     # OpenBLAS's worker threads start (and spin) at numpy's import: ~0.1 s of CPU in a
     # process this short, and the products here are too small to gain from threads.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    from tlswarm.agents.ctmdp.limits import MAX_TRANSITIONS, check_file
     from tlswarm.agents.ctmdp.load import load_model
+    from tlswarm.agents.ctmdp.model import CTMDP
     from tlswarm.agents.ctmdp.synthesis import METHODS, synthesize
 
     assert tuple(METHODS) == _METHODS, "csl.py's _METHODS is out of date"
     single = args.specs is None
-    model = load_model(args.model, **sizes)
+    path = Path(args.model)
+    if data is not None and path.suffix.lower() == ".json":
+        # load_model's steps for MODEL.json (the size limit, then from_json) on the parsed data
+        check_file(path, sizes.get("max_transitions", MAX_TRANSITIONS))
+        model = CTMDP.from_json(data, source=str(path), **sizes)
+    else:
+        model = load_model(args.model, **sizes)
     results = []
     for line, text in specs:
         try:
