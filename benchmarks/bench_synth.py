@@ -130,18 +130,29 @@ def spot_synth(spot: Any, text: str, outputs: list[str]) -> tuple[bool, int]:
     return False, 0
 
 
-def bench_families(quick: bool, repeats: int) -> list[dict[str, Any]]:
+def bench_families(
+    quick: bool, repeats: int, only: set[tuple[str, int]] | None = None
+) -> list[dict[str, Any]]:
+    """The family rows (``only``: just these (family, k) rows)."""
     import spot
 
     rows = []
     for family, (build, sizes, quick_sizes) in FAMILIES.items():
         for k in quick_sizes if quick else sizes:
+            if only is not None and (family, k) not in only:
+                continue
             text, inputs = build(k)
             outputs = list(Spec.of(text, inputs).outputs)
             spec = Spec.of(text, inputs)
-            (t_ours, (real, states)), (t_game, _), (t_spot, (s_real, s_states)) = interleaved(
+            (
+                (t_ours, (real, states)),
+                (t_spec, _),
+                (t_game, _),
+                (t_spot, (s_real, s_states)),
+            ) = interleaved(
                 [
                     lambda: ours(text, inputs),  # noqa: B023
+                    lambda: Spec.of(text, inputs),  # noqa: B023
                     lambda: solve_spec(spec),  # noqa: B023
                     lambda: spot_synth(spot, text, outputs),  # noqa: B023
                 ],
@@ -159,13 +170,17 @@ def bench_families(quick: bool, repeats: int) -> list[dict[str, Any]]:
                     "machine_states": states,
                     "spot_mealy_states": s_states,
                     "ours_ms": t_ours * 1e3,
+                    "spec_ms": t_spec * 1e3,
                     "game_ms": t_game * 1e3,
                     "game_speedup": t_spot / t_game,
                     "spot_ms": t_spot * 1e3,
                     "speedup": t_spot / t_ours,
                 }
             )
-            print(f"{family} k={k}: ours {t_ours * 1e3:.2f} ms, spot {t_spot * 1e3:.2f} ms")
+            print(
+                f"{family} k={k}: ours {t_ours * 1e3:.2f} ms (spec {t_spec * 1e3:.2f}, game "
+                f"{t_game * 1e3:.2f}), spot {t_spot * 1e3:.2f} ms"
+            )
     return rows
 
 
@@ -319,21 +334,29 @@ def markdown(meta: dict[str, Any], fam: list[dict[str, Any]], grids: list[dict[s
         "when realizable (Spot gives no counter-strategy machine, so on unrealizable rows it "
         "does less work than we do). Realizability is asserted equal on every row.",
         "",
-        "*game* = ours without the translation to the DFA (the spec built beforehand): the "
-        "game, attractor, extraction and minimisation alone.",
+        "*spec* = `Spec.of(formula, inputs)` alone: parsing and the translation to the DFA "
+        "(with its local tables), the part of *ours* before the game. *game* = ours without "
+        "it (the spec built beforehand): the game, attractor, extraction and minimisation "
+        "alone. *ours* is about spec + game.",
         "",
         "*speed-up* = Spot's time / ours (above 1: we are faster); *faster?* says it in words "
         "for the whole pipeline.",
+        *(
+            f"\nRe-run later (`--rerun`, load average {x['load']:.1f}): {', '.join(x['rows'])}."
+            for x in meta.get("reruns", [])
+        ),
         "",
         "| family | k | props | DFA states | realizable | our machine | Spot Mealy | ours (ms) "
-        "| game (ms) | Spot (ms) | speed-up | faster? | game speed-up |",
-        "| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: |",
+        "| spec (ms) | game (ms) | Spot (ms) | speed-up | faster? | game speed-up |",
+        "| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- "
+        "| ---: |",
     ]
     for r in fam:
         lines.append(
             f"| {r['family']} | {r['k']} | {r['props']} | {r['dfa_states']} | "
             f"{'yes' if r['realizable'] else 'no'} | {r['machine_states']} | "
-            f"{r['spot_mealy_states'] or '-'} | {r['ours_ms']:.2f} | {r['game_ms']:.2f} | "
+            f"{r['spot_mealy_states'] or '-'} | {r['ours_ms']:.2f} | {r['spec_ms']:.2f} | "
+            f"{r['game_ms']:.2f} | "
             f"{r['spot_ms']:.2f} | {r['speedup']:.2f}x | "
             f"{'**yes**' if r['speedup'] > 1 else 'no'} | {r['game_speedup']:.1f}x |"
         )
@@ -367,14 +390,33 @@ def markdown(meta: dict[str, Any], fam: list[dict[str, Any]], grids: list[dict[s
     return "\n".join(lines) + "\n"
 
 
+def _rows_named(text: str) -> set[tuple[str, int]]:
+    """``--rerun`` rows: ``FAMILY:K`` items separated by ``;``, a family named by a prefix."""
+    rows = set()
+    for item in filter(None, (x.strip() for x in text.split(";"))):
+        name, _, k = item.rpartition(":")
+        matches = [f for f in FAMILIES if f.startswith(name.strip())]
+        if len(matches) != 1 or not k.strip().isdigit():
+            raise SystemExit(f"--rerun: {item!r} names no single family row (FAMILY:K)")
+        rows.add((matches[0], int(k)))
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="small sizes (smoke run)")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument(
+        "--rerun",
+        help="re-measure only these family rows ('FAMILY:K;...', family by prefix) and merge "
+        "them into the last full run's JSON (the box is shared: a row measured during a "
+        "neighbour's burst can be measured again)",
+    )
     args = parser.parse_args(argv)
     import spot
 
-    meta = {
+    out = ROOT / "benchmarks" / "out"
+    meta: dict[str, Any] = {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores",
         "python": platform.python_version(),
         "spot": spot.version(),
@@ -382,10 +424,23 @@ def main(argv: list[str] | None = None) -> int:
         "repeats": args.repeats,
         "quick": args.quick,
     }
-    fam = bench_families(args.quick, args.repeats)
-    grids = bench_grids(args.quick, args.repeats)
-    meta["load_end"] = os.getloadavg()[0]
-    out = ROOT / "benchmarks" / "out"
+    if args.rerun:
+        only = _rows_named(args.rerun)
+        last = json.loads((out / "bench_synth.json").read_text())
+        if last["meta"].get("quick"):
+            raise SystemExit("--rerun needs a full run's benchmarks/out/bench_synth.json")
+        load = os.getloadavg()[0]
+        fresh = {(r["family"], r["k"]): r for r in bench_families(False, args.repeats, only)}
+        fam = [fresh.get((r["family"], r["k"]), r) for r in last["families"]]
+        grids = last["grids"]
+        meta = last["meta"]
+        meta.setdefault("reruns", []).append(
+            {"rows": sorted(f"{f} k={k}" for f, k in fresh), "load": load}
+        )
+    else:
+        fam = bench_families(args.quick, args.repeats)
+        grids = bench_grids(args.quick, args.repeats)
+        meta["load_end"] = os.getloadavg()[0]
     out.mkdir(parents=True, exist_ok=True)
     (out / "bench_synth.json").write_text(
         json.dumps({"meta": meta, "families": fam, "grids": grids}, indent=1)
