@@ -548,11 +548,11 @@ class _Translator:
         sa, va, ia = a
         sb, vb, ib = b
         s = sa | sb
+        if 1 << s.bit_count() <= _SMALL_FOLD:
+            return self.fold_small(conjunction, s, a, b)
         ia = _expand(ia, sa, s)
         ib = _expand(ib, sb, s)
         nb = vb.size
-        if ia.size <= _SMALL_FOLD:
-            return self.fold_small(conjunction, s, va.tolist(), ia.tolist(), vb.tolist(), ib)
         code = ia * nb + ib
         dense = va.size * nb <= 4 * code.size
         if dense:  # pair codes are small: find the pairs present by counting
@@ -568,23 +568,23 @@ class _Translator:
             return s, vals, remap[code]
         return s, vals, inv[inverse.ravel()]
 
-    def fold_small(
-        self,
-        conjunction: bool,
-        s: int,
-        va: list[int],
-        ia: list[int],
-        vb: list[int],
-        ib: Int64s,
-    ) -> Table:
-        """:meth:`fold` for a few valuations, in plain Python (numpy calls cost more here)."""
+    def fold_small(self, conjunction: bool, s: int, a: Table, b: Table) -> Table:
+        """:meth:`fold` for a few valuations, in plain Python (numpy calls cost more here).
+        Pairs are combined in valuation order, as before: residual ids are numbered in the
+        order they are made."""
         op = self.conj if conjunction else self.disj
-        seen: dict[tuple[int, int], int] = {}
+        sa, va, ia = a
+        sb, vb, ib = b
+        ial, ibl, val, vbl = ia.tolist(), ib.tolist(), va.tolist(), vb.tolist()
+        nb = len(vbl)
+        seen: dict[int, int] = {}
         out = []
-        for x, y in zip(ia, ib.tolist(), strict=True):
-            r = seen.get((x, y))
+        for ja, jb in zip(_index_map(sa, s), _index_map(sb, s), strict=True):
+            x, y = ial[ja], ibl[jb]
+            key = x * nb + y
+            r = seen.get(key)
             if r is None:
-                r = seen[x, y] = op(va[x], vb[y])
+                r = seen[key] = op(val[x], vbl[y])
             out.append(r)
         vals = sorted(set(out))
         where = {v: i for i, v in enumerate(vals)}
@@ -723,6 +723,17 @@ def _residues(count: int, prime: int, salt: int) -> Int64s:
 
 # Two primes below 2**31: products of two residues fit in int64.
 _PRIMES = (2_147_483_647, 2_147_483_629)
+
+
+@cache
+def _index_map(inner: int, outer: int) -> tuple[int, ...]:
+    """For each valuation of the ``outer`` bits, the index of its restriction to the
+    ``inner`` bits (a subset) in ``inner``'s table: :func:`_expand` as a list of indices."""
+    inner_bits = [b for b in range(outer.bit_length()) if inner >> b & 1]
+    return tuple(
+        sum(1 << t for t, b in enumerate(inner_bits) if letter >> b & 1)
+        for letter in _spread_list(outer)
+    )
 
 
 #: Atoms reading at most this many propositions get their tables in plain Python.
