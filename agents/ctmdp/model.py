@@ -15,8 +15,10 @@ import numpy as np
 import numpy.typing as npt
 
 from tlswarm.agents.ctmdp.limits import (
+    MAX_RATE,
     MAX_STATES,
     MAX_TRANSITIONS,
+    MIN_RATE,
     check_file,
     check_size,
     rate_problem,
@@ -473,6 +475,27 @@ def _rate_entries(
         src, action, dst, rate = (
             (tr.src, tr.action, tr.dst, tr.rate) if isinstance(tr, Transition) else tr
         )
+        # The common case by exact types first (isinstance against numpy's abstract scalar
+        # classes was most of reading a large MODEL.json); anything else takes the checks
+        # below, which name what is wrong.
+        if (
+            type(src) is int
+            and type(dst) is int
+            and type(action) is str
+            and (type(rate) is float or type(rate) is int)
+            and 0 <= src < n_states
+            and 0 <= dst < n_states
+            and action
+            and MIN_RATE <= rate <= MAX_RATE
+        ):
+            key3 = (src, action, dst)
+            if key3 not in seen:
+                seen[key3] = i
+                row = rows.setdefault((src, action), len(rows))
+                r_idx.append(row)
+                c_idx.append(dst)
+                vals.append(float(rate))
+                continue
         where = f"transitions[{i}]"
         for key, v in (("from", src), ("to", dst)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
