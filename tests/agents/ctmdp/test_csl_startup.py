@@ -1,4 +1,4 @@
-"""`tlswarm csl` start-up: time-bounded queries load no scipy.sparse, stats or long-run solver."""
+"""`tlswarm csl` start-up: a time-bounded query imports no scipy solver nor LTL parser."""
 
 from __future__ import annotations
 
@@ -16,7 +16,8 @@ from tlswarm.coordinator.cli import main
 buf = io.StringIO()
 with redirect_stdout(buf):
     code = main(["csl", sys.argv[1], sys.argv[2], "--json"])
-heavy = ["scipy.stats", "scipy.special", "scipy.optimize", "scipy.sparse", "scipy.integrate"]
+heavy = ["scipy.stats", "scipy.special", "scipy.optimize", "scipy.sparse", "scipy.integrate",
+         "tlswarm.agents.logic.parser"]
 print(json.dumps({"code": code, "out": json.loads(buf.getvalue()),
                   "loaded": [m for m in heavy if m in sys.modules]}))
 """
