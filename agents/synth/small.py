@@ -17,7 +17,8 @@ from typing import Any
 import numpy as np
 
 from tlswarm.agents.synth.counter import Moore, Tc
-from tlswarm.agents.synth.game import Arena, Groups, Solution, free_groups_lists
+from tlswarm.agents.synth.free import free_groups_lists
+from tlswarm.agents.synth.game import Arena, Groups, Solution
 from tlswarm.agents.synth.mealy import Mealy
 from tlswarm.agents.synth.spec import Spec
 

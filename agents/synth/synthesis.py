@@ -9,7 +9,8 @@ from typing import Any
 from tlswarm.agents.planning.transition_system import TransitionSystem
 from tlswarm.agents.synth import counter, mealy, small
 from tlswarm.agents.synth.counter import Moore, Tc
-from tlswarm.agents.synth.game import Arena, Solution, free_arena, map_arena, solve
+from tlswarm.agents.synth.free import free_arena
+from tlswarm.agents.synth.game import Arena, Solution, map_arena, solve
 from tlswarm.agents.synth.mealy import Mealy
 from tlswarm.agents.synth.spec import Spec
 

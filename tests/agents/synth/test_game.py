@@ -13,7 +13,8 @@ from tlswarm.agents.synth import game
 from tlswarm.agents.synth import mealy as mealy_module
 from tlswarm.agents.synth import small as small_module
 from tlswarm.agents.synth.counter import extract as counter_extract
-from tlswarm.agents.synth.game import Arena, free_arena, solve
+from tlswarm.agents.synth.free import free_arena
+from tlswarm.agents.synth.game import Arena, solve
 from tlswarm.agents.synth.mealy import extract
 from tlswarm.agents.synth.spec import Spec, mentioned
 from tlswarm.agents.synth.synthesis import solve_spec

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tests.agents.synth.formulas import random_case
-from tlswarm.agents.synth import game, small
+from tlswarm.agents.synth import free, game, small
 from tlswarm.agents.synth import mealy as mealy_module
 from tlswarm.agents.synth.spec import Spec, spread
 from tlswarm.agents.synth.synthesis import Result, small_game, solve_spec
@@ -93,7 +93,7 @@ def test_grouped_arena_equals_its_expansion() -> None:
         ("F (o1 & F (i2 & F (o3 & F (i4 & F (o5 & F (i6 & F o7))))))", ["i2", "i4", "i6"]),
     ]
     for text, inputs in cases:
-        grouped = game.free_arena(Spec.of(text, inputs))
+        grouped = free.free_arena(Spec.of(text, inputs))
         assert grouped.groups is not None
         a = game.solve(grouped)
         nodes = np.flatnonzero(a.rank_robot >= 0)
