@@ -106,6 +106,34 @@ def timed(cmd: list[str], repeats: int) -> tuple[float, float, str]:
     return min(walls), min(cpus), out
 
 
+# The small models of issues 17 and 19 (`tlswarm csl` within 0.3 s whole process).
+SMALL = (
+    ("examples/ctmdp/example_3_2.json", "Pmax=? [F<=1 b]"),
+    ("examples/ctmdp/grid_5x5.json", "Pmax=? [!avoid U<=5 goal]"),
+)
+
+
+def small_runs(repeats: int) -> list[dict]:
+    """`tlswarm csl` on the small examples, whole process, best of max(repeats, 5)."""
+    exe = Path(sys.executable).with_name("tlswarm")
+    out = []
+    for model, formula in SMALL:
+        path = HERE.parent / model
+        wall, cpu, _ = timed([str(exe), "csl", str(path), formula], max(repeats, 5))
+        states = json.loads(path.read_text())["states"]
+        out.append(
+            {
+                "model": model,
+                "formula": formula,
+                "states": states,
+                "wall_s": wall,
+                "cpu_s": cpu,
+                "lite": lite_path(path, formula),
+            }
+        )
+    return out
+
+
 def python_floor(repeats: int) -> dict:
     """`python -c pass` and `python -c 'import numpy'`: what any Python CLI pays to start."""
     bare = timed([sys.executable, "-c", "pass"], max(repeats, 5))
@@ -313,6 +341,21 @@ def write(rows: list[dict], argv: list[str], floor: dict) -> None:
             f" CPU. A Python process that did no work at all would reach {gceil:.3g}x CPU on"
             " the geometric mean (the ceiling column).",
         ]
+    small = floor.get("small", [])
+    if small:
+        lines += [
+            "",
+            "Small models (issues 17 and 19: `tlswarm csl` within 0.3 s, whole process, best"
+            " of 5 after a warm-up, human output):",
+            "",
+            "| model | states | query | path | wall s | cpu s |",
+            "|---|---|---|---|---|---|",
+        ]
+        for r in small:
+            lines.append(
+                f"| {r['model']} | {r['states']} | `{r['formula']}` |"
+                f" {'lite' if r['lite'] else 'numpy'} | {fmt(r['wall_s'])} | {fmt(r['cpu_s'])} |"
+            )
     lines += [
         "",
         "## Synthesis against a plain scipy solve, at the same or tighter error",
@@ -371,6 +414,7 @@ def main(argv: list[str] | None = None) -> int:
     index = json.loads((MODELS / "index.json").read_text())
     LOAD.append(_load())
     floor = python_floor(args.repeats)
+    floor["small"] = small_runs(args.repeats)
     rows = []
     for entry in index:
         if args.only and entry["name"] not in args.only:
