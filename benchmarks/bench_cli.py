@@ -41,11 +41,18 @@ def _children_cpu() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
+# The children's environment: this one, but allowed to write bytecode caches, so that the
+# warm-up run of each row leaves them as an installed package has them (a session that sets
+# PYTHONDONTWRITEBYTECODE would otherwise time the compilation of every module edited since
+# its caches were written).
+ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
 def timed(cmd: list[str], *, ok: tuple[int, ...] = (0,)) -> tuple[float, float]:
     """Wall and CPU seconds (user + system, the process and its children) of one command."""
     cpu = _children_cpu()
     started = time.perf_counter()
-    done = subprocess.run(cmd, capture_output=True, cwd=ROOT)
+    done = subprocess.run(cmd, capture_output=True, cwd=ROOT, env=ENV)
     elapsed = time.perf_counter() - started
     if done.returncode not in ok:
         raise SystemExit(f"{' '.join(cmd)}: exit {done.returncode}: {done.stderr.decode()[-500:]}")
@@ -105,6 +112,10 @@ def _measure(args: argparse.Namespace, cli: list[str], work: Path) -> int:
         print(f"{label:<60} {r['median_s']:.3f} s", file=sys.stderr)
 
     row("python -c pass (baseline)", [sys.executable, "-c", "pass"], target=False)
+    # The floor under `replay --robot`: the robot's mind holds its map in numpy arrays.
+    row(
+        "python -c 'import numpy' (reference)", [sys.executable, "-c", "import numpy"], target=False
+    )
     row("tlswarm --help", [*cli, "--help"])
     row("tlswarm --version", [*cli, "--version"])
     for name in ("run", "dfa", "csl", "plan", "info", "replay", "view", "sweep"):

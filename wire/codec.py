@@ -329,6 +329,10 @@ class _Memoised:
     key: bytes = b""  # b'"readings":['
     end: bytes = b""  # b'],"robot":' (the next field in sorted order follows the list)
     items: _Builder | None = None  # the generated check of the list's value
+    # Items one at a time (see _pieces): the builder of one item, and the text that opens an
+    # item (its first key in sorted order) -- for items without nested objects only.
+    item: _Builder | None = None
+    head: bytes = b""  # b'{"cell":'
 
 
 def _memoised(cls: type) -> _Memoised | None:
@@ -352,13 +356,65 @@ def _memoised(cls: type) -> _Memoised | None:
     ordered = sorted(names)
     if field is None or ordered.index(field) + 1 == len(ordered):
         return _Memoised(retick=retick, field=None)  # a last field has no marker after it
+    item, head = None, b""
+    args = typing.get_args(hints[field])
+    kind = args[0] if len(args) == 2 and args[1] is Ellipsis else None
+    if isinstance(kind, type) and dataclasses.is_dataclass(kind):
+        kind_hints = typing.get_type_hints(kind)
+        if all(_flat(kind_hints[f.name]) for f in dataclasses.fields(kind)):
+            item = _FAST.env[_FAST.record(kind)]
+            head = ('{"' + min(f.name for f in dataclasses.fields(kind)) + '":').encode()
     return _Memoised(
         retick=retick,
         field=field,
         key=f'"{field}":['.encode(),
         end=f'],"{ordered[ordered.index(field) + 1]}":'.encode(),
         items=_FAST.items(hints[field]),
+        item=item,
+        head=head,
     )
+
+
+def _flat(tp: Any) -> bool:
+    """Whether values of ``tp`` are written without a JSON object inside (no `}`)."""
+    if tp in (int, bool, str, float, type(None)):
+        return True
+    origin = typing.get_origin(tp)
+    if origin is typing.Literal:
+        return all(isinstance(a, str | int | bool) for a in typing.get_args(tp))
+    if origin in (tuple, typing.Union, types.UnionType):
+        return all(a is Ellipsis or _flat(a) for a in typing.get_args(tp))
+    return False
+
+
+def _pieces(how: _Memoised, text: bytes, memo: dict[bytes, Any]) -> tuple[Any, ...] | None:
+    """A list of records decoded item by item, each item's text looked up in ``memo`` (a cell
+    seen at the last tick is seen again at this one); None where the plain path must decide.
+
+    Why the cut is exact. The items have no objects inside (``_flat``), so outside strings a
+    `}` only closes an item, and in a string a quote is escaped: so in ``text`` the bytes
+    `},` + ``head`` occur exactly where an item that opens with its first key follows another.
+    If every piece cut there parses on its own into an item the exact builder takes, the list
+    is those items in order (the text is `[`, the pieces joined by commas, `]`); any other
+    text (items in another key order, spaces, other values) fails a piece and is left alone.
+    """
+    head, build = how.head, how.item
+    if build is None or not text.startswith(b"[" + head) or not text.endswith(b"}]"):
+        return None
+    parts = text[1:-1].split(b"}," + head)
+    last = len(parts) - 1
+    out = []
+    for i, part in enumerate(parts):
+        piece = (head if i else b"") + part + (b"}" if i < last else b"")
+        value = memo.get(piece)
+        if value is None:
+            try:
+                value = build(json.loads(piece.decode("utf-8")))
+            except (ValueError, _Slow, KeyError, TypeError):
+                return None
+            _remember(memo, piece, value)
+        out.append(value)
+    return tuple(out)
 
 
 _MEMOISED: dict[type, _Memoised | None] = {}
@@ -393,10 +449,14 @@ def _spliced(
     text = data[lo:hi]
     items = items_memo.get(text)
     if items is None:
-        try:
-            items = check(json.loads(text.decode("utf-8")))
-        except (ValueError, _Slow, KeyError, TypeError):
-            return None
+        # The whole list was not seen before; most of its items were (a piece's text opens
+        # with `{`, a list's with `[`: the two kinds of key never meet in one dict).
+        items = _pieces(how, text, items_memo)
+        if items is None:
+            try:
+                items = check(json.loads(text.decode("utf-8")))
+            except (ValueError, _Slow, KeyError, TypeError):
+                return None
         _remember(items_memo, text, items)
     try:
         out = build(json.loads((data[:lo] + b"[]" + data[hi:]).decode("utf-8")))

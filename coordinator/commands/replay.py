@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from tlswarm.coordinator.commands._args import add_log_limit, log_limit, print_json
@@ -33,6 +34,10 @@ def run(args: argparse.Namespace) -> int:
     from tlswarm.logs.reader import open_log
 
     if args.robot is not None:
+        # The robot's mind needs numpy but no BLAS: one OpenBLAS thread, not one per core,
+        # started (and spinning) at import on a box whose cores the user's other work holds.
+        # Set before the import below loads numpy; a value the user set is kept.
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
         # Only what that robot heard is read: its obs, its outputs and the robots' shares.
         from tlswarm.logs.robot_replay import heard_by
 
