@@ -91,15 +91,21 @@ def best_of(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
     return min(times), out
 
 
+# Fast rows: rounds until this many seconds of calls (at most this many rounds). On the shared
+# box a quiet stretch for every side of a row needs many rounds.
+ROUND_BUDGET = 2.5
+MAX_ROUNDS = 100
+
+
 def interleaved(fns: list[Callable[[], Any]], repeats: int) -> list[tuple[float, Any]]:
     """Best time of each of ``fns``, run in rounds (one call of each per round) so that all
     sides sample the same stretches of a shared, preempted box; at least ``repeats`` rounds,
-    more for fast rows until 1.5 s have passed (at most 60 rounds); one round when a call
+    more for fast rows until ROUND_BUDGET s have passed (at most MAX_ROUNDS); one round when a call
     takes over a second."""
     best = [float("inf")] * len(fns)
     outs: list[Any] = [None] * len(fns)
     spent, rounds = 0.0, 0
-    while rounds < repeats or (spent < 1.5 and rounds < 60):
+    while rounds < repeats or (spent < ROUND_BUDGET and rounds < MAX_ROUNDS):
         for j, fn in enumerate(fns):
             t = time.perf_counter()
             outs[j] = fn()
@@ -320,9 +326,10 @@ def markdown(meta: dict[str, Any], fam: list[dict[str, Any]], grids: list[dict[s
         "",
         f"`python -m benchmarks.bench_synth` on {meta['machine']}, Python {meta['python']}, "
         f"Spot {meta['spot']}, load average {meta['load']:.1f} at start and "
-        f"{meta.get('load_end', float('nan')):.1f} at the end. Family rows: ours, "
+        f"{meta.get('load_end', float('nan')):.1f} at the end. Family rows: ours, spec, "
         "game and Spot run in interleaved rounds (one call of each per round), at least "
-        f"{meta['repeats']} rounds, fast rows repeated for 1.5 s (at most 60 rounds), one round "
+        f"{meta['repeats']} rounds, fast rows repeated for {ROUND_BUDGET:g} s "
+        f"(at most {MAX_ROUNDS} rounds), one round "
         "when a call takes over a second; each cell is the best of its runs. The box is "
         "shared and preempts (a 3 ms call often measures 11 ms), so compare within a row. "
         "Grid rows: best of at least "
