@@ -8,7 +8,7 @@ Families, each for n = 1..12 (issue 19 part 3): ``F p1 & ... & F pn`` (genltl ``
 families ``--u-left``, ``--ccj-alpha`` (2n propositions, so n <= 8, and by default n <= 6:
 Spot takes 40 s at n = 8), ``--ccj-beta``, ``--ccj-beta-prime`` and ``--eil-gsi``. Each time
 is the best of ``repeats`` fresh runs in this process, ours and Spot's interleaved round by
-round (one run when the first takes over a second); Spot runs
+round (two runs at most when the first takes over a second, one over three); Spot runs
 ``translate(f, 'deterministic', 'complete', 'sbacc')``. A last table times whole
 ``tlswarm dfa --json`` processes beside a Python process running Spot and printing HOA.
 """
@@ -107,18 +107,20 @@ def spot_text(text: str) -> str:
 def best_times(fns: list[Callable[[], object]], repeats: int) -> tuple[list[float], list[object]]:
     """The best time (and last value) of each function over ``repeats`` rounds, interleaved:
     each round runs every function once, so a load spike on the shared machine
-    hits every side alike. A side whose best run is over a second is not run again (long
-    runs vary little; repeating them would blow the time budget)."""
+    hits every side alike. A side whose best run is over a second is run twice at most, once
+    if over three seconds (long runs vary less; repeating them would blow the time budget)."""
     best = [float("inf")] * len(fns)
     values: list[object] = [None] * len(fns)
+    runs = [0] * len(fns)
     for i in range(repeats):
         # The order alternates too: what runs right after the other side pays for its cache.
         for j in range(len(fns)) if i % 2 == 0 else reversed(range(len(fns))):
-            if best[j] > 1.0 and values[j] is not None:
+            if runs[j] and best[j] > (3.0 if runs[j] == 1 else 1.0):
                 continue
             start = time.perf_counter()
             values[j] = fns[j]()
             best[j] = min(best[j], time.perf_counter() - start)
+            runs[j] += 1
     return best, values
 
 
@@ -175,7 +177,7 @@ def markdown(result: dict) -> str:
         f"Machine: {result['machine']}  ",
         f"Each time is the best of {result['repeats']} fresh runs in one process, ours and "
         "Spot's interleaved (one of each per round, which goes first alternating; a side over "
-        "1 s is run once). "
+        "1 s is run twice at most, over 3 s once). "
         "`states` is our minimal DFA of good prefixes (accepting sink and rejecting sink "
         "included); `Spot states` is the size of Spot's deterministic complete automaton. "
         "`ours/Spot` < 1 means we are faster.",

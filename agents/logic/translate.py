@@ -34,6 +34,7 @@ import numpy as np
 import numpy.typing as npt
 
 from tlswarm.agents.logic.dfa import DFA
+from tlswarm.agents.logic.lean import NodeImplication, compile_formula, lean_rows
 from tlswarm.agents.logic.parser import parse
 from tlswarm.agents.logic.syntax import (
     And,
@@ -959,8 +960,6 @@ def to_dfa_tables(
             where=f"formula {_short(str(f))!r}",
             expected=f"at most {max_states} states (raise max_states to allow more)",
         )
-
-    from tlswarm.agents.logic.lean import NodeImplication, compile_formula, lean_rows
 
     if k <= _LEAN_PROPOSITIONS:
         lean = lean_rows(
