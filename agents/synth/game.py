@@ -408,10 +408,10 @@ class Solution:
     ) -> Int64s:
         """:meth:`robot_choice` on the rows of a CSR (robot node rows, or groups), ``nodes[j]``
         a robot node with row ``rows[j]``'s edges: the entry picked for each row."""
-        if rows.size <= SMALL_GAME:
-            return self._choose_small(ptr, target, choice, rows, nodes)
-        a = self.arena
         edges, owner = _gather(ptr, rows)
+        if edges.size <= SMALL_GAME:  # few edges to scan: numpy's per-call cost dominates
+            return self._choose_small(target, choice, rows, nodes, edges, owner)
+        a = self.arena
         goal = a.goal[nodes // a.n_in]
         want = self.rank_robot[nodes][owner] - 1
         hit = goal[owner] | (self.rank_env[target[edges]] == want)
@@ -425,12 +425,17 @@ class Solution:
         return out
 
     def _choose_small(
-        self, ptr: Int64s, target: Int64s, choice_of: Int64s, rows: Int64s, nodes: Int64s
+        self,
+        target: Int64s,
+        choice_of: Int64s,
+        rows: Int64s,
+        nodes: Int64s,
+        edges: Int64s,
+        owner: Int64s,
     ) -> Int64s:
-        """:meth:`_choose` for a few rows: one gather of their edges, then a Python pass (only
-        the gathered edges are converted, never the whole arena)."""
+        """:meth:`_choose` over a few gathered edges (``edges``, each of row ``owner``): a
+        Python pass (only the gathered edges are converted, never the whole arena)."""
         a = self.arena
-        edges, owner = _gather(ptr, rows)
         rank_of_target = self.rank_env[target[edges]].tolist()
         choice = choice_of[edges].tolist()
         want = (self.rank_robot[nodes] - 1).tolist()

@@ -71,16 +71,32 @@ def _refine_small(signature: Int64s, succ: Int64s) -> Int64s:
 
 def bfs_order(initial: int, succ: Int64s) -> Int64s:
     """States reachable from ``initial`` in breadth-first order (successors in column order)."""
-    rows = succ.tolist()
+    rows = _distinct(succ)
     seen = {initial}
     order = [initial]
     for s in order:  # grows while walked
-        # each distinct successor once, in column order (dict keys keep first appearance)
-        for t in dict.fromkeys(rows[s]):
+        for t in rows[s]:
             if t >= 0 and t not in seen:
                 seen.add(t)
                 order.append(t)
     return np.array(order, dtype=np.int64)
+
+
+def _distinct(succ: Int64s) -> list[list[int]]:
+    """Each row's distinct entries in order of first appearance (column order)."""
+    n, w = succ.shape
+    if succ.size <= SMALL_TABLE * 8:  # dict keys keep first appearance
+        return [list(dict.fromkeys(row)) for row in succ.tolist()]
+    # a (row, value) pair's first cell is its least flat index; those cells in flat order
+    # are the rows' distinct entries in column order
+    span = int(succ.max()) + 2
+    pairs = np.arange(n, dtype=np.int64)[:, None] * span + (succ + 1)
+    _, first = np.unique(pairs.reshape(-1), return_index=True)
+    first.sort()
+    values = succ.reshape(-1)[first]
+    bounds = np.searchsorted(first, np.arange(n + 1, dtype=np.int64) * w).tolist()
+    flat = values.tolist()
+    return [flat[bounds[r] : bounds[r + 1]] for r in range(n)]
 
 
 def quotient(block: Int64s, initial: int, *tables: Int64s) -> tuple[Int64s, list[Int64s]]:

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from tests.agents.synth.formulas import random_case
 from tlswarm.agents.synth import free, game, small
 from tlswarm.agents.synth import mealy as mealy_module
+from tlswarm.agents.synth.mealy import _distinct
 from tlswarm.agents.synth.spec import Spec, spread
 from tlswarm.agents.synth.synthesis import Result, small_game, solve_spec
 
@@ -132,3 +133,16 @@ def test_spread_by_doubling_equals_the_bitwise_formula(bits: list[int]) -> None:
         expected |= ((values >> j) & 1) << b
     got = spread(bits)
     assert got.dtype == np.int64 and got.tolist() == expected.tolist()
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.integers(1, 40), st.integers(1, 160), st.integers(1, 50), st.randoms(use_true_random=False)
+)
+def test_distinct_successors_by_numpy_equal_the_dict_pass(
+    n: int, w: int, m: int, rnd: random.Random
+) -> None:
+    """``mealy._distinct`` (numpy above the small-table size): each row's distinct entries in
+    first-appearance order, as ``dict.fromkeys`` gives them."""
+    table = np.array([[rnd.randint(-1, m - 1) for _ in range(w)] for _ in range(n)])
+    assert _distinct(table) == [list(dict.fromkeys(row)) for row in table.tolist()]
