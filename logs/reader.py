@@ -491,7 +491,8 @@ def _read_chunk(fields: _Fields, scan: _Scan) -> None:
                 )
             else:
                 skipped += 1
-                last = max(last, log_time)
+                if log_time > last:
+                    last = log_time
         elif opcode == _OP_CHANNEL:
             channels.append(_channel(_Fields(view, start, at)))
         elif opcode == _OP_SCHEMA:

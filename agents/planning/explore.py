@@ -117,7 +117,9 @@ class Knowledge:
                 cell, is_free, names = reading["cell"], reading["free"], reading["labels"]
             else:
                 cell, is_free, names = reading.cell, reading.free, reading.labels
-            r, c = (int(x) for x in cell)
+            if len(cell) != 2:
+                raise ExploreError(f"reading of cell {list(cell)} is not a (row, col) pair")
+            r, c = int(cell[0]), int(cell[1])
             if not (0 <= r < rows and 0 <= c < cols):
                 raise ExploreError(f"reading of cell {[r, c]} is off the {rows}x{cols} map")
             known[r, c] = True
@@ -332,6 +334,7 @@ class _Layers:
     step: list[list[int]]
     levels: list[dict[int, int]]  # levels[d][q]: the cells first reached at depth d with q
     seen: dict[int, int]  # seen[q]: the cells reached with q at any depth
+    frontier: int  # known free cells with an unknown 4-neighbour
     # The good product states of the last level (the nearest goals), or None: no goal reached.
     goals: dict[int, int] | None = None
 
@@ -340,6 +343,7 @@ class _Layers:
         cols = knowledge.shape[1]
         width = cols + 1
         free = _bits(knowledge.free, cols)
+        frontier = free & _spread(_bits(~knowledge.known, cols), width)
         step: list[list[int]] = dfa.delta.tolist()
         # The few labelled cells, grouped by letter; every other free cell reads letter 0.
         letter_of: dict[frozenset[str], int] = {}
@@ -375,10 +379,14 @@ class _Layers:
             return out
 
         # avail[q]: the cells not reached yet with DFA state q (all free cells at first).
+        # Where no good DFA state can be reached at all (not with every letter the map holds),
+        # the decision is a frontier, and one the DFA state keeps comes first: the search may
+        # stop at the first depth where it meets a frontier cell without leaving q0.
+        stop = frontier if frontier and not _may_accept(dfa, q0, {0, *by_letter}) else 0
         avail: dict[int, int] = {q0: free & ~(1 << start)}
         level = {q0: 1 << start}
         levels = [level]
-        while True:
+        while not (stop and level.get(q0, 0) & stop):
             found: dict[int, int] = {}
             for q, cells in level.items():
                 out = moves.get(q)
@@ -408,6 +416,7 @@ class _Layers:
                     step=step,
                     levels=levels,
                     seen=_seen(free, avail),
+                    frontier=frontier,
                     goals=goals,
                 )
         return _Layers(
@@ -418,6 +427,7 @@ class _Layers:
             step=step,
             levels=levels,
             seen=_seen(free, avail),
+            frontier=frontier,
         )
 
     def least_path(self, depth: int, targets: dict[int, int], start: int, q0: int) -> list[int]:
@@ -457,6 +467,23 @@ class _Layers:
         return path
 
 
+def _may_accept(dfa: DFA, q: int, letters: set[int]) -> bool:
+    """Whether some good DFA state follows ``q`` on a word of these letters (an upper bound of
+    what the product can reach: any path's letters are among the map's)."""
+    step, accepting = dfa.delta, dfa.accepting
+    seen, todo = {q}, [q]
+    while todo:
+        p = todo.pop()
+        if p in accepting:
+            return True
+        for letter in letters:
+            p2 = int(step[p, letter])
+            if p2 not in seen:
+                seen.add(p2)
+                todo.append(p2)
+    return False
+
+
 def _seen(free: int, avail: dict[int, int]) -> dict[int, int]:
     return {q: free & ~left for q, left in avail.items() if free & ~left}
 
@@ -475,8 +502,7 @@ def _decide_bits(knowledge: Knowledge, dfa: DFA, monitor: Monitor, here: Cell, q
     if layers.goals is not None:
         path = layers.least_path(len(layers.levels) - 1, layers.goals, start, q)
         return _plan_found([_cell(b, width) for b in path])
-    unknown = _bits(~knowledge.known, cols)
-    frontier = layers.free & _spread(unknown, width)
+    frontier = layers.frontier
     if not frontier:
         return _unsatisfiable(here)
     # _decide_product's ranking: DFA state unchanged first, then larger future aspect (both

@@ -138,3 +138,37 @@ def test_update_gives_the_value_the_constructor_would(seed: int, rows: int, cols
             assert updated.known[cell] and updated.free[cell] == is_free
             assert updated.labels[cell] == (frozenset(names) if is_free else frozenset())
         knowledge = updated
+
+
+@pytest.mark.parametrize("task", ["F c", "F (a & F c)", "(!a U c) | F (b & c)", "F a & F c"])
+def test_a_goal_the_map_cannot_give_stops_the_search_at_the_nearest_frontier(
+    task: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # No cell holds c: no good state is reachable, so the search may stop at the first
+    # frontier cell it meets with the DFA state unchanged; the decision must not change.
+    dfa = to_dfa(task)
+    monitor = Monitor.of(dfa)
+    levels = {"stop": 0, "full": 0}
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        knowledge = random_knowledge(rng, 8, 9)
+        labels = np.where(
+            np.vectorize(lambda s: "c" in s, otypes=[bool])(knowledge.labels),
+            frozenset("a"),
+            knowledge.labels,
+        )
+        knowledge = Knowledge(known=knowledge.known, free=knowledge.free, labels=labels)
+        cells = [tuple(int(x) for x in rc) for rc in np.argwhere(knowledge.free)]
+        for here in cells[:: max(1, len(cells) // 5)]:
+            q = dfa.step(dfa.initial, dfa.letter(knowledge.labels[here]))
+            if q in dfa.accepting or q in dfa.rejecting:
+                continue
+            expected = _decide_product(knowledge, dfa, monitor, here, q)
+            start = here[0] * (knowledge.shape[1] + 1) + here[1]
+            for way in ("stop", "full"):
+                with monkeypatch.context() as m:
+                    if way == "full":  # as if a good state could be reached: no early stop
+                        m.setattr(explore, "_may_accept", lambda *_: True)
+                    assert _decide_bits(knowledge, dfa, monitor, here, q) == expected
+                    levels[way] += len(explore._Layers.search(knowledge, dfa, start, q).levels)
+    assert levels["stop"] < levels["full"] / 2  # the early stop was taken, and pays
