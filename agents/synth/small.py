@@ -1,10 +1,11 @@
 """Small games end to end in plain Python: the numpy path's arena, ranks and machines, exactly.
 
-Below a few hundred edges numpy's per-call cost (tens of microseconds for every ``unique``,
-``lexsort`` or fancy index) is most of the time of a synthesis call, so a small free game is
-built, solved, extracted and minimised with lists, and only the records it returns are
-turned into arrays. Every step mirrors its numpy twin (same layers, same tie-breaks, same
-numbering); ``tests/agents/synth`` checks the two paths give identical results.
+Below a couple of thousand local-table cells numpy's per-call cost (microseconds to tens of
+microseconds for every ``unique``, ``lexsort`` or fancy index) is most of the time of a
+synthesis call, so a small free game is built, solved, extracted and minimised with lists on
+its letter classes, and only the records it returns are turned into arrays. Every step
+mirrors its numpy twin (same layers, same tie-breaks, same numbering);
+``tests/agents/synth/test_small.py`` checks the two paths give identical results.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from itertools import accumulate
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from tlswarm.agents.synth.counter import Moore, Tc
 from tlswarm.agents.synth.free import free_groups_lists
@@ -23,15 +25,17 @@ from tlswarm.agents.synth.mealy import Mealy
 from tlswarm.agents.synth.spec import Spec
 
 Rows = list[list[int]]
+Int64s = npt.NDArray[np.int64]
 
 # Free games with at most this many local-table cells plus robot nodes go through here: the
 # measured crossover with the numpy path (benchmarks/bench_synth.py's families) is between
-# about 1000 (numpy 1.5x slower) and 9000 (numpy 1.6x faster).
+# about 1000 (numpy 2.5x slower) and 9000 (numpy 2x faster).
 SMALL_PIPELINE = 2048
 
 
-def _ints(values: Sequence[int] | Rows) -> np.ndarray:
-    arr = np.array(values, dtype=np.int64)
+def _ints(values: Sequence[int] | Rows) -> Int64s:
+    """A read-only int64 array of a list (or a list of rows)."""
+    arr: Int64s = np.array(values, dtype=np.int64)
     arr.setflags(write=False)
     return arr
 
