@@ -58,6 +58,7 @@ def _bits(mask: int) -> list[int]:
 
 # Node kinds of a compiled formula.
 _TRUE, _FALSE, _PROP, _NOT, _NEXT, _EV, _UNTIL, _AND, _OR = range(9)
+_CONSTANT = 1 << 40  # in _Nodes.reads: a constant below (propositions are at most 24 bits)
 _KINDS: dict[type, int] = {
     Const: _TRUE,  # or _FALSE, by its value
     Prop: _PROP,
@@ -82,6 +83,8 @@ class _Nodes:
         self.args: list[tuple[int, ...]] = []  # the operands of & and |
         self.bit: list[int] = []  # the proposition's bit of a literal
         self.formulas: list[Formula] = []  # one formula per node (for the fallback)
+        # The literal bits a node reads below it, and _CONSTANT if a constant is below it.
+        self.reads: list[int] = []
         keys: dict[tuple[int, str, tuple[int, ...]], int] = {}
         done: dict[int, int] = {}  # id(formula) -> node; the formulas outlive the translation
         kinds = _KINDS
@@ -123,6 +126,10 @@ class _Nodes:
                 self.args.append(ids if kind >= _AND else ())
                 self.bit.append(bit[name] if name else 0)
                 self.formulas.append(g)
+                reads = bit[name] if name else _CONSTANT if kind <= _FALSE else 0
+                for c in ids:
+                    reads |= self.reads[c]
+                self.reads.append(reads)
             done[id(g)] = node
         self.root = done[id(f)]
         self.node_of = done
@@ -169,6 +176,11 @@ class NodeImplication:
         """The rules of ``translate._implies_rules``, in the same order, on nodes."""
         imp = self.rec
         nodes = self.nodes
+        rx, ry = nodes.reads[x], nodes.reads[y]
+        if not (rx & ry or (rx | ry) & _CONSTANT):
+            # No common proposition and no constant: every rule below ends in a constant or
+            # in two equal formulas, so none can apply (F p1 against F p2, say).
+            return False
         kx, ky = nodes.kind[x], nodes.kind[y]
         if kx == _FALSE:
             return True
@@ -590,7 +602,7 @@ def _independent_parts(f: Formula) -> list[tuple[tuple[str, ...], Formula]] | No
     """A conjunction's arguments grouped by shared propositions, when there are at least
     two groups and not all are flat: ``[(the group's propositions, the conjunction of its
     arguments), ...]``."""
-    if not isinstance(f, And):
+    if not isinstance(f, And) or all(_flat([a]) for a in f.args):
         return None
     groups: list[tuple[set[str], list[Formula]]] = []
     for arg in f.args:

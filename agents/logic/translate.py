@@ -1098,35 +1098,33 @@ def _small_dfa(
     ``L``. The same result as the table path (:func:`_coarsest_blocks`, :func:`_quotient`).
     """
     k = len(props)
-    everything = (1 << k) - 1
     n = len(full)
-    preds: list[list[int]] = [[] for _ in range(n)]
-    pending = [0] * n  # distinct successors of each state
-    for q, row in enumerate(full):
-        targets = set(row)
-        pending[q] = len(targets)
-        for r in targets:
-            preds[r].append(q)
     good = [0] * n
+    alive = [0] * n  # can reach a good state
     if true_state >= 0:  # least fixpoint by counting, as in _good_states
-        good[true_state] = 1
+        succ = [set(row) for row in full]
+        preds: list[list[int]] = [[] for _ in range(n)]
+        for q, targets in enumerate(succ):
+            for r in targets:
+                preds[r].append(q)
+        pending = [len(t) for t in succ]
+        good[true_state] = alive[true_state] = 1
         queue = [true_state]
         for r in queue:
             for q in preds[r]:
                 if not good[q]:
                     pending[q] -= 1
                     if not pending[q]:
-                        good[q] = 1
+                        good[q] = alive[q] = 1
                         queue.append(q)
+        stack = queue.copy()
+        for r in stack:
+            for q in preds[r]:
+                if not alive[q]:
+                    alive[q] = 1
+                    stack.append(q)
     # States that cannot reach a good one (the bad states) have one language, the empty one:
     # start the refinement from three blocks, which saves rounds and is the same partition.
-    alive = good.copy()
-    stack = [q for q in range(n) if good[q]]
-    for r in stack:
-        for q in preds[r]:
-            if not alive[q]:
-                alive[q] = 1
-                stack.append(q)
     labels: dict[int, int] = {}  # good + alive: 2 good, 1 alive, 0 bad; numbered 0, 1, ...
     block = [labels.setdefault(g + a, len(labels)) for g, a in zip(good, alive, strict=True)]
     count = len(labels)
@@ -1137,7 +1135,7 @@ def _small_dfa(
         if len(ids) == count:
             break
         count = len(ids)
-    rep = [-1] * count
+    rep = [-1] * count  # the first state of each block
     for q in range(n - 1, -1, -1):
         rep[block[q]] = q
     position = {block[0]: 0}
@@ -1149,16 +1147,15 @@ def _small_dfa(
                 position[c] = len(order)
                 order.append(c)
     table = [[position[block[r]] for r in full[rep[b]]] for b in order]
-    accepting = {position[block[q]] for q in range(n) if good[q]}
-    rejecting = {position[block[q]] for q in range(n) if not alive[q]}
+    delta = np.array(table, dtype=np.int32)
     dfa = DFA.trusted(
         propositions=props,
-        delta=np.array(table, dtype=np.int32),
-        accepting=frozenset(accepting),
-        rejecting=frozenset(rejecting),
+        delta=delta,
+        accepting=frozenset([position[block[q]] for q in range(n) if good[q]]),
+        rejecting=frozenset([position[block[q]] for q in range(n) if not alive[q]]),
     )
     # Small automata: every state "reads" every proposition (its full row is its local table).
-    return dfa, LocalTables(supports=(everything,) * count, rows=tuple(dfa.delta))
+    return dfa, LocalTables(supports=((1 << k) - 1,) * count, rows=tuple(dfa.delta))
 
 
 def _short(text: str, limit: int = 60) -> str:
