@@ -100,21 +100,26 @@ MAX_ROUNDS = 100
 def interleaved(fns: list[Callable[[], Any]], repeats: int) -> list[tuple[float, Any]]:
     """Best time of each of ``fns``, run in rounds (one call of each per round) so that all
     sides sample the same stretches of a shared, preempted box; at least ``repeats`` rounds,
-    more for fast rows until ROUND_BUDGET s have passed (at most MAX_ROUNDS); one round when a call
-    takes over a second."""
+    more for fast rows until ROUND_BUDGET s have passed (at most MAX_ROUNDS). A call that
+    took over a second is not repeated (the others go on for their ``repeats`` rounds, so a
+    fast side of a row with a slow one is not measured once)."""
     best = [float("inf")] * len(fns)
     outs: list[Any] = [None] * len(fns)
     spent, rounds = 0.0, 0
-    while rounds < repeats or (spent < ROUND_BUDGET and rounds < MAX_ROUNDS):
+    slow = [False] * len(fns)
+    while rounds < repeats or (spent < ROUND_BUDGET and rounds < MAX_ROUNDS and not any(slow)):
+        if all(slow):
+            break
         for j, fn in enumerate(fns):
+            if slow[j]:
+                continue
             t = time.perf_counter()
             outs[j] = fn()
             dt = time.perf_counter() - t
             spent += dt
             best[j] = min(best[j], dt)
+            slow[j] = best[j] > 1.0
         rounds += 1
-        if max(best) > 1.0:
-            break
     return list(zip(best, outs, strict=True))
 
 
@@ -329,8 +334,9 @@ def markdown(meta: dict[str, Any], fam: list[dict[str, Any]], grids: list[dict[s
         f"{meta.get('load_end', float('nan')):.1f} at the end. Family rows: ours, spec, "
         "game and Spot run in interleaved rounds (one call of each per round), at least "
         f"{meta['repeats']} rounds, fast rows repeated for {ROUND_BUDGET:g} s "
-        f"(at most {MAX_ROUNDS} rounds), one round "
-        "when a call takes over a second; each cell is the best of its runs. The box is "
+        f"(at most {MAX_ROUNDS} rounds); a call taking over a second is not repeated (the "
+        f"row's other calls still get {meta['repeats']} rounds); each cell is the best of its "
+        "runs. The box is "
         "shared and preempts (a 3 ms call often measures 11 ms), so compare within a row. "
         "Grid rows: best of at least "
         f"{meta['repeats']} runs.",
