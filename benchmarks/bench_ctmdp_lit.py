@@ -405,6 +405,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--table-only", action="store_true", help="rewrite the table from the last run's JSON"
     )
+    ap.add_argument(
+        "--merge",
+        action="store_true",
+        help="with --only: rerun those models (noisy rows) and keep the last run's other rows",
+    )
     args = ap.parse_args(argv)
     if args.table_only:
         last = json.loads(OUT_JSON.read_text())
@@ -432,6 +437,15 @@ def main(argv: list[str] | None = None) -> int:
         )
         rows.append(row)
     LOAD.append(_load())
+    if args.merge and OUT_JSON.exists():
+        last = json.loads(OUT_JSON.read_text())
+        fresh = {r["name"]: r for r in rows}
+        rows = [fresh.pop(r["name"], r) for r in last["rows"]] + list(fresh.values())
+        rerun = sorted(n for n in (args.only or []))
+        argv = [*last["argv"], f"(rows {', '.join(rerun)} rerun with: {' '.join(argv)})"]
+        LOAD[:] = [*last.get("load", ["?", "?"]), *LOAD]
+        LOAD[:] = [LOAD[0], f"{LOAD[1]}; for the rerun {LOAD[2]} and {LOAD[3]}"]
+        floor = last["floor"]  # the start-up floor and small models of the full run
     write(rows, argv, floor)
     return 0
 
