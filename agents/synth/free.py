@@ -15,7 +15,7 @@ from tlswarm.agents.synth.game import Arena, Groups
 from tlswarm.agents.synth.spec import Spec, spread
 
 Int64s = npt.NDArray[np.int64]
-Ints = npt.NDArray[np.signedinteger[Any]]
+Ints = npt.NDArray[np.integer[Any]]
 
 
 def _project(letters: Int64s, bits: list[int]) -> Int64s:
@@ -36,7 +36,7 @@ def _project(letters: Int64s, bits: list[int]) -> Int64s:
     return out
 
 
-def _weigh(letters: Int64s, weights: dict[int, int], dtype: type[np.signedinteger[Any]]) -> Ints:
+def _weigh(letters: Int64s, weights: dict[int, int], dtype: type[np.integer[Any]]) -> Ints:
     """Each DFA letter's sum of ``weights[b]`` over its set bits ``b`` (as ``dtype``): one
     gather per byte of the letter (a 256-entry table of each byte's sum), into buffers
     reused across the bytes (fresh large temporaries cost page faults)."""
@@ -100,7 +100,7 @@ def free_arena(spec: Spec) -> Arena:
     # projection; the narrowest integer that holds the fields halves the sort's traffic, and
     # the fields come back out by shifts and masks (no division).
     ob, ib, qb = len(out_bits), len(in_bits), (n_q - 1).bit_length()
-    dtype: type[np.signedinteger[Any]] = np.int32 if qb + ib + qb + ob <= 31 else np.int64
+    dtype: type[np.integer[Any]] = np.uint32 if qb + ib + qb + ob <= 32 else np.int64
     weights = {b: 1 << (j + qb + ob) for j, b in enumerate(in_bits)}
     weights.update({b: 1 << j for j, b in enumerate(out_bits)})
     key = _weigh(letters, weights, dtype)
