@@ -65,6 +65,11 @@ def _cells(support: int) -> Int64s:
     return out
 
 
+def key_dtype(bits: int) -> type[np.integer[Any]]:
+    """The integer type of :func:`free_arena`'s cell keys of ``bits`` field bits."""
+    return np.uint32 if bits <= 32 else np.int64
+
+
 def free_arena(spec: Spec) -> Arena:
     """The game without a map: nodes are DFA states, the robot answers any output letter.
 
@@ -100,7 +105,7 @@ def free_arena(spec: Spec) -> Arena:
     # projection; the narrowest integer that holds the fields halves the sort's traffic, and
     # the fields come back out by shifts and masks (no division).
     ob, ib, qb = len(out_bits), len(in_bits), (n_q - 1).bit_length()
-    dtype: type[np.integer[Any]] = np.uint32 if qb + ib + qb + ob <= 32 else np.int64
+    dtype = key_dtype(qb + ib + qb + ob)
     weights = {b: 1 << (j + qb + ob) for j, b in enumerate(in_bits)}
     weights.update({b: 1 << j for j, b in enumerate(out_bits)})
     key = _weigh(letters, weights, dtype)

@@ -146,3 +146,19 @@ def test_distinct_successors_by_numpy_equal_the_dict_pass(
     first-appearance order, as ``dict.fromkeys`` gives them."""
     table = np.array([[rnd.randint(-1, m - 1) for _ in range(w)] for _ in range(n)])
     assert _distinct(table) == [list(dict.fromkeys(row)) for row in table.tolist()]
+
+
+def test_narrow_cell_keys_give_the_wide_arena(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """The free arena from uint32 cell keys equals the one from int64 keys."""
+    for text, inputs in [
+        (" & ".join(f"(i{j} -> X F o{j})" for j in range(1, 6)), [f"i{j}" for j in range(1, 6)]),
+        (" & ".join(f"F (i{j} | o{j})" for j in range(1, 6)), [f"i{j}" for j in range(1, 6)]),
+    ]:
+        spec = Spec.of(text, inputs)
+        narrow = free.free_arena(spec)
+        with monkeypatch.context() as m:
+            m.setattr(free, "key_dtype", lambda bits: np.int64)
+            wide = free.free_arena(spec)
+        assert narrow.groups is not None and wide.groups is not None
+        same(narrow.groups, wide.groups, ("of_row", "ptr", "target", "choice"))
+        same(narrow, wide, ("indptr",))
