@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
 from tlswarm.agents.ctmdp import bounded, unif
@@ -242,3 +242,77 @@ def test_the_cli_answers_small_ctmcs_without_numpy_and_the_same(tmp_path):
     # a model with a choice takes the numpy path
     heavy, code, _ = _cli(str(ROOT / "examples" / "ctmdp" / "example_3_2.json"), "Pmax=? [F<=1 b]")
     assert heavy and code == 0
+
+
+_json = st.recursive(
+    st.none()
+    | st.booleans()
+    | st.integers(-(10**400), 10**400)
+    | st.floats(allow_nan=True, allow_infinity=True)
+    | st.text(max_size=4),
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=4)
+    ),
+    max_leaves=20,
+)
+_entry = st.fixed_dictionaries(
+    {
+        "from": st.integers(-1, 3) | st.booleans() | st.floats(0, 3),
+        "action": st.sampled_from(["a", "b", "", 1]),
+        "to": st.integers(-1, 3),
+        "rate": st.floats(allow_nan=True, allow_infinity=True) | st.integers(-2, 10**120),
+    }
+)
+
+
+@st.composite
+def _mutated_chain(draw: st.DrawFn) -> dict:
+    """A valid chain (one action per state) with at most one field of one entry replaced."""
+    data = _chain(draw(st.lists(st.floats(0.1, 5.0), min_size=1, max_size=4)))
+    if draw(st.booleans()):
+        trans = data["transitions"]
+        i = draw(st.integers(0, len(trans) - 1))
+        key = draw(st.sampled_from(["from", "action", "to", "rate"]))
+        trans[i] = dict(trans[i], **{key: draw(_json)})
+    return data
+
+
+@settings(max_examples=250, deadline=None)
+@given(
+    data=_json
+    | _mutated_chain()
+    | st.fixed_dictionaries(
+        {
+            "states": st.integers(0, 4) | st.booleans(),
+            "transitions": st.lists(_entry, max_size=8),
+        },
+        optional={
+            "labels": st.dictionaries(
+                st.sampled_from(["g", "", 'a"']), st.lists(st.integers(-1, 4)), max_size=2
+            ),
+            "initial": st.integers(-1, 4) | st.none(),
+        },
+    ),
+    formula=st.sampled_from(
+        [
+            "Pmax=? [F<=1 goal]",
+            "P>=0.5 [G<=2 !fail]",
+            "Pmin=? [!fail U<=0.7 goal]",
+            "Pmin=? [mid U<=1e-300 goal]",
+            "Pmax=? [F<=1e300 goal]",
+            "Pmax=? [F<=1 g]",
+        ]
+    )
+    | st.text(max_size=20),
+)
+def test_any_input_is_answered_or_declined_never_raised(data, formula):
+    """The lite path never raises: malformed models and formulas are the numpy path's to
+    report; whatever it answers agrees with the numpy path."""
+    model = read_model(data)
+    event("model read" if model is not None else "model declined")
+    if model is None:
+        return
+    res = synthesize_lite(model, formula)
+    event("answered" if res is not None else "formula declined")
+    if res is not None:
+        assert _same(data, formula)
