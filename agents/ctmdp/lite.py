@@ -307,11 +307,11 @@ def _until(
         return None  # the limit's message, or the t = 0 answer: the numpy path's
     local = {s: i for i, s in enumerate(und)}
     rows = [model.rows[ptr[s]] for s in und]
-    entries = sum(len(r) + 1 for r in rows)
-    if entries * qt > LITE_WORK:
+    stored = sum(len(r) + 1 for r in rows)
+    if stored * qt > LITE_WORK:
         return None  # at least q t terms: declined before the weights are computed
     weights, tail = poisson_table(qt, NO_CHOICE_TAIL * epsilon)
-    if entries * (len(weights) - 1) > LITE_WORK:
+    if stored * (len(weights) - 1) > LITE_WORK:
         return None
     # unif_bounds._generator_rows: entries into undecided states and the diagonal -E merged
     # with a self-loop (rate + (-E)), each divided by q, the diagonal plus 1; goal rates / q
