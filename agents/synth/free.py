@@ -109,8 +109,8 @@ def free_arena(spec: Spec) -> Arena:
     weights = {b: 1 << (j + qb + ob) for j, b in enumerate(in_bits)}
     weights.update({b: 1 << j for j, b in enumerate(out_bits)})
     key = _weigh(letters, weights, dtype)
-    key += np.repeat(np.arange(n_q, dtype=np.int64) << (ib + qb + ob), sizes).astype(dtype)
-    succ: Ints = np.concatenate(tables.rows).astype(dtype, copy=False)
+    key += np.repeat((np.arange(n_q, dtype=np.int64) << (ib + qb + ob)).astype(dtype), sizes)
+    succ: Ints = np.concatenate(tables.rows, dtype=dtype, casting="unsafe")  # states: >= 0
     succ <<= ob
     key += succ
     key.sort()
