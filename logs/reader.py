@@ -73,6 +73,10 @@ class RunLog:
     rows: tuple[Row, ...]  # the messages as plain tuples, in order (``records`` as objects)
     complete: bool
     warning: str | None
+    # Of the messages a ``topics`` filter left out: how many, and the latest tick among them
+    # (None: none left out), so that ``ticks`` and ``message_count`` describe the file.
+    skipped: int = 0
+    skipped_last_tick: int | None = None
 
     @functools.cached_property
     def records(self) -> tuple[Record, ...]:
@@ -85,7 +89,8 @@ class RunLog:
 
     @property
     def message_count(self) -> int:
-        return len(self.rows)
+        """The messages in the file, those a ``topics`` filter left out included."""
+        return len(self.rows) + self.skipped
 
     @functools.cached_property
     def _by_topic(self) -> dict[str, tuple[Row, ...]]:
@@ -143,7 +148,8 @@ class RunLog:
         The sim ends a run at tick K with its final Clock and Obs and the end event, so K is
         the last tick the log holds; a log cut short holds tick K partially (0 when empty).
         """
-        return self.rows[-1][0] if self.rows else 0
+        last = self.rows[-1][0] if self.rows else 0
+        return last if self.skipped_last_tick is None else max(last, self.skipped_last_tick)
 
     @property
     def last_tick(self) -> int | None:
@@ -233,8 +239,9 @@ def open_log(
     """Read a tlswarm log. A log cut by a crash is read up to the cut, with a CutLogWarning.
 
     With ``topics``, only the messages of the topics it accepts are kept (every channel is
-    still listed, with the count of its kept messages): a robot's replay reads only what that
-    robot heard. A file over ``max_bytes`` is refused before it is read.
+    still listed, with the count of its messages in the file): a robot's replay reads only what
+    that robot heard, `info` only the statuses and events. ``ticks`` and ``message_count``
+    still describe the whole file. A file over ``max_bytes`` is refused before it is read.
     """
     path = Path(path)
     try:
@@ -292,6 +299,9 @@ def open_log(
         )
         if warn:
             warnings.warn(warning, CutLogWarning, stacklevel=2)
+    skipped_last_tick = None
+    if scan.skipped and period_ns is not None and scan.skipped_last_time >= 0:
+        skipped_last_tick = scan.skipped_last_time // period_ns
     return RunLog(
         path=path,
         metadata=metadata,
@@ -299,6 +309,8 @@ def open_log(
         rows=rows,
         complete=scan.complete,
         warning=warning,
+        skipped=scan.skipped,
+        skipped_last_tick=skipped_last_tick,
     )
 
 
@@ -428,6 +440,7 @@ class _Scan:
     # warning describes the file, not the selection).
     skipped: int = 0
     skipped_last_time: int = -1
+    skipped_by: dict[int, int] = dataclasses.field(default_factory=dict)  # channel id -> count
 
     def add_channel(self, channel: _Channel) -> None:
         self.channels[channel.id] = channel
@@ -471,6 +484,7 @@ def _read_chunk(fields: _Fields, scan: _Scan) -> None:
     schemas: list[_Schema] = []
     channels: list[_Channel] = []
     keep = scan.keep
+    skipped_by = scan.skipped_by
     skipped, last = 0, -1
     head, unpack_message = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
     while at < end:
@@ -491,6 +505,7 @@ def _read_chunk(fields: _Fields, scan: _Scan) -> None:
                 )
             else:
                 skipped += 1
+                skipped_by[channel_id] = skipped_by.get(channel_id, 0) + 1
                 if log_time > last:
                     last = log_time
         elif opcode == _OP_CHANNEL:
@@ -504,8 +519,11 @@ def _read_chunk(fields: _Fields, scan: _Scan) -> None:
     if scan.wanted is not None:
         # A channel first seen later in this chunk than its first message: decide it now.
         kept = [m for m in messages if scan.keep.get(m[0], True)]
-        skipped += len(messages) - len(kept)
-        last = max([last, *(m[2] for m in messages if not scan.keep.get(m[0], True))])
+        for m in messages:
+            if not scan.keep.get(m[0], True):
+                skipped += 1
+                skipped_by[m[0]] = skipped_by.get(m[0], 0) + 1
+                last = max(last, m[2])
         messages = kept
     scan.messages.extend(messages)
     scan.skipped += skipped
@@ -560,6 +578,7 @@ def _records(data: bytes, scan: _Scan) -> None:
             channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(data, start)
             if not scan.keep.get(channel_id, True):
                 scan.skipped += 1
+                scan.skipped_by[channel_id] = scan.skipped_by.get(channel_id, 0) + 1
                 scan.skipped_last_time = max(scan.skipped_last_time, log_time)
             else:
                 message = bytes(view[start + _MESSAGE_HEAD.size : end])
@@ -646,6 +665,10 @@ def _collect(
     counts: dict[str, int] = {}
     for row in rows:
         counts[row[1]] = counts.get(row[1], 0) + 1
+    for channel_id, left_out in scan.skipped_by.items():
+        topic = topic_of.get(channel_id)
+        if topic is not None:
+            counts[topic] = counts.get(topic, 0) + left_out
     channels = {}
     for topic in sorted(schema_of):
         try:

@@ -18,17 +18,18 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import numpy.typing as npt
 
 from tlswarm.agents.logic.dfa import DFA
 from tlswarm.agents.logic.monitor import Monitor
-from tlswarm.agents.planning.product import ProductPlanner
-from tlswarm.agents.planning.transition_system import TransitionSystem
 from tlswarm.core.errors import TlswarmError
 from tlswarm.core.grid import Cell, Grid
+
+if TYPE_CHECKING:  # imported where used: the bitset search of small maps needs neither
+    from tlswarm.agents.planning.transition_system import TransitionSystem
 
 Mode = Literal["plan", "frontier", "satisfied", "unsatisfiable"]
 _EMPTY: frozenset[str] = frozenset()
@@ -160,6 +161,8 @@ class Knowledge:
 
     def transition_system(self) -> TransitionSystem:
         """The known free cells as a 4-connected transition system."""
+        from tlswarm.agents.planning.transition_system import TransitionSystem
+
         return TransitionSystem.from_mask(self.free, self.labels)
 
 
@@ -261,6 +264,8 @@ def _decide_product(
     knowledge: Knowledge, dfa: DFA, monitor: Monitor, here: Cell, q: int
 ) -> Decision:
     """``decide`` on the product's CSR arrays (``ProductPlanner``): one FIFO search."""
+    from tlswarm.agents.planning.product import ProductPlanner
+
     cols = knowledge.shape[1]
     ts = knowledge.transition_system()
     planner = ProductPlanner(ts, dfa)

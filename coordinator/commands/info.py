@@ -163,10 +163,17 @@ def _statuses_at_once(log: RunLog, topic: str, entry: Callable[[int], dict[str, 
     return True
 
 
+def _described(topic: str) -> bool:
+    """The topics ``describe`` decodes: the robots' statuses and the run's events."""
+    return topic.endswith(("/status", "/event"))
+
+
 def run(args: argparse.Namespace) -> int:
     from tlswarm.logs.reader import open_log
 
-    log = open_log(args.log, warn=False, max_bytes=log_limit(args))
+    # Only the statuses and events are read into memory: every channel's count, the ticks and
+    # the number of messages still come from the whole file.
+    log = open_log(args.log, warn=False, topics=_described, max_bytes=log_limit(args))
     facts = describe(log)
     if log.warning:
         print(f"tlswarm info: warning: {log.warning}", file=sys.stderr)

@@ -162,3 +162,22 @@ def test_statuses_read_from_their_bytes_say_what_decoding_says(run_log, tmp_path
     )
     fast, slow = _both_ways(edited, monkeypatch)
     assert fast == slow and fast["robots"][1]["dfa_state"] == 4
+
+
+def test_reading_only_statuses_and_events_reports_the_whole_file(run_log, tmp_path):
+    # `info` keeps only the status and event messages in memory; its counts, ticks and
+    # message total must still be those of the file (here: described from a full read).
+    from tlswarm.coordinator.commands import info
+    from tlswarm.logs.reader import open_log
+
+    golden = Path(__file__).resolve().parents[1] / "data" / "golden.mcap"
+    cut = tmp_path / "cut.mcap"
+    data = golden.read_bytes()
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    for path in (run_log, golden, cut):
+        full = json.loads(json.dumps(info.describe(open_log(path, warn=False))))
+        done = tlswarm("info", str(path), "--json")
+        assert done.returncode == 0, done.stderr
+        assert json.loads(done.stdout) == full
+        some = open_log(path, warn=False, topics=info._described)
+        assert len(some.rows) < some.message_count == full["messages"]
