@@ -316,3 +316,19 @@ def test_any_input_is_answered_or_declined_never_raised(data, formula):
     event("answered" if res is not None else "formula declined")
     if res is not None:
         assert _same(data, formula)
+
+
+def test_a_specs_file_of_lite_formulas_is_answered_without_numpy(tmp_path):
+    model = tmp_path / "chain.json"
+    data = _chain([1.0, 0.4])
+    model.write_text(json.dumps(data))
+    specs = tmp_path / "specs.csl"
+    specs.write_text("# two queries\nPmax=? [F<=1 goal]\n\nP>=0.99 [G<=0.5 !fail]\n")
+    heavy, code, out = _cli(str(model), "--specs", str(specs), "--json")
+    assert not heavy
+    got = json.loads(out)["results"]
+    assert [r["line"] for r in got] == [2, 4]
+    for r, formula in zip(got, ["Pmax=? [F<=1 goal]", "P>=0.99 [G<=0.5 !fail]"], strict=True):
+        ref = synthesize(CTMDP.from_json(data), formula)
+        assert r["holds"] == (ref.value is not False) and r["policy"] == ref.to_json()["policy"]
+    assert code == (0 if all(r["holds"] for r in got) else 1)
