@@ -246,6 +246,12 @@ class _Lean:
         self.formula_cache: list[int] = [-1] * size  # node -> residual
         self.expansions: list[frozenset[Cube] | None] = [None] * size
         self.term_rows: dict[int, list[int]] = {}
+        # What the symbolic translator's tables read: an atom's support is the literals of
+        # its expansion, a term's the union of its atoms' (as long as no conjunction of its
+        # atoms is false on every letter: ``false_term`` records that one was).
+        self.atom_support: list[int] = []
+        self.term_support: dict[int, int] = {}
+        self.false_term = False
 
     # -- residuals ---------------------------------------------------------------------
     def intern(self, d: frozenset[int]) -> int:
@@ -271,6 +277,7 @@ class _Lean:
             self.implied_by.append(1 << i)
             self.checked.append(1 << i)
             self.atom_rows.append(None)
+            self.atom_support.append(0)
         return i
 
     def implying(self, b: int, among: int) -> int:
@@ -480,8 +487,11 @@ class _Lean:
         row = self.atom_rows[a]
         if row is None:
             merged: dict[tuple[int, int], int] = {}
+            support = 0
             for p, n, x in sorted(self.expand(self.atoms[a])):
                 merged[(p, n)] = self.disj(merged.get((p, n), FALSE_ID), x)
+                support |= p | n
+            self.atom_support[a] = support
             row = [FALSE_ID] * self.letters
             disj = self.disj
             for (p, n), x in sorted(merged.items()):
@@ -498,9 +508,30 @@ class _Lean:
         if row is None:
             low = term & -term
             first = self.atom_row(low.bit_length() - 1)
-            row = first if term == low else self.conj_rows(first, self.term_row(term ^ low))
+            if term == low:
+                row = first
+            else:
+                row = self.conj_rows(first, self.term_row(term ^ low))
+                if FALSE_ID == min(row) == max(row):
+                    self.false_term = True
             self.term_rows[term] = row
         return row
+
+    def support(self, state: int) -> int:
+        """The propositions the symbolic translator's table of ``state`` reads."""
+        if state in (TRUE_ID, FALSE_ID):
+            return 0
+        out = 0
+        for term in self.dnfs[state]:
+            s = self.term_support.get(term)
+            if s is None:
+                s = 0
+                for a in _bits(term):
+                    self.atom_row(a)  # computes the atom's support
+                    s |= self.atom_support[a]
+                self.term_support[term] = s
+            out |= s
+        return out
 
     # The two row operations decide constants, equal ids and cached pairs inline: per
     # letter a call of conj/disj cost more than the lookup itself.
@@ -562,10 +593,14 @@ def _explore(
     max_cells: int,
     implies: Implies,
     too_many: Callable[[], NoReturn],
+    supports: list[int] | None = None,
 ) -> tuple[list[list[int]], int, int] | None:
     """Breadth-first exploration of the residuals: (each state's successor per letter, the
     state of ``true``, the state of ``false``; -1 when unreachable), ``None`` past
-    ``max_cells`` cells, and ``too_many()`` past ``max_states`` states."""
+    ``max_cells`` cells, and ``too_many()`` past ``max_states`` states. With ``supports``,
+    each state's symbolic support is appended to it, and ``None`` is also the answer when a
+    term's conjunction is false on every letter (its symbolic support depends on the order
+    the translator folds its atoms in)."""
     tr = _Lean(nodes, letters, implies)
     initial = tr.formula(nodes.root)
     state_of = {initial: 0}
@@ -584,6 +619,10 @@ def _explore(
                     return None
             out.append(s)
         full.append(out)
+        if supports is not None:
+            supports.append(tr.support(residual))
+    if supports is not None and tr.false_term:
+        return None
     return full, state_of.get(TRUE_ID, -1), state_of.get(FALSE_ID, -1)
 
 
@@ -705,19 +744,24 @@ def lean_rows(
     *,
     max_states: int,
     budget: int,
+    medium: int,
     implies: Implies,
     too_many: Callable[[], NoReturn],
-) -> tuple[list[list[int]], int] | None:
-    """The residual states of ``f`` explored with explicit letters: each state's successor
-    per letter (states numbered in discovery order, the initial one 0) and the state of
-    ``true`` (-1 if unreachable); ``None`` as soon as more than ``budget`` cells
-    (states x 2**k) would be needed. ``too_many()`` raises the translator's error when more
-    than ``max_states`` residual states are found.
+) -> tuple[list[list[int]], int, list[int] | None] | None:
+    """The residual states of ``f`` explored with explicit letters: (each state's successor
+    per letter, states numbered in discovery order from the initial one 0; the state of
+    ``true``, -1 if unreachable; ``None`` or, past ``budget`` cells (states x 2**k), each
+    state's symbolic support, which the symbolic translator's local tables read).
+
+    ``None`` when more than ``medium`` cells would be needed (a conjunction of independent
+    parts: more than ``budget``), or when the symbolic supports cannot be told (see
+    :func:`_explore`). ``too_many()`` raises the translator's error when more than
+    ``max_states`` residual states are found.
     """
     parts = _independent_parts(f)
     if parts is not None:
         try:
-            return _product_rows(
+            found = _product_rows(
                 parts,
                 props,
                 max_states=max_states,
@@ -725,15 +769,21 @@ def lean_rows(
                 implies=implies,
                 too_many=too_many,
             )
+            return None if found is None else (found[0], found[1], None)
         except _TooBig:
             pass  # translate the conjunction as one formula
     letters = 1 << len(props)
-    found = _explore(
+    supports: list[int] = []
+    explored = _explore(
         _Nodes(f, {p: 1 << i for i, p in enumerate(props)}),
         letters,
         max_states=max_states,
-        max_cells=budget,
+        max_cells=max(budget, medium),
         implies=implies,
         too_many=too_many,
+        supports=supports,
     )
-    return None if found is None else (found[0], found[1])
+    if explored is None:
+        return None
+    full = explored[0]
+    return full, explored[1], None if len(full) * letters <= budget else supports

@@ -20,6 +20,11 @@ Method (docs/logic.md, after Bacchus & Kabanza 1998):
 4. Good states become the accepting set and the DFA is minimised (Moore refinement, numbered
    breadth-first exactly as ``DFA.minimize`` numbers it); all good states collapse into one
    accepting sink, and the states that cannot reach it are the rejecting (bad) ones.
+
+Tasks over at most ``_LEAN_PROPOSITIONS`` propositions whose automaton stays within
+``_SMALL_CELLS`` explicit cells are explored by :mod:`agents.logic.lean` instead (the same
+progression with explicit letters, int bitmask terms, no numpy; conjunctions of parts over
+disjoint propositions as products); the result is the same automaton and the same tables.
 """
 
 from __future__ import annotations
@@ -967,11 +972,14 @@ def to_dfa_tables(
             props,
             max_states=max_states,
             budget=_SMALL_CELLS,
+            medium=_MEDIUM_CELLS,
             implies=_implies,
             too_many=too_many,
         )
         if lean is not None:
-            return _small_dfa(props, *lean)
+            result = _small_dfa(props, *lean)
+            if result is not None:
+                return result
     tr = _Translator(props, NodeImplication(compile_formula(f, props), _implies).formulas)
     initial = tr.formula(f)
     state_of = np.full(max(64, len(tr.dnfs)), -1, dtype=np.int64)  # residual id -> state
@@ -1013,7 +1021,9 @@ def to_dfa_tables(
     if len(rows) << k <= _SMALL_CELLS:
         everything = (1 << k) - 1
         full = [_expand(row, s, everything).tolist() for row, s in zip(rows, supports, strict=True)]
-        return _small_dfa(props, full, true_state)
+        small = _small_dfa(props, full, true_state)
+        assert small is not None  # without supports there is always an answer
+        return small
     good = _good_states(distinct, None if true_state < 0 else true_state)
     block = _coarsest_blocks(rows, supports, good, k)
     if block is None:  # pragma: no cover - a fingerprint collision (probability ~1e-18)
@@ -1085,17 +1095,28 @@ _SMALL_CELLS = 2048
 
 
 #: Tasks over at most this many propositions are explored with explicit letters first
-#: (:mod:`agents.logic.lean`), as long as they stay within :data:`_SMALL_CELLS`.
-_LEAN_PROPOSITIONS = 5
+#: (:mod:`agents.logic.lean`), as long as they stay within :data:`_MEDIUM_CELLS`.
+_LEAN_PROPOSITIONS = 6
+#: Explicit cells (states x 2**k) up to which the explicit-letter exploration goes on past
+#: :data:`_SMALL_CELLS` (it then computes the symbolic tables' supports too).
+_MEDIUM_CELLS = 8192
 
 
 def _small_dfa(
-    props: tuple[str, ...], full: list[list[int]], true_state: int
-) -> tuple[DFA, LocalTables]:
+    props: tuple[str, ...],
+    full: list[list[int]],
+    true_state: int,
+    supports: list[int] | None = None,
+) -> tuple[DFA, LocalTables] | None:
     """Good states, exact Moore refinement and BFS numbering on explicit rows, in Python.
 
     ``full[q][L]`` is the successor of residual state ``q`` (the initial one is 0) on letter
     ``L``. The same result as the table path (:func:`_coarsest_blocks`, :func:`_quotient`).
+    Without ``supports`` (an automaton of at most :data:`_SMALL_CELLS` cells) every state's
+    local table is its full row. With them (``supports[q]``: what residual ``q``'s symbolic
+    table reads) the local tables are the table path's: the block's first state's support
+    and row; ``None`` if the states of a block read different supports (the first state in
+    the table path's own numbering would then decide).
     """
     k = len(props)
     n = len(full)
@@ -1154,8 +1175,21 @@ def _small_dfa(
         accepting=frozenset([position[block[q]] for q in range(n) if good[q]]),
         rejecting=frozenset([position[block[q]] for q in range(n) if not alive[q]]),
     )
-    # Small automata: every state "reads" every proposition (its full row is its local table).
-    return dfa, LocalTables(supports=((1 << k) - 1,) * count, rows=tuple(dfa.delta))
+    if supports is None:
+        # Small automata: every state "reads" every proposition (its full row is its table).
+        return dfa, LocalTables(supports=((1 << k) - 1,) * count, rows=tuple(dfa.delta))
+    if any(supports[q] != supports[rep[block[q]]] for q in range(n)):
+        return None
+    rows = []
+    for b in order:
+        q = rep[b]
+        row = np.array(
+            [position[block[full[q][letter]]] for letter in _spread_list(supports[q])],
+            dtype=np.int32,
+        )
+        row.setflags(write=False)
+        rows.append(row)
+    return dfa, LocalTables(supports=tuple(supports[rep[b]] for b in order), rows=tuple(rows))
 
 
 def _short(text: str, limit: int = 60) -> str:

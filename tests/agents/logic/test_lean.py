@@ -86,10 +86,26 @@ def test_conjunctions_of_independent_parts(f: Formula, g: Formula, data: st.Data
         _same(*_both(h, m, max_states=max_states))
 
 
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(formulas(("a", "b", "c", "d", "e", "f"), max_leaves=3), min_size=4, max_size=7),
+    st.lists(st.sampled_from(("a", "b", "c", "d", "e", "f")), max_size=6),
+)
+def test_medium_automata_same_local_tables(fs: list[Formula], names: list[str]) -> None:
+    # Conjunctions of eventualities over 6 propositions: many pass the small-automaton
+    # budget, where the fast path also computes the symbolic tables' supports (or gives up
+    # when a block's states read different ones).
+    f = conj(*[Eventually(arg=g) for g in fs], *[Eventually(arg=Prop(name=p)) for p in names])
+    with pytest.MonkeyPatch.context() as m:
+        _same(*_both(f, m))
+
+
 @pytest.mark.parametrize(
     "text",
     [
         "F p1 & F p2 & F p3 & F p4 & F p5",
+        "F p1 & F p2 & F p3 & F p4 & F p5 & F p6",  # 4096 cells: past the small budget
+        "((((p1 U p2) U p3) U p4) U p5) U p6",  # genltl --u-left=6: 2112 cells
         "((p1 U p2) U p3) U p4",
         f"{_x_chain('p', 7)} & {_x_chain('q', 7)}",  # genltl --ccj-beta=7
         "F (p & X p & X X p) & F (q & X q & X X q)",  # --ccj-beta-prime=3
@@ -105,10 +121,10 @@ def test_families_same_automaton(text: str, monkeypatch: pytest.MonkeyPatch) -> 
     _same(*_both(text, monkeypatch))
 
 
-def test_over_budget_falls_back_to_the_symbolic_tables(monkeypatch: pytest.MonkeyPatch) -> None:
-    # 5 propositions, 71 residual states: 2272 cells, above the small-automaton budget, so
-    # the fast path gives up and the local tables are the symbolic translator's (supports
-    # narrower than all propositions).
+def test_past_the_small_budget_the_symbolic_tables(monkeypatch: pytest.MonkeyPatch) -> None:
+    # 5 propositions, 71 residual states: 2272 cells, past the small-automaton budget, so
+    # the local tables are the symbolic translator's (supports narrower than all
+    # propositions), which the fast path computes too.
     lean, symbolic = _both(_sequence(70, ("a", "b", "c", "d", "e")), monkeypatch)
     _same(lean, symbolic)
     assert not isinstance(lean, str)
