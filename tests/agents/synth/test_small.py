@@ -136,15 +136,13 @@ def test_spread_by_doubling_equals_the_bitwise_formula(bits: list[int]) -> None:
 
 
 @settings(max_examples=150, deadline=None)
-@given(
-    st.integers(1, 40), st.integers(1, 160), st.integers(1, 50), st.randoms(use_true_random=False)
-)
+@given(st.integers(1, 40), st.integers(1, 160), st.integers(1, 50), st.integers(0, 2**32 - 1))
 def test_distinct_successors_by_numpy_equal_the_dict_pass(
-    n: int, w: int, m: int, rnd: random.Random
+    n: int, w: int, m: int, seed: int
 ) -> None:
     """``mealy._distinct`` (numpy above the small-table size): each row's distinct entries in
     first-appearance order, as ``dict.fromkeys`` gives them."""
-    table = np.array([[rnd.randint(-1, m - 1) for _ in range(w)] for _ in range(n)])
+    table = np.random.default_rng(seed).integers(-1, m, size=(n, w))
     assert _distinct(table) == [list(dict.fromkeys(row)) for row in table.tolist()]
 
 
