@@ -594,13 +594,14 @@ def _explore(
     implies: Implies,
     too_many: Callable[[], NoReturn],
     supports: list[int] | None = None,
+    supports_past: int = 0,
 ) -> tuple[list[list[int]], int, int] | None:
     """Breadth-first exploration of the residuals: (each state's successor per letter, the
     state of ``true``, the state of ``false``; -1 when unreachable), ``None`` past
-    ``max_cells`` cells, and ``too_many()`` past ``max_states`` states. With ``supports``,
-    each state's symbolic support is appended to it, and ``None`` is also the answer when a
-    term's conjunction is false on every letter (its symbolic support depends on the order
-    the translator folds its atoms in)."""
+    ``max_cells`` cells, and ``too_many()`` past ``max_states`` states. With ``supports``
+    and more than ``supports_past`` cells, each state's symbolic support is appended to it,
+    and ``None`` is also the answer when a term's conjunction is false on every letter (its
+    symbolic support depends on the order the translator folds its atoms in)."""
     tr = _Lean(nodes, letters, implies)
     initial = tr.formula(nodes.root)
     state_of = {initial: 0}
@@ -619,10 +620,10 @@ def _explore(
                     return None
             out.append(s)
         full.append(out)
-        if supports is not None:
-            supports.append(tr.support(residual))
-    if supports is not None and tr.false_term:
-        return None
+    if supports is not None and len(order) * letters > supports_past:
+        supports.extend(tr.support(r) for r in order)
+        if tr.false_term:
+            return None
     return full, state_of.get(TRUE_ID, -1), state_of.get(FALSE_ID, -1)
 
 
@@ -782,6 +783,7 @@ def lean_rows(
         implies=implies,
         too_many=too_many,
         supports=supports,
+        supports_past=budget,
     )
     if explored is None:
         return None
