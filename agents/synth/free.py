@@ -3,7 +3,7 @@ numpy or, for small games, in plain Python."""
 
 from __future__ import annotations
 
-from functools import cache, lru_cache
+from functools import lru_cache
 from operator import add
 from typing import Any
 
@@ -57,7 +57,9 @@ def _weigh(letters: Int64s, weights: dict[int, int], dtype: type[np.integer[Any]
     return out
 
 
-@cache
+# Bounded: a support of 16 propositions holds 65536 letters (512 KiB); one game reads at most
+# one support per DFA state (256 for the conjunction k=8 benchmark row).
+@lru_cache(maxsize=1024)
 def _cells(support: int) -> Int64s:
     """The DFA letters over the bits of ``support``, in increasing order (a local table's cells)."""
     out = spread([b for b in range(support.bit_length()) if support >> b & 1])
