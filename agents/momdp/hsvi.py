@@ -34,7 +34,7 @@ import numpy.typing as npt
 import scipy.sparse as sp
 
 from tlswarm.agents.momdp.model import ACTIONS, Momdp, MomdpError
-from tlswarm.agents.momdp.plans import UNBOUNDED_STAGES, Plan, build_plan
+from tlswarm.agents.momdp.plans import MAX_RULES, RULES, UNBOUNDED_STAGES, Plan, build_plan
 from tlswarm.agents.momdp.plans import distances as _distances
 from tlswarm.agents.momdp.solve import Bounds
 
@@ -569,11 +569,11 @@ class Joined:
         return Bounds(lower=float(lo), upper=float(max(lo, min(1.0, hi))))
 
 
-def seeded(model: Momdp, roots: Sequence[Root], *, horizon: int | None) -> Hsvi:
+def seeded(model: Momdp, roots: Sequence[Root], *, horizon: int | None, rules: int = RULES) -> Hsvi:
     """A solver whose lower bound starts from the complete plans of agents/momdp/plans.py
-    (built from ``roots``) instead of 0."""
+    (``rules`` of them, built from ``roots``) instead of 0."""
     stages = UNBOUNDED_STAGES if horizon is None else int(horizon)
-    return Hsvi(model, horizon=horizon, plan=build_plan(model, roots, stages))
+    return Hsvi(model, horizon=horizon, plan=build_plan(model, roots, stages, rules=rules))
 
 
 def solve_start(
@@ -599,6 +599,16 @@ def solve_start(
         on_trial(sol)
     if sum(w * (sol.upper(i, b, k) - sol.lower(i, b, k)) for i, w, b in roots) <= epsilon:
         return sol
+    # Short runs (the horizon binds): a third plan, most probable placement per move first,
+    # kept only where it raises the start bound (elsewhere the solver and its policy stay
+    # exactly the two plans').
+    more = seeded(model, roots, horizon=horizon, rules=MAX_RULES)
+    if more.bounds(roots, k).lower > sol.bounds(roots, k).lower + _IMPROVE:
+        sol = more
+        if on_trial is not None:
+            on_trial(sol)
+        if sum(w * (sol.upper(i, b, k) - sol.lower(i, b, k)) for i, w, b in roots) <= epsilon:
+            return sol
     plain = sol.copy()
     plain.plan = None
     half = None if seconds is None else seconds / 2

@@ -10,7 +10,9 @@ exact values for every number of steps to go:
   readings are ignored. A node is (x_v, S); from the start, S is the support of the belief.
 * Its action heads for acceptance the shortest way were the target placement the truth: the
   likeliest of S (by the prior, among those still reachable from x_v), or in the second plan
-  the nearest (short runs cannot afford the likeliest first), over moves that can enter no
+  the nearest (short runs cannot afford the likeliest first), or (``rules=3``) in a third the
+  most probable per move (prior / (1 + distance): the classic order of a search under a
+  deadline), over moves that can enter no
   rejecting x_v under any placement (hazard candidates are walls to it); only when no such
   way exists does it take the shortest way under that placement (crossing a candidate it
   cannot rule out), the least risky of the moves that make progress (risk: the mass within
@@ -38,13 +40,14 @@ import numpy.typing as npt
 import scipy.sparse as sp
 from scipy.sparse.csgraph import shortest_path
 
-from tlswarm.agents.momdp.model import ACTIONS, Momdp
+from tlswarm.agents.momdp.model import ACTIONS, Momdp, MomdpError
 
 Floats = npt.NDArray[np.float64]
 Ints = npt.NDArray[np.int64]
 UNBOUNDED_STAGES = 100_000  # stages tried for P(eventually): a fixed point or PLAN_FLOATS ends
 RULES = 2  # target rules, one plan each: the likeliest placement, the nearest one
-PLAN_FLOATS = 3_000_000  # values kept for at most this many floats (stages past it: the last)
+MAX_RULES = 3  # the third: the placement most probable per move
+PLAN_FLOATS = 3_000_000  # values kept for RULES plans (scaled by rules / RULES; then: the last)
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,7 +56,7 @@ class Plan:
 
     xv: Ints  # x_v of each node
     support: tuple[int, ...]  # S of each node, a bit mask over placements
-    rule: Ints  # the target rule of each node's plan (0: likeliest, 1: nearest)
+    rule: Ints  # the target rule of each node's plan (0: likeliest, 1: nearest, 2: per move)
     action: Ints  # the plan's action index at each node
     values: Floats  # (last + 1, nodes, |x_h|)
     nodes_of: tuple[Ints, ...]  # per x_v: the nodes there
@@ -115,7 +118,9 @@ def _mask(p: Floats) -> int:
     return sum(1 << int(h) for h in np.flatnonzero(p > 0))
 
 
-def build_plan(model: Momdp, roots: Sequence[tuple[int, float, Floats]], horizon: int) -> Plan:
+def build_plan(
+    model: Momdp, roots: Sequence[tuple[int, float, Floats]], horizon: int, *, rules: int = RULES
+) -> Plan:
     """The plan from the ``roots`` (x_v, weight, belief) and its values for 0 .. ``horizon``
     steps to go (or fewer stages: see PLAN_FLOATS; use ``horizon`` = 0 for none)."""
     nh = model.hidden.size
@@ -137,9 +142,12 @@ def build_plan(model: Momdp, roots: Sequence[tuple[int, float, Floats]], horizon
             # cannot would stall the plan). It stays the target along its way (a rule that
             # preferred safely reachable ones would change with the cell and oscillate).
             t = int(np.argmax(np.where(inside, prior, -1.0) + 2.0 * reach))
-        else:
+        elif rule == 1:
             # The nearest one (ties: likelier): the one the run's end cuts short least.
             t = int(min(np.flatnonzero(reach), key=lambda h: (dist_any[i, h], -prior[h], h)))
+        else:
+            # The most probable per move (ties: the lower index).
+            t = int(max(np.flatnonzero(reach), key=lambda h: (prior[h] / (1 + dist_any[i, h]), -h)))
         if np.isfinite(dist_safe[i, t]):
             moves = [a for a in range(len(ACTIONS)) if safe[i, a]]
             return min(moves, key=lambda a: (_cost(i, a, t, dist_safe), a))
@@ -156,7 +164,7 @@ def build_plan(model: Momdp, roots: Sequence[tuple[int, float, Floats]], horizon
     index: dict[tuple[int, int, int], int] = {}
     xv: list[int] = []
     sup: list[int] = []
-    rules: list[int] = []
+    node_rule: list[int] = []
     todo: deque[int] = deque()
 
     def node(i: int, s: int, rule: int) -> int:
@@ -165,18 +173,20 @@ def build_plan(model: Momdp, roots: Sequence[tuple[int, float, Floats]], horizon
             got = index[(rule, i, s)] = len(xv)
             xv.append(i)
             sup.append(s)
-            rules.append(rule)
+            node_rule.append(rule)
             todo.append(got)
         return got
 
-    for rule in range(RULES):
+    if not 1 <= rules <= MAX_RULES:
+        raise MomdpError(f"rules must lie in 1..{MAX_RULES}, got {rules!r}")
+    for rule in range(rules):
         for i, _, b in roots:
             node(i, _mask(np.asarray(b, dtype=float)), rule)
     actions: list[int] = []
     edges: list[tuple[Ints, int, int, Floats]] = []  # (placements, node, successor, weights)
     while todo:
         n = todo.popleft()  # FIFO: node n is the n-th taken
-        i, s, rule = xv[n], sup[n], rules[n]
+        i, s, rule = xv[n], sup[n], node_rule[n]
         a = 0 if model.terminal(i) else act(i, s, rule)
         actions.append(a)  # nodes are taken in creation order
         for j, w in model.succ[i][a]:
@@ -193,7 +203,7 @@ def build_plan(model: Momdp, roots: Sequence[tuple[int, float, Floats]], horizon
     step = sp.csr_matrix((w_all, (r, c)), shape=(nn * nh, nn * nh))
     acc = model.accepting[np.array(xv)].astype(float)
     v = np.tile(acc, nh)  # placement-major: index h * nn + node
-    last = max(0, min(int(horizon), PLAN_FLOATS // max(1, nn * nh) - 1))
+    last = max(0, min(int(horizon), PLAN_FLOATS * rules // RULES // max(1, nn * nh) - 1))
     out = [v.reshape(nh, nn).T.copy()]
     for _ in range(last):
         nxt = step @ v
@@ -209,7 +219,7 @@ def build_plan(model: Momdp, roots: Sequence[tuple[int, float, Floats]], horizon
     return Plan(
         xv=xs,
         support=tuple(sup),
-        rule=np.array(rules, dtype=np.int64),
+        rule=np.array(node_rule, dtype=np.int64),
         action=np.array(actions, dtype=np.int64),
         values=np.stack(out),
         nodes_of=tuple(nodes_of),

@@ -59,10 +59,12 @@ def recursive_value(model, plan, node: int, h: int, k: int, memo: dict) -> float
     return memo[key]
 
 
+@pytest.mark.parametrize("rules", [plans.RULES, plans.MAX_RULES])
 @pytest.mark.parametrize(("case", "horizon"), CASES, ids=[c.name for c, _ in CASES])
-def test_plan_values_are_the_plans_own_probabilities(case, horizon: int) -> None:
+def test_plan_values_are_the_plans_own_probabilities(case, horizon: int, rules: int) -> None:
     model = case.model()
-    plan = plans.build_plan(model, model.start_beliefs(), horizon)
+    plan = plans.build_plan(model, model.start_beliefs(), horizon, rules=rules)
+    assert set(plan.rule.tolist()) == set(range(rules))
     memo: dict = {}
     for k in range(plan.last + 1):
         for n in range(len(plan.xv)):
@@ -205,3 +207,38 @@ def test_improve_stops_when_told() -> None:
     roots = model.start_beliefs()
     sol = Hsvi(model, horizon=5).improve(roots, epsilon=1e-9, stop=lambda: True)
     assert sol.trials == 1
+
+
+@pytest.mark.parametrize(("case", "horizon"), CASES, ids=[c.name for c, _ in CASES])
+def test_three_seeded_plans_bracket_the_belief_tree_and_converge(case, horizon: int) -> None:
+    model = case.model()
+    roots = model.start_beliefs()
+    sol = seeded(model, roots, horizon=horizon, rules=plans.MAX_RULES)
+    b = sol.bounds(roots)
+    assert b.lower <= exact(case.name, horizon) + 1e-9 <= b.upper + 2e-9
+    b = sol.improve(roots, epsilon=1e-9).bounds(roots)
+    assert abs(b.lower - exact(case.name, horizon)) < 1e-6
+    assert abs(b.upper - exact(case.name, horizon)) < 1e-6
+
+
+def test_the_first_solve_adds_the_third_plan_only_where_it_raises_the_bound() -> None:
+    # gen5 at max_ticks 100 (20x20, 27 placements): the two plans give 0.906, the third (most
+    # probable per move) 0.9996; gen103 (the two plans close the gap) keeps the two plans, so
+    # its solver and policy are the ones validated in the pymunk world.
+    from benchmarks.bench_momdp_validate import cases
+    from tlswarm.agents.momdp.hsvi import solve_start
+
+    mind, model = model_of(
+        parse_scenario(world(5, rows=20, cols=20, regions=3, max_ticks=100).text)
+    )
+    roots = model.start_beliefs()
+    sol = solve_start(model, roots, horizon=mind.horizon, epsilon=0.01, max_backups=0)
+    assert sol.plan is not None and int(sol.plan.rule.max()) == plans.MAX_RULES - 1
+    assert sol.bounds(roots).lower > 0.99 > seeded(model, roots, horizon=99).bounds(roots).lower
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        walk_policy(sol, model, roots, mind.horizon, rng, tolerance=1e-9)
+    mind, model = model_of(parse_scenario(cases()["gen103"]))
+    roots = model.start_beliefs()
+    sol = solve_start(model, roots, horizon=mind.horizon, epsilon=0.01, max_backups=0)
+    assert sol.plan is not None and int(sol.plan.rule.max()) == plans.RULES - 1
