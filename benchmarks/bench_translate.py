@@ -7,8 +7,9 @@ Families, each for n = 1..12 (issue 19 part 3): ``F p1 & ... & F pn`` (genltl ``
 (``--u-right``), and from Spot's ``genltl`` (``spot.gen``) the syntactically co-safe
 families ``--u-left``, ``--ccj-alpha`` (2n propositions, so n <= 8, and by default n <= 6:
 Spot takes 40 s at n = 8), ``--ccj-beta``, ``--ccj-beta-prime`` and ``--eil-gsi``. Each time
-is the best of ``repeats`` fresh runs in this process, ours and Spot's interleaved round by
-round (two runs at most when the first takes over a second, one over three); Spot runs
+is the best of ``repeats`` fresh runs in this process (more for fast rows, up to half a
+second a row), ours and Spot's interleaved round by round (two runs at most when the first
+takes over a second, one over three); Spot runs
 ``translate(f, 'deterministic', 'complete', 'sbacc')``. A last table times whole
 ``tlswarm dfa --json`` processes beside a Python process running Spot and printing HOA.
 """
@@ -30,6 +31,8 @@ from tlswarm.agents.logic.translate import to_dfa
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET_SECONDS = 1.0  # the 256-state case (F p1 & ... & F p8)
+FAST_ROW_SECONDS = 0.5  # rounds go on past --repeats while a row has taken less than this
+FAST_ROW_ROUNDS = 100
 
 try:  # Spot is a dev dependency; without it the Spot columns read n/a.
     import spot
@@ -105,14 +108,19 @@ def spot_text(text: str) -> str:
 
 
 def best_times(fns: list[Callable[[], object]], repeats: int) -> tuple[list[float], list[object]]:
-    """The best time (and last value) of each function over ``repeats`` rounds, interleaved:
-    each round runs every function once, so a load spike on the shared machine
-    hits every side alike. A side whose best run is over a second is run twice at most, once
-    if over three seconds (long runs vary less; repeating them would blow the time budget)."""
+    """The best time (and last value) of each function over ``repeats`` rounds (more for a
+    fast row), interleaved: each round runs every function once, so a load spike on the
+    shared machine hits every side alike. A side whose best run is over a second is run
+    twice at most, once if over three seconds (long runs vary less; repeating them would
+    blow the time budget)."""
     best = [float("inf")] * len(fns)
     values: list[object] = [None] * len(fns)
     runs = [0] * len(fns)
-    for i in range(repeats):
+    began = time.perf_counter()
+    i = 0
+    # Fast rows get more rounds (until the row has taken FAST_ROW_SECONDS, at most
+    # FAST_ROW_ROUNDS): on the loaded box a best of 5 sub-millisecond runs is mostly noise.
+    while i < repeats or (time.perf_counter() - began < FAST_ROW_SECONDS and i < FAST_ROW_ROUNDS):
         # The order alternates too: what runs right after the other side pays for its cache.
         for j in range(len(fns)) if i % 2 == 0 else reversed(range(len(fns))):
             if runs[j] and best[j] > (3.0 if runs[j] == 1 else 1.0):
@@ -121,6 +129,7 @@ def best_times(fns: list[Callable[[], object]], repeats: int) -> tuple[list[floa
             values[j] = fns[j]()
             best[j] = min(best[j], time.perf_counter() - start)
             runs[j] += 1
+        i += 1
     return best, values
 
 
@@ -175,7 +184,8 @@ def markdown(result: dict) -> str:
         "",
         f"Command: `{result['command']}`  ",
         f"Machine: {result['machine']}  ",
-        f"Each time is the best of {result['repeats']} fresh runs in one process, ours and "
+        f"Each time is the best of at least {result['repeats']} fresh runs in one process "
+        f"(a fast row gets more rounds, up to {FAST_ROW_ROUNDS} or {FAST_ROW_SECONDS} s), ours and "
         "Spot's interleaved (one of each per round, which goes first alternating; a side over "
         "1 s is run twice at most, over 3 s once). "
         "`states` is our minimal DFA of good prefixes (accepting sink and rejecting sink "
