@@ -86,11 +86,14 @@ class DFA:
             raise AutomatonError(f"delta of shape {delta.shape} for {len(propositions)} props")
         delta.setflags(write=False)
         self = object.__new__(cls)
-        object.__setattr__(self, "propositions", propositions)
-        object.__setattr__(self, "delta", delta)
-        object.__setattr__(self, "initial", 0)
-        object.__setattr__(self, "accepting", accepting)
-        object.__setattr__(self, "rejecting", rejecting)
+        # One dict update, not five frozen-field assignments (this is the whole point).
+        self.__dict__.update(
+            propositions=propositions,
+            delta=delta,
+            initial=0,
+            accepting=accepting,
+            rejecting=rejecting,
+        )
         return self
 
     # -- basic queries ---------------------------------------------------------------------

@@ -954,8 +954,9 @@ def to_dfa_tables(
     f = parse_memo(formula) if isinstance(formula, str) else formula
     if not isinstance(f, Formula):
         raise TypeError(f"to_dfa() needs a formula or its text, got {type(formula).__name__}")
-    extra = tuple(propositions or ())
-    props = tuple(sorted(set(formula_propositions(f)) | set(extra)))
+    props = formula_propositions(f)  # sorted
+    if propositions:
+        props = tuple(sorted(set(props) | set(propositions)))
     _check_limits(f, props, max_states, max_propositions)
     k = len(props)
 
