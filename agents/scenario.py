@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from tlswarm.agents.logic.csl import CSLError, parse_csl
 from tlswarm.agents.logic.parser import FormulaError
 from tlswarm.agents.logic.syntax import propositions
 from tlswarm.agents.logic.translate import MAX_PROPOSITIONS, parse_memo
@@ -32,6 +31,10 @@ class LogicSemantics:
         return found
 
     def check_csl(self, text: str) -> None:
+        # Imported here: only a scenario with a CSL task needs the CSL parser, and every robot
+        # process (and `replay --robot`) loads its scenario (~10 ms of start-up).
+        from tlswarm.agents.logic.csl import CSLError, parse_csl
+
         try:
             parse_csl(text)
         except CSLError as error:

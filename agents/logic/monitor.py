@@ -46,7 +46,11 @@ def _predecessors(delta: npt.NDArray[np.integer[Any]]) -> list[list[int]]:
     """Predecessors of every state over the distinct edges of ``delta``."""
     n = delta.shape[0]
     # One int64 code per edge (src * n + dst): a 1-D unique is much faster than rows.
-    codes = np.unique(np.arange(n, dtype=np.int64)[:, None] * n + delta.astype(np.int64))
+    # `return_counts=True` keeps numpy 2.4's plain `unique` from importing numpy.ma (~12 ms
+    # in every robot process and replay); the sorted unique values are the same.
+    codes = np.unique(
+        np.arange(n, dtype=np.int64)[:, None] * n + delta.astype(np.int64), return_counts=True
+    )[0]
     preds: list[list[int]] = [[] for _ in range(n)]
     for q, r in zip((codes // n).tolist(), (codes % n).tolist(), strict=True):
         preds[r].append(q)
