@@ -649,12 +649,17 @@ def _record_schema(cls: type) -> dict[str, Any]:
 _SCHEMAS: dict[type, dict[str, Any]] = {}
 
 
+def _schema(cls: type) -> dict[str, Any]:
+    """The cached schema of a message type (shared: callers get copies)."""
+    schema = _SCHEMAS.get(cls)
+    if schema is None:
+        schema = _SCHEMAS[cls] = {"$schema": JSON_SCHEMA_DIALECT, **_record_schema(cls)}
+    return schema
+
+
 def json_schema(cls: type) -> dict[str, Any]:
     """The draft 2020-12 JSON Schema of a message type (a fresh copy each call)."""
-    if cls not in _SCHEMAS:
-        _SCHEMAS[cls] = {"$schema": JSON_SCHEMA_DIALECT, **_record_schema(cls)}
-
-    return copy.deepcopy(_SCHEMAS[cls])
+    return copy.deepcopy(_schema(cls))
 
 
 # --------------------------------------------------------------------------------------------
@@ -687,5 +692,5 @@ def _trusted_builder(cls: type) -> Callable[..., Any]:
 # Compile every converter now so that an annotation the wire cannot carry fails at import.
 for _cls in _RECORD_TYPES:
     _converters(_cls)
-    json_schema(_cls)
+    _schema(_cls)  # built, not copied: a copy at import is start-up for nothing
     _TRUSTED[_cls] = _trusted_builder(_cls)
