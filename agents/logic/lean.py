@@ -85,16 +85,65 @@ class _Nodes:
         self.formulas: list[Formula] = []  # one formula per node (for the fallback)
         # The literal bits a node reads below it, and _CONSTANT if a constant is below it.
         self.reads: list[int] = []
-        keys: dict[tuple[int, str, tuple[int, ...]], int] = {}
-        done: dict[int, int] = {}  # id(formula) -> node; the formulas outlive the translation
-        kinds = _KINDS
+        self.keys: dict[tuple[int, str, tuple[int, ...]], int] = {}
+        self.node_of: dict[int, int] = {}  # id(formula) -> node; formulas outlive the call
+        self._bit = bit
+        try:
+            self.root = self._visit(f)
+        except RecursionError:  # nested too deep for recursion: the explicit stack
+            self.root = self._walk(f)
+
+    def _visit(self, g: Formula) -> int:
+        """The node of ``g``, its children first (by recursion: one visit per formula)."""
+        node = self.node_of.get(id(g))
+        if node is not None:
+            return node
+        kind = _KINDS.get(type(g), -1)
+        ids: tuple[int, ...]
+        if kind >= _AND:
+            ids = tuple([self._visit(c) for c in g.args])  # type: ignore[attr-defined]
+        elif kind == _UNTIL:
+            ids = (self._visit(g.left), self._visit(g.right))  # type: ignore[attr-defined]
+        elif kind >= _NEXT:
+            ids = (self._visit(g.arg),)  # type: ignore[attr-defined]
+        else:
+            ids = ()
+        return self._add(g, kind, ids)
+
+    def _add(self, g: Formula, kind: int, ids: tuple[int, ...]) -> int:
+        """Intern the node of ``g`` (of ``kind``, children ``ids``) and remember ``g``'s."""
+        if kind == _TRUE:
+            kind = _TRUE if g.value else _FALSE  # type: ignore[attr-defined]
+        elif kind < 0:  # pragma: no cover - every scLTL node is one of the kinds
+            raise TypeError(f"not an scLTL formula: {g!r}")
+        name = g.name if kind in (_PROP, _NOT) else ""  # type: ignore[attr-defined]
+        key = (kind, name, ids)
+        node = self.keys.get(key)
+        if node is None:
+            node = self.keys[key] = len(self.kind)
+            self.kind.append(kind)
+            self.left.append(ids[0] if kind in (_NEXT, _EV, _UNTIL) else -1)
+            self.right.append(ids[1] if kind == _UNTIL else -1)
+            self.args.append(ids if kind >= _AND else ())
+            self.bit.append(self._bit[name] if name else 0)
+            self.formulas.append(g)
+            reads = self._bit[name] if name else _CONSTANT if kind <= _FALSE else 0
+            for c in ids:
+                reads |= self.reads[c]
+            self.reads.append(reads)
+        self.node_of[id(g)] = node
+        return node
+
+    def _walk(self, f: Formula) -> int:
+        """:meth:`_visit` in post-order on an explicit stack (a task may nest hundreds deep)."""
+        done = self.node_of
         stack = [f]
-        while stack:  # post-order without recursion: a task may nest hundreds deep
+        while stack:
             g = stack[-1]
             if id(g) in done:
                 stack.pop()
                 continue
-            kind = kinds.get(type(g), -1)
+            kind = _KINDS.get(type(g), -1)
             children: tuple[Formula, ...]
             if kind >= _AND:
                 children = g.args  # type: ignore[attr-defined]
@@ -102,11 +151,6 @@ class _Nodes:
                 children = (g.left, g.right)  # type: ignore[attr-defined]
             elif kind >= _NEXT:
                 children = (g.arg,)  # type: ignore[attr-defined]
-            elif kind == _TRUE:
-                kind = _TRUE if g.value else _FALSE  # type: ignore[attr-defined]
-                children = ()
-            elif kind < 0:  # pragma: no cover - every scLTL node is one of the kinds
-                raise TypeError(f"not an scLTL formula: {g!r}")
             else:
                 children = ()
             pending = [c for c in children if id(c) not in done]
@@ -114,25 +158,8 @@ class _Nodes:
                 stack.extend(pending)
                 continue
             stack.pop()
-            ids = tuple([done[id(c)] for c in children])
-            name = g.name if kind in (_PROP, _NOT) else ""  # type: ignore[attr-defined]
-            key = (kind, name, ids)
-            node = keys.get(key)
-            if node is None:
-                node = keys[key] = len(self.kind)
-                self.kind.append(kind)
-                self.left.append(ids[0] if kind in (_NEXT, _EV, _UNTIL) else -1)
-                self.right.append(ids[1] if kind == _UNTIL else -1)
-                self.args.append(ids if kind >= _AND else ())
-                self.bit.append(bit[name] if name else 0)
-                self.formulas.append(g)
-                reads = bit[name] if name else _CONSTANT if kind <= _FALSE else 0
-                for c in ids:
-                    reads |= self.reads[c]
-                self.reads.append(reads)
-            done[id(g)] = node
-        self.root = done[id(f)]
-        self.node_of = done
+            self._add(g, kind, tuple([done[id(c)] for c in children]))
+        return done[id(f)]
 
 
 class NodeImplication:
