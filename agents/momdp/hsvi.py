@@ -48,6 +48,9 @@ Kid = tuple[int, Floats, Floats, Floats, Floats]
 Succ = tuple[int, Floats, Floats, Floats, Floats]
 _TIE = 1e-9
 _IMPROVE = 1e-12
+# solve_start: seeded plans within this of the upper bound are polished by trials of their own
+# first (further off, e.g. a plan that crosses a hazard blind, they steer trials down their way)
+POLISH_GAP = 0.1
 _CORNER_FLOATS = 6_000_000  # corners kept for every stage below this many floats, else a grid
 
 
@@ -586,8 +589,10 @@ def solve_start(
     seconds: float | None = None,
     on_trial: Callable[[Bounded], None] | None = None,
 ) -> Hsvi:
-    """The robot's first solve: the seeded plans; if their gap is above ``epsilon``, half the
-    budget on plain HSVI trials (guided by their own vectors: a seeded lower bound steers
+    """The robot's first solve: the seeded plans (a third where the two leave a gap above
+    ``epsilon`` and it raises the bound); within ``POLISH_GAP`` of the upper bound, half the
+    budget on trials of the seeded solver itself; then (or at once, further off) half the
+    rest on plain HSVI trials (guided by their own vectors: a seeded lower bound steers
     trials down the plan's way, past plans that read and wait, e.g. before crossing a hazard
     candidate), whose vectors and upper points join the seeded solver's, then the rest on
     the seeded solver (which mixes both). Every joined vector is a backup of vectors of its
@@ -609,16 +614,29 @@ def solve_start(
             on_trial(sol)
         if sum(w * (sol.upper(i, b, k) - sol.lower(i, b, k)) for i, w, b in roots) <= epsilon:
             return sol
-    plain = sol.copy()
+    fresh = sol.copy()  # before any trial: the plain phase starts from zero vectors
+    budget, half = max_backups, None if seconds is None else seconds / 2
+    gap = sum(w * (sol.upper(i, b, k) - sol.lower(i, b, k)) for i, w, b in roots)
+    if gap <= POLISH_GAP:
+        # Plans this close only need polishing: trials on the seeded solver itself go first
+        # (a plain phase from zero spent seconds rebuilding what the plans already give).
+        sol.improve(
+            roots, epsilon=epsilon, max_backups=max_backups // 2, seconds=half, on_trial=on_trial
+        )
+        if sum(w * (sol.upper(i, b, k) - sol.lower(i, b, k)) for i, w, b in roots) <= epsilon:
+            return sol
+        budget = max_backups - sol.backups
+        left = None if seconds is None else max(0.0, seconds - (time.perf_counter() - t0))
+        half = None if left is None else left / 2
+    plain = fresh
     plain.plan = None
-    half = None if seconds is None else seconds / 2
     # The union's bounds are known before the join (the lower bound is a max over vectors,
-    # and the seeded solver has no upper points yet): stop as soon as they meet epsilon.
+    # and the sawtooth a min over points): stop as soon as they meet epsilon.
     both = Joined(plain, sol)
     plain.improve(
         roots,
         epsilon=epsilon,
-        max_backups=max_backups // 2,
+        max_backups=budget // 2,
         seconds=half,
         on_trial=None if on_trial is None else lambda _: on_trial(both),
         stop=lambda: both.bounds(roots, k).gap <= epsilon,
@@ -631,11 +649,13 @@ def solve_start(
             sol.points[j] = np.vstack([sol.points[j], plain.points[j]])
             sol.values[j] = np.append(sol.values[j], plain.values[j])
             sol.point_stage[j] = np.append(sol.point_stage[j], plain.point_stage[j])
-    sol.trials, sol.backups, sol.added = plain.trials, plain.backups, plain.added
+    sol.trials += plain.trials
+    sol.backups += plain.backups
+    sol.added += plain.added
     if on_trial is not None:
         on_trial(sol)
     left = None if seconds is None else max(0.0, seconds - (time.perf_counter() - t0))
-    rest = max_backups - plain.backups
+    rest = budget - plain.backups
     if rest > 0 and (left is None or left > 0):
         sol.improve(roots, epsilon=epsilon, max_backups=rest, seconds=left, on_trial=on_trial)
     return sol

@@ -170,12 +170,19 @@ def test_the_robots_first_solve_joins_plain_trials_and_stays_honest() -> None:
         walk_policy(sol, model, roots, mind.horizon, rng, tolerance=1e-9)
 
 
+@pytest.mark.parametrize("polish", [True, False])
 @pytest.mark.parametrize(("case", "horizon"), [(TWO, 5)])
-def test_the_first_solves_anytime_bounds_bracket_the_value_and_only_tighten(case, horizon) -> None:
+def test_the_first_solves_anytime_bounds_bracket_the_value_and_only_tighten(
+    case, horizon, polish, monkeypatch
+) -> None:
     # solve_start reports the union of the plain and the seeded solver while the plain trials
-    # run (Joined), then the joined solver's: every report holds, and none loosens.
+    # run (Joined), then the joined solver's: every report holds, and none loosens. (TWO's
+    # plans are within POLISH_GAP: without polishing, the plain phase runs at once.)
+    from tlswarm.agents.momdp import hsvi
     from tlswarm.agents.momdp.hsvi import Joined, solve_start
 
+    if not polish:
+        monkeypatch.setattr(hsvi, "POLISH_GAP", -1.0)
     model = case.model()
     roots = model.start_beliefs()
     seen: list[tuple[float, float]] = []
@@ -186,7 +193,7 @@ def test_the_first_solves_anytime_bounds_bracket_the_value_and_only_tighten(case
 
     sol = solve_start(model, roots, horizon=horizon, epsilon=1e-9, max_backups=200, on_trial=mark)
     want = exact(case.name, horizon)
-    assert len(seen) > 2
+    assert len(seen) >= 2 if polish else len(seen) > 2
     for (lo, up), (lo2, up2) in itertools.pairwise(seen):
         assert lo2 >= lo - 1e-12 and up2 <= up + 1e-12
     assert all(lo - 1e-9 <= want <= up + 1e-9 for lo, up in seen)
@@ -242,3 +249,29 @@ def test_the_first_solve_adds_the_third_plan_only_where_it_raises_the_bound() ->
     roots = model.start_beliefs()
     sol = solve_start(model, roots, horizon=mind.horizon, epsilon=0.01, max_backups=0)
     assert sol.plan is not None and int(sol.plan.rule.max()) == plans.RULES - 1
+
+
+def test_polishing_that_falls_short_hands_over_to_plain_trials_and_stays_honest() -> None:
+    # gen4 at max_ticks 100: the plans are within POLISH_GAP (0.935 against 1.0) but their own
+    # trials do not close it in 100 backups; the plain phase and the join follow. Every report
+    # only tightens, the last is the solver's, and the lookahead keeps the bound.
+    from tlswarm.agents.momdp.hsvi import POLISH_GAP, solve_start
+
+    _, model = model_of(parse_scenario(world(4, rows=20, cols=20, regions=3, max_ticks=100).text))
+    roots = model.start_beliefs()
+    assert 0.01 < seeded(model, roots, horizon=99).bounds(roots).gap <= POLISH_GAP
+    seen: list[tuple[float, float]] = []
+
+    def mark(s) -> None:
+        b = s.bounds(roots)
+        seen.append((b.lower, b.upper))
+
+    sol = solve_start(model, roots, horizon=99, epsilon=0.01, max_backups=200, on_trial=mark)
+    assert sol.backups > 100 and len(seen) > 3
+    for (lo, up), (lo2, up2) in itertools.pairwise(seen):
+        assert lo2 >= lo - 1e-12 and up2 <= up + 1e-12
+    b = sol.bounds(roots)
+    assert (b.lower, b.upper) == pytest.approx(seen[-1], abs=1e-12)
+    rng = np.random.default_rng(4)
+    for _ in range(2):
+        walk_policy(sol, model, roots, 99, rng, tolerance=1e-9)
