@@ -35,7 +35,7 @@ from tlswarm.agents.logic.syntax import (
 )
 from tlswarm.agents.logic.syntax import propositions as formula_propositions
 
-__all__ = ["NodeImplication", "compile_formula", "lean_rows"]
+__all__ = ["NodeImplication", "compile_formula", "explore", "independent_parts", "lean_rows"]
 
 
 TRUE_ID = 0  # interned ids of the two constant residuals, as in the symbolic translator
@@ -279,6 +279,7 @@ class _Lean:
         self.atom_support: list[int] = []
         self.term_support: dict[int, int] = {}
         self.false_term = False
+        self.false_any = False  # some term, even of one atom, is false on every letter
 
     # -- residuals ---------------------------------------------------------------------
     def intern(self, d: frozenset[int]) -> int:
@@ -598,9 +599,68 @@ class _Lean:
             return [state] * self.letters
         terms = sorted(self.dnfs[state])
         row = self.term_row(terms[0])
+        if FALSE_ID == min(row) == max(row):
+            self.false_any = True
         for t in terms[1:]:
-            row = self.disj_rows(row, self.term_row(t))
+            other = self.term_row(t)
+            if FALSE_ID == min(other) == max(other):
+                self.false_any = True
+            row = self.disj_rows(row, other)
         return row
+
+
+def independent_parts(f: Formula) -> list[tuple[tuple[str, ...], Formula]] | None:
+    """A conjunction's arguments grouped by shared propositions, when there are at least
+    two groups: ``[(the group's propositions, the conjunction of its arguments), ...]``."""
+    if not isinstance(f, And):
+        return None
+    groups: list[tuple[set[str], list[Formula]]] = []
+    for arg in f.args:
+        names = set(formula_propositions(arg))
+        if not names:
+            return None
+        touching = [g for g in groups if g[0] & names]
+        for g in touching:
+            groups.remove(g)
+            names |= g[0]
+        groups.append((names, [a for g in touching for a in g[1]] + [arg]))
+    if len(groups) < 2:
+        return None
+    return [
+        (tuple(sorted(names)), args[0] if len(args) == 1 else conj(*args)) for names, args in groups
+    ]
+
+
+def explore(
+    part: Formula, names: tuple[str, ...], *, max_states: int, implies: Implies
+) -> tuple[list[list[int]], int, int, list[int]] | None:
+    """One part of a product for the symbolic translator: (its residual states' rows over
+    its own letters, the state of true, of false, each state's symbolic support), or
+    ``None`` (a constant inside, too many states, or supports that depend on fold order)."""
+    nodes = _Nodes(part, {p: 1 << i for i, p in enumerate(names)})
+    if nodes.reads[nodes.root] & _CONSTANT:
+        return None
+
+    def too_many() -> NoReturn:
+        raise _TooBig
+
+    supports: list[int] = []
+    letters = 1 << len(names)
+    try:
+        found = _explore(
+            nodes,
+            letters,
+            max_states=max_states,
+            max_cells=max_states * letters,
+            implies=implies,
+            too_many=too_many,
+            supports=supports,
+            supports_past=-1,
+            strict=True,
+        )
+    except _TooBig:
+        return None
+    return None if found is None else (*found, supports)
 
 
 class _TooBig(Exception):
@@ -622,13 +682,15 @@ def _explore(
     too_many: Callable[[], NoReturn],
     supports: list[int] | None = None,
     supports_past: int = 0,
+    strict: bool = False,
 ) -> tuple[list[list[int]], int, int] | None:
     """Breadth-first exploration of the residuals: (each state's successor per letter, the
     state of ``true``, the state of ``false``; -1 when unreachable), ``None`` past
     ``max_cells`` cells, and ``too_many()`` past ``max_states`` states. With ``supports``
     and more than ``supports_past`` cells, each state's symbolic support is appended to it,
     and ``None`` is also the answer when a term's conjunction is false on every letter (its
-    symbolic support depends on the order the translator folds its atoms in)."""
+    symbolic support depends on the order the translator folds its atoms in); ``strict``:
+    also when a term of one atom is (in a product it meets others' atoms)."""
     tr = _Lean(nodes, letters, implies)
     initial = tr.formula(nodes.root)
     state_of = {initial: 0}
@@ -649,7 +711,7 @@ def _explore(
         full.append(out)
     if supports is not None and len(order) * letters > supports_past:
         supports.extend(tr.support(r) for r in order)
-        if tr.false_term:
+        if tr.false_term or (strict and tr.false_any):
             return None
     return full, state_of.get(TRUE_ID, -1), state_of.get(FALSE_ID, -1)
 
@@ -671,21 +733,10 @@ def _independent_parts(f: Formula) -> list[tuple[tuple[str, ...], Formula]] | No
     arguments), ...]``."""
     if not isinstance(f, And) or all(_flat([a]) for a in f.args):
         return None
-    groups: list[tuple[set[str], list[Formula]]] = []
-    for arg in f.args:
-        names = set(formula_propositions(arg))
-        if not names:
-            return None
-        touching = [g for g in groups if g[0] & names]
-        for g in touching:
-            groups.remove(g)
-            names |= g[0]
-        groups.append((names, [a for g in touching for a in g[1]] + [arg]))
-    if len(groups) < 2 or all(_flat(args) for _, args in groups):
+    parts = independent_parts(f)
+    if parts is None or all(_flat([part]) for _, part in parts):
         return None
-    return [
-        (tuple(sorted(names)), args[0] if len(args) == 1 else conj(*args)) for names, args in groups
-    ]
+    return parts
 
 
 def _product_rows(

@@ -39,7 +39,13 @@ import numpy as np
 import numpy.typing as npt
 
 from tlswarm.agents.logic.dfa import DFA
-from tlswarm.agents.logic.lean import NodeImplication, compile_formula, lean_rows
+from tlswarm.agents.logic.lean import (
+    NodeImplication,
+    compile_formula,
+    explore,
+    independent_parts,
+    lean_rows,
+)
 from tlswarm.agents.logic.parser import parse
 from tlswarm.agents.logic.syntax import (
     And,
@@ -981,6 +987,13 @@ def to_dfa_tables(
             result = _small_dfa(props, *lean)
             if result is not None:
                 return result
+    parts = independent_parts(f)
+    if parts is not None:
+        product = _product_tables(parts, props, max_states)
+        if product is not None:
+            done = _finish(props, *product, f, uniform=True)
+            if done is not None:
+                return done
     tr = _Translator(props, NodeImplication(compile_formula(f, props), _implies).formulas)
     initial = tr.formula(f)
     state_of = np.full(max(64, len(tr.dnfs)), -1, dtype=np.int64)  # residual id -> state
@@ -1018,19 +1031,143 @@ def to_dfa_tables(
                 where=f"formula {_short(str(f))!r}",
                 expected="a task with fewer propositions read at once or fewer states",
             )
-    true_state = int(state_of[TRUE_ID])
+    done = _finish(props, rows, supports, distinct, int(state_of[TRUE_ID]), f)
+    assert done is not None  # without the uniformity condition there is always an answer
+    return done
+
+
+def _finish(
+    props: tuple[str, ...],
+    rows: list[Int32s],
+    supports: list[int],
+    distinct: list[Int32s],
+    true_state: int,
+    f: Formula,
+    *,
+    uniform: bool = False,
+) -> tuple[DFA, LocalTables] | None:
+    """Good states, minimisation and the quotient of explored residual states.
+
+    ``uniform``: the states were not numbered as the symbolic translator numbers them (its
+    block representative is the block's first state), so answer only when every block's
+    states read one support (``None`` otherwise): then the representative does not matter.
+    """
+    k = len(props)
     if len(rows) << k <= _SMALL_CELLS:
         everything = (1 << k) - 1
         full = [_expand(row, s, everything).tolist() for row, s in zip(rows, supports, strict=True)]
-        small = _small_dfa(props, full, true_state)
-        assert small is not None  # without supports there is always an answer
-        return small
+        return _small_dfa(props, full, true_state)
     good = _good_states(distinct, None if true_state < 0 else true_state)
     block = _coarsest_blocks(rows, supports, good, k)
     if block is None:  # pragma: no cover - a fingerprint collision (probability ~1e-18)
+        if uniform:
+            return None
         _check_cells(len(rows), k, f)
         block = _minimise(_full_rows(rows, supports, k), good)
+    if uniform:
+        n = block.size
+        first = np.full(int(block.max()) + 1, n, dtype=np.int64)
+        np.minimum.at(first, block, np.arange(n))
+        support_of = np.array(supports, dtype=np.int64)
+        if not np.array_equal(support_of, support_of[first[block]]):
+            return None
     return _quotient(props, rows, supports, good, block, f)
+
+
+def _product_tables(
+    parts: list[tuple[tuple[str, ...], Formula]], props: tuple[str, ...], max_states: int
+) -> tuple[list[Int32s], list[int], list[Int32s], int] | None:
+    """The symbolic translator's residual states of a conjunction of independent parts, as
+    products of the parts' residual states (lean.explore): (rows over each state's support,
+    supports, distinct successors, the state of true), numbered in discovery order.
+
+    The translator's residual of the conjunction is the product of the parts' (see
+    lean._product_rows), false as soon as one part is, and its support the union of the
+    parts' supports, so the states, supports and tables are the translator's up to
+    numbering. ``None`` when a part cannot be explored so, or past ``max_states`` states or
+    :data:`MAX_CELLS` cells (the translator then raises its own error).
+    """
+    position = {p: i for i, p in enumerate(props)}
+    tables = []  # per part: per state (its global support, its row over that support)
+    trues: list[int] = []
+    falses: list[int] = []
+    counts: list[int] = []
+    for names, part in parts:
+        if len(names) > _LEAN_PROPOSITIONS:
+            return None
+        found = explore(part, names, max_states=max_states, implies=_implies)
+        if found is None:
+            return None
+        full, true_state, false_state, local_supports = found
+        glob = [1 << position[p] for p in names]
+        states = []
+        for row, local in zip(full, local_supports, strict=True):
+            support = sum(b for j, b in enumerate(glob) if local >> j & 1)
+            # names and props are both sorted: the part's valuation order is the global one
+            states.append(
+                (support, np.array([row[x] for x in _spread_list(local)], dtype=np.int64))
+            )
+        tables.append(states)
+        trues.append(true_state)
+        falses.append(false_state)
+        counts.append(len(full))
+    if max(counts) <= 2:
+        return None  # every part pending or done: the translator's own folds are as quick
+    dead = (-1,)
+    initial = tuple(0 for _ in parts)
+    if any(x == 0 for x in falses):
+        initial = dead
+    state_of: dict[tuple[int, ...], int] = {initial: 0}
+    order = [initial]
+    rows: list[Int32s] = []
+    supports: list[int] = []
+    distinct: list[Int32s] = []
+    cells = 0
+    for state in order:  # grows while walked
+        if state == dead:
+            me = np.array([state_of[dead]], dtype=np.int32)
+            rows.append(me)
+            supports.append(0)
+            distinct.append(me)
+            cells += 1
+            continue
+        support = 0
+        for states, q in zip(tables, state, strict=True):
+            support |= states[q][0]
+        code = np.zeros(1, dtype=np.int64)
+        for states, q, n in zip(tables, state, counts, strict=True):
+            s, local_row = states[q]
+            code = code * n + _expand(local_row, s, support)
+        uniq, inverse = np.unique(code, return_inverse=True)
+        digits = []  # the parts' states of each distinct successor, decoded at once
+        rest = uniq
+        for n in reversed(counts):
+            digits.append(rest % n)
+            rest = rest // n
+        digits.reverse()
+        stops = np.zeros(uniq.size, dtype=bool)
+        for d, false_state in zip(digits, falses, strict=True):
+            stops |= d == false_state
+        ids = []
+        for succ, stop in zip(
+            zip(*[d.tolist() for d in digits], strict=True), stops.tolist(), strict=True
+        ):
+            key = dead if stop else succ
+            i = state_of.get(key)
+            if i is None:
+                i = state_of[key] = len(order)
+                order.append(key)
+                if len(order) > max_states:
+                    return None
+            ids.append(i)
+        ids_arr = np.array(ids, dtype=np.int32)
+        rows.append(ids_arr[inverse.ravel()])
+        supports.append(support)
+        distinct.append(np.unique(ids_arr))
+        cells += code.size
+        if cells > MAX_CELLS:
+            return None
+    return rows, supports, distinct, state_of.get(tuple(trues), -1)
 
 
 def _quotient(

@@ -16,7 +16,19 @@ from hypothesis import strategies as st
 from tests.agents.logic.strategies import formulas
 from tlswarm.agents.logic import translate
 from tlswarm.agents.logic.dfa import DFA, AutomatonError
-from tlswarm.agents.logic.syntax import Eventually, Formula, Next, Prop, conj, disj
+from tlswarm.agents.logic.syntax import (
+    And,
+    Eventually,
+    Formula,
+    Next,
+    NotProp,
+    Or,
+    Prop,
+    Until,
+    conj,
+    disj,
+    propositions,
+)
 from tlswarm.agents.logic.translate import LocalTables, TranslationError, to_dfa_tables
 
 
@@ -100,11 +112,61 @@ def test_medium_automata_same_local_tables(fs: list[Formula], names: list[str]) 
         _same(*_both(f, m))
 
 
+@settings(max_examples=25, deadline=None)
+@given(st.lists(formulas(("a", "b"), max_leaves=4), min_size=3, max_size=3))
+def test_symbolic_product_of_independent_parts(fs: list[Formula]) -> None:
+    # Past 6 propositions the symbolic translator explores a conjunction of independent
+    # parts as a product of the parts' residual automata: the same tables as without it.
+    names = [("a", "b"), ("c", "d"), ("g", "h")]
+    # Each part reads both its propositions, and F m one more, so f reads 7: past the fast
+    # path.
+    ab = Eventually(arg=conj(Prop(name="a"), Next(arg=Eventually(arg=Prop(name="b")))))
+    parts = [disj(conj(g, ab), Next(arg=ab)) for g in fs]
+    f = conj(
+        *[
+            _renamed(g, dict(zip(("a", "b"), pair, strict=True)))
+            for g, pair in zip(parts, names, strict=True)
+        ],
+        Eventually(arg=Prop(name="m")),
+    )
+    assert len(propositions(f)) == 7
+    out = []
+    for product in (True, False):
+        with pytest.MonkeyPatch.context() as m:
+            if not product:
+                m.setattr(translate, "independent_parts", lambda f: None)
+            try:
+                out.append(to_dfa_tables(f))
+            except TranslationError as e:
+                out.append(str(e))
+    _same(out[0], out[1])
+
+
+def _renamed(f: Formula, names: dict[str, str]) -> Formula:
+    """``f`` with its propositions renamed (the smart constructors keep it normalised)."""
+    if isinstance(f, Prop):
+        return Prop(name=names[f.name])
+    if isinstance(f, NotProp):
+        return NotProp(name=names[f.name])
+    if isinstance(f, And):
+        return conj(*[_renamed(a, names) for a in f.args])
+    if isinstance(f, Or):
+        return disj(*[_renamed(a, names) for a in f.args])
+    if isinstance(f, Next):
+        return Next(arg=_renamed(f.arg, names))
+    if isinstance(f, Eventually):
+        return Eventually(arg=_renamed(f.arg, names))
+    if isinstance(f, Until):
+        return Until(left=_renamed(f.left, names), right=_renamed(f.right, names))
+    return f  # a constant
+
+
 @pytest.mark.parametrize(
     "text",
     [
         "F p1 & F p2 & F p3 & F p4 & F p5",
         "F p1 & F p2 & F p3 & F p4 & F p5 & F p6",  # 4096 cells: past the small budget
+        "(i1 -> X F o1) & (i2 -> X F o2) & (i3 -> X F o3) & (i4 -> X F o4)",  # 8 props
         "((((p1 U p2) U p3) U p4) U p5) U p6",  # genltl --u-left=6: 2112 cells
         "((p1 U p2) U p3) U p4",
         f"{_x_chain('p', 7)} & {_x_chain('q', 7)}",  # genltl --ccj-beta=7
