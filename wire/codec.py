@@ -155,8 +155,9 @@ def _finite(value: float) -> bool:
 _Builder = Callable[[Any], Any]
 """A generated check: decoded JSON in, the record (or normalised value) out, or ``_Slow``."""
 
-DecodeMemo = dict[type, tuple[dict[bytes, Any], dict[bytes, Any]]]
-"""decode_fast's memo: per message type, whole payloads and spliced lists seen before."""
+DecodeMemo = dict[type, tuple[dict[bytes, Any], dict[bytes, Any], dict[bytes, Any]]]
+"""decode_fast's memo: per message type, whole payloads, spliced lists and their items seen
+before."""
 
 
 class _FastCompiler:
@@ -394,25 +395,31 @@ def _pieces(how: _Memoised, text: bytes, memo: dict[bytes, Any]) -> tuple[Any, .
     Why the cut is exact. The items have no objects inside (``_flat``), so outside strings a
     `}` only closes an item, and in a string a quote is escaped: so in ``text`` the bytes
     `},` + ``head`` occur exactly where an item that opens with its first key follows another.
-    If every piece cut there parses on its own into an item the exact builder takes, the list
-    is those items in order (the text is `[`, the pieces joined by commas, `]`); any other
-    text (items in another key order, spaces, other values) fails a piece and is left alone.
+    So, with the list's first ``head`` and its closing `}]` cut off, the parts between those
+    bytes are the items less their ``head`` and closing `}`, in order; if every item rebuilt
+    from its part parses on its own into an item the exact builder takes, the list is those
+    items (the text is `[`, the items joined by commas, `]`); any other text (items in another
+    key order, spaces, other values) fails an item and is left alone. ``memo`` is keyed by the
+    parts, and holds parts only (one ``head``: they all rebuild the same way).
     """
     head, build = how.head, how.item
     if build is None or not text.startswith(b"[" + head) or not text.endswith(b"}]"):
         return None
-    parts = text[1:-1].split(b"}," + head)
-    last = len(parts) - 1
+    parts = text[1 + len(head) : -2].split(b"}," + head)
+    try:
+        # Most items were seen at the last tick: one C-level pass when they all were.
+        return tuple([memo[part] for part in parts])
+    except KeyError:
+        pass
     out = []
-    for i, part in enumerate(parts):
-        piece = (head if i else b"") + part + (b"}" if i < last else b"")
-        value = memo.get(piece)
+    for part in parts:
+        value = memo.get(part)
         if value is None:
             try:
-                value = build(json.loads(piece.decode("utf-8")))
+                value = build(json.loads((head + part + b"}").decode("utf-8")))
             except (ValueError, _Slow, KeyError, TypeError):
                 return None
-            _remember(memo, piece, value)
+            _remember(memo, part, value)
         out.append(value)
     return tuple(out)
 
@@ -433,6 +440,7 @@ def _spliced(
     check: _Builder,
     data: bytes,
     items_memo: dict[bytes, Any],
+    pieces_memo: dict[bytes, Any],
 ) -> Any:
     """The message with its list ``field`` (checked by ``check``) from the memo, or None where
     the plain path must decide."""
@@ -449,9 +457,8 @@ def _spliced(
     text = data[lo:hi]
     items = items_memo.get(text)
     if items is None:
-        # The whole list was not seen before; most of its items were (a piece's text opens
-        # with `{`, a list's with `[`: the two kinds of key never meet in one dict).
-        items = _pieces(how, text, items_memo)
+        # The whole list was not seen before; most of its items were.
+        items = _pieces(how, text, pieces_memo)
         if items is None:
             try:
                 items = check(json.loads(text.decode("utf-8")))
@@ -489,14 +496,14 @@ def _decode_memo(cls: type, build: _Builder, data: bytes, memo: DecodeMemo) -> A
     key = data[: number.start()] + data[number.end() :]
     caches = memo.get(cls)
     if caches is None:
-        caches = memo[cls] = ({}, {})
-    whole, items = caches
+        caches = memo[cls] = ({}, {}, {})
+    whole, items, pieces = caches
     seen = whole.get(key)
     if seen is not None:
         return how.retick(seen, int(number.group()))
     out = None
     if how.field is not None and how.items is not None:
-        out = _spliced(build, how, how.field, how.items, data, items)
+        out = _spliced(build, how, how.field, how.items, data, items, pieces)
     if out is None:
         try:
             out = build(json.loads(data.decode("utf-8")))

@@ -23,6 +23,12 @@ _readings = st.builds(
 _SHARED: dict = {}
 
 
+def _part(reading: Reading) -> bytes:
+    text = codec.encode(reading)
+    assert text.startswith(b'{"cell":') and text.endswith(b"}")
+    return text[len(b'{"cell":') : -1]
+
+
 def _obs(readings: tuple[Reading, ...], tick: int) -> Obs:
     return Obs(
         tick=tick, robot=0, pose=(1.5, 1.5, 0.0), cell=(1, 1), readings=readings, neighbours=()
@@ -81,9 +87,10 @@ def test_items_are_remembered_one_by_one() -> None:
     memo: dict = {}
     first = (Reading(cell=(0, 1), free=True), Reading(cell=(0, 2), free=False))
     decode_fast(Obs, encode(_obs(first, 1)), memo)
-    pieces = {k for caches in memo.values() for k in caches[1] if k.startswith(b"{")}
-    assert pieces == {codec.encode(r) for r in first}
+    # An item is remembered by its text less its first key (`{"cell":`) and closing `}`.
+    pieces = {k for caches in memo.values() for k in caches[2]}
+    assert pieces == {_part(r) for r in first}
     moved = (first[1], Reading(cell=(0, 3), free=True, labels=("a",)))
     got = decode_fast(Obs, encode(_obs(moved, 2)), memo)
-    items = next(iter(memo.values()))[1]
-    assert got.readings[0] is items[codec.encode(first[1])]  # the remembered item itself
+    items = next(iter(memo.values()))[2]
+    assert got.readings[0] is items[_part(first[1])]  # the remembered item itself
