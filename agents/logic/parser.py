@@ -21,7 +21,8 @@ at most :data:`MAX_NESTING` deep (checked while parsing, so deep input is an err
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import re
+from typing import Any
 
 from tlswarm.agents.logic.syntax import (
     FALSE,
@@ -31,11 +32,11 @@ from tlswarm.agents.logic.syntax import (
     Eventually,
     Formula,
     Next,
-    NotProp,
-    Prop,
-    Until,
     conj,
     disj,
+    unchecked_literal,
+    unchecked_unary,
+    unchecked_until,
 )
 from tlswarm.core.errors import TlswarmError
 
@@ -80,41 +81,46 @@ class FormulaError(TlswarmError):
         super().__init__(f"column {column}: {reason}\n  {shown}\n  {' ' * caret}^")
 
 
-@dataclass(frozen=True)
-class _Token:
-    kind: str  # "name", "const", an operator ("(", ")", "!", "&", "|", "->", "X", ...), "end"
-    text: str
-    start: int  # 0-based offset in the input
-    end: int
+# Parse-tree nodes are plain tuples (built by the thousand; a dataclass costs more than the
+# work): (op, start, end, args, value, op_start), before negations are pushed inward.
+#   op: "const", "name", "!", "X", "F", "&", "|", "xor", "U", "M", "->", "<->"
+#   start, end: 0-based span in the text (error columns); args: child nodes;
+#   value: the name, or "true"/"false"; op_start: offset of the operator token.
+_Node = tuple[str, int, int, tuple[Any, ...], str, int]
+# Tokens are tuples too: (kind, text, start, end); kind is "name", "const", an operator
+# ("(", ")", "!", "&", "|", "->", "X", ...) or "end".
+_Token = tuple[str, str, int, int]
 
-
-@dataclass(frozen=True)
-class _Node:
-    """A parse-tree node before negations are pushed inward; spans give error columns."""
-
-    op: str  # "const", "name", "!", "X", "F", "&", "|", "xor", "U", "M", "->", "<->"
-    start: int
-    end: int
-    args: tuple[_Node, ...] = ()
-    value: str = ""  # the name, or "true"/"false"
-    op_start: int = 0  # offset of the operator token (for binary and prefix operators)
-
-
-# Spot's spellings with the same meaning, and ours; longest first.
-_OPERATORS = (
-    ("<->", "<->"),
-    ("->", "->"),
-    ("<>", "F"),
-    ("[]", "G"),
-    ("&&", "&"),
-    ("||", "|"),
-    ("(", "("),
-    (")", ")"),
-    ("!", "!"),
-    ("&", "&"),
-    ("|", "|"),
-)
+# Spot's spellings with the same meaning, and ours.
+_OPERATORS = {
+    "<->": "<->",
+    "->": "->",
+    "<>": "F",
+    "[]": "G",
+    "&&": "&",
+    "||": "|",
+    "(": "(",
+    ")": ")",
+    "!": "!",
+    "&": "&",
+    "|": "|",
+}
 _WORDS = {"xor": "xor", "M": "M", "1": "const", "0": "const"}
+# The kind of every word token that is not a proposition name.
+_WORD_KIND = {
+    "true": "const",
+    "false": "const",
+    **_WORDS,
+    **{w: w for w in RESERVED if w not in ("true", "false", *_WORDS)},
+}
+_CONST_TEXT = {"1": "true", "0": "false"}
+# One pattern for every token, tried left to right at each offset (longest operators
+# first): whitespace, a word (a name, a keyword, or the digit 1 or 0), a quoted name, an
+# operator, and any other character (an error). ``\s`` is ``str.isspace``.
+_TOKEN = re.compile(
+    r'(\s+)|([A-Za-z_][A-Za-z0-9_]*|[01])|("[^"]*")|(<->|->|<>|\[\]|&&|\|\||[()!&|])|(.)',
+    re.DOTALL,
+)
 _UNSUPPORTED = {
     "G": "'G' (always) is not co-safe, so scLTL has no 'G'",
     "R": "'R' (release) is not co-safe, so scLTL has no 'R'",
@@ -138,58 +144,49 @@ _EXPECTED = (
 
 
 def _tokenize(text: str) -> list[_Token]:
+    """The tokens of ``text`` and a last ``end`` token; the first bad one raises."""
     tokens: list[_Token] = []
-    i, n = 0, len(text)
-    while i < n:
-        c = text[i]
-        if c.isspace():
-            i += 1
-            continue
-        m = NAME_PATTERN.match(text, i)
-        if m or c in "01":
-            word = m.group() if m else c
-            if word in ("true", "false"):
-                kind = "const"
-            elif word in _WORDS:
-                kind = _WORDS[word]
-            elif word in RESERVED:
-                kind = word
-            else:
-                kind = "name"
-            value = {"1": "true", "0": "false"}.get(word, word)
-            tokens.append(_Token(kind, value, i, i + len(word)))
-            i += len(word)
-            continue
-        if c == '"':
-            close = text.find('"', i + 1)
-            if close < 0:
-                raise FormulaError("this '\"' is never closed", column=i + 1, text=text)
-            name = text[i + 1 : close]
+    append = tokens.append
+    word_kind = _WORD_KIND.get
+    const_text = _CONST_TEXT.get
+    pos = 0
+    # Every character is in exactly one match (the last group takes any other character),
+    # so each token starts where the previous match ended.
+    for space, word, quoted, op, other in _TOKEN.findall(text):
+        if space:
+            pos += len(space)
+        elif word:
+            end = pos + len(word)
+            append((word_kind(word, "name"), const_text(word, word), pos, end))
+            pos = end
+        elif op:
+            end = pos + len(op)
+            append((_OPERATORS[op], op, pos, end))
+            pos = end
+        elif quoted:
+            name = quoted[1:-1]
             if not NAME_PATTERN.fullmatch(name) or name in RESERVED or name in _WORDS:
                 raise FormulaError(
                     f"quoted proposition {_clip(name)!r} is not a tlswarm name "
                     "(expected letters, digits and '_', not starting with a digit, and not "
                     "an operator word)",
-                    column=i + 1,
+                    column=pos + 1,
                     text=text,
                 )
-            tokens.append(_Token("name", name, i, close + 1))
-            i = close + 1
-            continue
-        for spelling, kind in _OPERATORS:
-            if text.startswith(spelling, i):
-                tokens.append(_Token(kind, spelling, i, i + len(spelling)))
-                i += len(spelling)
-                break
+            end = pos + len(quoted)
+            append(("name", name, pos, end))
+            pos = end
+        elif other == '"':
+            raise FormulaError("this '\"' is never closed", column=pos + 1, text=text)
         else:
-            raise FormulaError(f"unknown token {c!r} ({_EXPECTED})", column=i + 1, text=text)
-    tokens.append(_Token("end", "", n, n))
+            raise FormulaError(f"unknown token {other!r} ({_EXPECTED})", column=pos + 1, text=text)
+    append(("end", "", pos, pos))
     return tokens
 
 
 def _flat(args: list[_Node], op: str, op_start: int) -> _Node:
     """The n-ary node of a chain ``a op b op c ...`` (value "flat": it may not grow later)."""
-    return _Node(op, args[0].start, args[-1].end, tuple(args), "flat", op_start)
+    return (op, args[0][1], args[-1][2], tuple(args), "flat", op_start)
 
 
 class _Parser:
@@ -208,36 +205,27 @@ class _Parser:
     def error(self, reason: str, offset: int) -> FormulaError:
         return FormulaError(reason, column=offset + 1, text=self.text)
 
-    @property
-    def tok(self) -> _Token:
-        return self.tokens[self.pos]
-
-    def advance(self) -> _Token:
-        tok = self.tokens[self.pos]
-        self.pos += 1
-        return tok
-
     def enter(self, tok: _Token) -> None:
         self.depth += 1
         if self.depth > MAX_NESTING:
             raise self.error(
                 f"formula nested more than {MAX_NESTING} levels deep (operators and "
                 "parentheses inside one another)",
-                tok.start,
+                tok[2],
             )
 
     def parse(self) -> _Node:
-        if self.tok.kind == "end":
+        if self.tokens[self.pos][0] == "end":
             raise self.error("empty formula (expected a formula such as 'F a')", 0)
         node = self.expression(0)
-        tok = self.tok
-        if tok.kind == ")":
-            raise self.error("unbalanced parentheses: ')' has no matching '('", tok.start)
-        if tok.kind != "end":
+        kind, text, start, _ = self.tokens[self.pos]
+        if kind == ")":
+            raise self.error("unbalanced parentheses: ')' has no matching '('", start)
+        if kind != "end":
             raise self.error(
-                f"unexpected {_clip(tok.text)!r} after a complete formula (expected an "
+                f"unexpected {_clip(text)!r} after a complete formula (expected an "
                 "operator '&', '|', 'U', '->' or the end)",
-                tok.start,
+                start,
             )
         return node
 
@@ -247,138 +235,141 @@ class _Parser:
         # chain, built once at its end (extending a tuple per operand was quadratic).
         chain: list[_Node] = []
         chain_op, chain_at = "", 0
+        tokens = self.tokens
         while True:
-            tok = self.tok
-            if tok.kind in ("R", "W"):
-                raise self.error(_UNSUPPORTED[tok.kind], tok.start)
-            spec = _BINARY.get(tok.kind)
+            tok = tokens[self.pos]
+            kind = tok[0]
+            if kind == "R" or kind == "W":
+                raise self.error(_UNSUPPORTED[kind], tok[2])
+            spec = _BINARY.get(kind)
             if spec is None or spec[0] < min_strength:
                 return _flat(chain, chain_op, chain_at) if chain else left
             strength, right_assoc = spec
-            self.advance()
+            self.pos += 1
             if right_assoc:
                 self.enter(tok)
                 right = self.expression(strength)
                 self.depth -= 1
             else:
                 right = self.expression(strength + 1)
-            if chain and tok.kind == chain_op:
+            if chain and kind == chain_op:
                 chain.append(right)
                 continue
             if chain:
                 left, chain = _flat(chain, chain_op, chain_at), []
-            if tok.kind in ("&", "|"):
-                chain, chain_op, chain_at = [left, right], tok.kind, tok.start
+            if kind == "&" or kind == "|":
+                chain, chain_op, chain_at = [left, right], kind, tok[2]
             else:
-                left = _Node(tok.kind, left.start, right.end, (left, right), "", tok.start)
+                left = (kind, left[1], right[2], (left, right), "", tok[2])
 
     def unary(self) -> _Node:
-        tok = self.tok
-        if tok.kind in _PREFIX:
-            self.advance()
+        tok = self.tokens[self.pos]
+        kind = tok[0]
+        if kind in _PREFIX:
+            self.pos += 1
             self.enter(tok)
-            if self.tok.kind == "end":
-                raise self.error(f"expected a formula after {tok.text!r}", self.tok.start)
+            following = self.tokens[self.pos]
+            if following[0] == "end":
+                raise self.error(f"expected a formula after {tok[1]!r}", following[2])
             arg = self.unary()
             self.depth -= 1
-            return _Node(tok.kind, tok.start, arg.end, (arg,), op_start=tok.start)
-        if tok.kind == "G":
-            raise self.error(_UNSUPPORTED["G"], tok.start)
+            return (kind, tok[2], arg[2], (arg,), "", tok[2])
+        if kind == "G":
+            raise self.error(_UNSUPPORTED["G"], tok[2])
         return self.atom()
 
     def atom(self) -> _Node:
-        tok = self.tok
-        if tok.kind in ("name", "const"):
-            self.advance()
-            return _Node(tok.kind, tok.start, tok.end, value=tok.text)
-        if tok.kind == "(":
-            self.advance()
+        tok = self.tokens[self.pos]
+        kind = tok[0]
+        if kind == "name" or kind == "const":
+            self.pos += 1
+            return (kind, tok[2], tok[3], (), tok[1], 0)
+        if kind == "(":
+            self.pos += 1
             self.enter(tok)
-            if self.tok.kind == ")":
-                raise self.error("expected a formula inside '()'", self.tok.start)
+            if self.tokens[self.pos][0] == ")":
+                raise self.error("expected a formula inside '()'", self.tokens[self.pos][2])
             inner = self.expression(0)
-            if self.tok.kind != ")":
-                if self.tok.kind == "end":
-                    raise self.error("unbalanced parentheses: this '(' is never closed", tok.start)
+            close = self.tokens[self.pos]
+            if close[0] != ")":
+                if close[0] == "end":
+                    raise self.error("unbalanced parentheses: this '(' is never closed", tok[2])
                 raise self.error(
-                    f"expected ')' to close the '(' at column {tok.start + 1}, "
-                    f"found {_clip(self.tok.text)!r}",
-                    self.tok.start,
+                    f"expected ')' to close the '(' at column {tok[2] + 1}, "
+                    f"found {_clip(close[1])!r}",
+                    close[2],
                 )
-            close = self.advance()
+            self.pos += 1
             self.depth -= 1
             # Keep the parentheses in the span so messages quote what the user wrote; a
             # parenthesised chain is closed (a & (b & c) is not extended in place).
-            return (
-                _Node(inner.op, tok.start, close.end, inner.args, "", inner.op_start)
-                if (inner.op in ("&", "|"))
-                else _Node(inner.op, tok.start, close.end, inner.args, inner.value, inner.op_start)
-            )
+            op = inner[0]
+            value = "" if op == "&" or op == "|" else inner[4]
+            return (op, tok[2], close[3], inner[3], value, inner[5])
         raise self.missing_operand(tok)
 
     def missing_operand(self, tok: _Token) -> FormulaError:
         prev = self.tokens[self.pos - 1] if self.pos > 0 else None
-        after = f" after {prev.text!r}" if prev is not None else ""
-        if tok.kind == "end":
-            return self.error(f"expected a formula{after}", tok.start)
-        if tok.kind in ("R", "W"):
-            return self.error(_UNSUPPORTED[tok.kind], tok.start)
-        return self.error(f"expected a formula{after}, found {_clip(tok.text)!r}", tok.start)
+        after = f" after {prev[1]!r}" if prev is not None else ""
+        kind = tok[0]
+        if kind == "end":
+            return self.error(f"expected a formula{after}", tok[2])
+        if kind in ("R", "W"):
+            return self.error(_UNSUPPORTED[kind], tok[2])
+        return self.error(f"expected a formula{after}, found {_clip(tok[1])!r}", tok[2])
 
 
 def _nnf(node: _Node, negation: _Node | None, text: str) -> Formula:
     """The negation normal form of ``node``; ``negation`` is the enclosing active negation."""
-    op = node.op
-    negated = negation is not None
-    if op == "const":
-        return TRUE if (node.value == "true") != negated else FALSE
+    op = node[0]
     if op == "name":
-        return NotProp(name=node.value) if negated else Prop(name=node.value)
+        return unchecked_literal(node[4], negation is not None)
+    negated = negation is not None
+    if op == "&" or op == "|":
+        parts = [_nnf(a, negation, text) for a in node[3]]
+        return conj(*parts) if (op == "&") != negated else disj(*parts)
+    if op == "const":
+        return TRUE if (node[4] == "true") != negated else FALSE
     if op == "!":
-        return _nnf(node.args[0], None if negated else node, text)
+        return _nnf(node[3][0], None if negated else node, text)
     if op == "X":
         # X is self-dual on infinite words: !X f = X !f.
-        return Next(arg=_nnf(node.args[0], negation, text))
-    if op in ("&", "|"):
-        parts = [_nnf(a, negation, text) for a in node.args]
-        return conj(*parts) if (op == "&") != negated else disj(*parts)
+        return unchecked_unary(Next, _nnf(node[3][0], negation, text))
     if op == "->":
-        left, right = node.args
+        left, right = node[3]
         if negated:  # !(f -> g) = f & !g
             return conj(_nnf(left, None, text), _nnf(right, negation, text))
         return disj(_nnf(left, node, text), _nnf(right, None, text))
-    if op in ("<->", "xor"):
-        left, right = node.args
+    if op == "<->" or op == "xor":
+        left, right = node[3]
         # f <-> g = (f & g) | (!f & !g); f xor g = !(f <-> g) = (f & !g) | (!f & g).
         same = (op == "<->") != negated
         f, g = _nnf(left, None, text), _nnf(right, None, text)
         nf, ng = _nnf(left, node, text), _nnf(right, node, text)
         return disj(conj(f, g), conj(nf, ng)) if same else disj(conj(f, ng), conj(nf, g))
-    if negated:
-        assert negation is not None
-        sub = _clip(text[node.start : node.end].strip())
-        if negation.op == "->":
-            where = f"on the left of '->' at column {negation.op_start + 1} (f -> g means !f | g)"
-        elif negation.op in ("<->", "xor"):
-            where = (
-                f"beside {negation.op!r} at column {negation.op_start + 1} (both sides are "
-                "also read negated)"
-            )
+    if negation is not None:
+        sub = _clip(text[node[1] : node[2]].strip())
+        nop, at = negation[0], negation[5] + 1
+        if nop == "->":
+            where = f"on the left of '->' at column {at} (f -> g means !f | g)"
+        elif nop in ("<->", "xor"):
+            where = f"beside {nop!r} at column {at} (both sides are also read negated)"
         else:
-            where = f"under the negation at column {negation.op_start + 1}"
+            where = f"under the negation at column {at}"
         raise FormulaError(
             f"{sub!r} is not co-safe {where}: !(F f), !(f U g) and !(f M g) have no co-safe "
             "negation normal form",
-            column=node.start + 1,
+            column=node[1] + 1,
             text=text,
         )
     if op == "F":
-        return Eventually(arg=_nnf(node.args[0], None, text))
+        return unchecked_unary(Eventually, _nnf(node[3][0], None, text))
     if op == "U":
-        return Until(left=_nnf(node.args[0], None, text), right=_nnf(node.args[1], None, text))
+        left, right = node[3]
+        return unchecked_until(_nnf(left, None, text), _nnf(right, None, text))
     if op == "M":  # f M g = g U (f & g)
-        f, g = _nnf(node.args[0], None, text), _nnf(node.args[1], None, text)
-        return Until(left=g, right=conj(f, g))
+        f, g = _nnf(node[3][0], None, text), _nnf(node[3][1], None, text)
+        return unchecked_until(g, conj(f, g))
     raise AssertionError(f"unknown node {op}")  # pragma: no cover
 
 
@@ -394,8 +385,10 @@ def parse(text: str) -> Formula:
             text=text,
         )
     try:
-        tree = _Parser(text).parse()
-        _check_equivalences(tree, text)
+        parser = _Parser(text)
+        tree = parser.parse()
+        if "<->" in text or "xor" in text:  # else there is no such operator to count
+            _check_equivalences(tree, text)
         return _nnf(tree, None, text)
     except RecursionError:
         # A backstop: MAX_NESTING keeps every formula we know of well inside the limit.
@@ -414,13 +407,13 @@ def _check_equivalences(tree: _Node, text: str) -> None:
     stack = [(tree, 0)]
     while stack:
         node, count = stack.pop()
-        if node.op in ("<->", "xor"):
+        if node[0] in ("<->", "xor"):
             count += 1
             if count > MAX_EQUIVALENCE_NESTING:
                 raise FormulaError(
                     f"more than {MAX_EQUIVALENCE_NESTING} '<->'/'xor' inside one another "
                     "(each doubles the formula in negation normal form)",
-                    column=node.op_start + 1,
+                    column=node[5] + 1,
                     text=text,
                 )
-        stack.extend((a, count) for a in node.args)
+        stack.extend((a, count) for a in node[3])

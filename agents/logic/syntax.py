@@ -54,6 +54,14 @@ class Formula:
             self.__dict__["_hash"] = h
         return h
 
+    def _hash1(self) -> int:
+        # ``_cached_hash`` (the same value) of a node with one field, named in _fields[0].
+        d = self.__dict__
+        h = d.get("_hash")
+        if h is None:
+            h = d["_hash"] = hash((type(self).__name__, d[self._fields[0]]))
+        return h
+
     def __getstate__(self) -> dict[str, object]:
         # Cached text and hash stay behind: string hashes differ between processes.
         return {k: v for k, v in self.__dict__.items() if not k.startswith("_")}
@@ -84,12 +92,20 @@ def _children(f: Formula) -> tuple[Formula, ...]:
 def _text_of(f: Formula) -> str:
     """The canonical text of a composite node, cached on it.
 
-    Children are printed first from an explicit stack, so a formula nested a few hundred
-    deep (the parser allows ``parser.MAX_NESTING``) prints without deep recursion.
+    The nodes of this module print by recursion a little way down (:func:`_render_fast`);
+    deeper, and for other node types, children are printed first from an explicit stack, so
+    a formula nested a few hundred deep (the parser allows ``parser.MAX_NESTING``) prints
+    without deep recursion.
     """
     text: str | None = f.__dict__.get("_text")
     if text is not None:
         return text
+    if type(f) in _RENDER:
+        return _render_fast(f, 0)
+    return _text_of_stack(f)
+
+
+def _text_of_stack(f: Formula) -> str:
     stack = [f]
     while stack:
         g = stack[-1]
@@ -104,6 +120,38 @@ def _text_of(f: Formula) -> str:
         stack.pop()
     done: str = f.__dict__["_text"]
     return done
+
+
+_FAST_DEPTH = 50  # levels printed by recursion before the explicit stack takes over
+
+
+def _piece(a: Formula, min_prec: int, depth: int) -> str:
+    """``_wrap(a, min_prec)`` for the children of :func:`_render_fast`."""
+    t = type(a)
+    if t is Prop:
+        return a.name  # type: ignore[attr-defined, no-any-return]
+    if t is NotProp:
+        return "!" + a.name  # type: ignore[attr-defined, no-any-return]
+    text = a.__dict__.get("_text")
+    if text is None:
+        text = _render_fast(a, depth + 1) if t in _RENDER and depth < _FAST_DEPTH else str(a)
+    return f"({text})" if a.precedence < min_prec else text
+
+
+def _render_fast(f: Formula, depth: int) -> str:
+    """``f._render()`` (``f`` of a type in ``_RENDER``, not yet printed), cached on ``f``."""
+    t = type(f)
+    if t is And:
+        text = " & ".join([_piece(a, _PREC_AND, depth) for a in f.args])  # type: ignore[attr-defined]
+    elif t is Or:
+        text = " | ".join([_piece(a, _PREC_OR, depth) for a in f.args])  # type: ignore[attr-defined]
+    elif t is Until:
+        left = _piece(f.left, _PREC_UNARY, depth)  # type: ignore[attr-defined]
+        text = f"{left} U {_piece(f.right, _PREC_UNTIL, depth)}"  # type: ignore[attr-defined]
+    else:  # Next, Eventually
+        text = _RENDER[t] + _piece(f.arg, _PREC_UNARY, depth)  # type: ignore[attr-defined]
+    f.__dict__["_text"] = text
+    return text
 
 
 @dataclass(frozen=True)
@@ -133,7 +181,7 @@ class Prop(Formula):
     """An atomic proposition ``a``: holds at a position whose letter contains ``a``."""
 
     _fields = ("name",)
-    __hash__ = Formula._cached_hash
+    __hash__ = Formula._hash1
 
     name: str
 
@@ -149,7 +197,7 @@ class NotProp(Formula):
     """A negated proposition ``!a`` (the only negation in negation normal form)."""
 
     _fields = ("name",)
-    __hash__ = Formula._cached_hash
+    __hash__ = Formula._hash1
 
     name: str
 
@@ -162,9 +210,17 @@ class NotProp(Formula):
 
 def _sort_key(f: Formula) -> tuple[int, str, int]:
     # Literals sort by name, positive first, so `a & !b` prints in proposition order.
+    t = type(f)
+    if t is Prop:
+        return (1, f.name, False)  # type: ignore[attr-defined]
+    if t is NotProp:
+        return (1, f.name, True)  # type: ignore[attr-defined]
     if isinstance(f, Prop | NotProp):
         return (1, f.name, isinstance(f, NotProp))
-    return (_KIND_ORDER[type(f)], str(f), 0)
+    text = f.__dict__.get("_text")
+    if text is None:
+        text = _render_fast(f, 0) if t in _RENDER else str(f)
+    return (_KIND_ORDER[t], text, 0)
 
 
 class _NAry(Formula):
@@ -191,7 +247,7 @@ class And(_NAry):
     """Conjunction of two or more operands (use :func:`conj` to build one)."""
 
     _fields = ("args",)
-    __hash__ = Formula._cached_hash
+    __hash__ = Formula._hash1
 
     args: tuple[Formula, ...]
     precedence = _PREC_AND
@@ -211,7 +267,7 @@ class Or(_NAry):
     """Disjunction of two or more operands (use :func:`disj` to build one)."""
 
     _fields = ("args",)
-    __hash__ = Formula._cached_hash
+    __hash__ = Formula._hash1
 
     args: tuple[Formula, ...]
     precedence = _PREC_OR
@@ -231,7 +287,7 @@ class Next(Formula):
     """``X f``: the word has a next position and ``f`` holds there."""
 
     _fields = ("arg",)
-    __hash__ = Formula._cached_hash
+    __hash__ = Formula._hash1
 
     arg: Formula
 
@@ -247,7 +303,7 @@ class Eventually(Formula):
     """``F f``: ``f`` holds at some position from here on."""
 
     _fields = ("arg",)
-    __hash__ = Formula._cached_hash
+    __hash__ = Formula._hash1
 
     arg: Formula
 
@@ -277,6 +333,9 @@ class Until(Formula):
         return f"{_wrap(self.left, _PREC_UNARY)} U {_wrap(self.right, _PREC_UNTIL)}"
 
 
+#: The printed prefix of the unary nodes; with And, Or and Until: what _render_fast prints.
+_RENDER: dict[type, str] = {Next: "X ", Eventually: "F ", And: "", Or: "", Until: ""}
+
 _KIND_ORDER: dict[type, int] = {
     Const: 0,
     Prop: 1,
@@ -297,7 +356,50 @@ RESERVED = frozenset({"X", "F", "G", "U", "R", "W", "M", "xor", "true", "false"}
 def _nary(
     kind: type[And] | type[Or], unit: Const, zero: Const, operands: Iterable[Formula]
 ) -> Formula:
-    """Flatten, drop units, absorb zeros, deduplicate and sort the operands of ``kind``."""
+    """Flatten, drop units, absorb zeros, deduplicate and sort the operands of ``kind``.
+
+    Operands of this module's exact node types (the parser's, the translator's) take a
+    quick path with the same result; anything else (constants, subclasses, non-formulas)
+    takes :func:`_nary_general`.
+    """
+    operands = tuple(operands)
+    allowed = _ALLOWED[kind]
+    flat: set[Formula] = set()
+    for f in operands:
+        t = type(f)
+        if t is kind:
+            flat.update(f.args)  # type: ignore[attr-defined]
+        elif t in allowed:
+            flat.add(f)
+        else:
+            return _nary_general(kind, unit, zero, operands)
+    if len(flat) < 2:
+        return next(iter(flat)) if flat else unit
+    items = list(flat)
+    if not all(map(allowed.__contains__, map(type, items))):
+        return _nary_general(kind, unit, zero, operands)
+    keys = list(map(_sort_key, items))
+    order = sorted(range(len(items)), key=keys.__getitem__)
+    prev = keys[order[0]]
+    for i in order[1:]:
+        key = keys[i]
+        if key <= prev:  # not distinct: the general path raises the constructor's error
+            return _nary_general(kind, unit, zero, operands)
+        if key[2] and prev[0] == 1 and prev[1] == key[1]:
+            # ``a`` beside ``!a`` decides the whole connective (they sort side by side).
+            return zero
+        prev = key
+    # What ``_validate`` checks holds (normalised operands, sorted and distinct keys), so
+    # the node is built without it.
+    node = _new(kind)
+    node.__dict__["args"] = tuple([items[i] for i in order])
+    return node
+
+
+def _nary_general(
+    kind: type[And] | type[Or], unit: Const, zero: Const, operands: Iterable[Formula]
+) -> Formula:
+    """:func:`_nary` for any operands, with every check."""
     flat: set[Formula] = set()
     for f in operands:
         if not isinstance(f, Formula):
@@ -319,6 +421,35 @@ def _nary(
     if len(flat) == 1:
         return next(iter(flat))
     return kind(args=tuple(sorted(flat, key=_sort_key)))
+
+
+_new = object.__new__
+#: Node types other than And / Or that are normalised whatever their fields hold.
+_PLAIN = frozenset({Prop, NotProp, Next, Eventually, Until})
+#: The exact operand types of an And / Or that need no check (normalised by construction).
+_ALLOWED: dict[type, frozenset[type]] = {And: _PLAIN | {Or}, Or: _PLAIN | {And}}
+
+
+def unchecked_literal(name: str, negated: bool) -> Formula:
+    """``Prop(name=name)`` or ``NotProp(name=name)`` for a name the caller has checked
+    (the parser's tokens): the same value without the name check."""
+    f = _new(NotProp if negated else Prop)
+    f.__dict__["name"] = name
+    return f
+
+
+def unchecked_unary(kind: type[Next] | type[Eventually], arg: Formula) -> Formula:
+    """``kind(arg=arg)`` without the dataclass constructor (nothing to check)."""
+    f = _new(kind)
+    f.__dict__["arg"] = arg
+    return f
+
+
+def unchecked_until(left: Formula, right: Formula) -> Formula:
+    """``Until(left=left, right=right)`` without the dataclass constructor."""
+    f = _new(Until)
+    f.__dict__.update(left=left, right=right)
+    return f
 
 
 def conj(*operands: Formula) -> Formula:
