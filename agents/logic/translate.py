@@ -1227,6 +1227,8 @@ def _quotient(
     return dfa, LocalTables(supports=tuple(local_supports), rows=tuple(local_rows))
 
 
+_new = object.__new__
+
 #: Automata with at most this many explicit cells (states x 2**k) are finished in plain
 #: Python: for them numpy's per-call overhead is most of the time.
 _SMALL_CELLS = 2048
@@ -1305,29 +1307,36 @@ def _small_dfa(
             if c not in position:
                 position[c] = len(order)
                 order.append(c)
-    table = [[position[block[r]] for r in full[rep[b]]] for b in order]
+    number = [position[b] for b in block]  # residual state -> DFA state
+    table = [[number[r] for r in full[rep[b]]] for b in order]
     delta = np.array(table, dtype=np.int32)
-    dfa = DFA.trusted(
+    delta.setflags(write=False)
+    # DFA.trusted's object, built in place (delta is int32, 2-D, 2**k wide by construction).
+    dfa = _new(DFA)
+    dfa.__dict__.update(
         propositions=props,
         delta=delta,
-        accepting=frozenset([position[block[q]] for q in range(n) if good[q]]),
-        rejecting=frozenset([position[block[q]] for q in range(n) if not alive[q]]),
+        initial=0,
+        accepting=frozenset([number[q] for q in range(n) if good[q]]),
+        rejecting=frozenset([number[q] for q in range(n) if not alive[q]]),
     )
+    local = _new(LocalTables)
     if supports is None:
         # Small automata: every state "reads" every proposition (its full row is its table).
-        return dfa, LocalTables(supports=((1 << k) - 1,) * count, rows=tuple(dfa.delta))
+        local.__dict__.update(supports=((1 << k) - 1,) * count, rows=tuple(delta))
+        return dfa, local
     if any(supports[q] != supports[rep[block[q]]] for q in range(n)):
         return None
     rows = []
     for b in order:
         q = rep[b]
         row = np.array(
-            [position[block[full[q][letter]]] for letter in _spread_list(supports[q])],
-            dtype=np.int32,
+            [number[full[q][letter]] for letter in _spread_list(supports[q])], dtype=np.int32
         )
         row.setflags(write=False)
         rows.append(row)
-    return dfa, LocalTables(supports=tuple(supports[rep[b]] for b in order), rows=tuple(rows))
+    local.__dict__.update(supports=tuple(supports[rep[b]] for b in order), rows=tuple(rows))
+    return dfa, local
 
 
 def _short(text: str, limit: int = 60) -> str:
