@@ -184,8 +184,13 @@ def _new_readings(
     new = []
     for r in readings:
         c = r.cell
-        if not known(c) or free(c) != r.free or (r.free and labels(c) != frozenset(r.labels)):
+        if not known(c) or free(c) != r.free:
             new.append(r)
-            if first:
-                break
+        elif r.free and (r.labels or labels(c)) and labels(c) != frozenset(r.labels):
+            # (no labels read where the cell has none: frozenset(()) is the empty set)
+            new.append(r)
+        else:
+            continue
+        if first:
+            break
     return tuple(new) if new else ()

@@ -108,7 +108,11 @@ class Knowledge:
         """
         known = self.known.copy()
         free = self.free.copy()
-        labels = self.labels.copy()
+        # The label array (objects) is copied only when a reading changes a cell's labels:
+        # most readings leave them empty where they were empty, and copying it was a quarter
+        # of an update. Values are read-only, so sharing an unchanged one is safe.
+        labels = self.labels
+        copied = False
         labelled: dict[int, frozenset[str]] = dict(self.__dict__["_labelled"])
         rows, cols = self.shape
         for reading in readings:
@@ -125,7 +129,11 @@ class Knowledge:
                 raise ExploreError(f"reading of cell {[r, c]} is off the {rows}x{cols} map")
             known[r, c] = True
             free[r, c] = bool(is_free)
-            cell_labels = labels[r, c] = frozenset(names) if is_free else _EMPTY
+            cell_labels = frozenset(names) if is_free else _EMPTY
+            if labels[r, c] != cell_labels:
+                if not copied:
+                    labels, copied = labels.copy(), True
+                labels[r, c] = cell_labels
             if cell_labels:
                 labelled[r * cols + c] = cell_labels
             else:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import sys
 
@@ -31,30 +32,21 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.robot is not None:
+        # A robot's replay is one short pass that makes few reference cycles, while the
+        # collector would walk every object of the imports (numpy's included) again and again:
+        # about 10 ms of a 0.3 s command. The memory it holds is bounded by the log's size
+        # limit; the collector is back on before anything else runs in this process.
+        gc.disable()
+        try:
+            return _robot(args)
+        finally:
+            gc.enable()
     from tlswarm.logs.reader import open_log
 
-    if args.robot is not None:
-        # The robot's mind needs numpy but no BLAS: one OpenBLAS thread, not one per core,
-        # started (and spinning) at import on a box whose cores the user's other work holds.
-        # Set before the import below loads numpy; a value the user set is kept.
-        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-        # Only what that robot heard is read: its obs, its outputs and the robots' shares.
-        from tlswarm.logs.robot_replay import heard_by
-
-        log = open_log(args.log, warn=False, topics=heard_by(args.robot), max_bytes=log_limit(args))
-    else:
-        log = open_log(args.log, warn=False, max_bytes=log_limit(args))
+    log = open_log(args.log, warn=False, max_bytes=log_limit(args))
     if log.warning:
         print(f"tlswarm replay: warning: {log.warning}", file=sys.stderr)
-    if args.robot is not None:
-        from tlswarm.logs.robot_replay import replay_robot
-
-        result = replay_robot(log, args.robot)
-        if args.json:
-            print_json(result.to_json())
-        else:
-            print(result.describe())
-        return 0 if result.identical else 1
     # Imported here, not above: a robot's replay needs no zenoh, launch or processes.
     from tlswarm.coordinator.resimulate import replay
     from tlswarm.logs.replay import NotReplayable
@@ -74,3 +66,24 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(outcome.describe())
     return 0 if outcome.comparison.identical else 1
+
+
+def _robot(args: argparse.Namespace) -> int:
+    """``replay --robot ID``: that robot's planner in this process, against the log."""
+    # The robot's mind needs numpy but no BLAS: one OpenBLAS thread, not one per core,
+    # started (and spinning) at import on a box whose cores the user's other work holds.
+    # Set before the imports below load numpy; a value the user set is kept.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    from tlswarm.logs.reader import open_log
+    from tlswarm.logs.robot_replay import heard_by, replay_robot
+
+    # Only what that robot heard is read: its obs, its outputs and the robots' shares.
+    log = open_log(args.log, warn=False, topics=heard_by(args.robot), max_bytes=log_limit(args))
+    if log.warning:
+        print(f"tlswarm replay: warning: {log.warning}", file=sys.stderr)
+    result = replay_robot(log, args.robot)
+    if args.json:
+        print_json(result.to_json())
+    else:
+        print(result.describe())
+    return 0 if result.identical else 1

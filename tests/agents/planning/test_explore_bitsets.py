@@ -132,6 +132,13 @@ def test_update_gives_the_value_the_constructor_would(seed: int, rows: int, cols
             got, want = getattr(updated, name), getattr(rebuilt, name)
             assert got.shape == want.shape and (got == want).all(), name
             assert not got.flags.writeable
+            if name == "labels" and got is knowledge.labels:
+                # No reading changed a cell's labels: the read-only array is shared.
+                assert all(
+                    knowledge.labels[cell] == (frozenset(names) if is_free else frozenset())
+                    for cell, is_free, names in readings
+                )
+                continue
             assert not np.shares_memory(got, getattr(knowledge, name))
         last = {cell: (is_free, names) for cell, is_free, names in readings}  # the latest wins
         for cell, (is_free, names) in last.items():
