@@ -525,7 +525,9 @@ class _Lean:
             for (p, n), x in sorted(merged.items()):
                 for letter in range(self.letters):
                     if letter & p == p and not letter & n:
-                        row[letter] = disj(row[letter], x)
+                        y = row[letter]
+                        # disj(false, x) is x: decided here, not in a call per letter
+                        row[letter] = x if y == FALSE_ID else disj(y, x)
             self.atom_rows[a] = row
         return row
 

@@ -114,12 +114,12 @@ _WORD_KIND = {
     **{w: w for w in RESERVED if w not in ("true", "false", *_WORDS)},
 }
 _CONST_TEXT = {"1": "true", "0": "false"}
-# One pattern for every token, tried left to right at each offset (longest operators
-# first): whitespace, a word (a name, a keyword, or the digit 1 or 0), a quoted name, an
-# operator, and any other character (an error). ``\s`` is ``str.isspace``.
+# One pattern for every token with the whitespace before it, tried left to right at each
+# offset (longest operators first): a word (a name, a keyword, or the digit 1 or 0), a
+# quoted name, an operator, or any other character but whitespace (an error). ``\s`` is
+# ``str.isspace``. Only whitespace at the very end is in no match.
 _TOKEN = re.compile(
-    r'(\s+)|([A-Za-z_][A-Za-z0-9_]*|[01])|("[^"]*")|(<->|->|<>|\[\]|&&|\|\||[()!&|])|(.)',
-    re.DOTALL,
+    r'(\s*)(?:([A-Za-z_][A-Za-z0-9_]*|[01])|("[^"]*")|(<->|->|<>|\[\]|&&|\|\||[()!&|])|(\S))'
 )
 _UNSUPPORTED = {
     "G": "'G' (always) is not co-safe, so scLTL has no 'G'",
@@ -150,12 +150,11 @@ def _tokenize(text: str) -> list[_Token]:
     word_kind = _WORD_KIND.get
     const_text = _CONST_TEXT.get
     pos = 0
-    # Every character is in exactly one match (the last group takes any other character),
-    # so each token starts where the previous match ended.
+    # The matches tile the text but for trailing whitespace, so each token starts where the
+    # previous match ended plus the whitespace before it.
     for space, word, quoted, op, other in _TOKEN.findall(text):
-        if space:
-            pos += len(space)
-        elif word:
+        pos += len(space)
+        if word:
             end = pos + len(word)
             append((word_kind(word, "name"), const_text(word, word), pos, end))
             pos = end
@@ -180,7 +179,10 @@ def _tokenize(text: str) -> list[_Token]:
             raise FormulaError("this '\"' is never closed", column=pos + 1, text=text)
         else:
             raise FormulaError(f"unknown token {other!r} ({_EXPECTED})", column=pos + 1, text=text)
-    append(("end", "", pos, pos))
+    n = len(text)
+    if pos != n and not text[pos:].isspace():  # pragma: no cover - the pattern tiles the text
+        raise AssertionError(f"tokenizer stopped at offset {pos}")
+    append(("end", "", n, n))
     return tokens
 
 

@@ -364,6 +364,18 @@ def _nary(
     """
     operands = tuple(operands)
     allowed = _ALLOWED[kind]
+    if len(operands) == 2:  # the parser's binary operators, most of the translator's calls
+        a, b = operands
+        if type(a) in allowed and type(b) in allowed:
+            ka, kb = _sort_key(a), _sort_key(b)
+            if ka != kb:  # distinct keys: distinct formulas, the set below would keep both
+                if kb < ka:
+                    a, b, ka, kb = b, a, kb, ka
+                if kb[2] and ka[0] == 1 and ka[1] == kb[1]:
+                    return zero  # ``a`` beside ``!a``
+                node = _new(kind)
+                node.__dict__["args"] = (a, b)
+                return node
     flat: set[Formula] = set()
     for f in operands:
         t = type(f)

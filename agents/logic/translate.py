@@ -1263,12 +1263,13 @@ def _small_dfa(
     good = [0] * n
     alive = [0] * n  # can reach a good state
     if true_state >= 0:  # least fixpoint by counting, as in _good_states
-        succ = [set(row) for row in full]
         preds: list[list[int]] = [[] for _ in range(n)]
-        for q, targets in enumerate(succ):
+        pending = [0] * n  # distinct successors not yet known good
+        for q, letters_to in enumerate(full):
+            targets = set(letters_to)
+            pending[q] = len(targets)
             for r in targets:
                 preds[r].append(q)
-        pending = [len(t) for t in succ]
         good[true_state] = alive[true_state] = 1
         queue = [true_state]
         for r in queue:
