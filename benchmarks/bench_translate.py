@@ -1,6 +1,6 @@
 """scLTL translation speed and DFA size, beside Spot's translation of the same formulas.
 
-Run ``.venv/bin/python -m benchmarks.bench_translate [--quick] [--repeats N]``. Writes
+Run ``.venv/bin/python -m benchmarks.bench_translate [--quick] [--repeats N] [--fresh]``. Writes
 ``benchmarks/out/bench_translate.json`` and ``benchmarks/results/bench_translate.md``.
 Families, each for n = 1..12 (issue 19 part 3): ``F p1 & ... & F pn`` (genltl ``--and-f``,
 2^n states), sequencing ``F(p1 & F(p2 & ... F pn))``, until chains ``p1 U (p2 U (... U pn))``
@@ -12,6 +12,11 @@ second a row), ours and Spot's interleaved round by round (two runs at most when
 takes over a second, one over three); Spot runs
 ``translate(f, 'deterministic', 'complete', 'sbacc')``. A last table times whole
 ``tlswarm dfa --json`` processes beside a Python process running Spot and printing HOA.
+Ours is ``to_dfa(parse(text))`` (parsed every run, as Spot parses its string). ``--fresh``
+adds n = 1..3 of every family timed in new processes (3 a row: each imports both, warms each
+side once, then interleaves rounds), where a tiny formula's fixed cost shows without the
+in-process history of either side; ``--fresh-only`` writes just that table into the last
+full run's results.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tlswarm.agents.logic.parser import parse
 from tlswarm.agents.logic.translate import to_dfa
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -135,7 +141,9 @@ def best_times(fns: list[Callable[[], object]], repeats: int) -> tuple[list[floa
 
 def measure(family: str, k: int, repeats: int) -> dict[str, object]:
     text = FAMILIES[family][0](k)
-    fns: list[Callable[[], object]] = [lambda: to_dfa(text)]
+    # From the text on both sides (Spot parses its string too), with our parser called each
+    # round: ``to_dfa(text)`` would reuse a remembered parse.
+    fns: list[Callable[[], object]] = [lambda: to_dfa(parse(text))]
     if spot is not None:
         formula = spot_text(text)
         fns.append(lambda: spot.translate(formula, "deterministic", "complete", "sbacc"))
@@ -155,6 +163,72 @@ def measure(family: str, k: int, repeats: int) -> dict[str, object]:
         spot_s, aut = times[1], values[1]
         row.update(spot_s=spot_s, spot_states=aut.num_states(), ratio=ours_s / spot_s)
     return row
+
+
+#: What one fresh process runs: import both, warm each side once, then interleaved rounds
+#: (which side goes first alternating) for ``FRESH_ROUNDS`` rounds or ``FRESH_SECONDS``.
+_FRESH_CHILD = """
+import json, sys, time
+import spot
+from tlswarm.agents.logic.parser import parse
+from tlswarm.agents.logic.translate import to_dfa
+text, formula, rounds, seconds = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4])
+fns = [lambda: to_dfa(parse(text)),
+       lambda: spot.translate(formula, "deterministic", "complete", "sbacc")]
+for fn in fns:
+    fn()
+best = [float("inf")] * 2
+began = time.perf_counter()
+i = 0
+while i < rounds and time.perf_counter() - began < seconds:
+    for j in ((0, 1) if i % 2 == 0 else (1, 0)):
+        start = time.perf_counter()
+        fns[j]()
+        best[j] = min(best[j], time.perf_counter() - start)
+    i += 1
+print(json.dumps({"ours_s": best[0], "spot_s": best[1], "rounds": i}))
+"""
+FRESH_ROUNDS = 200
+FRESH_SECONDS = 1.0
+FRESH_PROCESSES = 3  # per row; the row reports the median process
+FRESH_MAX_K = 3
+
+
+def fresh_row(family: str, k: int) -> dict[str, object]:
+    """One row timed in ``FRESH_PROCESSES`` new Python processes (median ratio among them)."""
+    import statistics
+    import subprocess
+
+    text = FAMILIES[family][0](k)
+    runs = []
+    for _ in range(FRESH_PROCESSES):
+        out = subprocess.run(
+            [
+                sys.executable,
+                "-c",
+                _FRESH_CHILD,
+                text,
+                spot_text(text),
+                str(FRESH_ROUNDS),
+                str(FRESH_SECONDS),
+            ],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        runs.append(json.loads(out.stdout))
+    runs.sort(key=lambda r: r["ours_s"] / r["spot_s"])
+    mid = runs[len(runs) // 2]
+    return {
+        "family": family,
+        "k": k,
+        "formula": text,
+        "ours_s": mid["ours_s"],
+        "spot_s": mid["spot_s"],
+        "ratio": mid["ours_s"] / mid["spot_s"],
+        "ratios": [r["ours_s"] / r["spot_s"] for r in runs],
+        "rounds": statistics.median(r["rounds"] for r in runs),
+    }
 
 
 def cli_row(k: int) -> dict[str, object]:
@@ -184,6 +258,8 @@ def markdown(result: dict) -> str:
         "",
         f"Command: `{result['command']}`  ",
         f"Machine: {result['machine']}  ",
+        "Ours is `to_dfa(parse(text))`, Spot's `spot.translate(text, 'deterministic', "
+        "'complete', 'sbacc')`: both from the formula's text, parsed every run. "
         f"Each time is the best of at least {result['repeats']} fresh runs in one process "
         f"(a fast row gets more rounds, up to {FAST_ROW_ROUNDS} or {FAST_ROW_SECONDS} s), ours and "
         "Spot's interleaved (one of each per round, which goes first alternating; a side over "
@@ -214,6 +290,25 @@ def markdown(result: dict) -> str:
         "(`X[!]` read as our `X`).",
         "",
     ]
+    if result.get("fresh"):
+        lines += [
+            f"Fresh processes (`--fresh`): each row in {FRESH_PROCESSES} new Python processes "
+            "that import both, warm each side once, then interleave ours and Spot's runs "
+            f"({FRESH_ROUNDS} rounds or {FRESH_SECONDS:g} s, which side goes first "
+            "alternating); a cell is the best run of the process with the median ratio, "
+            "`ratios` lists every process's."
+            + (f" Command: `{result['fresh_command']}`." if result.get("fresh_command") else ""),
+            "",
+            "| family | n | ours (us) | Spot (us) | ours/Spot | ratios |",
+            "| --- | ---: | ---: | ---: | ---: | --- |",
+        ]
+        for r in result["fresh"]:
+            ratios = ", ".join(f"{x:.2f}" for x in r["ratios"])
+            lines.append(
+                f"| {r['family']} | {r['k']} | {r['ours_s'] * 1e6:.1f} | "
+                f"{r['spot_s'] * 1e6:.1f} | {r['ratio']:.2f} | {ratios} |"
+            )
+        lines.append("")
     if result.get("cli"):
         lines += [
             "Whole processes (`tlswarm dfa --json 'F p1 & ... & F pn'` against "
@@ -234,7 +329,28 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="k up to 5, one repeat")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--max-k", type=int, default=12, help="largest n (default 12)")
+    parser.add_argument(
+        "--fresh",
+        action="store_true",
+        help=f"also time n = 1..{FRESH_MAX_K} of every family in fresh processes",
+    )
+    parser.add_argument(
+        "--fresh-only",
+        action="store_true",
+        help="only the fresh-process table (kept beside the last full run's results)",
+    )
     args = parser.parse_args(argv)
+    fresh: list[dict[str, object]] = []
+    if args.fresh or args.fresh_only:
+        if spot is None:
+            parser.error("--fresh needs Spot")
+        for family, (_, family_max) in FAMILIES.items():
+            for k in range(1, min(family_max, FRESH_MAX_K) + 1):
+                fresh.append(fresh_row(family, k))
+                r = fresh[-1]
+                print(f"fresh {family} {k}: {r['ratio']:.2f}", file=sys.stderr, flush=True)
+        if args.fresh_only:
+            return _write_fresh_only(fresh, argv)
     repeats = 1 if args.quick else max(1, args.repeats)
     max_k = 5 if args.quick else args.max_k
     rows = []
@@ -250,13 +366,15 @@ def main(argv: list[str] | None = None) -> int:
     cli = [] if args.quick else [cli_row(k) for k in (10, 11)]
     spot_version = spot.version() if spot is not None else "absent"
     result = {
-        "command": "python -m benchmarks.bench_translate"
-        + ("" if argv is None else " " + " ".join(argv)),
+        "command": " ".join(
+            ["python -m benchmarks.bench_translate", *(sys.argv[1:] if argv is None else argv)]
+        ),
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python "
         f"{platform.python_version()}, numpy {np.__version__}, Spot {spot_version}",
         "repeats": repeats,
         "rows": rows,
         "cli": cli,
+        "fresh": fresh,
         "target": {
             "case": target_row["formula"],
             "states": target_row["states"],
@@ -272,6 +390,25 @@ def main(argv: list[str] | None = None) -> int:
     (results / "bench_translate.md").write_text(markdown(result))
     print(markdown(result))
     return 0 if result["target"]["met"] else 1
+
+
+def _write_fresh_only(fresh: list[dict[str, object]], argv: list[str] | None) -> int:
+    """``--fresh-only``: the fresh table replaces the one in the last full run's results."""
+    out = ROOT / "benchmarks" / "out"
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "bench_translate.json"
+    result = json.loads(path.read_text()) if path.exists() else None
+    if result is None:
+        print("no full run to add to: run without --fresh-only first", file=sys.stderr)
+        return 2
+    result["fresh"] = fresh
+    result["fresh_command"] = " ".join(
+        ["python -m benchmarks.bench_translate", *(sys.argv[1:] if argv is None else argv)]
+    )
+    path.write_text(json.dumps(result, indent=2, sort_keys=True))
+    (ROOT / "benchmarks" / "results" / "bench_translate.md").write_text(markdown(result))
+    print(markdown(result))
+    return 0
 
 
 if __name__ == "__main__":
