@@ -11,7 +11,7 @@ import warnings
 import zlib
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from tlswarm.core.errors import TlswarmError
 from tlswarm.logs.format import FORMAT_VERSION, MESSAGE_ENCODING, METADATA_NAME, SCHEMA_ENCODING
@@ -331,21 +331,23 @@ class _Short(Exception):
     """The file ends inside a record."""
 
 
-@dataclasses.dataclass(frozen=True, slots=True)
-class _Header:
+# The parsed records are NamedTuples, not frozen dataclasses: as immutable, and a tenth of
+# the class-creation time at import (a dataclass compiles its generated methods then, about
+# 1 ms a class), which `tlswarm replay RUN --robot ID` and `tlswarm info` pay at every start.
+
+
+class _Header(NamedTuple):
     profile: str
     library: str
 
 
-@dataclasses.dataclass(frozen=True, slots=True)
-class _Schema:
+class _Schema(NamedTuple):
     id: int
     name: str
     encoding: str
 
 
-@dataclasses.dataclass(frozen=True, slots=True)
-class _Channel:
+class _Channel(NamedTuple):
     id: int
     schema_id: int
     topic: str

@@ -7,10 +7,9 @@ import json
 import marshal
 import re
 import time
-import typing
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple
 
 from tlswarm.agents.minds.base import Mind, MindKind, StepResult
 from tlswarm.agents.minds.select import in_traffic, mind_for
@@ -20,9 +19,22 @@ from tlswarm.agents.planning.explore import Knowledge
 from tlswarm.agents.scenario import parse_scenario
 from tlswarm.core.scenario import Scenario
 from tlswarm.logs.reader import RunLog
-from tlswarm.logs.replay import NOTHING, Divergence, ReplayError, channel_of, payload_difference
 from tlswarm.wire.codec import WALL_FIELDS, decode_fast, strip_wall
-from tlswarm.wire.messages import Action, Cell, Obs, Reading, Share, WireError, to_dict
+from tlswarm.wire.messages import Action, Obs, Reading, Share, WireError, to_dict
+
+if TYPE_CHECKING:
+    from tlswarm.logs.replay import Divergence
+
+# tlswarm.logs.replay (ReplayError, the field-by-field comparison of a divergence) is imported
+# where it is used: an identical replay needs none of it, and its import is a few ms of the
+# whole command's start (``tlswarm replay RUN --robot ID``).
+
+
+def _replay_error(message: str) -> Exception:
+    """A ``logs.replay.ReplayError`` (a log that cannot be replayed as asked: exit 2)."""
+    from tlswarm.logs.replay import ReplayError
+
+    return ReplayError(message)
 
 
 def _same(mind: Mind[Any]) -> Mind[Any]:
@@ -120,7 +132,7 @@ def _true_free(state: RobotState) -> Any:
 
 def _transposed(mind: Mind[Any]) -> Mind[Any]:
     if not mind.transposable:
-        raise ReplayError(
+        raise _replay_error(
             "the transposed planner applies to robots with their own task and an exact sensor "
             f"(the single-robot mind), not to this robot's {mind.kind} mind"
         )
@@ -289,13 +301,16 @@ def _plan_text(cells: tuple, plans: dict[bytes, str] | None) -> str | None:
 _LONG = 8  # tuples of cells longer than this are written from cached cell texts
 
 
-@dataclass(frozen=True)
-class _Shape:
-    """Per wire type: its field names, wall fields (with their patterns) and cell-tuple fields."""
+# The private records of this module are NamedTuples, not frozen dataclasses: as immutable,
+# and a tenth of the class-creation time (the generated methods of a dataclass are compiled at
+# import, about 1 ms a class here, on the path of a command that should start at once).
+
+
+class _Shape(NamedTuple):
+    """Per wire type: its field names and wall fields (with their patterns)."""
 
     names: tuple[str, ...]
     walls: tuple[tuple[str, re.Pattern[bytes]], ...]
-    cell_tuples: tuple[str, ...]
 
 
 _SHAPES: dict[type, _Shape] = {}
@@ -305,12 +320,7 @@ def _shape(cls: type) -> _Shape:
     names = _NAMES.get(cls)
     if names is None:
         names = _NAMES[cls] = tuple(f.name for f in dataclasses.fields(cls))
-    hints = typing.get_type_hints(cls)
-    shape = _SHAPES[cls] = _Shape(
-        names=names,
-        walls=_WALL_NUMBERS.get(cls.__name__, ()),
-        cell_tuples=tuple(n for n in names if hints.get(n) == tuple[Cell, ...]),
-    )
+    shape = _SHAPES[cls] = _Shape(names=names, walls=_WALL_NUMBERS.get(cls.__name__, ()))
     return shape
 
 
@@ -337,7 +347,9 @@ def _same_bytes(value: Any, logged: bytes, plans: dict[bytes, str] | None = None
             return False
     spliced = []
     plain = data
-    for field in shape.cell_tuples:
+    for field in shape.names:
+        # Any long tuple may be one of cells (a plan); _plan_text answers None for any other
+        # (it checks every item is a pair of exact ints), and the encoder writes it then.
         v = data[field]
         if type(v) is tuple and len(v) > _LONG:
             cells = _plan_text(v, plans)
@@ -364,7 +376,7 @@ def _decode(log: RunLog, cls: type, data: bytes, what: str, memo: dict) -> Any:
     try:
         return decode_fast(cls, data, memo)
     except WireError as error:
-        raise ReplayError(f"{log.path}: {what} does not fit its type: {error}") from None
+        raise _replay_error(f"{log.path}: {what} does not fit its type: {error}") from None
 
 
 def heard_by(robot: int) -> Callable[[str], bool]:
@@ -408,7 +420,7 @@ def replay_robot(
     for tick in range(logged.last_out + 1):
         data = logged.obs.get(tick)
         if data is None:
-            raise ReplayError(
+            raise _replay_error(
                 f"{log.path}: robot {robot}'s obs of tick {tick} is missing from the log, "
                 "but the robot answered later ticks; the log is damaged"
             )
@@ -455,15 +467,15 @@ def _scenario_of(log: RunLog, robot: int) -> Scenario:
     """The logged scenario, for a robot it has; a log that cannot give it is refused."""
     if robot not in log.robots:
         listed = ", ".join(map(str, log.robots)) or "none"
-        raise ReplayError(f"{log.path}: no robot {robot} in this log (robots: {listed})")
+        raise _replay_error(f"{log.path}: no robot {robot} in this log (robots: {listed})")
     if not log.scenario:
-        raise ReplayError(
+        raise _replay_error(
             f"{log.path}: the log has no scenario text in its metadata (the run ended before "
             "its Meta message was recorded); cannot build the robot's planner"
         )
     scenario = parse_scenario(log.scenario, source=f"{log.path} (scenario)")
     if not any(r.id == robot for r in scenario.robots):
-        raise ReplayError(f"{log.path}: robot {robot} is not in the logged scenario")
+        raise _replay_error(f"{log.path}: robot {robot} is not in the logged scenario")
     return scenario
 
 
@@ -473,7 +485,7 @@ def _mind_of(scenario: Scenario, robot: int, planner: Planner, task: str | None)
     mind = mind_for(scenario, robot)
     if task is not None:
         if mind.kind != "single":
-            raise ReplayError(
+            raise _replay_error(
                 f"robot {robot} runs the {mind.kind} mind; a task override applies only to a "
                 "robot with its own task and an exact sensor (the single-robot mind)"
             )
@@ -481,15 +493,15 @@ def _mind_of(scenario: Scenario, robot: int, planner: Planner, task: str | None)
     return planner.wrap(mind)
 
 
-@dataclass(frozen=True)
-class _Logged:
+class _Logged(NamedTuple):
     """One robot's logged payloads by tick: its obs and outputs, and every robot's shares."""
 
     log: RunLog
+    robot: int
     obs: dict[int, bytes]
     outputs: dict[str, dict[int, bytes]]
     shares: dict[tuple[int, int], bytes]
-    channels: dict[str, str]
+    topics: dict[str, str | None]  # output name -> its logged topic, if any
     last_out: int
 
     @staticmethod
@@ -514,12 +526,16 @@ class _Logged:
                 shares.setdefault((tick, robot_of_share[topic]), data)
             elif topic == own_obs:
                 obs_data.setdefault(tick, data)
-        channels = {
-            name: channel_of(log, ts[0]) if ts else f"robot/{robot}/{name}"
-            for name, ts in out_topics.items()
-        }
+        topics = {name: ts[0] if ts else None for name, ts in out_topics.items()}
         last_out = max((t for per in outputs.values() for t in per), default=-1)
-        return _Logged(log, obs_data, outputs, shares, channels, last_out)
+        return _Logged(log, robot, obs_data, outputs, shares, topics, last_out)
+
+    def channel(self, name: str) -> str:
+        """An output's channel as a divergence names it (``logs.replay.channel_of``)."""
+        from tlswarm.logs.replay import channel_of
+
+        topic = self.topics[name]
+        return channel_of(self.log, topic) if topic else f"robot/{self.robot}/{name}"
 
     def compare(
         self, tick: int, replayed: tuple[tuple[str, Any], ...], plans: dict[bytes, str]
@@ -531,9 +547,11 @@ class _Logged:
             if logged is None:
                 if not self.log.complete and tick == self.last_out:
                     continue  # the cut fell inside this tick
+                from tlswarm.logs.replay import NOTHING, Divergence
+
                 return compared, Divergence(
                     tick=tick,
-                    channel=self.channels[name],
+                    channel=self.channel(name),
                     field="(message)",
                     logged=NOTHING,
                     replayed=strip_wall(to_dict(value)),
@@ -541,7 +559,9 @@ class _Logged:
             compared += 1
             if _same_bytes(value, logged, plans):
                 continue
-            divergence = payload_difference(self.channels[name], tick, logged, to_dict(value))
+            from tlswarm.logs.replay import payload_difference
+
+            divergence = payload_difference(self.channel(name), tick, logged, to_dict(value))
             if divergence is not None:
                 return compared, divergence
         return compared, None

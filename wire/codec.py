@@ -10,7 +10,7 @@ import threading
 import types
 import typing
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 from tlswarm.wire.messages import MESSAGE_TYPES, WireError, from_dict, to_dict
 from tlswarm.wire.messages import _plain as _plain_any
@@ -323,8 +323,7 @@ MEMO_LIMIT = 4096
 """Entries of each kind a memo holds before it starts over (bounds its memory)."""
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class _Memoised:
+class _Memoised(NamedTuple):  # not a dataclass: a tenth of the class creation at import
     retick: Callable[[Any, int], Any]  # (record, tick) -> a copy of the record with that tick
     field: str | None  # the spliced list field, if any
     key: bytes = b""  # b'"readings":['

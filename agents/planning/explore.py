@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -333,8 +333,7 @@ def _spread(bits: int, width: int) -> int:
     return (bits >> width) | (bits << width) | (bits >> 1) | (bits << 1)
 
 
-@dataclass(frozen=True)
-class _Layers:
+class _Layers(NamedTuple):  # not a dataclass: a tenth of the class creation at import
     """A breadth-first search of the product on bitsets, from one (cell, DFA state)."""
 
     width: int
