@@ -309,6 +309,20 @@ def markdown(result: dict) -> str:
                 f"{r['spot_s'] * 1e6:.1f} | {r['ratio']:.2f} | {ratios} |"
             )
         lines.append("")
+        # The same rows in the long in-process run: how much slower each side was there.
+        inproc = {(r["family"], r["k"]): r for r in result["rows"] if r["spot_s"]}
+        pairs = [(inproc.get((r["family"], r["k"])), r) for r in result["fresh"]]
+        pairs = [(a, b) for a, b in pairs if a is not None]
+        if pairs:
+            spot_x = [a["spot_s"] / b["spot_s"] for a, b in pairs]
+            ours_x = [a["ours_s"] / b["ours_s"] for a, b in pairs]
+            lines += [
+                "On these rows the in-process table above took Spot "
+                f"{min(spot_x):.2f}-{max(spot_x):.2f}x its fresh-process time and us "
+                f"{min(ours_x):.2f}-{max(ours_x):.2f}x ours: for formulas this small the "
+                "fresh-process ratios are the ones to quote.",
+                "",
+            ]
     if result.get("cli"):
         lines += [
             "Whole processes (`tlswarm dfa --json 'F p1 & ... & F pn'` against "
