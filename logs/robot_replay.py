@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import marshal
+import operator
 import re
 import time
 from collections.abc import Callable
@@ -274,15 +275,32 @@ def _cells_text(cells: tuple[tuple[int, int], ...]) -> str | None:
 _PLANS_LIMIT = 4096
 
 
-def _plan_text(cells: tuple, plans: dict[bytes, str] | None) -> str | None:
+_LAST = b""  # the key of the last plan in a plans memo (marshal never writes no bytes)
+
+
+def _plan_text(cells: tuple, plans: dict[bytes, Any] | None) -> str | None:
     """``_cells_text(cells)``, remembered in ``plans`` (one replay's plans recur tick after tick).
 
     The key is the plan's ``marshal`` bytes (version 2, no back-references), which tell ints,
     bools and floats apart, refuse subclasses and depend on values only, so equal keys are
     plans written the same way; hashing a tuple alone would take ``(1.0, 2)`` for ``(1, 2)``.
+    Under ``_LAST`` the last plan is kept with its text: a robot on its way reports the same
+    plan less its first cell the next tick, the very same cell objects (whose types were
+    checked when that text was made), and then the text is the last one less its first cell.
     """
     if plans is None:
         return _cells_text(cells)
+    last = plans.get(_LAST)
+    if last is not None:
+        prev, prev_text, first = last
+        n = len(cells)
+        if n == len(prev) - 1 and n > 0 and all(map(operator.is_, cells, prev[1:])):
+            # "[" + first + "," + rest + "]" -> "[" + rest + "]"
+            text = "[" + prev_text[len(first) + 2 :]
+            plans[_LAST] = (cells, text, _CELL_TEXT[cells[0]])
+            return text
+        if cells is prev:
+            return prev_text
     try:
         key = marshal.dumps(cells, 2)
     except ValueError:  # an unmarshallable value (a subclass): no memo
@@ -295,6 +313,8 @@ def _plan_text(cells: tuple, plans: dict[bytes, str] | None) -> str | None:
         if len(plans) >= _PLANS_LIMIT:
             plans.clear()
         plans[key] = text
+    if cells:
+        plans[_LAST] = (cells, text, _CELL_TEXT[cells[0]])
     return text
 
 
@@ -324,7 +344,7 @@ def _shape(cls: type) -> _Shape:
     return shape
 
 
-def _same_bytes(value: Any, logged: bytes, plans: dict[bytes, str] | None = None) -> bool:
+def _same_bytes(value: Any, logged: bytes, plans: dict[bytes, Any] | None = None) -> bool:
     """Whether ``value`` encodes to the ``logged`` bytes, its wall fields taken from the log.
 
     ``plans``: a dict kept for one replay, where the texts of its plans are remembered.
@@ -414,7 +434,7 @@ def replay_robot(
     state = mind.initial()
     decoded_shares: dict[tuple[int, int], Share] = {}
     memo: dict = {}  # wire.codec.decode_fast's memo for this log's payloads
-    plans: dict[bytes, str] = {}  # _same_bytes's texts of this replay's plans
+    plans: dict[bytes, Any] = {}  # _same_bytes's texts of this replay's plans
     steps = compared = 0
     divergence: Divergence | None = None
     for tick in range(logged.last_out + 1):
@@ -538,7 +558,7 @@ class _Logged(NamedTuple):
         return channel_of(self.log, topic) if topic else f"robot/{self.robot}/{name}"
 
     def compare(
-        self, tick: int, replayed: tuple[tuple[str, Any], ...], plans: dict[bytes, str]
+        self, tick: int, replayed: tuple[tuple[str, Any], ...], plans: dict[bytes, Any]
     ) -> tuple[int, Divergence | None]:
         """How many of this tick's outputs were compared, and the first divergence."""
         compared = 0

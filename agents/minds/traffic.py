@@ -31,6 +31,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from tlswarm.agents.minds.common import action_towards
 from tlswarm.core.grid import MOVES, Cell
@@ -167,8 +168,10 @@ def others_of(
     return tuple(out)
 
 
-@dataclass(frozen=True, kw_only=True)
-class _View:
+class _View(NamedTuple):
+    """What one robot's decision reads (a NamedTuple, not a frozen dataclass: made every tick,
+    and a tenth of the class creation at import)."""
+
     robot: int
     cell: Cell
     others: tuple[Other, ...]
