@@ -973,6 +973,10 @@ def to_dfa_tables(
             expected=f"at most {max_states} states (raise max_states to allow more)",
         )
 
+    if k <= _LEAN_PROPOSITIONS and max_states >= 3:
+        plain = _propositional_dfa(f, props)
+        if plain is not None:
+            return plain
     if k <= _LEAN_PROPOSITIONS:
         lean = lean_rows(
             f,
@@ -1337,6 +1341,65 @@ def _small_dfa(
         row.setflags(write=False)
         rows.append(row)
     local.__dict__.update(supports=tuple(supports[rep[b]] for b in order), rows=tuple(rows))
+    return dfa, local
+
+
+def _truth_table(f: Formula, bits: dict[str, int], n: int) -> int | None:
+    """The letters (of ``n``) on which a formula without temporal operators holds, as a
+    bitmask over letters; None for a formula with ``X``, ``F`` or ``U`` in it."""
+    if isinstance(f, Prop | NotProp):
+        b = bits[f.name]
+        table = sum(1 << letter for letter in range(n) if letter & b)
+        return table if isinstance(f, Prop) else ((1 << n) - 1) ^ table
+    if isinstance(f, Const):
+        return (1 << n) - 1 if f.value else 0
+    if isinstance(f, And | Or):
+        tables = [_truth_table(a, bits, n) for a in f.args]
+        if any(t is None for t in tables):
+            return None
+        out = (1 << n) - 1 if isinstance(f, And) else 0
+        for t in tables:
+            out = out & t if isinstance(f, And) else out | t  # type: ignore[operator]
+        return out
+    return None
+
+
+def _propositional_dfa(f: Formula, props: tuple[str, ...]) -> tuple[DFA, LocalTables] | None:
+    """The DFA of a formula without temporal operators, straight from its truth table.
+
+    Progression decides such a formula on the first letter (``true`` or ``false``), so the
+    minimal DFA is the initial state with the accepting and the rejecting sink (numbered by
+    the first letter's successor first, as breadth-first numbering does), or one sink when the
+    formula is valid or unsatisfiable: exactly what the progression path gives, without its
+    fixed cost (a single proposition ``p`` took longer than Spot's translation of it).
+    ``tests/agents/logic/test_propositional.py`` checks it against the general path.
+    """
+    k = len(props)
+    n = 1 << k
+    table = _truth_table(f, {name: 1 << i for i, name in enumerate(props)}, n)
+    if table is None:
+        return None
+    everything = (1 << n) - 1
+    if table in (0, everything):
+        rows = [[0] * n]
+        good = frozenset([0]) if table else frozenset()
+        bad = frozenset() if table else frozenset([0])
+    else:
+        first_good = table & 1  # letter 0's successor is numbered 1
+        good_state, bad_state = (1, 2) if first_good else (2, 1)
+        rows = [
+            [good_state if table >> letter & 1 else bad_state for letter in range(n)],
+            [1] * n,
+            [2] * n,
+        ]
+        good, bad = frozenset([good_state]), frozenset([bad_state])
+    delta = np.array(rows, dtype=np.int32)
+    delta.setflags(write=False)
+    dfa = _new(DFA)
+    dfa.__dict__.update(propositions=props, delta=delta, initial=0, accepting=good, rejecting=bad)
+    local = _new(LocalTables)
+    # A small automaton's local tables are its full rows (as _small_dfa gives them).
+    local.__dict__.update(supports=((1 << k) - 1,) * len(rows), rows=tuple(delta))
     return dfa, local
 
 
