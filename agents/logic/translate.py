@@ -1354,12 +1354,16 @@ def _truth_table(f: Formula, bits: dict[str, int], n: int) -> int | None:
     if isinstance(f, Const):
         return (1 << n) - 1 if f.value else 0
     if isinstance(f, And | Or):
-        tables = [_truth_table(a, bits, n) for a in f.args]
-        if any(t is None for t in tables):
-            return None
-        out = (1 << n) - 1 if isinstance(f, And) else 0
-        for t in tables:
-            out = out & t if isinstance(f, And) else out | t  # type: ignore[operator]
+        both = isinstance(f, And)
+        out = (1 << n) - 1 if both else 0
+        for a in f.args:  # a temporal operand at this level: no table built at all
+            if not isinstance(a, Prop | NotProp | Const | And | Or):
+                return None
+        for a in f.args:
+            t = _truth_table(a, bits, n)
+            if t is None:
+                return None
+            out = out & t if both else out | t
         return out
     return None
 
