@@ -41,6 +41,12 @@ def run(args: argparse.Namespace) -> int:
         try:
             return _robot(args)
         finally:
+            # What exists now is moved out of the collector's sight (gc.freeze): the
+            # interpreter's exit, which follows for the command line, then does not walk it
+            # all again, 25 ms of the command. Those objects are only the imports and the
+            # replay's values (freed by reference counting as usual); a cycle among them would
+            # outlive this call in a longer process (one that calls gc.unfreeze reclaims it).
+            gc.freeze()
             gc.enable()
     from tlswarm.logs.reader import open_log
 
