@@ -548,6 +548,39 @@ def _layers(a: Arena, ptr: Int64s, target: Int64s, unanswered: Int64s) -> tuple[
 SMALL_GAME = 256
 
 
+def ranks(
+    n_env: int, n_in: int, n_rows: int, preds_of: list[list[int]], goal: list[bool], need: list[int]
+) -> tuple[list[int], list[int]]:
+    """The attractor's ranks in plain Python (:func:`solve`'s layers: each layer's new nodes
+    sorted) over
+    ``n_rows`` rows (row ``r`` belongs to node ``r // n_in``; node ``e`` is won once
+    ``need[e]`` of its rows are; ``preds_of[t]``: the rows with an edge to node ``t``): the
+    ranks of the nodes and of the rows."""
+    rank_env = [-1] * n_env
+    rank_row = [-1] * n_rows
+    unanswered = list(need)
+    layer = [e for e in range(n_env) if goal[e]]
+    for e in layer:
+        rank_env[e] = 0
+    k = 0
+    while layer:
+        nxt = []
+        for t in layer:
+            for r in preds_of[t]:
+                if rank_row[r] < 0:
+                    rank_row[r] = k + 1
+                    e = r // n_in
+                    if rank_env[e] < 0:
+                        unanswered[e] -= 1
+                        if unanswered[e] == 0:
+                            nxt.append(e)
+        layer = sorted(nxt)
+        for e in layer:
+            rank_env[e] = k + 1
+        k += 1
+    return rank_env, rank_row
+
+
 def _layers_small(
     a: Arena, ptr_arr: Int64s, target_arr: Int64s, unanswered_arr: Int64s
 ) -> tuple[Int64s, Int64s]:
@@ -559,25 +592,6 @@ def _layers_small(
     for r in range(n_rows):
         for k in range(indptr[r], indptr[r + 1]):
             preds_of[target[k]].append(r)
-    rank_env = [-1] * a.n_env
-    rank_robot = [-1] * n_rows
-    layer = [e for e, g in enumerate(a.goal.tolist()) if g]
-    for e in layer:
-        rank_env[e] = 0
-    k = 0
-    while layer:
-        nxt = []
-        for t in layer:
-            for r in preds_of[t]:
-                if rank_robot[r] < 0:
-                    rank_robot[r] = k + 1
-                    e = r // n_in
-                    if rank_env[e] < 0:
-                        unanswered[e] -= 1
-                        if unanswered[e] == 0:
-                            nxt.append(e)
-        layer = sorted(nxt)
-        for e in layer:
-            rank_env[e] = k + 1
-        k += 1
+    goal = a.goal.tolist()
+    rank_env, rank_robot = ranks(a.n_env, n_in, n_rows, preds_of, goal, unanswered)
     return np.array(rank_env, dtype=np.int64), np.array(rank_robot, dtype=np.int64)

@@ -20,7 +20,7 @@ import numpy.typing as npt
 
 from tlswarm.agents.synth.counter import Moore, Tc
 from tlswarm.agents.synth.free import free_groups_lists
-from tlswarm.agents.synth.game import Arena, Groups, Solution
+from tlswarm.agents.synth.game import Arena, Groups, Solution, ranks
 from tlswarm.agents.synth.mealy import Mealy
 from tlswarm.agents.synth.spec import Spec
 
@@ -38,38 +38,6 @@ def _ints(values: Sequence[int] | Rows) -> Int64s:
     arr: Int64s = np.array(values, dtype=np.int64)
     arr.setflags(write=False)
     return arr
-
-
-def ranks(
-    n_env: int, n_in: int, n_rows: int, preds_of: Rows, goal: list[bool], need: list[int]
-) -> tuple[list[int], list[int]]:
-    """The attractor's ranks (``game.solve``'s layers: each layer's new nodes sorted) over
-    ``n_rows`` rows (row ``r`` belongs to node ``r // n_in``; node ``e`` is won once
-    ``need[e]`` of its rows are; ``preds_of[t]``: the rows with an edge to node ``t``): the
-    ranks of the nodes and of the rows."""
-    rank_env = [-1] * n_env
-    rank_row = [-1] * n_rows
-    unanswered = list(need)
-    layer = [e for e in range(n_env) if goal[e]]
-    for e in layer:
-        rank_env[e] = 0
-    k = 0
-    while layer:
-        nxt = []
-        for t in layer:
-            for r in preds_of[t]:
-                if rank_row[r] < 0:
-                    rank_row[r] = k + 1
-                    e = r // n_in
-                    if rank_env[e] < 0:
-                        unanswered[e] -= 1
-                        if unanswered[e] == 0:
-                            nxt.append(e)
-        layer = sorted(nxt)
-        for e in layer:
-            rank_env[e] = k + 1
-        k += 1
-    return rank_env, rank_row
 
 
 def refine_lists(signature: Sequence[Sequence[int]], succ: Rows) -> list[int]:
