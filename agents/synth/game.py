@@ -552,10 +552,9 @@ def ranks(
     n_env: int, n_in: int, n_rows: int, preds_of: list[list[int]], goal: list[bool], need: list[int]
 ) -> tuple[list[int], list[int]]:
     """The attractor's ranks in plain Python (:func:`solve`'s layers: each layer's new nodes
-    sorted) over
-    ``n_rows`` rows (row ``r`` belongs to node ``r // n_in``; node ``e`` is won once
-    ``need[e]`` of its rows are; ``preds_of[t]``: the rows with an edge to node ``t``): the
-    ranks of the nodes and of the rows."""
+    sorted) over ``n_rows`` rows (row ``r`` belongs to node ``r // n_in``; node ``e`` is won
+    once ``need[e]`` of its rows are; ``preds_of[t]``: the rows with an edge to node ``t``):
+    the ranks of the nodes and of the rows."""
     rank_env = [-1] * n_env
     rank_row = [-1] * n_rows
     unanswered = list(need)
