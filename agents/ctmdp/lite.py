@@ -30,7 +30,7 @@ from tlswarm.agents.ctmdp.limits import (
     MIN_EPSILON,
     MIN_RATE,
 )
-from tlswarm.agents.ctmdp.policy import SCHEDULER, Policy
+from tlswarm.agents.ctmdp.policy import SCHEDULER, Policy, answer_json
 from tlswarm.agents.logic.csl import (
     CslAnd,
     CSLError,
@@ -262,17 +262,7 @@ class LiteResult:
         return self.values[self.initial]
 
     def to_json(self) -> dict[str, Any]:
-        return {
-            "formula": self.formula,
-            "value": self.value,
-            "values": list(self.values),
-            "policy": self.policy.to_json() if self.policy else None,
-            "nested": [p.to_json() for p in self.nested],
-            "epsilon": self.epsilon,
-            "error_bound": self.error_bound,
-            "method": self.method,
-            "scheduler": self.scheduler,
-        }
+        return answer_json(self, list(self.values))
 
 
 @dataclass(frozen=True)

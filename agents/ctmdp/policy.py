@@ -44,3 +44,19 @@ class Policy:
             ]
             out["actions"] = [list(a) for a in self.actions]
         return out
+
+
+def answer_json(answer: Any, values: list[Any]) -> dict[str, Any]:
+    """The JSON of one CSL answer (``synthesis.SynthesisResult`` or ``lite.LiteResult``, the
+    same fields), with its per-state ``values`` as a list: one layout for both paths."""
+    return {
+        "formula": answer.formula,
+        "value": answer.value,
+        "values": values,
+        "policy": answer.policy.to_json() if answer.policy else None,
+        "nested": [p.to_json() for p in answer.nested],
+        "epsilon": answer.epsilon,
+        "error_bound": answer.error_bound,
+        "method": answer.method,
+        "scheduler": answer.scheduler,
+    }

@@ -13,7 +13,7 @@ from tlswarm.agents.ctmdp.bounded import until_bounded
 from tlswarm.agents.ctmdp.limits import MAX_UNIF_STEPS, check_epsilon
 from tlswarm.agents.ctmdp.model import CTMDP, CTMDPError, Floats, Ints, Mask
 from tlswarm.agents.ctmdp.next_late import next_switching
-from tlswarm.agents.ctmdp.policy import SCHEDULER, Policy
+from tlswarm.agents.ctmdp.policy import SCHEDULER, Policy, answer_json
 from tlswarm.agents.logic.csl import (
     CslAnd,
     CSLError,
@@ -59,18 +59,7 @@ class SynthesisResult:
         return bool(v) if self.values.dtype == bool else float(v)
 
     def to_json(self) -> dict[str, Any]:
-        vals = self.values.tolist()
-        return {
-            "formula": self.formula,
-            "value": self.value,
-            "values": vals,
-            "policy": self.policy.to_json() if self.policy else None,
-            "nested": [p.to_json() for p in self.nested],
-            "epsilon": self.epsilon,
-            "error_bound": self.error_bound,
-            "method": self.method,
-            "scheduler": self.scheduler,
-        }
+        return answer_json(self, self.values.tolist())
 
 
 def _named(model: CTMDP, pairs: Ints) -> npt.NDArray[np.object_]:
