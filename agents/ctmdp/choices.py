@@ -9,6 +9,7 @@ from functools import lru_cache
 import numpy as np
 
 from tlswarm.agents.ctmdp.model import CTMDP, Floats, Ints, Mask, padded_pairs
+from tlswarm.agents.ctmdp.poisson import POISSON_DIRECT, poisson_direct
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -186,21 +187,9 @@ def _poisson_table(lam: float, delta: float) -> tuple[Floats, float]:
     """
     if lam <= 0.0:
         return np.ones(1), 0.0
-    if lam < 400.0:
-        terms = [math.exp(-lam)]
-        n = 0
-        while n <= lam or terms[-1] >= 1e-40:
-            n += 1
-            terms.append(terms[-1] * lam / n)
-        tails = [0.0] * (len(terms) + 1)  # tails[k] = P(N >= k)
-        acc = 0.0
-        for k in range(len(terms) - 1, -1, -1):
-            acc += terms[k]
-            tails[k] = acc
-        r = 1
-        while r + 2 < len(terms) and tails[r + 1] > delta:
-            r += 1
-        return np.array(terms[: r + 1]), tails[r + 1]
+    if lam < POISSON_DIRECT:
+        terms, tail = poisson_direct(lam, delta)
+        return np.array(terms), tail
     # Larger lam: over lo..top = lam -+ 40 sqrt(lam) (+ 200; the mass outside is below
     # e^-800), ln w_k relative to the mode m = floor(lam) as sums of the log ratios
     # ln w_k - ln w_{k-1} = ln lam - ln k outwards from the mode (small numbers: no

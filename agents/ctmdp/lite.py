@@ -30,6 +30,7 @@ from tlswarm.agents.ctmdp.limits import (
     MIN_EPSILON,
     MIN_RATE,
 )
+from tlswarm.agents.ctmdp.poisson import POISSON_DIRECT, poisson_direct
 from tlswarm.agents.ctmdp.policy import SCHEDULER, Policy, answer_json
 from tlswarm.agents.logic.csl import (
     CslAnd,
@@ -53,12 +54,10 @@ LITE_TRANSITIONS = 4_000
 # the path stays below numpy's import time (~0.1 s) on the models it takes.
 LITE_WORK = 400_000
 
-# The numpy path's constants (unif.NO_CHOICE_TAIL, bounded.TINY_STEPS, the direct Poisson
-# recurrence's range in choices._poisson_table), repeated here so that this module imports
-# no numpy; test_lite.py checks that they agree.
+# The numpy path's constants (unif.NO_CHOICE_TAIL, bounded.TINY_STEPS), repeated here so
+# that this module imports no numpy; test_lite.py checks that they agree.
 NO_CHOICE_TAIL = 1e-3
 TINY_STEPS = 1e-3
-POISSON_DIRECT = 400.0
 
 _KEYS = {"states", "initial", "labels", "transitions", "description"}
 _ENTRY = {"from", "action", "to", "rate"}
@@ -173,20 +172,7 @@ def poisson_table(lam: float, delta: float) -> tuple[list[float], float]:
     if lam <= 0.0:
         return [1.0], 0.0
     if lam < POISSON_DIRECT:
-        terms = [math.exp(-lam)]
-        n = 0
-        while n <= lam or terms[-1] >= 1e-40:
-            n += 1
-            terms.append(terms[-1] * lam / n)
-        tails = [0.0] * (len(terms) + 1)
-        acc = 0.0
-        for k in range(len(terms) - 1, -1, -1):
-            acc += terms[k]
-            tails[k] = acc
-        r = 1
-        while r + 2 < len(terms) and tails[r + 1] > delta:
-            r += 1
-        return terms[: r + 1], tails[r + 1]
+        return poisson_direct(lam, delta)
     # the log-ratio form of choices._poisson_table, term by term (see there)
     top = int(lam + 40.0 * math.sqrt(lam) + 200.0)
     lo = max(1, int(lam - 40.0 * math.sqrt(lam)))

@@ -17,7 +17,6 @@ from tlswarm.agents.ctmdp.choices import _poisson_table
 from tlswarm.agents.ctmdp.lite import (
     LITE_WORK,
     NO_CHOICE_TAIL,
-    POISSON_DIRECT,
     TINY_STEPS,
     lite_results,
     poisson_table,
@@ -25,6 +24,7 @@ from tlswarm.agents.ctmdp.lite import (
     synthesize_lite,
 )
 from tlswarm.agents.ctmdp.model import CTMDP
+from tlswarm.agents.ctmdp.poisson import POISSON_DIRECT
 from tlswarm.agents.ctmdp.synthesis import synthesize
 from tlswarm.coordinator.commands.csl import _human
 
