@@ -398,6 +398,7 @@ class _Layers(NamedTuple):  # not a dataclass: a tenth of the class creation at 
         avail: dict[int, int] = {q0: free & ~(1 << start)}
         level = {q0: 1 << start}
         levels = [level]
+        goals: dict[int, int] | None = None
         while not (stop and level.get(q0, 0) & stop):
             found: dict[int, int] = {}
             for q, cells in level.items():
@@ -420,17 +421,7 @@ class _Layers(NamedTuple):  # not a dataclass: a tenth of the class creation at 
             if not accepting.isdisjoint(level):
                 # The nearest goals are all a decision needs: the search stops at them.
                 goals = {q2: cells for q2, cells in level.items() if q2 in accepting}
-                return _Layers(
-                    width=width,
-                    free=free,
-                    moves=moves,
-                    letter_at=letter_at,
-                    step=step,
-                    levels=levels,
-                    seen=_seen(free, avail),
-                    frontier=frontier,
-                    goals=goals,
-                )
+                break
         return _Layers(
             width=width,
             free=free,
@@ -440,6 +431,7 @@ class _Layers(NamedTuple):  # not a dataclass: a tenth of the class creation at 
             levels=levels,
             seen=_seen(free, avail),
             frontier=frontier,
+            goals=goals,
         )
 
     def least_path(self, depth: int, targets: dict[int, int], start: int, q0: int) -> list[int]:
