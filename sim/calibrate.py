@@ -14,7 +14,7 @@ from scipy.special import gammaincinv
 from tlswarm.agents.ctmdp import dice
 from tlswarm.agents.ctmdp.dice_layout import LAYOUT
 from tlswarm.agents.ctmdp.model import CTMDP
-from tlswarm.agents.ctmdp.phases import chain_value, plan_phases
+from tlswarm.agents.ctmdp.phases import plan_phases
 from tlswarm.agents.minds import dice as dice_robot
 from tlswarm.agents.minds.common import action_along
 from tlswarm.core.errors import TlswarmError
@@ -342,20 +342,7 @@ def calibrated_dice(cal: Calibration, doors: tuple[str, ...]) -> CTMDP:
 def plan_for(model: CTMDP, formula: str, epsilon: float = 1e-4) -> dice_robot.Plan:
     """The DICE robot's plan for ``formula`` on ``model`` (as ``minds.dice.synthesise``
     builds it on the hand-set model)."""
-    phases = plan_phases(model, formula, epsilon=epsilon)
-    first = phases[0]
-    return dice_robot.Plan(
-        formula=formula,
-        policy=first.policy,
-        values=first.values,
-        bound=first.bound,
-        safe=first.safe,
-        goal=first.goal,
-        target=first.target,
-        fallback=tuple(model.pair_name(int(k)) for k in model.pair_ptr[:-1]),
-        phases=phases,
-        chains=tuple(chain_value(model, phases[i:]) for i in range(len(phases))),
-    )
+    return dice_robot.plan_of(model, formula, plan_phases(model, formula, epsilon=epsilon))
 
 
 def calibrated_mind(scenario: Scenario, model: CTMDP, plan: dice_robot.Plan) -> dice_robot.DiceMind:

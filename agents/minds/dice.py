@@ -65,23 +65,25 @@ def synthesise(doors: tuple[str, ...], formula: str, epsilon: float) -> tuple[CT
             phases = plan_phases(model, formula, epsilon=epsilon)
         except CTMDPError as exc:
             raise DiceError(f"[dice] formula {formula!r}: {exc.what}") from None
-        fallback = tuple(model.pair_name(int(k)) for k in model.pair_ptr[:-1])
-        first = phases[0]
-        chains = tuple(chain_value(model, phases[i:]) for i in range(len(phases)))
-        plan = Plan(
-            formula=formula,
-            policy=first.policy,
-            values=first.values,
-            bound=first.bound,
-            safe=first.safe,
-            goal=first.goal,
-            target=first.target,
-            fallback=fallback,
-            phases=phases,
-            chains=chains,
-        )
-        _PLANS[key] = (model, plan)
+        _PLANS[key] = (model, plan_of(model, formula, phases))
     return _PLANS[key]
+
+
+def plan_of(model: CTMDP, formula: str, phases: tuple[Phase, ...]) -> Plan:
+    """The robot's plan for ``formula`` from its synthesised ``phases`` on ``model``."""
+    first = phases[0]
+    return Plan(
+        formula=formula,
+        policy=first.policy,
+        values=first.values,
+        bound=first.bound,
+        safe=first.safe,
+        goal=first.goal,
+        target=first.target,
+        fallback=tuple(model.pair_name(int(k)) for k in model.pair_ptr[:-1]),
+        phases=phases,
+        chains=tuple(chain_value(model, phases[i:]) for i in range(len(phases))),
+    )
 
 
 @dataclass(frozen=True, eq=False)
