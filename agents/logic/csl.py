@@ -7,6 +7,7 @@ import re
 import sys
 from dataclasses import dataclass, field
 
+from tlswarm.agents.logic.limits import MAX_FORMULA_CHARS
 from tlswarm.core.errors import TlswarmError
 
 
@@ -421,12 +422,6 @@ class _CslParser:
 #: Operators nested inside one another at most (README "Limits"): the checker and the
 #: solvers walk the formula recursively, and no specification of the seed nests past ~5.
 MAX_CSL_DEPTH = 100
-
-
-#: The longest formula text read (the LTL parser's MAX_FORMULA_CHARS, README "Limits"),
-#: repeated so that a CSL query imports no LTL parser (~10-25 ms of `tlswarm csl`'s start-up);
-#: tests/agents/ctmdp/test_lite.py checks that the two agree.
-MAX_FORMULA_CHARS = 100_000
 
 
 def parse_csl(text: str) -> Formula:

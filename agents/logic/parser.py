@@ -24,6 +24,7 @@ from __future__ import annotations
 import re
 from typing import Any
 
+from tlswarm.agents.logic.limits import MAX_FORMULA_CHARS
 from tlswarm.agents.logic.syntax import (
     FALSE,
     NAME_PATTERN,
@@ -40,15 +41,12 @@ from tlswarm.agents.logic.syntax import (
 )
 from tlswarm.core.errors import TlswarmError
 
-__all__ = ["MAX_EQUIVALENCE_NESTING", "MAX_NESTING", "FormulaError", "parse"]
+__all__ = ["MAX_EQUIVALENCE_NESTING", "MAX_FORMULA_CHARS", "MAX_NESTING", "FormulaError", "parse"]
 
 #: Deepest nesting of operators and parentheses accepted (``!!!...a``, ``((...))``,
 #: ``a U (b U ...)``); ``&`` and ``|`` chains are flat and do not count. Formulas, their
 #: printing and the translation recurse about this deep, well inside Python's limit.
 MAX_NESTING = 300
-#: Characters of formula text read at most (README "Limits"): a task is a line, not data, and
-#: this bounds the parser's time (~1 s) before any translation starts.
-MAX_FORMULA_CHARS = 100_000
 #: Characters of the formula quoted around the column in a message.
 WINDOW = 60
 
